@@ -1,0 +1,199 @@
+"""Sampling a robot's joint space and labelling it with DLS pseudo-inverses (thesis
+§5.2.1, §5.3, §6.4.2, Figure 6-16), stored as HDF5 (schema in DESIGN.md).
+
+The file for given arguments is byte-identical from run to run: samples come from
+one seeded stream consumed chunk by chunk, HDF5 object timestamps are off, and
+attributes are written in a fixed order. Memory stays bounded at any N because
+configurations are generated, labelled and written one chunk at a time into
+preallocated datasets.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import h5py
+import numpy as np
+from scipy.stats import qmc
+
+from . import __version__
+from .errors import IkpipeError
+from .fileio import atomic_output
+from .kinematics import Robot, singular_values
+
+FORMAT = "ikpipe-dataset"
+FORMAT_VERSION = 1
+SPLITS = ("train", "val", "test")
+FIELDS = ("q", "pose", "jacobian", "pinv", "sigma")
+SAMPLERS = ("uniform", "sobol")
+WRITE_CHUNK = 65_536
+"""Configurations generated, labelled and written per step (bounds memory at any N)."""
+
+
+def split_sizes(n: int, split: tuple[float, float, float]) -> tuple[int, int, int]:
+    """Sizes of train/val/test for ``n`` samples and fractions summing to 1.
+
+    val and test are rounded down, train takes the rest, so train is never empty.
+    """
+    if len(split) != 3 or any(not math.isfinite(f) or f < 0 for f in split):
+        raise IkpipeError(f"split must be three fractions >= 0 (train,val,test), got {split}")
+    if abs(sum(split) - 1.0) > 1e-9:
+        raise IkpipeError(f"split fractions must sum to 1, got {split} (sum {sum(split):g})")
+    if split[0] <= 0:
+        raise IkpipeError("the train fraction must be > 0")
+    n_val, n_test = int(n * split[1]), int(n * split[2])
+    return n - n_val - n_test, n_val, n_test
+
+
+class JointSampler:
+    """Seeded stream of joint configurations within the robot's limits.
+
+    With ``corners`` the first two configurations are the all-minimum and
+    all-maximum ones, as the thesis adds them "for the exact universe of
+    discourse" (§5.2.1: 10,000 random + 2 = 10,002). ``uniform`` draws iid
+    uniform values; ``sobol`` a scrambled Sobol' sequence (lower discrepancy).
+    Drawing in chunks gives exactly the same stream as one large draw.
+    """
+
+    def __init__(self, robot: Robot, sampler: str, seed: int, corners: bool = True):
+        if sampler not in SAMPLERS:
+            raise IkpipeError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
+        self.robot = robot
+        self._pending = [robot.lower[None, :], robot.upper[None, :]] if corners else []
+        if sampler == "uniform":
+            rng = np.random.default_rng(seed)
+            self._unit = lambda k: rng.random((k, robot.dof))
+        else:
+            engine = qmc.Sobol(d=robot.dof, scramble=True, seed=seed)
+            self._unit = functools.partial(_sobol_draw, engine)
+
+    def draw(self, k: int) -> np.ndarray:
+        """The next ``k`` configurations, ``(k, dof)`` float64."""
+        head = []
+        while self._pending and k - sum(len(h) for h in head) > 0:
+            head.append(self._pending.pop(0))
+        rest = k - sum(len(h) for h in head)
+        unit = self._unit(rest) if rest else np.empty((0, self.robot.dof))
+        body = self.robot.lower + unit * (self.robot.upper - self.robot.lower)
+        return np.concatenate(head + [body]) if head else body
+
+
+def _sobol_draw(engine: qmc.Sobol, k: int) -> np.ndarray:
+    # scipy warns unless every draw is a power of two; the prefix of a Sobol'
+    # sequence is still low-discrepancy, which is all the sampler promises.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        return engine.random(k)
+
+
+def label(robot: Robot, q: np.ndarray, damping: float) -> dict[str, np.ndarray]:
+    """All dataset fields for configurations q ``(N, dof)``.
+
+    Returns q, pose ``(N, 4, 4)``, jacobian ``(N, task, dof)``, pinv
+    ``(N, dof, task)`` = Jᵀ(JJᵀ + λ²I)⁻¹ (eq. 2.24) and sigma ``(N, min(task, dof))``.
+    """
+    pose, jac, pinv = robot.fk_jacobian_dls(q, damping)
+    return {"q": q, "pose": pose, "jacobian": jac, "pinv": pinv, "sigma": singular_values(jac)}
+
+
+def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: float = 0.01,
+           sampler: str = "uniform", split=(0.7, 0.15, 0.15), corners: bool = True,
+           progress: Callable[[int, int], None] | None = None) -> Path:
+    """Sample ``n`` configurations of ``robot``, label them and write the HDF5 dataset at ``out``.
+
+    The first ``n_train`` configurations of the stream go to ``/train`` (the
+    corner configurations among them), the next to ``/val``, the rest to
+    ``/test``. ``progress(done, n)`` is called after each chunk. The file
+    appears at ``out`` only when complete.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
+        raise IkpipeError(f"n must be a whole number > 0, got {n!r}")
+    if corners and n < 2:
+        raise IkpipeError("n must be >= 2 when the two corner configurations are included (or pass --no-corners)")
+    if not (isinstance(damping, (int, float)) and math.isfinite(damping) and damping >= 0):
+        raise IkpipeError(f"damping λ must be a finite number >= 0, got {damping!r}")
+    sizes = split_sizes(int(n), tuple(float(f) for f in split))
+    stream = JointSampler(robot, sampler, seed, corners)
+    out = Path(out)
+    with atomic_output(out) as tmp:
+        with h5py.File(tmp, "w", track_order=False) as h5:
+            attrs = {
+                "format": FORMAT, "format_version": FORMAT_VERSION, "robot": robot.name,
+                "robot_yaml": robot.source_text, "damping": float(damping), "inverse": "dls",
+                "sampler": sampler, "seed": int(seed), "n": int(n), "corners": bool(corners),
+                "split": np.array(split, dtype=np.float64), "ikpipe_version": __version__,
+            }
+            for key, value in attrs.items():
+                h5.attrs[key] = value
+            done = 0
+            for name, size in zip(SPLITS, sizes):
+                group = h5.create_group(name)
+                dsets = _create_fields(group, robot, size)
+                for lo in range(0, size, WRITE_CHUNK):
+                    k = min(WRITE_CHUNK, size - lo)
+                    fields = label(robot, stream.draw(k), damping)
+                    for key in FIELDS:
+                        dsets[key][lo:lo + k] = fields[key]
+                    done += k
+                    if progress:
+                        progress(done, int(n))
+    return out
+
+
+def _create_fields(group: h5py.Group, robot: Robot, size: int) -> dict[str, h5py.Dataset]:
+    shapes = {
+        "q": (robot.dof,), "pose": (4, 4), "jacobian": (robot.task_dim, robot.dof),
+        "pinv": (robot.dof, robot.task_dim), "sigma": (min(robot.task_dim, robot.dof),),
+    }
+    return {key: group.create_dataset(key, shape=(size, *shapes[key]), dtype="f8", track_times=False)
+            for key in FIELDS}
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+def _open(path: str | Path) -> h5py.File:
+    path = Path(path)
+    if not path.is_file():
+        raise IkpipeError(f"dataset {path} does not exist; create it with `ikpipe sample`")
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as exc:
+        raise IkpipeError(f"dataset {path} is not a readable HDF5 file ({exc}); recreate it with `ikpipe sample`") from exc
+    if h5.attrs.get("format") != FORMAT:
+        h5.close()
+        raise IkpipeError(f"{path} is not an ikpipe dataset (no format={FORMAT!r} attribute); "
+                          "create it with `ikpipe sample`")
+    return h5
+
+
+def read_attrs(path: str | Path) -> dict:
+    """The dataset's root attributes as plain Python values."""
+    with _open(path) as h5:
+        return {key: (value.tolist() if isinstance(value, np.ndarray) else
+                      value.item() if isinstance(value, np.generic) else value)
+                for key, value in h5.attrs.items()}
+
+
+def read_split(path: str | Path, split: str, fields=("q", "pinv")) -> dict[str, np.ndarray]:
+    """Arrays of one split (``train``, ``val`` or ``test``), e.g. q ``(n, dof)``, pinv ``(n, dof, task)``."""
+    if split not in SPLITS:
+        raise IkpipeError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
+    with _open(path) as h5:
+        try:
+            group = h5[split]
+            return {key: group[key][()] for key in fields}
+        except KeyError as exc:
+            raise IkpipeError(f"dataset {path} lacks {split}/{exc.args[0] if exc.args else ''}; "
+                              "it is incomplete or from another tool: recreate it with `ikpipe sample`") from exc
+        except OSError as exc:
+            raise IkpipeError(f"dataset {path} is corrupt ({exc}); recreate it with `ikpipe sample`") from exc
+
+
+def dataset_robot(path: str | Path) -> Robot:
+    """The robot a dataset was sampled for, rebuilt from its stored robot file text."""
+    attrs = read_attrs(path)
+    return Robot.from_yaml_text(attrs["robot_yaml"], f"{path}:robot_yaml")

@@ -1,0 +1,514 @@
+"""Batched serial-arm kinematics in float64: DH forward kinematics, the geometric
+Jacobian and the three inverses of thesis §2.5.
+
+Shapes are batched first everywhere: q ``(N, dof)``, pose ``(N, 4, 4)``, frames
+``(N, dof+1, 4, 4)``, Jacobian ``(N, task, dof)`` restricted to the robot's task
+rows, pseudo-inverse ``(N, dof, task)``. Angles are radians, lengths are the
+robot file's unit.
+
+Internally the hot path works on "structure of arrays": every matrix element is
+a contiguous vector over a chunk of configurations, so each DH step, cross
+product and Cholesky update is one numpy operation on ~32k numbers rather than
+a batched call on tiny 4x4 or 6x6 matrices (which is dominated by per-matrix
+overhead). That is what makes labelling run at millions of configurations per
+second.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .errors import IkpipeError
+
+TASK_ROWS = ("x", "y", "z", "wx", "wy", "wz")
+"""Rows of the 6-D geometric Jacobian: linear velocity, then angular velocity (eq. 2.10)."""
+
+CHUNK = 8192
+"""Configurations per vectorised chunk: large enough to amortise numpy's call
+overhead, small enough that a chunk's working set stays in cache."""
+
+WORKERS = min(4, os.cpu_count() or 1)
+"""Threads over chunks: numpy releases the GIL in every vector op, and chunks are
+independent, so results are identical for any thread count."""
+
+
+def _for_each_chunk(n: int, work) -> None:
+    """Call ``work(slice)`` for consecutive chunks of ``range(n)``, on WORKERS threads."""
+    slices = [slice(lo, min(lo + CHUNK, n)) for lo in range(0, n, CHUNK)]
+    if len(slices) <= 1 or WORKERS == 1:
+        for sl in slices:
+            work(sl)
+        return
+    with ThreadPoolExecutor(WORKERS) as pool:
+        for _ in pool.map(work, slices):
+            pass
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One standard-DH link (thesis §2.3, eq. 2.6): A = Rz(θ) · Tz(d) · Tx(a) · Rx(α).
+
+    For a revolute joint θ = q + offset and ``d`` is fixed; for a prismatic joint
+    d = q + offset and ``theta`` is fixed. ``lower``/``upper`` bound q (rad or
+    length unit); a continuous joint's limits are used for sampling only.
+    """
+
+    kind: str
+    a: float
+    alpha: float
+    d: float
+    theta: float
+    offset: float
+    lower: float
+    upper: float
+    continuous: bool = False
+
+    @property
+    def revolute(self) -> bool:
+        return self.kind == "revolute"
+
+
+class Robot:
+    """A serial arm described by a standard-DH table and the task rows it controls.
+
+    Build one with :func:`load_robot` (a bundled name or a path to a YAML file)
+    or :meth:`Robot.from_yaml_text`.
+    """
+
+    def __init__(self, name: str, joints: list[Joint], task: list[str], *, home=None,
+                 length_unit: str = "m", description: str = "", source_text: str = ""):
+        if not joints:
+            raise IkpipeError(f"robot {name!r} has no joints; list at least one under 'joints:'")
+        self.name = name
+        self.joints = tuple(joints)
+        self.task = tuple(task)
+        self.length_unit = length_unit
+        self.description = description
+        self.source_text = source_text
+        self.task_index = np.array([TASK_ROWS.index(row) for row in self.task])
+        self.lower = np.array([j.lower for j in joints], dtype=np.float64)
+        self.upper = np.array([j.upper for j in joints], dtype=np.float64)
+        self.continuous = np.array([j.continuous for j in joints])
+        self.home = np.zeros(self.dof) if home is None else np.asarray(home, dtype=np.float64)
+
+    # -- construction ---------------------------------------------------------------
+    @classmethod
+    def from_yaml_text(cls, text: str, source: str = "<robot file>") -> "Robot":
+        """Parse and validate a robot file (schema in DESIGN.md); errors name the field and the fix."""
+        try:
+            spec = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise IkpipeError(f"{source}: not valid YAML ({exc}); fix the syntax") from exc
+        return _robot_from_spec(spec, source, text)
+
+    # -- sizes ----------------------------------------------------------------------
+    @property
+    def dof(self) -> int:
+        return len(self.joints)
+
+    @property
+    def task_dim(self) -> int:
+        return len(self.task)
+
+    @property
+    def label_dim(self) -> int:
+        """Number of J† elements a model predicts: dof · task."""
+        return self.dof * self.task_dim
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, dof={self.dof}, task={list(self.task)}, unit={self.length_unit})"
+
+    # -- input checking ---------------------------------------------------------------
+    def as_batch(self, q) -> np.ndarray:
+        """Return ``q`` as a float64 ``(N, dof)`` array (a single ``(dof,)`` becomes N = 1)."""
+        arr = np.asarray(q, dtype=np.float64)
+        if arr.ndim == 1:
+            arr = arr[None, :]
+        if arr.ndim != 2 or arr.shape[1] != self.dof:
+            raise IkpipeError(f"{self.name}: joint values must have shape (N, {self.dof}), got {np.shape(q)}")
+        return arr
+
+    # -- kinematics -------------------------------------------------------------------
+    def frames(self, q) -> np.ndarray:
+        """All joint frames T_0^0 = I, T_1^0, …, T_n^0 (eq. 2.7).
+
+        q ``(N, dof)`` → ``(N, dof+1, 4, 4)``.
+        """
+        q = self.as_batch(q)
+        out = np.empty((len(q), self.dof + 1, 4, 4))
+
+        def work(sl):
+            rot, pos = self._chain_soa(q[sl].T)
+            for k in range(self.dof + 1):
+                _pose_from_soa(rot[k], pos[k], out[sl, k])
+
+        _for_each_chunk(len(q), work)
+        return out
+
+    def fk(self, q) -> np.ndarray:
+        """End-effector pose T_n^0 (eq. 2.8). q ``(N, dof)`` → ``(N, 4, 4)``."""
+        q = self.as_batch(q)
+        out = np.empty((len(q), 4, 4))
+
+        def work(sl):
+            rot, pos = self._chain_soa(q[sl].T)
+            _pose_from_soa(rot[-1], pos[-1], out[sl])
+
+        _for_each_chunk(len(q), work)
+        return out
+
+    def jacobian(self, q, *, full: bool = False) -> np.ndarray:
+        """Geometric Jacobian (§2.4.1, eqs. 2.11–2.12) in the base frame.
+
+        q ``(N, dof)`` → ``(N, task, dof)`` (the robot's task rows), or
+        ``(N, 6, dof)`` with ``full=True``.
+        """
+        q = self.as_batch(q)
+        rows = np.arange(6) if full else self.task_index
+        out = np.empty((len(q), len(rows), self.dof))
+
+        def work(sl):
+            rot, pos = self._chain_soa(q[sl].T)
+            out[sl] = self._jacobian_soa(rot, pos)[rows].transpose(2, 0, 1)
+
+        _for_each_chunk(len(q), work)
+        return out
+
+    def fk_jacobian_dls(self, q, damping: float):
+        """Pose, task Jacobian and DLS pseudo-inverse in one pass (the labelling hot path).
+
+        q ``(N, dof)`` → pose ``(N, 4, 4)``, jacobian ``(N, task, dof)``,
+        pinv ``(N, dof, task)`` = Jᵀ(JJᵀ + λ²I)⁻¹ (eq. 2.24).
+        """
+        q = self.as_batch(q)
+        _check_damping(damping)
+        n = len(q)
+        pose = np.empty((n, 4, 4))
+        jac_out = np.empty((n, self.task_dim, self.dof))
+        pinv_out = np.empty((n, self.dof, self.task_dim))
+
+        def work(sl):
+            rot, pos = self._chain_soa(q[sl].T)
+            _pose_from_soa(rot[-1], pos[-1], pose[sl])
+            jac = self._jacobian_soa(rot, pos)[self.task_index]
+            jac_out[sl] = jac.transpose(2, 0, 1)
+            pinv_out[sl] = _dls_soa(jac, damping).transpose(2, 0, 1)
+
+        _for_each_chunk(n, work)
+        return pose, jac_out, pinv_out
+
+    def dls(self, q, damping: float) -> np.ndarray:
+        """DLS pseudo-inverse of the task Jacobian at q: ``(N, dof)`` → ``(N, dof, task)``."""
+        return self.fk_jacobian_dls(q, damping)[2]
+
+    # -- structure-of-arrays core ---------------------------------------------------------
+    def _chain_soa(self, qt: np.ndarray):
+        """Frames for a chunk. qt ``(dof, M)`` → rot ``(dof+1, 3, 3, M)``, pos ``(dof+1, 3, M)``.
+
+        rot[k, :, c] is column c (x, y or z axis) of frame k in base coordinates.
+        """
+        m = qt.shape[1]
+        rot = np.zeros((self.dof + 1, 3, 3, m))
+        pos = np.zeros((self.dof + 1, 3, m))
+        rot[0, 0, 0] = rot[0, 1, 1] = rot[0, 2, 2] = 1.0
+        for i, joint in enumerate(self.joints):
+            if joint.revolute:
+                theta = qt[i] + joint.offset if joint.offset else qt[i]
+                ct, st = np.cos(theta), np.sin(theta)
+                d = joint.d
+            else:
+                ct, st = math.cos(joint.theta), math.sin(joint.theta)
+                d = qt[i] + joint.offset
+            ca, sa = _folded_cos_sin(joint.alpha)
+            x_prev, y_prev, z_prev = rot[i, :, 0], rot[i, :, 1], rot[i, :, 2]
+            x_new, y_new, z_new = rot[i + 1, :, 0], rot[i + 1, :, 1], rot[i + 1, :, 2]
+            # Columns of R_prev · Rz(θ) · Rx(α), written as a few vector ops each; DH
+            # twists of 0 and ±90° drop their zero terms (constants folded).
+            np.multiply(ct, x_prev, out=x_new)
+            x_new += st * y_prev
+            u = ct * y_prev
+            u -= st * x_prev
+            if sa == 0.0:
+                np.multiply(ca, u, out=y_new) if ca != 1.0 else np.copyto(y_new, u)
+                np.multiply(ca, z_prev, out=z_new) if ca != 1.0 else np.copyto(z_new, z_prev)
+            elif ca == 0.0:
+                np.multiply(sa, z_prev, out=y_new)
+                np.multiply(-sa, u, out=z_new)
+            else:
+                np.multiply(ca, u, out=y_new)
+                y_new += sa * z_prev
+                np.multiply(ca, z_prev, out=z_new)
+                z_new -= sa * u
+            np.copyto(pos[i + 1], pos[i])
+            if joint.a:
+                pos[i + 1] += joint.a * x_new
+            if joint.revolute:
+                if d:
+                    pos[i + 1] += d * z_prev
+            else:
+                pos[i + 1] += d * z_prev
+        return rot, pos
+
+    def _jacobian_soa(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Full 6-row geometric Jacobian for a chunk: ``(6, dof, M)`` (eqs. 2.11, 2.12)."""
+        m = rot.shape[-1]
+        jac = np.zeros((6, self.dof, m))
+        tip = pos[-1]
+        for i, joint in enumerate(self.joints):
+            z = rot[i, :, 2]
+            if joint.revolute:
+                r = tip - pos[i]
+                jac[0, i] = z[1] * r[2] - z[2] * r[1]
+                jac[1, i] = z[2] * r[0] - z[0] * r[2]
+                jac[2, i] = z[0] * r[1] - z[1] * r[0]
+                jac[3:, i] = z
+            else:
+                jac[:3, i] = z
+        return jac
+
+
+# -- inverses of §2.5 ------------------------------------------------------------------------
+
+def dls(jacobian: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least squares J† = Jᵀ(JJᵀ + λ²I)⁻¹ = (JᵀJ + λ²I)⁻¹Jᵀ (thesis §2.5.3, eq. 2.24).
+
+    jacobian ``(N, m, n)`` → ``(N, n, m)``. Solved by a Cholesky factorisation of
+    the smaller Gram matrix (m×m for a redundant arm, n×n otherwise). With
+    ``damping = 0`` this is the exact right/left pseudo-inverse (eq. 2.14) and a
+    singular Jacobian is an error: use :func:`pinv_svd` there.
+    """
+    jacobian = np.asarray(jacobian, dtype=np.float64)
+    if jacobian.ndim != 3:
+        raise IkpipeError(f"jacobian must have shape (N, m, n), got {jacobian.shape}")
+    _check_damping(damping)
+    n_conf, m, n = jacobian.shape
+    out = np.empty((n_conf, n, m))
+
+    def work(sl):
+        soa = np.ascontiguousarray(jacobian[sl].transpose(1, 2, 0))
+        out[sl] = _dls_soa(soa, damping).transpose(2, 0, 1)
+
+    _for_each_chunk(n_conf, work)
+    return out
+
+
+def pinv_svd(jacobian: np.ndarray, rcond: float = 1e-12) -> np.ndarray:
+    """Exact pseudo-inverse by SVD, J† = V Σ† Uᵀ (thesis §2.5.2, eqs. 2.16–2.18).
+
+    Singular values below ``rcond · σ_max`` count as zero (their 1/σ is replaced
+    by 0, as eq. 2.17 prescribes). jacobian ``(N, m, n)`` → ``(N, n, m)``.
+    """
+    u, s, vt = np.linalg.svd(np.asarray(jacobian, dtype=np.float64), full_matrices=False)
+    keep = s > rcond * s[:, :1]
+    inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
+    return np.einsum("nia,ni,nbi->nab", vt, inv, u)
+
+
+def pcr(jacobian: np.ndarray, max_condition: float) -> np.ndarray:
+    """Principal component regression (thesis §2.5.2): the SVD pseudo-inverse with every
+    singular value σ_i for which σ_max/σ_i exceeds ``max_condition`` dropped.
+
+    jacobian ``(N, m, n)`` → ``(N, n, m)``.
+    """
+    if not max_condition >= 1.0:
+        raise IkpipeError(f"max_condition must be >= 1, got {max_condition}")
+    return pinv_svd(jacobian, rcond=1.0 / max_condition)
+
+
+def singular_values(jacobian: np.ndarray) -> np.ndarray:
+    """Singular values of J, descending: ``(N, m, n)`` → ``(N, min(m, n))``."""
+    return np.linalg.svd(np.asarray(jacobian, dtype=np.float64), compute_uv=False)
+
+
+def _folded_cos_sin(angle: float) -> tuple[float, float]:
+    """cos and sin of a constant DH angle with the 1e-17 residues of ±90°, 180° snapped to 0."""
+    c, s = math.cos(angle), math.sin(angle)
+    return (0.0 if abs(c) < 1e-15 else c), (0.0 if abs(s) < 1e-15 else s)
+
+
+def _check_damping(damping: float) -> None:
+    if not (isinstance(damping, (int, float)) and math.isfinite(damping) and damping >= 0):
+        raise IkpipeError(f"damping λ must be a finite number >= 0, got {damping!r}")
+
+
+def _dls_soa(jac: np.ndarray, damping: float) -> np.ndarray:
+    """DLS on a structure-of-arrays chunk: J ``(m, n, M)`` → J† ``(n, m, M)``."""
+    m, n = jac.shape[:2]
+    lam2 = float(damping) ** 2
+    if m <= n:
+        # (JJᵀ + λ²I) X = J  ⇒  J† = Xᵀ
+        return _cholesky_solve_soa(_gram_soa(jac, lam2), jac).transpose(1, 0, 2)
+    # (JᵀJ + λ²I) J† = Jᵀ for an arm with fewer joints than task rows
+    jac_t = np.ascontiguousarray(jac.transpose(1, 0, 2))
+    return _cholesky_solve_soa(_gram_soa(jac_t, lam2), jac_t)
+
+
+def _gram_soa(a: np.ndarray, shift: float) -> np.ndarray:
+    """A Aᵀ + shift·I for a chunk, a ``(k, r, M)`` → ``(k, k, M)`` (lower triangle filled only)."""
+    k = a.shape[0]
+    gram = np.empty((k, k, a.shape[2]))
+    for i in range(k):
+        for j in range(i + 1):
+            np.einsum("rM,rM->M", a[i], a[j], out=gram[i, j])
+        gram[i, i] += shift
+    return gram
+
+
+def _cholesky_solve_soa(gram: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve G X = B for SPD G ``(k, k, M)`` (lower triangle read) and B ``(k, r, M)``
+    by Cholesky, vectorised over M. The inner sums are explicit multiply-subtracts:
+    for k <= 7 that is about twice as fast as einsum on these shapes."""
+    k = gram.shape[0]
+    low = np.empty_like(gram)
+    inv_diag = np.empty((k, gram.shape[2]))
+    for j in range(k):
+        pivot = gram[j, j].copy()
+        for t in range(j):
+            pivot -= low[j, t] * low[j, t]
+        if not np.all(pivot > 0):
+            bad = int(np.count_nonzero(~(pivot > 0)))
+            raise IkpipeError(
+                f"J Jᵀ + λ²I is singular at {bad} configuration(s); use a damping λ > 0 "
+                "(or the SVD pseudo-inverse) for configurations at or near a singularity")
+        np.sqrt(pivot, out=low[j, j])
+        np.divide(1.0, low[j, j], out=inv_diag[j])
+        for i in range(j + 1, k):
+            acc = gram[i, j].copy()
+            for t in range(j):
+                acc -= low[i, t] * low[j, t]
+            np.multiply(acc, inv_diag[j], out=low[i, j])
+    y = np.empty_like(rhs)
+    for i in range(k):
+        acc = rhs[i].copy()
+        for t in range(i):
+            acc -= low[i, t] * y[t]
+        np.multiply(acc, inv_diag[i], out=y[i])
+    x = np.empty_like(rhs)
+    for i in reversed(range(k)):
+        acc = y[i].copy()
+        for t in range(i + 1, k):
+            acc -= low[t, i] * x[t]
+        np.multiply(acc, inv_diag[i], out=x[i])
+    return x
+
+
+def _pose_from_soa(rot: np.ndarray, pos: np.ndarray, out: np.ndarray) -> None:
+    """Write one frame of a chunk, rot ``(3, 3, M)`` and pos ``(3, M)``, into out ``(M, 4, 4)``."""
+    out[:, :3, :3] = rot.transpose(2, 0, 1)
+    out[:, :3, 3] = pos.T
+    out[:, 3, :3] = 0.0
+    out[:, 3, 3] = 1.0
+
+
+# -- robot files ------------------------------------------------------------------------------
+
+def bundled_robots() -> list[str]:
+    """Names of the robot files shipped in ``ikpipe/robots``."""
+    folder = resources.files("ikpipe") / "robots"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def load_robot(name_or_path: str | Path) -> Robot:
+    """Load a bundled robot by name (``planar3r``, ``titan2``, ``wam7``) or a user's YAML file by path."""
+    text = str(name_or_path)
+    path = Path(text)
+    if path.suffix in (".yaml", ".yml") or path.exists() or "/" in text:
+        if not path.is_file():
+            raise IkpipeError(f"robot file {path} does not exist; give a bundled name "
+                              f"({', '.join(bundled_robots())}) or a path to a YAML robot file")
+        try:
+            source = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise IkpipeError(f"cannot read robot file {path}: {exc}") from exc
+        return Robot.from_yaml_text(source, str(path))
+    known = bundled_robots()
+    if text not in known:
+        raise IkpipeError(f"unknown robot {text!r}; known robots: {', '.join(known)} "
+                          "(or give a path to your own robot YAML file)")
+    source = (resources.files("ikpipe") / "robots" / f"{text}.yaml").read_text(encoding="utf-8")
+    return Robot.from_yaml_text(source, f"{text}.yaml")
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise IkpipeError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _field(entry: dict, key: str, where: str, default=None) -> float:
+    if key not in entry:
+        if default is None:
+            raise IkpipeError(f"{where}: missing field '{key}'")
+        return default
+    return _number(entry[key], f"{where}: '{key}'")
+
+
+def _robot_from_spec(spec, source: str, text: str) -> Robot:
+    if not isinstance(spec, dict):
+        raise IkpipeError(f"{source}: a robot file is a YAML mapping with name, task and joints")
+    for key in ("name", "task", "joints"):
+        if key not in spec:
+            raise IkpipeError(f"{source}: missing field '{key}'")
+    convention = spec.get("convention", "standard-dh")
+    if convention != "standard-dh":
+        raise IkpipeError(f"{source}: convention {convention!r} is not supported; use 'standard-dh'")
+    task = spec["task"]
+    if not isinstance(task, list) or not task:
+        raise IkpipeError(f"{source}: 'task' must be a non-empty list of rows from {list(TASK_ROWS)}")
+    for row in task:
+        if row not in TASK_ROWS:
+            raise IkpipeError(f"{source}: task row {row!r} is not one of {list(TASK_ROWS)}")
+    if len(set(task)) != len(task):
+        raise IkpipeError(f"{source}: task rows must not repeat, got {task}")
+    task = [row for row in TASK_ROWS if row in task]  # canonical order: linear, then angular
+    entries = spec["joints"]
+    if not isinstance(entries, list) or not entries:
+        raise IkpipeError(f"{source}: 'joints' must list at least one joint")
+    joints = [_joint_from_entry(entry, f"{source}: joint {i + 1}") for i, entry in enumerate(entries)]
+    home = spec.get("home_deg")
+    if home is not None:
+        if not isinstance(home, list) or len(home) != len(joints):
+            raise IkpipeError(f"{source}: 'home_deg' must list {len(joints)} values, one per joint")
+        home = [_number(v, f"{source}: home_deg[{i}]") for i, v in enumerate(home)]
+        home = [math.radians(v) if j.revolute else v for v, j in zip(home, joints)]
+        for i, (v, j) in enumerate(zip(home, joints)):
+            if not j.continuous and not (j.lower <= v <= j.upper):
+                raise IkpipeError(f"{source}: home_deg[{i}] lies outside joint {i + 1}'s limits")
+    return Robot(str(spec["name"]), joints, task, home=home, length_unit=str(spec.get("length_unit", "m")),
+                 description=str(spec.get("description", "")), source_text=text)
+
+
+def _joint_from_entry(entry, where: str) -> Joint:
+    if not isinstance(entry, dict):
+        raise IkpipeError(f"{where}: each joint is a mapping such as {{type: revolute, a: 1, alpha_deg: 0, ...}}")
+    kind = entry.get("type", "revolute")
+    continuous = bool(entry.get("continuous", False))
+    a = _field(entry, "a", where)
+    alpha = math.radians(_field(entry, "alpha_deg", where))
+    if kind == "revolute":
+        d = _field(entry, "d", where)
+        offset = math.radians(_field(entry, "offset_deg", where, 0.0))
+        theta = 0.0
+        default_limit = 180.0 if continuous else None
+        lower = math.radians(_field(entry, "min_deg", where, None if default_limit is None else -default_limit))
+        upper = math.radians(_field(entry, "max_deg", where, default_limit))
+    elif kind == "prismatic":
+        theta = math.radians(_field(entry, "theta_deg", where))
+        offset = _field(entry, "offset", where, 0.0)
+        d = 0.0
+        if continuous:
+            raise IkpipeError(f"{where}: a prismatic joint cannot be continuous")
+        lower, upper = _field(entry, "min", where), _field(entry, "max", where)
+    else:
+        raise IkpipeError(f"{where}: unknown joint type {kind!r}; use 'revolute' or 'prismatic'")
+    if not lower < upper:
+        raise IkpipeError(f"{where}: the minimum must be below the maximum")
+    return Joint(kind, a, alpha, d, theta, offset, lower, upper, continuous)

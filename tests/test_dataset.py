@@ -1,0 +1,138 @@
+"""Datasets: DLS labels consistent with the kinematics, byte-identical, atomic, bounded."""
+
+import h5py
+import numpy as np
+import pytest
+
+import ikpipe.dataset as ds
+from ikpipe.errors import IkpipeError
+from ikpipe.kinematics import load_robot
+
+
+def test_schema_attributes_and_split_sizes(tmp_path):
+    robot = load_robot("titan2")
+    path = ds.sample(robot, tmp_path / "t.h5", n=1000, seed=3, damping=0.02, split=(0.7, 0.2, 0.1))
+    attrs = ds.read_attrs(path)
+    assert attrs["format"] == "ikpipe-dataset" and attrs["robot"] == "titan2"
+    assert attrs["damping"] == 0.02 and attrs["seed"] == 3 and attrs["n"] == 1000
+    assert attrs["inverse"] == "dls" and attrs["sampler"] == "uniform"
+    assert attrs["robot_yaml"] == robot.source_text
+    with h5py.File(path) as h5:
+        sizes = [h5[s]["q"].shape[0] for s in ds.SPLITS]
+        assert sizes == [700, 200, 100]
+        assert h5["train/pose"].shape == (700, 4, 4)
+        assert h5["train/jacobian"].shape == (700, 6, 6)
+        assert h5["train/pinv"].shape == (700, 6, 6)
+        assert h5["test/sigma"].shape == (100, 6)
+        assert all(h5[s][f].dtype == np.float64 for s in ds.SPLITS for f in ds.FIELDS)
+
+
+@pytest.mark.parametrize("sampler", ["uniform", "sobol"])
+def test_labels_are_the_dls_of_the_stored_jacobian(tmp_path, sampler):
+    robot = load_robot("wam7")
+    lam = 0.05
+    path = ds.sample(robot, tmp_path / "w.h5", n=600, damping=lam, sampler=sampler)
+    data = ds.read_split(path, "val", ds.FIELDS)
+    q, jac, pinv = data["q"], data["jacobian"], data["pinv"]
+    assert np.all(q >= robot.lower) and np.all(q <= robot.upper)
+    np.testing.assert_allclose(data["pose"], robot.fk(q), atol=1e-14)
+    # independent formula: Jᵀ(JJᵀ + λ²I)⁻¹ by a dense solve
+    expected = np.linalg.solve(jac @ jac.transpose(0, 2, 1) + lam**2 * np.eye(6), jac).transpose(0, 2, 1)
+    np.testing.assert_allclose(pinv, expected, atol=1e-10)
+    np.testing.assert_allclose(data["sigma"], np.linalg.svd(jac, compute_uv=False), atol=1e-12)
+
+
+def test_corner_configurations_open_the_training_split(tmp_path):
+    robot = load_robot("planar3r")
+    path = ds.sample(robot, tmp_path / "p.h5", n=10_002)
+    q = ds.read_split(path, "train", ("q",))["q"]
+    np.testing.assert_array_equal(q[0], robot.lower)
+    np.testing.assert_array_equal(q[1], robot.upper)
+    assert len(q) + len(ds.read_split(path, "val")["q"]) + len(ds.read_split(path, "test")["q"]) == 10_002
+
+
+def test_same_arguments_give_byte_identical_files_and_another_seed_does_not(tmp_path):
+    robot = load_robot("titan2")
+    a = ds.sample(robot, tmp_path / "a.h5", n=3000, seed=1).read_bytes()
+    b = ds.sample(robot, tmp_path / "b.h5", n=3000, seed=1).read_bytes()
+    c = ds.sample(robot, tmp_path / "c.h5", n=3000, seed=2).read_bytes()
+    assert a == b
+    assert a != c
+
+
+def test_chunked_writes_give_the_same_bytes_as_one_chunk(tmp_path, monkeypatch):
+    """Bounded memory (small chunks) must not change the file: the sample stream is chunk-invariant."""
+    robot = load_robot("titan2")
+    for sampler in ("uniform", "sobol"):
+        whole = ds.sample(robot, tmp_path / "whole.h5", n=2500, sampler=sampler).read_bytes()
+        monkeypatch.setattr(ds, "WRITE_CHUNK", 97)
+        chunked = ds.sample(robot, tmp_path / "chunked.h5", n=2500, sampler=sampler).read_bytes()
+        monkeypatch.undo()
+        assert whole == chunked
+
+
+def test_an_interrupted_write_leaves_no_file_and_no_temporary(tmp_path):
+    robot = load_robot("titan2")
+    target = tmp_path / "partial.h5"
+
+    def interrupt(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        ds.sample(robot, target, n=200_000, progress=interrupt)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_interrupted_rewrite_keeps_the_previous_file(tmp_path):
+    robot = load_robot("planar3r")
+    target = ds.sample(robot, tmp_path / "p.h5", n=100)
+    before = target.read_bytes()
+
+    def interrupt(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        ds.sample(robot, target, n=200_000, seed=9, progress=interrupt)
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.h5"]
+
+
+def test_progress_reaches_n(tmp_path, monkeypatch):
+    monkeypatch.setattr(ds, "WRITE_CHUNK", 100)
+    seen = []
+    ds.sample(load_robot("planar3r"), tmp_path / "p.h5", n=1000, progress=lambda d, t: seen.append((d, t)))
+    assert seen[-1] == (1000, 1000) and len(seen) >= 10
+    assert [d for d, _ in seen] == sorted(d for d, _ in seen)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"n": 0}, "n must be"), ({"n": -5}, "n must be"), ({"damping": -0.1}, "damping"),
+    ({"split": (0.5, 0.5, 0.5)}, "sum to 1"), ({"split": (0.0, 0.5, 0.5)}, "train fraction"),
+    ({"sampler": "grid"}, "unknown sampler"),
+])
+def test_bad_arguments_raise_and_write_nothing(tmp_path, kwargs, message):
+    args = {"n": 100} | kwargs
+    with pytest.raises(IkpipeError, match=message):
+        ds.sample(load_robot("planar3r"), tmp_path / "x.h5", **args)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_reading_a_missing_or_foreign_or_corrupt_file_is_a_user_error(tmp_path):
+    with pytest.raises(IkpipeError, match="does not exist"):
+        ds.read_split(tmp_path / "none.h5", "train")
+    garbage = tmp_path / "garbage.h5"
+    garbage.write_bytes(b"not hdf5 at all")
+    with pytest.raises(IkpipeError, match="not a readable HDF5"):
+        ds.read_attrs(garbage)
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as h5:
+        h5["x"] = np.zeros(3)
+    with pytest.raises(IkpipeError, match="not an ikpipe dataset"):
+        ds.read_split(foreign, "train")
+
+
+def test_dataset_robot_round_trips_the_robot_file(tmp_path):
+    path = ds.sample(load_robot("titan2"), tmp_path / "t.h5", n=50)
+    robot = ds.dataset_robot(path)
+    q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (10, 6))
+    np.testing.assert_array_equal(robot.jacobian(q), load_robot("titan2").jacobian(q))

@@ -1,0 +1,170 @@
+"""Kinematics claims of thesis chapter 2, checked against independent computations."""
+
+import numpy as np
+import pytest
+
+from ikpipe.errors import IkpipeError
+from ikpipe.kinematics import Robot, dls, load_robot, pcr, pinv_svd, singular_values
+
+PRISMATIC_YAML = """
+name: rpr
+description: revolute-prismatic-revolute test arm
+length_unit: m
+task: [x, y, z, wx, wy, wz]
+joints:
+  - {type: revolute, a: 0.1, alpha_deg: 90, d: 0.3, min_deg: -170, max_deg: 170}
+  - {type: prismatic, a: 0.05, alpha_deg: -90, theta_deg: 90, offset: 0.2, min: 0.0, max: 0.5}
+  - {type: revolute, a: 0.2, alpha_deg: 30, d: 0.1, offset_deg: 10, min_deg: -170, max_deg: 170}
+"""
+
+
+def robots():
+    return [load_robot("planar3r"), load_robot("titan2"), load_robot("wam7"),
+            Robot.from_yaml_text(PRISMATIC_YAML)]
+
+
+def random_q(robot, n, seed=0):
+    return np.random.default_rng(seed).uniform(robot.lower, robot.upper, (n, robot.dof))
+
+
+def finite_difference_jacobian(robot, q, h=1e-6):
+    """Central differences of FK: linear rows from the position, angular rows from
+    the skew part of dR/dq · Rᵀ (eq. 2.5)."""
+    rot = robot.fk(q)[:, :3, :3]
+    jac = np.empty((len(q), 6, robot.dof))
+    for i in range(robot.dof):
+        step = np.zeros(robot.dof)
+        step[i] = h
+        plus, minus = robot.fk(q + step), robot.fk(q - step)
+        jac[:, :3, i] = (plus[:, :3, 3] - minus[:, :3, 3]) / (2 * h)
+        omega = (plus[:, :3, :3] - minus[:, :3, :3]) / (2 * h) @ rot.transpose(0, 2, 1)
+        jac[:, 3:, i] = np.stack([omega[:, 2, 1], omega[:, 0, 2], omega[:, 1, 0]], axis=1)
+    return jac
+
+
+@pytest.mark.parametrize("robot", robots(), ids=lambda r: r.name)
+def test_geometric_jacobian_matches_finite_differences_of_fk(robot):
+    q = random_q(robot, 200, seed=1)
+    assert np.abs(robot.jacobian(q, full=True) - finite_difference_jacobian(robot, q)).max() <= 1e-6
+
+
+@pytest.mark.parametrize("robot", robots(), ids=lambda r: r.name)
+def test_fk_is_a_rigid_transform_and_equals_the_last_frame(robot):
+    q = random_q(robot, 100, seed=2)
+    pose, frames = robot.fk(q), robot.frames(q)
+    assert frames.shape == (100, robot.dof + 1, 4, 4)
+    np.testing.assert_array_equal(frames[:, -1], pose)
+    np.testing.assert_allclose(frames[:, 0], np.broadcast_to(np.eye(4), (100, 4, 4)), atol=0)
+    rot = pose[:, :3, :3]
+    np.testing.assert_allclose(rot @ rot.transpose(0, 2, 1), np.broadcast_to(np.eye(3), rot.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-12)
+
+
+def test_planar_fk_and_jacobian_match_the_closed_forms_of_eqs_5_1_and_5_3():
+    robot = load_robot("planar3r")
+    q = random_q(robot, 500, seed=3)
+    t1, t12, t123 = q[:, 0], q[:, 0] + q[:, 1], q.sum(axis=1)
+    pose = robot.fk(q)
+    np.testing.assert_allclose(pose[:, 0, 3], np.cos(t1) + np.cos(t12) + np.cos(t123), atol=1e-14)
+    np.testing.assert_allclose(pose[:, 1, 3], np.sin(t1) + np.sin(t12) + np.sin(t123), atol=1e-14)
+    np.testing.assert_allclose(pose[:, 0, 0], np.cos(t123), atol=1e-15)
+    expected = np.stack([
+        np.stack([-np.sin(t1) - np.sin(t12) - np.sin(t123), -np.sin(t12) - np.sin(t123), -np.sin(t123)], 1),
+        np.stack([np.cos(t1) + np.cos(t12) + np.cos(t123), np.cos(t12) + np.cos(t123), np.cos(t123)], 1),
+    ], axis=1)
+    np.testing.assert_allclose(robot.jacobian(q), expected, atol=1e-14)
+
+
+def test_titan_first_frame_matches_eq_3_3():
+    robot = load_robot("titan2")
+    q = random_q(robot, 20, seed=4)
+    c, s = np.cos(q[:, 0]), np.sin(q[:, 0])
+    zero, one = np.zeros_like(c), np.ones_like(c)
+    expected = np.stack([
+        np.stack([c, zero, s, 4.77 * c], 1), np.stack([s, zero, -c, 4.77 * s], 1),
+        np.stack([zero, one, zero, 7.67 * one], 1), np.stack([zero, zero, zero, one], 1)], axis=1)
+    np.testing.assert_allclose(robot.frames(q)[:, 1], expected, atol=1e-14)
+
+
+@pytest.mark.parametrize("robot", robots(), ids=lambda r: r.name)
+def test_dls_label_satisfies_the_normal_equations(robot):
+    """(JᵀJ + λ²I) J† = Jᵀ (eq. 2.23), relative to the size of the terms involved."""
+    q, lam = random_q(robot, 2000, seed=5), 0.05
+    jac = robot.jacobian(q)
+    pinv = robot.dls(q, lam)
+    lhs_matrix = jac.transpose(0, 2, 1) @ jac + lam**2 * np.eye(robot.dof)
+    residual = np.abs(lhs_matrix @ pinv - jac.transpose(0, 2, 1)).max(axis=(1, 2))
+    scale = np.linalg.norm(lhs_matrix, 2, axis=(1, 2)) * np.linalg.norm(pinv, 2, axis=(1, 2))
+    assert (residual / scale).max() <= 1e-10
+    if robot.name in ("planar3r", "wam7"):  # unit-size entries: the absolute bound holds too
+        assert residual.max() <= 1e-10
+
+
+@pytest.mark.parametrize("robot", robots(), ids=lambda r: r.name)
+def test_dls_with_zero_damping_equals_the_svd_pseudo_inverse_away_from_singularities(robot):
+    q = random_q(robot, 2000, seed=6)
+    jac = robot.jacobian(q)
+    sigma = singular_values(jac)
+    regular = sigma[:, -1] / sigma[:, 0] > 1e-2
+    assert regular.sum() > 100
+    exact = np.linalg.pinv(jac[regular])
+    np.testing.assert_allclose(dls(jac[regular], 0.0), exact, atol=1e-10, rtol=0)
+    np.testing.assert_allclose(pinv_svd(jac[regular]), exact, atol=1e-10, rtol=0)
+
+
+def test_dls_equals_the_filter_factor_form_of_eq_2_25():
+    robot = load_robot("wam7")
+    jac = robot.jacobian(random_q(robot, 300, seed=7))
+    lam = 0.1
+    u, s, vt = np.linalg.svd(jac, full_matrices=False)
+    expected = np.einsum("nia,ni,nbi->nab", vt, s / (s**2 + lam**2), u)
+    np.testing.assert_allclose(dls(jac, lam), expected, atol=1e-12)
+
+
+def test_dls_for_an_arm_with_fewer_joints_than_task_rows_uses_the_left_form():
+    robot = Robot.from_yaml_text(PRISMATIC_YAML)  # 3 joints, 6 task rows
+    jac = robot.jacobian(random_q(robot, 200, seed=8))
+    lam = 0.02
+    expected = np.linalg.solve(jac.transpose(0, 2, 1) @ jac + lam**2 * np.eye(3), jac.transpose(0, 2, 1))
+    np.testing.assert_allclose(dls(jac, lam), expected, atol=1e-10)
+
+
+def test_zero_damping_at_a_singularity_is_a_user_error():
+    robot = load_robot("planar3r")
+    stretched = np.zeros((1, 3))  # all links aligned: rank 1 in x, y
+    with pytest.raises(IkpipeError, match="singular"):
+        robot.dls(stretched, 0.0)
+    assert np.isfinite(robot.dls(stretched, 0.01)).all()
+
+
+def test_pcr_drops_singular_values_above_the_condition_threshold():
+    rng = np.random.default_rng(9)
+    u, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    v, _ = np.linalg.qr(rng.normal(size=(7, 7)))
+    s = np.array([10.0, 5.0, 2.0, 1.0, 0.5, 1e-4])
+    jac = (u @ np.diag(s) @ v[:6])[None]
+    kept = np.einsum("ia,i,bi->ab", v[:5], 1 / s[:5], u[:, :5])
+    np.testing.assert_allclose(pcr(jac, max_condition=1e3)[0], kept, atol=1e-12)
+    np.testing.assert_allclose(pcr(jac, max_condition=1e6)[0], np.linalg.pinv(jac[0]), atol=1e-9)
+
+
+def test_single_configuration_and_bad_shapes():
+    robot = load_robot("titan2")
+    assert robot.fk(robot.home).shape == (1, 4, 4)
+    with pytest.raises(IkpipeError, match=r"shape \(N, 6\)"):
+        robot.fk(np.zeros((4, 5)))
+    with pytest.raises(IkpipeError, match="damping"):
+        robot.dls(robot.home, -1.0)
+
+
+def test_chunked_and_threaded_evaluation_is_exact(monkeypatch):
+    """Results must not depend on the chunk size or thread count (DVC byte-identity)."""
+    import ikpipe.kinematics as kin
+
+    robot = load_robot("titan2")
+    q = random_q(robot, 5000, seed=10)
+    reference = robot.fk_jacobian_dls(q, 0.01)
+    monkeypatch.setattr(kin, "CHUNK", 333)
+    monkeypatch.setattr(kin, "WORKERS", 1)
+    for a, b in zip(reference, robot.fk_jacobian_dls(q, 0.01)):
+        np.testing.assert_array_equal(a, b)
