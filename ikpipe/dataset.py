@@ -18,7 +18,6 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from scipy.stats import qmc
 
 from . import __version__
 from .errors import IkpipeError
@@ -68,6 +67,8 @@ class JointSampler:
             rng = np.random.default_rng(seed)
             self._unit = lambda k: rng.random((k, robot.dof))
         else:
+            from scipy.stats import qmc  # slow to import; only the sobol sampler needs it
+
             engine = qmc.Sobol(d=robot.dof, scramble=True, seed=seed)
             self._unit = functools.partial(_sobol_draw, engine)
 
@@ -82,7 +83,7 @@ class JointSampler:
         return np.concatenate(head + [body]) if head else body
 
 
-def _sobol_draw(engine: qmc.Sobol, k: int) -> np.ndarray:
+def _sobol_draw(engine, k: int) -> np.ndarray:
     # scipy warns unless every draw is a power of two; the prefix of a Sobol'
     # sequence is still low-discrepancy, which is all the sampler promises.
     with warnings.catch_warnings():

@@ -1,0 +1,216 @@
+"""Trajectory evaluation (thesis chapter 6): track every trajectory of params' ``eval`` section with a
+predictor and with the exact DLS reference, summarise the Table 6-3 errors and Table 6-4 timing, and
+write metrics.json, per-step error curves (CSV, for ``dvc plots``) and PNG figures.
+
+Metric names are flat and the same for every family: ``<trajectory>.<mode>.<metric>`` for the predictor's
+own path (mode ``open`` or ``closed``), ``<trajectory>.<mode>.dls_<metric>`` for the DLS reference's path,
+``<trajectory>.<mode>.<metric>_ratio`` = predictor / DLS, and ``<trajectory>.time.<method>_us`` etc. for
+the per-step IK timing (see :mod:`.metrics`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import IkpipeError
+from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
+from ..kinematics import Robot
+from ..params import read_params
+from . import metrics as M
+from . import plots
+from .tracking import MODES, Predictor, Track, dls_predictor, track
+from .trajectories import Trajectory, build_all, merged_params
+
+
+@dataclass
+class TrajectoryResult:
+    """Everything measured on one trajectory: per mode the predictor's and the DLS reference's track
+    and error curves (the reference's equal the predictor's when the predictor is the DLS itself)."""
+
+    traj: Trajectory
+    tracks: dict[str, Track] = field(default_factory=dict)
+    curves: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    ref_tracks: dict[str, Track] = field(default_factory=dict)
+    ref_curves: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+
+def evaluate(robot: Robot, predictor: Predictor | None, params: dict | None, damping: float, *,
+             timing: bool = True, progress: Callable[[str], None] | None = None
+             ) -> tuple[dict[str, float], list[TrajectoryResult]]:
+    """Track every trajectory params define for ``robot`` in every mode.
+
+    ``predictor`` None evaluates the DLS reference itself. ``params`` is params.yaml's ``eval`` section
+    (merged over the defaults). Returns (flat metrics, per-trajectory results).
+    """
+    cfg = merged_params(params)
+    modes = cfg.get("modes", list(MODES))
+    if not isinstance(modes, list) or not modes or any(m not in MODES for m in modes):
+        raise IkpipeError(f"params.yaml: eval.modes must be a non-empty list of {', '.join(MODES)}, got {modes!r}")
+    gain = float(cfg["closed_loop_gain"])
+    reference = dls_predictor(robot, damping)
+    model = reference if predictor is None else predictor
+    out: dict[str, float] = {}
+    results = []
+    for traj in build_all(robot, cfg):
+        res = TrajectoryResult(traj)
+        for mode in modes:
+            if progress:
+                progress(f"{traj.name} {mode} loop")
+            ref = track(robot, reference, traj, mode=mode, gain=gain)
+            ref_curves = M.error_curves(robot, traj, ref, damping)
+            if predictor is None:
+                trk, curves = ref, ref_curves
+            else:
+                trk = track(robot, model, traj, mode=mode, gain=gain)
+                curves = M.error_curves(robot, traj, trk, damping)
+            res.tracks[mode], res.curves[mode] = trk, curves
+            res.ref_tracks[mode], res.ref_curves[mode] = ref, ref_curves
+            stats = M.compare(M.summarise(curves, trk), M.summarise(ref_curves, ref))
+            out.update({f"{traj.name}.{mode}.{k}": v for k, v in stats.items()})
+        if timing:
+            if progress:
+                progress(f"{traj.name} timing")
+            ref = res.ref_tracks[modes[0]]
+            pick = np.unique(np.linspace(0, traj.steps - 1, min(traj.steps, int(cfg["timing_steps"]))).astype(int))
+            per_step = M.time_ik(robot, model, ref.q[pick], traj.xdot_d[pick], damping,
+                                 repeats=int(cfg["timing_repeats"]))
+            out.update({f"{traj.name}.time.{k}": v for k, v in M.timing_metrics(per_step, traj.steps).items()})
+        results.append(res)
+    return out, results
+
+
+def write_outputs(out_dir: Path, robot: Robot, family: str, damping: float, metrics: dict[str, float],
+                  results: list[TrajectoryResult], *, plot: bool = True) -> list[Path]:
+    """Write ``metrics.json`` (errors: the same bytes for the same inputs), ``timing.json`` (the
+    ``<traj>.time.*`` metrics, which vary run to run), ``eval.json`` (what was run),
+    ``curves/<traj>_<mode>.csv`` and ``plots/*.png`` under ``out_dir``; returns the written paths."""
+    out_dir = ensure_writable_dir(Path(out_dir))
+    written = []
+    info = {"robot": robot.name, "family": family, "damping": damping, "length_unit": robot.length_unit,
+            "task": list(robot.task),
+            "trajectories": {r.traj.name: {"kind": r.traj.kind, "steps": r.traj.steps, "dt": r.traj.dt,
+                                           "modes": list(r.tracks)} for r in results}}
+    timing = {k: v for k, v in metrics.items() if ".time." in k}
+    write_json_atomic(out_dir / "metrics.json", {k: v for k, v in metrics.items() if k not in timing})
+    write_json_atomic(out_dir / "timing.json", timing)
+    write_json_atomic(out_dir / "eval.json", info)
+    written += [out_dir / "metrics.json", out_dir / "timing.json", out_dir / "eval.json"]
+    for res in results:
+        for mode, curves in res.curves.items():
+            path = out_dir / "curves" / f"{res.traj.name}_{mode}.csv"
+            write_text_atomic(path, curves_csv(res.traj.t, curves, res.ref_curves[mode]))
+            written.append(path)
+    if plot:
+        written += write_plots(out_dir / "plots", robot, family, results)
+    return written
+
+
+def curves_csv(t: np.ndarray, curves: dict[str, np.ndarray], ref_curves: dict[str, np.ndarray]) -> str:
+    """Per-step 2-norms of every error curve (and the DLS path's position error) as CSV for ``dvc plots``."""
+    cols = {"t": t}
+    for name, values in curves.items():
+        cols[name] = np.abs(values) if values.ndim == 1 else np.linalg.norm(values, axis=1)
+    cols["dls_pos_err"] = np.linalg.norm(ref_curves["pos_err"], axis=1)
+    lines = [",".join(cols)]
+    lines += [",".join(f"{v:.9g}" for v in row) for row in zip(*cols.values())]
+    return "\n".join(lines) + "\n"
+
+
+def write_plots(plot_dir: Path, robot: Robot, family: str, results: list[TrajectoryResult]) -> list[Path]:
+    """Per trajectory: the four error figures for each mode and one commanded-vs-tracked path figure."""
+    n_lin = sum(1 for i in robot.task_index if i < 3)
+    paths = []
+    for res in results:
+        traj = res.traj
+        tracked = {}
+        for mode, curves in res.curves.items():
+            paths += plots.error_figures(traj.t, curves, dof=robot.dof, task=robot.task, unit=robot.length_unit,
+                                         title=f"{robot.name} {family} {traj.name} ({mode} loop)",
+                                         out_dir=plot_dir, stem=f"{traj.name}_{mode}")
+            tracked[f"{family} {mode} loop"] = traj.x_d[:, :n_lin] + curves["pos_err"]
+        if family != "dls":
+            first = next(iter(res.ref_curves))
+            tracked[f"dls {first} loop"] = traj.x_d[:, :n_lin] + res.ref_curves[first]["pos_err"]
+        paths.append(plots.path_figure(traj.x_d[:, :n_lin], tracked, task=robot.task, unit=robot.length_unit,
+                                       title=f"{robot.name} {traj.name}: commanded vs tracked",
+                                       path=plot_dir / f"{traj.name}_path.png"))
+    return paths
+
+
+def check_model_robot(model, robot: Robot) -> None:
+    """IkpipeError unless ``model`` (its ``robot_name_``, ``dof_``, ``task_dim_``) was trained for ``robot``."""
+    name = getattr(model, "robot_name_", None)
+    dof, task = getattr(model, "dof_", None), getattr(model, "task_dim_", None)
+    if (name and name != robot.name) or dof != robot.dof or task != robot.task_dim:
+        raise IkpipeError(f"the model was trained for robot {name or '?'} (dof {dof}, task {task}), not "
+                          f"{robot.name} (dof {robot.dof}, task {robot.task_dim}); evaluate it with its own robot")
+
+
+def reference_damping(robot: Robot, data: Path | None, params: dict) -> float:
+    """The DLS damping λ of the reference: the dataset's ``damping`` attribute (its robot must be ``robot``),
+    else params ``eval.damping``, else ``sample.damping``."""
+    if data is not None:
+        from ..dataset import read_attrs
+
+        attrs = read_attrs(data)
+        if attrs.get("robot") != robot.name:
+            raise IkpipeError(f"dataset {data} was sampled for robot {attrs.get('robot')!r}, not {robot.name!r}; "
+                              f"give a {robot.name} dataset")
+        return float(attrs["damping"])
+    for section in ("eval", "sample"):
+        value = params[section].get("damping") if isinstance(params.get(section), dict) else None
+        if value is not None:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise IkpipeError(f"params.yaml: {section}.damping must be a number >= 0, got {value!r}")
+            return float(value)
+    raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
+                      "or set eval.damping in params.yaml")
+
+
+def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = None, data: Path | None = None,
+        params_path: Path | None = None, plot: bool = True, mlflow: bool = True,
+        progress: Callable[[str], None] | None = None) -> dict[str, float]:
+    """``ikpipe eval``: evaluate the model in ``model_dir`` (or the DLS reference when ``family`` is
+    ``dls``) on ``robot``'s trajectories, write ``out_dir`` and log to MLflow; returns the metrics.
+
+    Every input is checked (model family and robot, dataset robot, params) before any tracking starts.
+    """
+    params = read_params(params_path)
+    damping = reference_damping(robot, data, params)
+    if family == "dls":
+        if model_dir is not None:
+            raise IkpipeError("family dls is the exact DLS reference: drop --model (give --data for its damping)")
+        predictor = None
+    else:
+        if model_dir is None:
+            raise IkpipeError(f"give --model DIR, the {family} model folder written by ikpipe train")
+        from ..models import get_family, load_model
+
+        get_family(family)
+        model = load_model(model_dir)
+        if model.family != family:
+            raise IkpipeError(f"{model_dir} holds a {model.family!r} model, not {family!r}")
+        check_model_robot(model, robot)
+        predictor = model.predict
+    metrics, results = evaluate(robot, predictor, params.get("eval"), damping, progress=progress)
+    written = write_outputs(out_dir, robot, family, damping, metrics, results, plot=plot)
+    if mlflow:
+        from .. import tracking
+
+        artifacts = [p for p in written if p.parent == Path(out_dir)] + [Path(out_dir) / "curves"]
+        if plot:
+            artifacts.append(Path(out_dir) / "plots")
+        if family == "dls":
+            tracking.log_dls_reference(robot.name, metrics, artifacts, artifact_path="eval",
+                                       tags={"damping": damping, "dataset": str(data)})
+        else:
+            tracking.log_to_model_run(model_dir, metrics, artifacts, artifact_path="eval")
+    return metrics
+
+
+__all__ = ["TrajectoryResult", "check_model_robot", "curves_csv", "evaluate", "reference_damping", "run",
+           "write_outputs", "write_plots"]

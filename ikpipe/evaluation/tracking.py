@@ -1,0 +1,125 @@
+"""Trajectory tracking with any J† predictor: θ̇ = J†(θ)·ẋ, integrated step by step (thesis §5.1, eq. 5.4;
+the HLC loop of §3.3 and Figure 6-24).
+
+A predictor maps joint values ``(N, dof)`` to J† flattened row-major ``(N, dof*task)`` — a trained
+model's ``predict`` or :func:`dls_predictor`, the conventional DLS computed exactly. Tracking calls it
+with one configuration per step, as a 200 Hz controller does.
+
+- open loop (the thesis): θ_{k+1} = θ_k + J†(θ_k)·ẋ_d,k·Δt;
+- closed loop (CLIK): the command is ẋ_d,k + K·e_k, e_k = (x_d,k − x(θ_k), orientation error) where the
+  orientation error is the rotation vector of R_d,k·R(θ_k)ᵀ (base frame).
+
+Joint limits are enforced by clamping θ_{k+1} into [lower, upper] (continuous joints exempt); every
+clamped joint-step is counted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import IkpipeError
+from ..kinematics import Robot
+from .trajectories import Trajectory
+
+Predictor = Callable[[np.ndarray], np.ndarray]
+"""q ``(N, dof)`` → J† flattened row-major ``(N, dof*task)``."""
+
+MODES = ("open", "closed")
+
+
+def dls_predictor(robot: Robot, damping: float) -> Predictor:
+    """The exact DLS reference J† = Jᵀ(JJᵀ + λ²I)⁻¹ (eq. 2.24) as a predictor."""
+    def predict(q: np.ndarray) -> np.ndarray:
+        q = robot.as_batch(q)
+        return robot.dls(q, damping).reshape(len(q), robot.label_dim)
+    return predict
+
+
+@dataclass(frozen=True)
+class Track:
+    """One tracked path, sample k at time t_k of the trajectory.
+
+    q ``(K, dof)`` θ_k; pinv ``(K, dof, task)`` the predictor's J†(θ_k); command ``(K, task)`` the task
+    velocity fed to J† (ẋ_d in open loop, ẋ_d + K·e in closed loop); qdot ``(K, dof)`` the joint velocity
+    actually applied, (θ_{k+1} − θ_k)/Δt (differs from J†·command only where a joint was clamped; the
+    last row is J†·command); clamped ``(K, dof)`` bool, True where step k → k+1 hit a limit.
+    """
+
+    mode: str
+    gain: float
+    q: np.ndarray
+    pinv: np.ndarray
+    command: np.ndarray
+    qdot: np.ndarray
+    clamped: np.ndarray
+
+    @property
+    def clamps(self) -> int:
+        return int(np.count_nonzero(self.clamped))
+
+
+def task_error(robot: Robot, pose: np.ndarray, x_d: np.ndarray, R_d: np.ndarray | None) -> np.ndarray:
+    """Task-space error x_d − x(θ) ``(N, task)``: linear rows from positions, angular rows from the
+    rotation vector of R_d·Rᵀ (rad, base frame). pose ``(N, 4, 4)``, x_d ``(N, task)``, R_d ``(N, 3, 3)``."""
+    lin = [i for i in robot.task_index if i < 3]
+    ang = [i - 3 for i in robot.task_index if i >= 3]
+    err = np.empty((len(pose), robot.task_dim))
+    err[:, : len(lin)] = x_d[:, : len(lin)] - pose[:, lin, 3]
+    if ang:
+        rotvec = Rotation.from_matrix(R_d @ pose[:, :3, :3].transpose(0, 2, 1)).as_rotvec()
+        err[:, len(lin):] = rotvec[:, ang]
+    return err
+
+
+def track(robot: Robot, predictor: Predictor, traj: Trajectory, *, mode: str = "open",
+          gain: float = 10.0) -> Track:
+    """Integrate θ along ``traj`` with ``predictor`` (forward Euler, one configuration per call).
+
+    ``mode`` "open" (thesis) or "closed" (CLIK with gain K = ``gain`` 1/s; K·Δt < 2 for stability).
+    """
+    if mode not in MODES:
+        raise IkpipeError(f"unknown tracking mode {mode!r}; use one of {', '.join(MODES)}")
+    dt = traj.dt
+    if not (math.isfinite(dt) and dt > 0):
+        raise IkpipeError(f"trajectory {traj.name}: time step dt must be > 0, got {dt}")
+    if mode == "closed" and not (math.isfinite(gain) and 0 < gain * dt < 2):
+        raise IkpipeError(f"closed-loop gain K = {gain} 1/s with dt = {dt} s is unstable or invalid; "
+                          f"choose 0 < K < {2 / dt:g}")
+    if traj.x_d.shape[1] != robot.task_dim or traj.q0.shape != (robot.dof,):
+        raise IkpipeError(f"trajectory {traj.name} does not fit robot {robot.name} (task {list(robot.task)})")
+    steps, dof, task = traj.steps, robot.dof, robot.task_dim
+    lower = np.where(robot.continuous, -np.inf, robot.lower)
+    upper = np.where(robot.continuous, np.inf, robot.upper)
+    q = np.empty((steps, dof))
+    pinv = np.empty((steps, dof, task))
+    command = traj.xdot_d.copy()
+    qdot = np.empty((steps, dof))
+    clamped = np.zeros((steps, dof), dtype=bool)
+    q[0] = traj.q0
+    for k in range(steps):
+        out = np.asarray(predictor(q[k : k + 1]), dtype=np.float64)
+        if out.shape != (1, dof * task):
+            raise IkpipeError(f"predictor returned shape {out.shape} for one configuration; {robot.name} needs "
+                              f"(1, {dof * task}) (dof {dof} × task {task}) — was it trained for another robot?")
+        if not np.all(np.isfinite(out)):
+            raise IkpipeError(f"predictor returned a non-finite J† at t = {traj.t[k]:.3f} s "
+                              f"(q = {np.round(q[k], 4).tolist()}); the model is broken or far outside its data")
+        pinv[k] = out.reshape(dof, task)
+        if mode == "closed":
+            pose = robot.fk(q[k : k + 1])
+            R_d = None if traj.R_d is None else traj.R_d[k : k + 1]
+            command[k] += gain * task_error(robot, pose, traj.x_d[k : k + 1], R_d)[0]
+        qdot[k] = pinv[k] @ command[k]
+        if k + 1 < steps:
+            nxt = q[k] + qdot[k] * dt
+            clamped[k] = (nxt < lower) | (nxt > upper)
+            if clamped[k].any():
+                nxt = np.clip(nxt, lower, upper)
+                qdot[k] = (nxt - q[k]) / dt
+            q[k + 1] = nxt
+    return Track(mode, float(gain), q, pinv, command, qdot, clamped)

@@ -1,0 +1,336 @@
+"""Cartesian test trajectories of thesis chapter 6 and the WAM → Titan II teleoperation loop (§3.3).
+
+A :class:`Trajectory` samples a desired end-effector motion at times
+t_k = k·Δt, k = 0…K−1: positions x_d and velocities ẋ_d in the robot's task rows
+(linear rows in the robot file's length unit, angular rows in rad/s), and, for a
+task with angular rows, the desired orientation R_d. Every trajectory starts at
+the end-effector pose of its start configuration q0 (the robot's home unless the
+parameters say otherwise) and is closed (ends where it starts) unless it is a
+teleoperation recording.
+
+Builders (all parameters come from params.yaml's ``eval`` section, merged over
+:data:`DEFAULTS`):
+
+- ``circle``: one turn of radius r at constant speed (thesis Figure 6-1: planar3r,
+  home 18°/70°/70°, r = 0.3 m, 10 s, Δt = 0.01 s).
+- ``rectangle``: w × h at constant speed starting at a corner, in a plane that
+  may be tilted (Table 6-4's "Rectangular").
+- ``path3d``: a figure-eight with a vertical component, position commanded and
+  orientation held (ω_d = 0), the Titan II's 3-D test path (§6.4.3; 200 Hz, §3.2).
+- ``teleop``: a smooth WAM joint motion q_w(t) from the WAM home, mapped through
+  WAM FK and Jacobian to an end-effector twist, then to the Titan II base frame
+  (m → in, motion scale, fixed base rotation): the HLC loop of §3.3.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..errors import IkpipeError
+from ..kinematics import Robot, load_robot
+
+LENGTH_TO_METRES = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "inch": 0.0254, "in": 0.0254}
+"""Length units a robot file may use, in metres (teleop converts the WAM's metres)."""
+
+DEFAULTS: dict = {
+    "modes": ["open", "closed"],
+    "closed_loop_gain": 10.0,        # CLIK gain K (1/s) for position and orientation
+    "timing_repeats": 5,
+    "timing_steps": 500,             # configurations per timing repeat (taken along the path)
+    "trajectories": {
+        "planar3r": {
+            "circle": {"radius": 0.3, "duration": 10.0, "dt": 0.01, "center_angle_deg": 0.0},
+            "rectangle": {"width": 0.4, "height": 0.3, "duration": 10.0, "dt": 0.01},
+        },
+        "titan2": {
+            "path3d": {"amplitude": [6.0, 4.0, 5.0], "duration": 20.0, "dt": 0.005},
+            "circle": {"radius": 5.0, "duration": 10.0, "dt": 0.005, "center_angle_deg": 90.0},
+            "rectangle": {"width": 8.0, "height": 6.0, "duration": 10.0, "dt": 0.005,
+                          "yaw_deg": 90.0, "tilt_deg": 30.0},
+            "teleop": {"master": "wam7", "duration": 20.0, "dt": 0.005,
+                       "amplitude_deg": [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
+                       "harmonics": [1, 2, 1, 2, 1, 2, 1],
+                       "motion_scale": 1.0, "base_rotation_deg": [0.0, 0.0, 0.0]},
+        },
+    },
+}
+"""Defaults of params.yaml's ``eval`` section (lengths in the robot's unit, angles in degrees)."""
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A sampled desired end-effector motion.
+
+    t ``(K,)`` s; x_d ``(K, task)``: linear rows are positions, angular rows the
+    rotation vector of R_d·R_d[0]ᵀ (rad, base frame; display only — orientation
+    errors use R_d); xdot_d ``(K, task)`` linear (unit/s) and angular (rad/s)
+    velocity; R_d ``(K, 3, 3)`` desired orientation or None when the task has no
+    angular rows; q0 ``(dof,)`` start configuration; dt s.
+    """
+
+    name: str
+    kind: str
+    t: np.ndarray
+    x_d: np.ndarray
+    xdot_d: np.ndarray
+    dt: float
+    q0: np.ndarray
+    R_d: np.ndarray | None = None
+
+    @property
+    def steps(self) -> int:
+        return len(self.t)
+
+
+def merged_params(section: dict | None) -> dict:
+    """params.yaml's ``eval`` section merged over :data:`DEFAULTS` (nested dicts merged key by key)."""
+    out = copy.deepcopy(DEFAULTS)
+    if section is None:
+        return out
+    if not isinstance(section, dict):
+        raise IkpipeError("params.yaml: 'eval' must be a mapping (see DEFAULTS in ikpipe/evaluation/trajectories.py)")
+    _merge(out, section)
+    return out
+
+
+def _merge(base: dict, extra: dict) -> None:
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _merge(base[key], value)
+        else:
+            base[key] = copy.deepcopy(value)
+
+
+def trajectory_specs(robot: Robot, params: dict) -> dict[str, dict]:
+    """The trajectories params (merged) define for ``robot``: name → spec, in file order.
+
+    A trajectory set to null (``rectangle: null``) is dropped, so a preset can run a
+    subset of the defaults.
+    """
+    specs = {name: spec for name, spec in (params.get("trajectories", {}).get(robot.name) or {}).items()
+             if spec is not None}
+    if not specs:
+        raise IkpipeError(f"params.yaml: eval.trajectories has no trajectory for robot {robot.name!r}; "
+                          f"add one (e.g. circle: {{radius: ..., duration: ..., dt: ...}})")
+    return dict(specs)
+
+
+def build(robot: Robot, name: str, spec: dict) -> Trajectory:
+    """Build trajectory ``name`` for ``robot`` from its parameter mapping.
+
+    ``spec["kind"]`` (default: ``name``) selects the builder; ``q0_deg`` overrides
+    the start configuration (degrees for revolute joints).
+    """
+    kind = spec.get("kind", name)
+    if kind not in BUILDERS:
+        raise IkpipeError(f"unknown trajectory {kind!r} (in eval.trajectories.{robot.name}.{name}); "
+                          f"known kinds: {', '.join(sorted(BUILDERS))}")
+    dt = _positive(spec, "dt", name)
+    duration = _positive(spec, "duration", name)
+    steps = int(round(duration / dt))
+    if steps < 2:
+        raise IkpipeError(f"trajectory {name}: duration {duration} s holds fewer than 2 steps of dt = {dt} s")
+    t = np.arange(steps + 1) * dt
+    q0 = _start(robot, spec, name)
+    pose0 = robot.fk(q0)[0]
+    pos, vel, rot, omega = BUILDERS[kind](robot, spec, name, t, duration, pose0)
+    traj = _assemble(robot, name, kind, t, dt, q0, pos, vel, rot, omega)
+    check_reach(robot, traj)
+    return traj
+
+
+def build_all(robot: Robot, params: dict) -> list[Trajectory]:
+    """Every trajectory params define for ``robot`` (see :func:`build`)."""
+    return [build(robot, name, spec) for name, spec in trajectory_specs(robot, params).items()]
+
+
+# -- builders: each returns position (K,3), velocity (K,3), orientation (K,3,3), ω (K,3) ----------
+
+def _circle(robot, spec, name, t, duration, pose0):
+    """Constant-speed circle, one turn in ``duration``; the centre lies ``radius`` from the start
+    in direction ``center_angle_deg`` within the plane (yaw_deg, tilt_deg)."""
+    radius = _positive(spec, "radius", name)
+    u, v = _plane(spec)
+    phi0 = math.radians(float(spec.get("center_angle_deg", 0.0)))
+    to_center = math.cos(phi0) * u + math.sin(phi0) * v
+    center = pose0[:3, 3] + radius * to_center
+    omega = 2 * math.pi / duration
+    # Angle of the start seen from the centre, then counter-clockwise in the (u, v) plane.
+    ang = phi0 + math.pi + omega * t
+    pos = center + radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
+    vel = radius * omega * (-np.sin(ang)[:, None] * u + np.cos(ang)[:, None] * v)
+    return pos, vel, *_held(pose0, len(t))
+
+
+def _rectangle(robot, spec, name, t, duration, pose0):
+    """w × h rectangle at constant speed from the start corner: +u, +v, −u, −v."""
+    width, height = _positive(spec, "width", name), _positive(spec, "height", name)
+    u, v = _plane(spec)
+    edges = [(width, u), (height, v), (width, -u), (height, -v)]
+    speed = 2 * (width + height) / duration
+    s = speed * t                                   # arc length travelled
+    pos = np.repeat(pose0[None, :3, 3], len(t), axis=0)
+    vel = np.zeros((len(t), 3))
+    start = 0.0
+    for length, direction in edges:
+        along = np.clip(s - start, 0.0, length)
+        pos += along[:, None] * direction
+        on_edge = (s >= start) & (s < start + length)
+        vel[on_edge] = speed * direction
+        start += length
+    return pos, vel, *_held(pose0, len(t))
+
+
+def _path3d(robot, spec, name, t, duration, pose0):
+    """Figure-eight with a vertical component (§6.4.3's Titan path), closed and smooth:
+    offset = (a_x sin φ, a_y sin 2φ, a_z (1 − cos φ)/2) with φ = 2π·s(t/T) and the quintic
+    s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, so the path starts and ends at rest."""
+    amp = np.asarray(spec.get("amplitude", [6.0, 4.0, 5.0]), dtype=np.float64)
+    if amp.shape != (3,) or not np.all(np.isfinite(amp)):
+        raise IkpipeError(f"trajectory {name}: 'amplitude' must list three numbers (x, y, z)")
+    tau = t / duration
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    sdot = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration
+    phi, phidot = 2 * math.pi * s, 2 * math.pi * sdot
+    offset = np.stack([amp[0] * np.sin(phi), amp[1] * np.sin(2 * phi), amp[2] * np.sin(phi / 2) ** 2], axis=1)
+    rate = np.stack([amp[0] * np.cos(phi), 2 * amp[1] * np.cos(2 * phi),
+                     amp[2] * 0.5 * np.sin(phi)], axis=1) * phidot[:, None]
+    return pose0[:3, 3] + offset, rate, *_held(pose0, len(t))
+
+
+def _teleop(robot, spec, name, t, duration, pose0):
+    """WAM master motion q_w(t) = q_w,home + a ⊙ (1 − cos(2π n t / T))/2 (smooth, closed), through WAM FK
+    and Jacobian (§3.3) to the twist (v_w, ω_w), mapped to the slave: v = c·s·R v_w, ω = R ω_w with
+    c the m → slave-unit factor, s the motion scale and R the master-to-slave base rotation."""
+    master = load_robot(spec.get("master", "wam7"))
+    if tuple(master.task) != ("x", "y", "z", "wx", "wy", "wz"):
+        raise IkpipeError(f"teleop master {master.name} must have the 6-D task x..wz")
+    amp = _per_joint(spec, "amplitude_deg", master, name)
+    harm = _per_joint(spec, "harmonics", master, name)
+    qm, qm_dot = master_motion(master, amp, harm, t, duration)
+    scale = float(spec.get("motion_scale", 1.0)) * _unit_factor(master, robot)
+    rot = Rotation.from_euler("xyz", _vector3(spec, "base_rotation_deg", name), degrees=True).as_matrix()
+    pose_m = master.fk(qm)
+    twist = np.einsum("kij,kj->ki", master.jacobian(qm, full=True), qm_dot)
+    pos = pose0[:3, 3] + scale * (pose_m[:, :3, 3] - pose_m[0, :3, 3]) @ rot.T
+    vel = scale * twist[:, :3] @ rot.T
+    # R_d = R · (R_w R_w0ᵀ) · Rᵀ · R_0: the master's rotation since the start, seen in the slave base.
+    rel = pose_m[:, :3, :3] @ pose_m[0, :3, :3].T
+    orient = rot @ rel @ rot.T @ pose0[:3, :3]
+    return pos, vel, orient, twist[:, 3:] @ rot.T
+
+
+def master_motion(master: Robot, amplitude: np.ndarray, harmonics: np.ndarray, t: np.ndarray,
+                  duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Teleop master joint path from its home: q ``(K, dof)`` and q̇ ``(K, dof)`` (rad, rad/s);
+    amplitude in radians, harmonics integer cycles per ``duration``."""
+    w = 2 * math.pi * np.asarray(harmonics, dtype=np.float64) / duration
+    q = master.home + amplitude * 0.5 * (1 - np.cos(np.outer(t, w)))
+    qdot = amplitude * 0.5 * w * np.sin(np.outer(t, w))
+    return q, qdot
+
+
+BUILDERS = {"circle": _circle, "rectangle": _rectangle, "path3d": _path3d, "teleop": _teleop}
+
+
+# -- helpers ------------------------------------------------------------------------------------
+
+def _assemble(robot, name, kind, t, dt, q0, pos, vel, rot, omega) -> Trajectory:
+    """Restrict 3-D motion to the robot's task rows; refuse motion the task cannot command."""
+    lin = [i for i in robot.task_index if i < 3]
+    ang = [i - 3 for i in robot.task_index if i >= 3]
+    free_lin = [i for i in range(3) if i not in lin]
+    if free_lin and np.max(np.abs(vel[:, free_lin])) > 1e-12:
+        axis = "xyz"[free_lin[int(np.argmax(np.max(np.abs(vel[:, free_lin]), axis=0)))]]
+        raise IkpipeError(f"trajectory {name} moves along {axis}, which is not a task row of {robot.name} "
+                          f"(task {list(robot.task)}); keep it in the task's plane (tilt_deg/yaw_deg = 0)")
+    free_ang = [i for i in range(3) if i not in ang]
+    if free_ang and ang and np.max(np.abs(omega[:, free_ang])) > 1e-12:
+        raise IkpipeError(f"trajectory {name} rotates about axes outside {robot.name}'s task rows")
+    rotvec = Rotation.from_matrix(rot @ rot[0].T).as_rotvec()
+    x_d = np.concatenate([pos[:, lin], rotvec[:, ang]], axis=1)
+    xdot_d = np.concatenate([vel[:, lin], omega[:, ang]], axis=1)
+    return Trajectory(name, kind, t, x_d, xdot_d, float(dt), q0, rot if ang else None)
+
+
+def reach(robot: Robot) -> float:
+    """Upper bound on the end-effector's distance from the base origin: Σ √(a² + d_max²) over links
+    (a along the new x axis and d along the previous z axis are orthogonal)."""
+    total = 0.0
+    for j in robot.joints:
+        d = j.d if j.revolute else max(abs(j.lower + j.offset), abs(j.upper + j.offset))
+        total += math.hypot(j.a, d)
+    return total
+
+
+def check_reach(robot: Robot, traj: Trajectory) -> None:
+    """IkpipeError naming the first sample (time, point) that lies beyond the robot's reach."""
+    lin = [i for i in robot.task_index if i < 3]
+    if not lin:
+        return
+    dist = np.linalg.norm(traj.x_d[:, : len(lin)], axis=1)
+    limit = reach(robot)
+    outside = np.flatnonzero(dist > limit * (1 + 1e-12))
+    if outside.size:
+        k = int(outside[0])
+        point = ", ".join(f"{v:.4g}" for v in traj.x_d[k, : len(lin)])
+        raise IkpipeError(f"trajectory {traj.name} leaves the workspace of {robot.name} at t = {traj.t[k]:.3f} s: "
+                          f"point ({point}) {robot.length_unit} is {dist[k]:.4g} from the base, reach is "
+                          f"{limit:.4g}; make it smaller or move its start")
+
+
+def _held(pose0, k):
+    return np.repeat(pose0[None, :3, :3], k, axis=0), np.zeros((k, 3))
+
+
+def _plane(spec) -> tuple[np.ndarray, np.ndarray]:
+    """In-plane unit axes u = Rz(yaw)·x̂, v = Rz(yaw)·Rx(tilt)·ŷ (tilt 0: horizontal plane)."""
+    frame = Rotation.from_euler("zx", [float(spec.get("yaw_deg", 0.0)), float(spec.get("tilt_deg", 0.0))],
+                                degrees=True).as_matrix()
+    return frame[:, 0], frame[:, 1]
+
+
+def _positive(spec, key, name) -> float:
+    if key not in spec:
+        raise IkpipeError(f"trajectory {name}: missing parameter '{key}'")
+    value = spec[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise IkpipeError(f"trajectory {name}: '{key}' must be a number > 0, got {value!r}")
+    return float(value)
+
+
+def _vector3(spec, key, name) -> np.ndarray:
+    vec = np.asarray(spec.get(key, [0.0, 0.0, 0.0]), dtype=np.float64)
+    if vec.shape != (3,) or not np.all(np.isfinite(vec)):
+        raise IkpipeError(f"trajectory {name}: '{key}' must list three numbers")
+    return vec
+
+
+def _per_joint(spec, key, robot, name) -> np.ndarray:
+    vals = spec.get(key)
+    if not isinstance(vals, list) or len(vals) != robot.dof:
+        raise IkpipeError(f"trajectory {name}: '{key}' must list {robot.dof} values, one per {robot.name} joint")
+    arr = np.asarray(vals, dtype=np.float64)
+    return np.radians(arr) if key.endswith("_deg") else arr
+
+
+def _start(robot: Robot, spec, name) -> np.ndarray:
+    if "q0_deg" not in spec:
+        return robot.home.copy()
+    vals = spec["q0_deg"]
+    if not isinstance(vals, list) or len(vals) != robot.dof:
+        raise IkpipeError(f"trajectory {name}: 'q0_deg' must list {robot.dof} values")
+    return np.array([math.radians(v) if j.revolute else float(v) for v, j in zip(vals, robot.joints)])
+
+
+def _unit_factor(master: Robot, slave: Robot) -> float:
+    """Master length unit → slave length unit (e.g. m → inch = 39.37)."""
+    try:
+        return LENGTH_TO_METRES[master.length_unit] / LENGTH_TO_METRES[slave.length_unit]
+    except KeyError as exc:
+        raise IkpipeError(f"unknown length unit {exc.args[0]!r}; use one of {', '.join(LENGTH_TO_METRES)}") from exc

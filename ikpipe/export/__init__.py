@@ -1,0 +1,126 @@
+"""Export of a trained model (weight files, C, ONNX) and of the conventional DLS
+(C), each verified against Python before it is written (issue 5; thesis §6.4.3,
+Figure 6-24, Appendix E).
+
+Layout of an export folder ``OUT``::
+
+    OUT/text/weights.txt biases.txt layout.json verification.json
+    OUT/c/ikpipe.c ikpipe.h verification.json
+    OUT/onnx/pinv.onnx verification.json
+
+Family hooks. Each format asks the model's family for its part through a
+function looked up by name in the family's module (``ikpipe/models/<family>.py``),
+falling back to the format module's ``BUILTIN_HOOKS`` (where the mlp's live):
+
+    c_model_source(model, name) -> str          (see export/c.py)
+    text_export(model) -> (weights, biases, networks)   (export/text.py)
+    onnx_model_nodes(model, graph, x) -> str    (export/onnx.py)
+
+A family without a hook gets "FORMAT export not supported for FAMILY yet".
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..errors import IkpipeError
+from ..fileio import atomic_output, ensure_writable_dir, write_json_atomic
+from .verify import N_VERIFY, VerificationError
+
+FORMATS = ("text", "c", "onnx")
+"""Formats of a learned model, in the order they are produced."""
+
+
+def family_hook(model, name: str, builtin: dict):
+    """The export hook ``name`` for ``model``'s family, or None if there is none."""
+    module = sys.modules.get(type(model).__module__)
+    hook = getattr(module, name, None)
+    return hook if callable(hook) else builtin.get(model.family)
+
+
+def parse_formats(text: str, allowed=FORMATS) -> list[str]:
+    """``"text,c"`` → ["text", "c"] (deduplicated, in the order given); IkpipeError otherwise."""
+    out = []
+    for part in (p.strip() for p in text.split(",")):
+        if part not in allowed:
+            raise IkpipeError(f"unknown export format {part!r}; choose from {', '.join(allowed)} "
+                              "(several separated by commas)")
+        if part not in out:
+            out.append(part)
+    return out
+
+
+def _finish(folder: Path, fmt: str, paths: list[Path], checks, extra: dict, model_dir: Path | None) -> dict:
+    """Write verification.json beside the artifacts, log to MLflow, return the report."""
+    report = {"format": fmt, "files": [p.name for p in paths], "checks": [c.as_dict() for c in checks], **extra}
+    write_json_atomic(folder / "verification.json", report)
+    from ..tracking import read_run_id
+    if model_dir is not None and read_run_id(model_dir) is not None:
+        from ..tracking import log_to_model_run
+        metrics = {f"export_{fmt}_{c.what.split()[-1]}_max_rel_err": c.max_error for c in checks}
+        log_to_model_run(model_dir, metrics=metrics, artifacts=[*paths, folder / "verification.json"],
+                         artifact_path=f"export/{fmt}")
+    return report
+
+
+def export_model(model, robot, formats, out, *, model_dir=None, n_verify: int = N_VERIFY, seed: int = 0,
+                 prefix: str = "ikpipe", onnx_dtype: str = "float32") -> dict[str, dict]:
+    """Export ``model`` (trained for ``robot``) in ``formats`` under ``out/<format>/``.
+
+    Every artifact is built and verified in memory or a temporary folder first and
+    written only once it reproduces ``model.predict`` (VerificationError otherwise,
+    nothing written for that format). Artifacts and errors are logged to the MLflow
+    run stored in ``model_dir`` if it has one. Returns ``{format: verification report}``.
+    """
+    if model.robot_name_ and model.robot_name_ != robot.name:
+        raise IkpipeError(f"the model was trained for robot {model.robot_name_!r}, not {robot.name!r}")
+    if (model.dof_, model.task_dim_) != (robot.dof, robot.task_dim):
+        raise IkpipeError(f"the model predicts a {model.dof_}x{model.task_dim_} J-dagger but {robot.name} "
+                          f"has {robot.dof} joints and {robot.task_dim} task rows")
+    out = ensure_writable_dir(Path(out))
+    reports = {}
+    for fmt in formats:
+        folder = out / fmt
+        if fmt == "text":
+            from . import text
+            files = text.build(model)
+            checks = text.verify(files, model, robot, n_verify, seed)
+            ensure_writable_dir(folder)
+            paths, extra = text.write(files, folder), {}
+        elif fmt == "c":
+            from . import c
+            from .cbuild import CFLAGS, compiler_version
+            export = c.generate(model, prefix)
+            checks = c.verify(export, model, robot, n_verify, seed)
+            paths = export.write(ensure_writable_dir(folder))
+            extra = {"cflags": " ".join(CFLAGS), "compiler": compiler_version()}
+        elif fmt == "onnx":
+            from . import onnx as onnx_export
+            data = onnx_export.build(model, onnx_dtype)
+            checks = onnx_export.verify(data, model, robot, n_verify, seed, onnx_dtype)
+            with atomic_output(ensure_writable_dir(folder) / onnx_export.FILE) as tmp:
+                tmp.write_bytes(data)
+            paths, extra = [folder / onnx_export.FILE], {"opset": onnx_export.OPSET, "dtype": onnx_dtype}
+        else:
+            raise IkpipeError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
+        reports[fmt] = _finish(folder, fmt, paths, checks, {"seed": seed, **extra}, model_dir)
+    return reports
+
+
+def export_dls(robot, damping: float, out, *, n_verify: int = N_VERIFY, seed: int = 0,
+               prefix: str = "ikpipe") -> dict:
+    """Export the exact DLS J† of ``robot`` as C under ``out/c/`` after verifying it
+    against Robot.dls. Returns the verification report."""
+    from . import dls_c
+    from .cbuild import CFLAGS, compiler_version
+
+    export = dls_c.generate(robot, damping, prefix)
+    checks = dls_c.verify(export, robot, damping, n_verify, seed)
+    folder = ensure_writable_dir(Path(out) / "c")
+    paths = export.write(folder)
+    return _finish(folder, "c", paths, checks, {"seed": seed, "damping": damping, "cflags": " ".join(CFLAGS),
+                                                "compiler": compiler_version()}, None)
+
+
+__all__ = ["FORMATS", "VerificationError", "export_dls", "export_model", "family_hook", "parse_formats"]

@@ -1,0 +1,194 @@
+"""Learned J† as one dependency-free C99 module (thesis §6.4.3, Figure 6-24 steps
+3-5; Appendix E is the thesis' hand-written version of the same computation).
+
+The generated ``PREFIX_pinv`` computes, with no allocation and no mutable state:
+the model's input features (joint angles, or sin/cos; q₁ dropped with
+``base_rotation``), the family's regressor (per group: mapminmax of the input,
+the layers, the reverse mapminmax of the outputs, scattered into J†), and then,
+with ``base_rotation``, J† ← J†(q₁=0)·blockdiag(Rz(q₁))ᵀ. ``PREFIX_step``
+integrates θ̇ = J†·ẋ.
+
+Family hook: the regressor part comes from ``c_model_source(model, name) -> str``
+defined in the family's module (``ikpipe/models/<family>.py``), or from
+:data:`BUILTIN_HOOKS` (the mlp's lives here). It returns C text defining
+``static void NAME(const double x[N_IN], double y[DOF*TASK])`` (plus any
+``static const`` data) that maps the input features ``x`` = ``model.input_features(q)``
+to all flattened J† elements before the base rotation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import IkpipeError
+from . import family_hook
+from .cbuild import CFLAGS, CExport, c_array, check_prefix, header, run_harness, step_source
+from .verify import C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_element_name, step_reference
+
+_EXP2_TABLE = ", ".join("%.17g" % 2.0 ** (j / 32) for j in range(32))
+
+TANSIG_C = """
+/* tansig(n) = 2/(1 + exp(-2n)) - 1 = tanh(n) (MATLAB's tansig, as in Appendix E), evaluated as
+ * sign(n)(1 - 2/(e + 1)) with e = exp(2|n|) = 2^m 2^(j/32) p(r), 2|n| = (32m + j) ln2/32 + r,
+ * |r| <= ln2/64, p the degree-6 Taylor polynomial (truncation < 4e-18): absolute error ~2e-16 and
+ * about twice as fast as the C library's tanh at -O2. tanh(20) is 1.0 in double.
+ * Under -ffast-math the library tanh is used instead (vectorised by glibc's libmvec). */
+#ifdef __FAST_MATH__
+#define ikpipe_tansig tanh
+#else
+static const double ikpipe_exp2_32[32] = {""" + _EXP2_TABLE + """};
+
+static double ikpipe_tansig(double n)
+{
+    const double a = fabs(n) < 20.0 ? 2.0 * fabs(n) : 40.0;
+    const int ki = (int)(a * 46.166241308446828 + 0.5);      /* round(a * 32 / ln2) */
+    const double k = (double)ki;
+    const double r = (a - k * 0.021660849386535119) - k * 5.9631716539705866e-12;   /* ln2/32, hi + lo */
+    const double p = 1.0 + r * (1.0 + r * (0.5 + r * (1.6666666666666666e-01 + r * (4.1666666666666664e-02
+        + r * (8.3333333333333332e-03 + r * 1.3888888888888889e-03)))));
+    const unsigned long long bits = (unsigned long long)((ki >> 5) + 1023) << 52;
+    double scale, t;
+    memcpy(&scale, &bits, sizeof scale);
+    t = 1.0 - 2.0 / (scale * (ikpipe_exp2_32[ki & 31] * p) + 1.0);
+    return n < 0.0 ? -t : t;
+}
+#endif
+"""
+
+
+def _layer_c(w: str, b: str, n_prev: int, n_out: int, src: str, dst: str) -> list[str]:
+    """C for ``dst = W src + b`` with W stored ``[input][neuron]``: blocks of neurons whose
+    accumulators stay in registers over the input loop (each sum still runs in input order)."""
+    block = next(k for k in (10, 8, 6, 5, 4, 3, 2, 1) if n_out % k == 0)
+    acc = [f"a{k}" for k in range(block)]
+    return [f"    for (j = 0; j < {n_out}; j += {block}) {{",
+            "        double " + ", ".join(f"{a} = {b}[j + {k}]" for k, a in enumerate(acc)) + ";",
+            f"        for (i = 0; i < {n_prev}; ++i) {{",
+            f"            const double in = {src}[i];",
+            f"            const double *wi = {w}[i] + j;",
+            *(f"            {a} += wi[{k}] * in;" for k, a in enumerate(acc)),
+            "        }",
+            *(f"        {dst}[j + {k}] = {a};" for k, a in enumerate(acc)),
+            "    }"]
+
+
+def mlp_c_source(model, name: str) -> str:
+    """C for the mlp family: one function per network (group), weights as static const arrays.
+
+    Weight matrices are stored transposed, ``[input][neuron]``, so a block of
+    neurons reads contiguous weights per input and no sum is reordered (the C
+    compiler may not reassociate them); the text export keeps the thesis'
+    ``[neuron][input]`` order.
+    """
+    parts = [TANSIG_C]
+    calls = []
+    for g, net in enumerate(model.networks_):
+        p = f"{name}_g{g}"
+        w, b = [np.asarray(a, np.float64) for a in net["weights"]], [np.asarray(a, np.float64) for a in net["biases"]]
+        n_in = w[0].shape[1]
+        width = max([n_in] + [m.shape[0] for m in w])
+        x_range = np.asarray(net["x_max"], np.float64) - np.asarray(net["x_min"], np.float64)
+        y_half = (np.asarray(net["y_max"], np.float64) - np.asarray(net["y_min"], np.float64)) / 2.0
+        outputs = [int(e) for e in net["outputs"]]
+        data = [f"static const double {p}_x_min[{n_in}] = {c_array(net['x_min'])};",
+                f"static const double {p}_x_range[{n_in}] = {c_array(x_range)};"]
+        body = [f"    for (i = 0; i < {n_in}; ++i)",
+                f"        u[i] = 2.0 * (x[i] - {p}_x_min[i]) / {p}_x_range[i] - 1.0;"]
+        src, dst = "u", "v"
+        for layer, (wl, bl) in enumerate(zip(w, b), start=1):
+            n_out, n_prev = wl.shape
+            data.append(f"static const double {p}_w{layer}[{n_prev}][{n_out}] = {c_array(wl.T)};")
+            data.append(f"static const double {p}_b{layer}[{n_out}] = {c_array(bl)};")
+            body += _layer_c(f"{p}_w{layer}", f"{p}_b{layer}", n_prev, n_out, src, dst)
+            if layer < len(w):   # a separate pass: -ffast-math builds vectorise the library tanh here
+                body.append(f"    for (j = 0; j < {n_out}; ++j) {dst}[j] = ikpipe_tansig({dst}[j]);")
+            src, dst = dst, src
+        data.append(f"static const double {p}_y_min[{len(outputs)}] = {c_array(net['y_min'])};")
+        data.append(f"static const double {p}_y_half[{len(outputs)}] = {c_array(y_half)};")
+        data.append(f"static const int {p}_out[{len(outputs)}] = {{{', '.join(map(str, outputs))}}};")
+        body += [f"    for (j = 0; j < {len(outputs)}; ++j)",
+                 f"        y[{p}_out[j]] = ({src}[j] + 1.0) * {p}_y_half[j] + {p}_y_min[j];"]
+        sizes = " -> ".join(str(s) for s in [n_in] + [m.shape[0] for m in w])
+        parts.append(f"/* network {g + 1} ({sizes}, tansig hidden layers, linear output) */\n" + "\n".join(data))
+        parts.append(f"static void {p}(const double *x, double *y)\n{{\n    double u[{width}], v[{width}];\n"
+                     f"    int i, j;\n" + "\n".join(body) + "\n}\n")
+        calls.append(f"    {p}(x, y);")
+    parts.append(f"static void {name}(const double *x, double *y)\n{{\n" + "\n".join(calls) + "\n}\n")
+    return "\n".join(parts)
+
+
+BUILTIN_HOOKS = {"mlp": mlp_c_source}
+"""C hooks of families whose module does not define ``c_model_source`` itself."""
+
+
+def _features_c(model) -> tuple[list[str], int]:
+    """C statements filling ``x[]`` like Model.input_features, and the feature count."""
+    first = 1 if model.base_rotation_ else 0
+    lines, k = [], 0
+    for j in range(first, model.dof_):
+        if model.features_ == "angles" or not model.revolute_[j]:
+            lines.append(f"    x[{k}] = q[{j}];")
+            k += 1
+        else:
+            lines += [f"    x[{k}] = sin(q[{j}]);", f"    x[{k + 1}] = cos(q[{j}]);"]
+            k += 2
+    return lines, k
+
+
+def _rotation_c(model, up: str) -> list[str]:
+    """C applying J† ← J†·blockdiag(Rz(q₁))ᵀ over the task rows (base.task_rotation)."""
+    task = list(model.task_)
+    pairs = [(task.index(a), task.index(b)) for a, b in (("x", "y"), ("wx", "wy")) if a in task]
+    if not (model.base_rotation_ and pairs):
+        return []
+    lines = ["    {", "        const double c = cos(q[0]), s = sin(q[0]);", "        int r;",
+             f"        for (r = 0; r < {up}_DOF; ++r) {{", f"            double *row = pinv + r * {up}_TASK;"]
+    for i, j in pairs:
+        lines += [f"            const double a{i} = row[{i}], b{i} = row[{j}];",
+                  f"            row[{i}] = a{i} * c - b{i} * s;", f"            row[{j}] = a{i} * s + b{i} * c;"]
+    return lines + ["        }", "    }"]
+
+
+def generate(model, prefix: str = "ikpipe") -> CExport:
+    """C module (``PREFIX.c``, ``PREFIX.h``) computing ``model``'s J† as its predict does."""
+    check_prefix(prefix)
+    hook = family_hook(model, "c_model_source", BUILTIN_HOOKS)
+    if hook is None:
+        raise IkpipeError(f"C export not supported for {model.family} yet; export it as "
+                          f"--format onnx or text if available, or use an mlp model")
+    up = prefix.upper()
+    feats, n_in = _features_c(model)
+    regressor = hook(model, f"{prefix}_model")
+    dof, task = model.dof_, model.task_dim_
+    source = f"""/* {prefix}.c: learned J-dagger of {model.robot_name_ or 'the robot'} ({model.family} family),
+ * generated by ikpipe from a model trained on dataset {model.dataset_hash_ or 'unknown'}; do not edit.
+ * Thesis section 6.4.3, Figure 6-24 steps 3-5. Features: {model.features_}, base_rotation: {model.base_rotation_}. */
+#include <math.h>
+#include <string.h>
+#include "{prefix}.h"
+{regressor}
+void {prefix}_pinv(const double q[{up}_DOF], double pinv[{up}_DOF * {up}_TASK])
+{{
+    double x[{n_in}];
+{chr(10).join(feats)}
+    {prefix}_model(x, pinv);
+{chr(10).join(_rotation_c(model, up))}
+}}
+{step_source(prefix)}"""
+    hdr = header(prefix, dof, task, f"learned J-dagger of {model.robot_name_ or 'the robot'} "
+                                    f"({model.family}), task {' '.join(model.task_)}")
+    return CExport(prefix, dof, task, {f"{prefix}.c": source, f"{prefix}.h": hdr})
+
+
+def verify(export: CExport, model, robot, n: int = N_VERIFY, seed: int = 0, dt: float = 0.01,
+           tolerance: float = C_TOLERANCE, flags=None) -> list[Check]:
+    """Compile (with ``flags``, default CFLAGS) and run ``export`` on ``n`` seeded configurations
+    of ``robot``; compare with ``model.predict``. Raises VerificationError beyond ``tolerance``."""
+    q = configurations(robot, n, seed)
+    xdot = np.random.default_rng(seed + 1).uniform(-1.0, 1.0, (len(q), robot.task_dim))
+    pinv_c, q_next_c = run_harness(export, q, xdot, dt, flags or CFLAGS)
+    pinv_py = model.predict(q)
+    return [check(f"C {model.family} pinv", pinv_c, pinv_py, tolerance, q, pinv_element_name(robot.task_dim)),
+            check(f"C {model.family} step", q_next_c, step_reference(q, pinv_py, xdot, dt), tolerance, q,
+                  lambda e: f"q[{e}] after one step")]
+

@@ -1,0 +1,120 @@
+"""Self-verification shared by every exporter: test configurations, the error
+measure, and the failure that stops an export.
+
+An export reports success only after its artifact reproduced the Python
+reference on ``N_VERIFY`` seeded, in-limit configurations (issue 5, item 6).
+
+Error measure. For configuration n with reference output vector b_n (the J†
+elements, or the joint values after one step) and exported output a_n,
+
+    err[n, e] = |a[n, e] − b[n, e]| / max(1, max_e' |b[n, e']|)
+
+i.e. the error of each element relative to the largest magnitude of that
+configuration's output (the matrix-norm notion of relative error; a plain
+elementwise ratio is meaningless for elements that are zero or the product of
+cancellation), and absolute where the whole output is below 1. Non-finite
+values in either output count as infinite error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..dataset import JointSampler
+from ..kinematics import Robot
+
+N_VERIFY = 1000
+"""Configurations every export is checked on (issue 5: at least 1,000)."""
+
+C_TOLERANCE = 1e-12
+"""Largest accepted error of float64 C against Python."""
+
+ONNX_TOLERANCE = 1e-5
+"""Largest accepted error of the float32 ONNX graph against Python."""
+
+
+class VerificationError(Exception):
+    """An exported artifact does not reproduce the Python reference.
+
+    Not an IkpipeError: the input was fine, the artifact is wrong, and the CLI
+    exits 1 (not 2). The message says which output element and configuration.
+    """
+
+
+@dataclass(frozen=True)
+class Check:
+    """Outcome of one comparison: worst error, worst error / allowed error, and where."""
+
+    what: str
+    max_error: float
+    tolerance: float
+    max_ratio: float
+    n: int
+    worst_config: int
+    worst_element: int
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        out = {"what": self.what, "max_relative_error": self.max_error, "tolerance": self.tolerance,
+               "max_error_over_allowed": self.max_ratio, "configurations": self.n,
+               "worst_configuration": self.worst_config, "worst_element": self.worst_element}
+        return {**out, "note": self.note} if self.note else out
+
+
+def configurations(robot: Robot, n: int = N_VERIFY, seed: int = 0) -> np.ndarray:
+    """``(n, dof)`` seeded in-limit configurations: the all-minimum and all-maximum
+    corners, then uniform draws (the dataset sampler's stream)."""
+    return JointSampler(robot, "uniform", seed, corners=True).draw(n)
+
+
+def relative_error(actual: np.ndarray, expected: np.ndarray) -> np.ndarray:
+    """``err (N, k)`` of the module docstring for ``actual``, ``expected`` of shape ``(N, k)``."""
+    actual = np.asarray(actual, dtype=np.float64)
+    expected = np.asarray(expected, dtype=np.float64)
+    scale = np.maximum(1.0, np.max(np.abs(expected), axis=1, keepdims=True))
+    err = np.abs(actual - expected) / scale
+    bad = ~(np.isfinite(actual) & np.isfinite(expected))
+    return np.where(bad, np.inf, err)
+
+
+def check(what: str, actual: np.ndarray, expected: np.ndarray, tolerance: float, q: np.ndarray,
+          element_name=None, allowed: np.ndarray | None = None, note: str = "") -> Check:
+    """Compare ``actual`` with ``expected`` (both ``(N, k)``) at configurations ``q (N, dof)``.
+
+    The allowed error is ``tolerance``, or per configuration ``allowed (N,)`` (for a
+    computation whose conditioning varies, see :mod:`.dls_c`). Returns the
+    :class:`Check`; raises :class:`VerificationError` naming the element
+    (``element_name(e)`` if given) and configuration where the error most exceeds
+    the allowed one.
+    """
+    if np.shape(actual) != np.shape(expected):
+        raise VerificationError(f"{what}: output shape {np.shape(actual)} differs from the "
+                                f"Python reference's {np.shape(expected)}")
+    err = relative_error(actual, expected)
+    limit = np.full(len(err), float(tolerance)) if allowed is None else np.asarray(allowed, np.float64)
+    ratio = err / limit[:, None]
+    n, e = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    result = Check(what, float(err.max()), float(tolerance), float(ratio[n, e]), len(err), int(n), int(e), note)
+    if not result.max_ratio <= 1.0:
+        name = element_name(int(e)) if element_name else f"element {e}"
+        raise VerificationError(
+            f"{what} differs from Python at configuration #{n} q = {np.array2string(q[n], precision=17)}, "
+            f"{name}: exported {float(actual[n, e])!r}, Python {float(expected[n, e])!r}, relative error "
+            f"{float(err[n, e]):.3g} > allowed {float(limit[n]):.3g} "
+            f"(error = |a - b| / max(1, max |b| of that configuration){'; ' + note if note else ''})")
+    return result
+
+
+def pinv_element_name(task_dim: int):
+    """``e ↦ "J†[r+1, c+1] (pinv[e])"``: names a flattened J† element 1-based like the thesis."""
+    return lambda e: f"J†[{e // task_dim + 1},{e % task_dim + 1}] (pinv[{e}])"
+
+
+def step_reference(q: np.ndarray, pinv: np.ndarray, xdot: np.ndarray, dt: float) -> np.ndarray:
+    """One step of Figure 6-24 (steps 4-5): q + dt · J†·ẋ. ``q (N, dof)``, ``pinv (N, dof*task)``,
+    ``xdot (N, task)`` → ``(N, dof)``."""
+    dof = q.shape[1]
+    jp = pinv.reshape(len(q), dof, -1)
+    return q + dt * np.einsum("nrc,nc->nr", jp, xdot)

@@ -1,0 +1,562 @@
+"""ANFIS: first-order Sugeno fuzzy systems trained by Jang's hybrid learning (thesis §4.1.2, §5.2.1, §6.2.1).
+
+ANFIS has a single output (thesis §4.1.2), so the family trains one fuzzy inference
+system per J† element (six for the planar arm, Table 6-1). Each system maps the
+normalised regressor input ``x (N, d)`` (``mapminmax`` to [−1, 1], see base.py) to one
+normalised J† element:
+
+- premise, ``partition="grid"`` (thesis, MATLAB ``genfis1``): ``n_mfs`` triangular
+  membership functions per input (Table 6-1: 9-9-9), evenly spaced over the training
+  range, each ``[c − Δ, c, c + Δ]`` with Δ the centre spacing; one rule per
+  combination (∏ n_mfs rules). A grid of 9⁶ rules is too many for six inputs, so
+- premise, ``partition="cluster"`` (MATLAB ``genfis3``): ``n_rules`` rules from fuzzy
+  c-means clustering (scikit-fuzzy ``cmeans``) of the joint input/output data, one
+  Gaussian membership function per rule and input, centred on the cluster centre with
+  σ the fuzzy (membership-weighted) standard deviation of the cluster.
+- AND = product; output y = Σ_r w̄_r f_r with w̄_r = w_r / Σ w (weighted average) and
+  linear consequents f_r = p_r · [x, 1].
+
+Hybrid learning (Jang 1993; MATLAB ``anfis``), each epoch: the consequents are the
+least-squares solution for the current premise (normal equations of the
+N × rules·(d+1) design matrix in float64: sparse for the grid, whose triangles fire
+2^d rules per sample, and solved by a banded Cholesky since rules couple only with
+grid neighbours; dense, accumulated in row chunks, and solved by Cholesky for the
+Gaussian rules); the RMS training error is
+recorded; the premise parameters take one gradient step of length ``step_size``
+(Δθ = −k ∇E/‖∇E‖). The step size grows by ``step_increase`` (1.1) after four
+consecutive error reductions and shrinks by ``step_decrease`` (0.9) after two
+up/down alternations, each rule at most once per four epochs (MATLAB's anfis.c).
+The epoch with the lowest validation error (training error without validation data)
+is kept. If the weights of all rules vanish at an input (outside every triangle),
+the output is 0, the middle of the output range (MATLAB ``evalfis`` does the same).
+
+Systems are independent, so with ``workers > 1`` they train in parallel processes
+(spawned: a script that calls ``fit`` needs the usual ``if __name__ == "__main__":``
+guard); results do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import queue as queue_module
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse
+
+from ..errors import IkpipeError
+from .base import Model, register_family
+
+_CHUNK = 4096          # rows per chunk: bounds the (chunk, rules) work arrays
+
+
+# -- membership functions -------------------------------------------------------------------------------
+
+def trimf(x: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """Triangular memberships ``(N, m)`` of ``x (N,)`` for ``params (m, 3)`` rows (a ≤ b ≤ c).
+
+    Same values as ``skfuzzy.trimf`` (1 at b, 0 outside (a, c)); a = b or b = c give a
+    vertical side.
+    """
+    a, b, c = (params[:, k][None, :] for k in range(3))
+    xc = x[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        left = np.where(b > a, (xc - a) / (b - a), (xc >= b).astype(float))
+        right = np.where(c > b, (c - xc) / (c - b), (xc <= b).astype(float))
+    return np.clip(np.minimum(left, right), 0.0, None)
+
+
+def trimf_grad(x: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """∂μ/∂(a, b, c) of :func:`trimf`: ``(N, m, 3)`` for ``x (N,)``, ``params (m, 3)``."""
+    a, b, c = (params[:, k][None, :] for k in range(3))
+    xc = x[:, None]
+    grad = np.zeros((len(x), len(params), 3))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        on_left = (xc > a) & (xc < b)
+        on_right = (xc >= b) & (xc < c) & (c > b)
+        dl, dr = b - a, c - b
+        grad[..., 0] = np.where(on_left, (xc - b) / dl**2, 0.0)
+        grad[..., 1] = np.where(on_left, -(xc - a) / dl**2, 0.0) + np.where(on_right, (c - xc) / dr**2, 0.0)
+        grad[..., 2] = np.where(on_right, (xc - b) / dr**2, 0.0)
+    return grad
+
+
+def genfis1_trimf(n_mfs: list[int], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """MATLAB genfis1 triangular MFs: ``(d, max(n_mfs), 3)``, rows past n_mfs[i] are NaN.
+
+    Input i gets ``n_mfs[i]`` centres linspace(lo, hi) and feet one spacing either side.
+    """
+    out = np.full((len(n_mfs), max(n_mfs), 3), np.nan)
+    for i, m in enumerate(n_mfs):
+        centres = np.linspace(lo[i], hi[i], m)
+        step = (hi[i] - lo[i]) / (m - 1)
+        out[i, :m] = np.stack([centres - step, centres, centres + step], axis=1)
+    return out
+
+
+def cluster_premise(x: np.ndarray, y: np.ndarray, n_rules: int, *, m: float = 2.0, seed: int = 0,
+                    maxiter: int = 100, error: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+    """genfis3-style premise from fuzzy c-means of ``[x, y]``: centres and σ, each ``(n_rules, d)``.
+
+    σ_ri = sqrt(Σ_n u_rn^m (x_ni − c_ri)² / Σ_n u_rn^m), floored at 1e-3 of the input range.
+    """
+    import skfuzzy
+
+    data = np.column_stack([x, y]).T
+    centres, u, *_ = skfuzzy.cluster.cmeans(data, n_rules, m, error=error, maxiter=maxiter, seed=seed)
+    c = centres[:, : x.shape[1]]
+    um = u**m
+    var = np.einsum("rn,rnd->rd", um, (x[None, :, :] - c[:, None, :]) ** 2) / um.sum(axis=1)[:, None]
+    floor = 1e-3 * np.maximum(np.ptp(x, axis=0), 1e-12)
+    return c, np.maximum(np.sqrt(var), floor[None, :])
+
+
+# -- forward pass ---------------------------------------------------------------------------------------
+
+def grid_memberships(x: np.ndarray, premise: np.ndarray, n_mfs: list[int]) -> list[np.ndarray]:
+    """Per-input memberships ``[(N, n_mfs[i])]`` of a grid premise ``(d, max_m, 3)``."""
+    return [trimf(x[:, i], premise[i, : n_mfs[i]]) for i in range(len(n_mfs))]
+
+
+def grid_weights(mus: list[np.ndarray]) -> np.ndarray:
+    """Rule firing strengths (product AND) ``(N, ∏ m_i)``, first input slowest."""
+    w = mus[0]
+    for mu in mus[1:]:
+        w = (w[:, :, None] * mu[:, None, :]).reshape(len(w), -1)
+    return w
+
+
+def cluster_log_weights(x: np.ndarray, centres: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
+    """log of the Gaussian rule firing strengths (product AND) ``(N, R)``."""
+    z = (x[:, None, :] - centres[None]) / sigmas[None]
+    return -0.5 * ordered_sum(z * z, axis=2)
+
+
+def softmax_rows(logw: np.ndarray) -> np.ndarray:
+    """w̄ from log weights, shifted by the row maximum so Gaussians far from every centre do not underflow."""
+    e = np.exp(logw - logw.max(axis=1, keepdims=True))
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def ordered_sum(a: np.ndarray, axis: int) -> np.ndarray:
+    """Sum along ``axis`` strictly left to right.
+
+    numpy's sum/einsum may reorder (pairwise, SIMD); the C export adds in index order,
+    and with large, cancelling consequents the order shows, so predictions use this.
+    """
+    a = np.moveaxis(a, axis, 0)
+    out = a[0].copy()
+    for term in a[1:]:
+        out += term
+    return out
+
+
+def linear_terms(x: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """p_n · [x_n, 1] row by row, summed in index order: ``x (N, d)``, ``p (N, d+1)`` → ``(N,)``."""
+    return ordered_sum(x * p[:, :-1], axis=1) + p[:, -1]
+
+
+def rule_outputs(x: np.ndarray, consequents: np.ndarray) -> np.ndarray:
+    """Linear consequents f_r = p_r · [x, 1]: ``(N, R)`` from ``consequents (R, d+1)``."""
+    return ordered_sum(x[:, None, :] * consequents[None, :, :-1], axis=2) + consequents[:, -1][None, :]
+
+
+# -- least squares for the consequents ------------------------------------------------------------------
+
+def design_matrix(x: np.ndarray, wbar: np.ndarray) -> np.ndarray:
+    """Dense consequent design matrix ``(N, R*(d+1))``: column r*(d+1)+j is w̄_r·[x, 1]_j."""
+    xa = np.column_stack([x, np.ones(len(x))])
+    return (wbar[:, :, None] * xa[:, None, :]).reshape(len(x), -1)
+
+
+def solve_normal_equations(gram, rhs: np.ndarray, ridge: float) -> np.ndarray:
+    """Least-squares solution from AᵀA (dense or scipy.sparse) and Aᵀy, float64.
+
+    AᵀA + ridge·mean(diag)·I is factorised by Cholesky: banded (``solveh_banded``) when
+    the sparse AᵀA of a triangular grid has a narrow band (rules interact only with grid
+    neighbours), dense otherwise. The tiny ridge gives rules that no sample fires (zero
+    rows) a zero consequent, as the minimum-norm solution would; if Cholesky still fails,
+    a minimum-norm least-squares solve of the normal equations is used.
+    """
+    k = gram.shape[0]
+    diag = gram.diagonal()
+    shift = ridge * max(float(np.mean(diag)), np.finfo(float).tiny)
+    if scipy.sparse.issparse(gram):
+        coo = gram.tocoo()
+        band = int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
+        if 3 * band < k:
+            upper = coo.row <= coo.col
+            ab = np.zeros((band + 1, k))
+            ab[band + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]
+            ab[band] += shift
+            try:
+                return scipy.linalg.solveh_banded(ab, rhs, check_finite=False)
+            except np.linalg.LinAlgError:
+                pass
+        gram = gram.toarray()
+    try:
+        factor = scipy.linalg.cho_factor(gram + shift * np.eye(k), lower=True, check_finite=False)
+        return scipy.linalg.cho_solve(factor, rhs, check_finite=False)
+    except np.linalg.LinAlgError:
+        return scipy.linalg.lstsq(gram, rhs, check_finite=False)[0]
+
+
+def lse_consequents(x: np.ndarray, y: np.ndarray, premise, fired=None, ridge: float = 1e-12) -> np.ndarray:
+    """Least-squares consequents ``(R, d+1)`` of ``premise`` for data ``x (N, d)``, ``y (N,)``.
+
+    ``fired`` = ``premise.fire(x)`` if already computed. The normal equations are
+    accumulated from the premise's design matrix (sparse or in dense row chunks).
+    """
+    fired = premise.fire(x) if fired is None else fired
+    gram, rhs = premise.normal_equations(x, fired, y)
+    return solve_normal_equations(gram, rhs, ridge).reshape(premise.n_rules, -1)
+
+
+# -- premises: firing strengths, design matrix, output, gradient ----------------------------------------
+
+class GridPremise:
+    """Grid partition with triangular MFs: parameters ``(d, max_m, 3)``, ``n_mfs`` per input.
+
+    Triangles overlap only their neighbours, so a sample fires few rules (2^d at the
+    genfis1 start): firing strengths are kept sparse as (row, rule, value) triplets.
+    """
+
+    def __init__(self, params: np.ndarray, n_mfs: list[int]):
+        self.params, self.n_mfs = params, list(n_mfs)
+        self.n_rules = math.prod(self.n_mfs)
+        # rule r uses MF rule_mf[r, i] of input i (first input slowest, as grid_weights)
+        self.rule_mf = np.indices(self.n_mfs).reshape(len(self.n_mfs), -1).T
+
+    def fire(self, x: np.ndarray) -> dict:
+        """Sparse firing of ``x (N, d)``: rows, rules, w (product), s (Σw per row), wbar, mus."""
+        mus = grid_memberships(x, self.params, self.n_mfs)
+        rows, rules, w = [], [], []
+        for start in range(0, len(x), _CHUNK):
+            wc = grid_weights([mu[start:start + _CHUNK] for mu in mus])
+            r, k = np.nonzero(wc)
+            rows.append(r + start)
+            rules.append(k)
+            w.append(wc[r, k])
+        rows, rules, w = np.concatenate(rows), np.concatenate(rules), np.concatenate(w)
+        s = np.bincount(rows, w, minlength=len(x))
+        return {"rows": rows, "rules": rules, "w": w, "s": s, "wbar": w / s[rows], "mus": mus}
+
+    def normal_equations(self, x, fired, y):
+        d1 = x.shape[1] + 1
+        rows, rules = fired["rows"], fired["rules"]
+        xa = np.column_stack([x, np.ones(len(x))])
+        vals = (fired["wbar"][:, None] * xa[rows]).ravel()
+        cols = (rules[:, None] * d1 + np.arange(d1)[None, :]).ravel()
+        a = scipy.sparse.csr_matrix((vals, (np.repeat(rows, d1), cols)), shape=(len(x), self.n_rules * d1))
+        return (a.T @ a), a.T @ y
+
+    def rule_values(self, x, fired, consequents):
+        """f_r at the fired (row, rule) pairs."""
+        rows, rules = fired["rows"], fired["rules"]
+        return linear_terms(x[rows], consequents[rules])
+
+    def output(self, x, fired, consequents) -> np.ndarray:
+        return np.bincount(fired["rows"], fired["wbar"] * self.rule_values(x, fired, consequents),
+                           minlength=len(x))
+
+    def grad(self, x, fired, e, consequents) -> np.ndarray:
+        """∂(Σ e²)/∂params for residuals ``e = ŷ − y``: same shape as params."""
+        rows, rules, w, s = fired["rows"], fired["rules"], fired["w"], fired["s"]
+        f = self.rule_values(x, fired, consequents)
+        yhat = np.bincount(rows, fired["wbar"] * f, minlength=len(x))
+        h = 2.0 * e[rows] / s[rows] * (f - yhat[rows])       # ∂E/∂w_r at each fired pair
+        grad = np.zeros_like(self.params)
+        for i, m in enumerate(self.n_mfs):
+            k = self.rule_mf[rules, i]
+            # ∂w_r/∂μ_i = product of the other inputs' memberships = w_r / μ_i (μ_i > 0 where fired)
+            others = w / fired["mus"][i][rows, k]
+            de_dmu = np.bincount(rows * m + k, h * others, minlength=len(x) * m).reshape(len(x), m)
+            grad[i, :m] = np.einsum("nm,nmk->mk", de_dmu, trimf_grad(x[:, i], self.params[i, :m]))
+        return grad
+
+    def step(self, delta: np.ndarray) -> None:
+        # a ≤ b ≤ c must hold for a triangle, so each MF's corners are re-sorted
+        p = self.params + np.nan_to_num(delta)
+        for i, m in enumerate(self.n_mfs):
+            p[i, :m] = np.sort(p[i, :m], axis=1)
+        self.params = p
+
+    def copy(self) -> "GridPremise":
+        return GridPremise(self.params.copy(), self.n_mfs)
+
+
+class ClusterPremise:
+    """One Gaussian MF per rule and input: centres and σ, each ``(R, d)``; dense firing."""
+
+    def __init__(self, centres: np.ndarray, sigmas: np.ndarray):
+        self.centres, self.sigmas = centres, sigmas
+        self.n_rules = len(centres)
+
+    def fire(self, x: np.ndarray) -> np.ndarray:
+        """Normalised firing strengths ``(N, R)``."""
+        return softmax_rows(cluster_log_weights(x, self.centres, self.sigmas))
+
+    def normal_equations(self, x, wbar, y):
+        k = self.n_rules * (x.shape[1] + 1)
+        gram, rhs = np.zeros((k, k)), np.zeros(k)
+        for start in range(0, len(x), _CHUNK):      # the dense design matrix one row chunk at a time
+            a = design_matrix(x[start:start + _CHUNK], wbar[start:start + _CHUNK])
+            gram += a.T @ a
+            rhs += a.T @ y[start:start + _CHUNK]
+        return gram, rhs
+
+    def output(self, x, wbar, consequents) -> np.ndarray:
+        return ordered_sum(wbar * rule_outputs(x, consequents), axis=1)
+
+    def grad(self, x, wbar, e, consequents) -> np.ndarray:
+        f = rule_outputs(x, consequents)
+        yhat = np.einsum("nr,nr->n", wbar, f)
+        h = 2.0 * e[:, None] * wbar * (f - yhat[:, None])       # ∂E/∂log w_r
+        diff = x[:, None, :] - self.centres[None]
+        g_c = np.einsum("nr,nrd->rd", h, diff) / self.sigmas**2
+        g_s = np.einsum("nr,nrd->rd", h, diff**2) / self.sigmas**3
+        return np.stack([g_c, g_s])
+
+    def step(self, delta: np.ndarray) -> None:
+        self.centres = self.centres + delta[0]
+        self.sigmas = np.maximum(self.sigmas + delta[1], 1e-6)   # σ must stay positive
+
+    def copy(self) -> "ClusterPremise":
+        return ClusterPremise(self.centres.copy(), self.sigmas.copy())
+
+
+def system_predict(premise, consequents: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Output ``(N,)`` of one fuzzy system, in row chunks."""
+    return np.concatenate([premise.output(x[s:s + _CHUNK], premise.fire(x[s:s + _CHUNK]), consequents)
+                           for s in range(0, len(x), _CHUNK)])
+
+
+def step_size_change(errors: list[float], last_decrease: int, last_increase: int) -> int:
+    """MATLAB anfis.c rule for the epoch just recorded: −1 decrease, +1 increase, 0 keep.
+
+    Decrease after the pattern down-up-down-up ending in a reduction (two alternations),
+    increase after four consecutive reductions; each at least four epochs after its last use.
+    """
+    i = len(errors) - 1
+    if i < 4:
+        return 0
+    e = errors
+    if i - last_decrease >= 4 and e[i] < e[i - 1] > e[i - 2] < e[i - 3] > e[i - 4]:
+        return -1
+    if i - last_increase >= 4 and e[i] < e[i - 1] < e[i - 2] < e[i - 3] < e[i - 4]:
+        return 1
+    return 0
+
+
+def train_system(x: np.ndarray, y: np.ndarray, premise, *, epochs: int, step_size: float = 0.01,
+                 step_decrease: float = 0.9, step_increase: float = 1.1, val=None, ridge: float = 1e-12,
+                 report: Callable[[int, dict], None] | None = None):
+    """Jang's hybrid learning of one system; returns (best premise, best consequents, history).
+
+    ``x (N, d)``, ``y (N,)``; ``val = (x_val, y_val)`` chooses the best epoch when given.
+    ``history`` holds per-epoch lists ``train_rmse``, ``val_rmse`` (if val), ``step_size``.
+    """
+    errors, val_errors, sizes = [], [], []
+    last_dec = last_inc = 0
+    best, best_score = None, math.inf
+    for epoch in range(epochs):
+        fired = premise.fire(x)
+        consequents = lse_consequents(x, y, premise, fired, ridge)
+        resid = premise.output(x, fired, consequents) - y
+        rmse = float(np.sqrt(np.mean(resid**2)))
+        errors.append(rmse)
+        sizes.append(step_size)
+        metrics = {"train_rmse": rmse, "step_size": step_size}
+        score = rmse
+        if val is not None:
+            score = float(np.sqrt(np.mean((system_predict(premise, consequents, val[0]) - val[1]) ** 2)))
+            val_errors.append(score)
+            metrics["val_rmse"] = score
+        if score < best_score:
+            best, best_score = (premise.copy(), consequents, epoch), score
+        if report is not None:
+            report(epoch, metrics)
+        change = step_size_change(errors, last_dec, last_inc)
+        if change < 0:
+            step_size, last_dec = step_size * step_decrease, epoch
+        elif change > 0:
+            step_size, last_inc = step_size * step_increase, epoch
+        if epoch == epochs - 1:
+            break
+        grad = premise.grad(x, fired, resid, consequents)
+        norm = float(np.sqrt(np.sum(grad[np.isfinite(grad)] ** 2)))
+        if norm > 0:
+            premise.step(-step_size * grad / norm)
+    history = {"train_rmse": errors, "step_size": sizes, "best_epoch": best[2]}
+    if val is not None:
+        history["val_rmse"] = val_errors
+    return best[0], best[1], history
+
+
+# -- parallel training of several systems ----------------------------------------------------------------
+
+_progress_queue = None
+
+
+def _worker_init(progress_queue) -> None:
+    global _progress_queue
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)     # one BLAS thread per process: the processes are the parallelism
+    _progress_queue = progress_queue
+    parent = os.getppid()
+
+    def exit_with_parent():  # a killed trainer must not leave workers computing
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=exit_with_parent, daemon=True).start()
+
+
+def _train_job(job: dict):
+    """One system in a worker or in-process: ``job`` holds arrays and settings (picklable)."""
+    report = None
+    if _progress_queue is not None:
+        k = job["index"]
+        report = lambda epoch, metrics: _progress_queue.put((k, epoch, metrics))
+    return _train_one(job, report)
+
+
+def _train_one(job: dict, report):
+    x, y, val = job["x"], job["y"], job["val"]
+    if job["partition"] == "grid":
+        lo, hi = x.min(axis=0), x.max(axis=0)
+        premise = GridPremise(genfis1_trimf(job["n_mfs"], lo, hi), job["n_mfs"])
+    else:
+        premise = ClusterPremise(*cluster_premise(x, y, job["n_rules"], m=job["fcm_exponent"], seed=job["seed"]))
+    return train_system(x, y, premise, epochs=job["epochs"], step_size=job["step_size"],
+                        step_decrease=job["step_decrease"], step_increase=job["step_increase"], val=val,
+                        ridge=job["ridge"], report=report)
+
+
+def train_systems(jobs: list[dict], workers: int, callback: Callable[[int, dict], None] | None):
+    """Train every job's system, in ``workers`` processes when > 1; results in job order.
+
+    ``callback(epoch, metrics)`` gets each system's epochs: ``metrics["system"]`` is its index
+    k and the values are keyed ``s<k>.train_rmse`` etc., so every system is its own curve.
+    """
+    def forward(k, epoch, metrics):
+        if callback is not None:
+            callback(epoch, {"system": k, **{f"s{k}.{name}": v for name, v in metrics.items()}})
+
+    if workers <= 1 or len(jobs) == 1:
+        return [_train_one(job, lambda e, m, k=k: forward(k, e, m)) for k, job in enumerate(jobs)]
+    # spawn, not fork: the parent may hold threads (MLflow, BLAS) that a fork would copy mid-state
+    ctx = multiprocessing.get_context("spawn")
+    progress = ctx.Queue()
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
+                             initializer=_worker_init, initargs=(progress,)) as pool:
+        futures = [pool.submit(_train_job, {**job, "index": k}) for k, job in enumerate(jobs)]
+        while not all(f.done() for f in futures) or not progress.empty():
+            try:
+                forward(*progress.get(timeout=0.2))
+            except queue_module.Empty:
+                pass
+        return [f.result() for f in futures]
+
+
+# -- the model family ----------------------------------------------------------------------------------
+
+@register_family
+class Anfis(Model):
+    """ANFIS family: one first-order Sugeno system per J† element (thesis §5.2.1, Table 6-1).
+
+    Hyper-parameters: ``partition`` "grid" (genfis1, ``n_mfs`` triangular MFs per input,
+    an int or one per input) or "cluster" (genfis3, ``n_rules`` FCM rules, ``fcm_exponent``);
+    ``epochs``, ``step_size``, ``step_decrease``, ``step_increase`` (MATLAB anfis options);
+    ``ridge`` (relative Cholesky shift of the least-squares step); ``workers`` processes.
+    """
+
+    family = "anfis"
+    hyper_defaults = {
+        "partition": "grid",
+        "n_mfs": 9,
+        "n_rules": 30,
+        "fcm_exponent": 2.0,
+        "epochs": 30,
+        "step_size": 0.01,
+        "step_decrease": 0.9,
+        "step_increase": 1.1,
+        "ridge": 1e-12,
+        "workers": 2,
+        "max_rules": 20000,
+    }
+
+    def _check_family_hyper(self) -> None:
+        h = self.hyper
+        if h["partition"] not in ("grid", "cluster"):
+            raise IkpipeError(f"anfis: partition must be grid or cluster, got {h['partition']!r}")
+        for key in ("epochs", "n_rules", "workers", "max_rules"):
+            if isinstance(h[key], bool) or not isinstance(h[key], int) or h[key] < 1:
+                raise IkpipeError(f"anfis: {key} must be a positive integer, got {h[key]!r}")
+        n_mfs = h["n_mfs"] if isinstance(h["n_mfs"], list) else [h["n_mfs"]]
+        if not n_mfs or any(isinstance(m, bool) or not isinstance(m, int) or m < 2 for m in n_mfs):
+            raise IkpipeError(f"anfis: n_mfs must be an integer >= 2 or a list of them, got {h['n_mfs']!r}")
+        for key in ("step_size", "step_decrease", "step_increase", "fcm_exponent"):
+            if not isinstance(h[key], (int, float)) or not h[key] > 0:
+                raise IkpipeError(f"anfis: {key} must be a positive number, got {h[key]!r}")
+        if h["fcm_exponent"] <= 1:
+            raise IkpipeError("anfis: fcm_exponent must be > 1 (fuzzy c-means exponent m)")
+        if not isinstance(h["ridge"], (int, float)) or h["ridge"] < 0:
+            raise IkpipeError(f"anfis: ridge must be a non-negative number, got {h['ridge']!r}")
+
+    def _n_mfs(self, n_in: int) -> list[int]:
+        m = self.hyper["n_mfs"]
+        if isinstance(m, int):
+            return [m] * n_in
+        if len(m) != n_in:
+            raise IkpipeError(f"anfis: n_mfs lists {len(m)} inputs but the system has {n_in}; "
+                              f"give one integer or {n_in} of them")
+        return list(m)
+
+    def _fit_core(self, x, y, *, val, callback, seed, group):
+        h = self.hyper
+        n_in = x.shape[1]
+        n_mfs = self._n_mfs(n_in)
+        if h["partition"] == "grid" and math.prod(n_mfs) > h["max_rules"]:
+            raise IkpipeError(f"anfis: a grid of {'x'.join(map(str, n_mfs))} = {math.prod(n_mfs)} rules exceeds "
+                              f"max_rules {h['max_rules']}; use partition: cluster with n_rules, or fewer n_mfs")
+        jobs = [{"x": x, "y": y[:, k], "val": None if val is None else (val[0], val[1][:, k]),
+                 "partition": h["partition"], "n_mfs": n_mfs, "n_rules": h["n_rules"],
+                 "fcm_exponent": float(h["fcm_exponent"]), "seed": seed, "epochs": h["epochs"],
+                 "step_size": float(h["step_size"]), "step_decrease": float(h["step_decrease"]),
+                 "step_increase": float(h["step_increase"]), "ridge": float(h["ridge"])}
+                for k in range(y.shape[1])]
+        results = train_systems(jobs, h["workers"], callback)
+        state = {"partition": h["partition"], "consequents": np.stack([r[1] for r in results])}
+        if h["partition"] == "grid":
+            state.update(premise=np.stack([r[0].params for r in results]), n_mfs=n_mfs)
+        else:
+            state.update(centres=np.stack([r[0].centres for r in results]),
+                         sigmas=np.stack([r[0].sigmas for r in results]))
+        return state, {"epochs": h["epochs"], "systems": [r[2] for r in results]}
+
+    @staticmethod
+    def premises(state: dict) -> list:
+        """One premise object per system of a group ``state`` (for prediction and export)."""
+        if state["partition"] == "grid":
+            return [GridPremise(p, state["n_mfs"]) for p in state["premise"]]
+        return [ClusterPremise(c, s) for c, s in zip(state["centres"], state["sigmas"])]
+
+    def _predict_core(self, state, x):
+        return np.stack([system_predict(p, c, x) for p, c in zip(self.premises(state), state["consequents"])],
+                        axis=1)
+
+
+def c_model_source(model, name: str) -> str:
+    """C export hook (ikpipe/export/c.py): the rule evaluation of every system."""
+    from ..export.fuzzy_c import anfis_c_source
+
+    return anfis_c_source(model, name)

@@ -1,0 +1,369 @@
+"""Fuzzy-GA: fuzzy systems designed from characteristic parameters by a genetic algorithm
+(thesis §4.1.3, §5.2.2, Figure 5-6, eq. 5.5, §6.2.2, Table 6-2; Park, Cho & Cha 1995 [17]).
+
+As for ANFIS, one fuzzy system per J† element (six for the planar arm, §6.2.2). Its
+inputs are the regressor features normalised to [−1, 1] (``mapminmax``, base.py); its
+output universe is the element's training range [lo, hi] with its middle at the
+training median (outputs are *not* normalised, so eq. 5.5 measures the error in J†
+units as the thesis did).
+
+Reconstruction of the characteristic-parameter design (the paper's exact formulas are
+not available; this is the design ikpipe uses):
+
+Chromosome (binary, standard base-2, most significant bit first), per input variable i,
+then the output variable (Table 6-2)::
+
+    n_mf        2 bits   {3, 5, 7, 9}  (odd, "two bits per variable")
+    mf_spacing  7 bits   s = 0.1 + 0.9·k/127      (0.1 … 1.0, step ≈ 0.0071 ≤ 0.01)
+    mf_exp      1 bit    e = −1 (0) or +1 (1)
+    rb_spacing  7 bits   as mf_spacing
+    rb_exp      1 bit    as mf_exp
+    rb_angle   11 bits   φ = 2π·k/2048            (inputs only; 0 … 2π, step π/1024 ≤ π/512)
+
+i.e. 29 bits per input and 18 for the output (105 bits for three joint angles).
+
+- Membership functions. With exponent p = s^e ∈ [0.1, 10], the n centres of a variable
+  are c_j = sign(u_j)|u_j|^p for u = linspace(−1, 1, n): p > 1 crowds the MFs at the
+  centre of the range, p < 1 spreads them to the limits (§5.2.2). Input MFs are
+  triangles with feet on the neighbouring centres (a Ruspini partition, Σμ = 1 on
+  [−1, 1]; beyond the ends the outer MF stays 1). Output centres c ∈ [−1, 1] are
+  mapped piecewise linearly to [lo, median] and [median, hi], so the middle output MF
+  is the median: J† elements are mostly small with rare large values near
+  singularities, and a centre at (lo + hi)/2 would put the middle MF far from most data.
+- Rule base. One rule per combination of input MFs (∏ n_i rules, product AND). A rule
+  with MF indices k_i sits at the grid point t_i = linspace(−1, 1, n_i)[k_i], warped by
+  the rule-base spacing: v_i = sign(t_i)|t_i|^{p_rb,i}. The angles define a hyperplane
+  through the origin with normal a_i = cos φ_i (the "line through the origin on which
+  seed points are placed": rules on it get the middle output MF); the rule's signed,
+  normalised distance z = Σ a_i v_i / Σ |a_i| ∈ [−1, 1] is warped by the output's
+  rule-base spacing, o = sign(z)|z|^{p_rb,out}, and selects the output MF
+  k = round((o + 1)/2 · (n_out − 1)). The rule's consequent is that MF's centre.
+- Inference: product AND and weighted-average (height) defuzzification of the rule
+  consequents, y = Σ_r w_r c_r / Σ_r w_r — with a Ruspini partition this is the
+  multilinear interpolation of the rule table over the (warped) MF centres, which is
+  how it is evaluated (2^d rules fire per sample).
+- ``consequents="least_squares"`` (an option beside the thesis' design): the GA designs
+  the input partition only and each rule's consequent is the least-squares value for
+  that partition (the characteristic rule-base genes are then unused).
+- Fitness (eq. 5.5): 1 / (1 + mean |J†_desired − J†_fuzzy|) over the training samples.
+- GA (pygad; the thesis used GAOT): binary genes (gene_space [0, 1], int), roulette-wheel
+  parent selection, single-point crossover, bit mutation with ``mutation_probability``
+  per gene, ``keep_elitism`` best individuals carried over (so the best fitness never
+  decreases), seeded by ``random_seed``. pygad's own save (pickle) is never used: the
+  best chromosome's decoded system is stored as arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable
+
+import numpy as np
+
+from ..errors import IkpipeError
+from .anfis import ordered_sum, solve_normal_equations
+from .base import Model, register_family
+
+MF_COUNTS = (3, 5, 7, 9)
+SPACING_BITS, ANGLE_BITS = 7, 11
+INPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1 + ANGLE_BITS     # 29
+OUTPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1                 # 18
+_SPACING_MAX = 2**SPACING_BITS - 1
+_ANGLES = 2**ANGLE_BITS
+
+
+# -- chromosome ----------------------------------------------------------------------------------------
+
+def n_bits(n_in: int) -> int:
+    """Chromosome length for ``n_in`` inputs and one output."""
+    return n_in * INPUT_BITS + OUTPUT_BITS
+
+
+def _to_int(bits) -> int:
+    return int("".join(str(int(b)) for b in bits), 2)
+
+
+def _to_bits(value: int, width: int) -> list[int]:
+    return [int(c) for c in format(value, f"0{width}b")]
+
+
+def spacing_value(k: int) -> float:
+    """7-bit code → spacing in [0.1, 1.0]."""
+    return 0.1 + 0.9 * k / _SPACING_MAX
+
+
+def spacing_code(s: float) -> int:
+    return int(round((s - 0.1) / 0.9 * _SPACING_MAX))
+
+
+def decode(bits, n_in: int) -> dict:
+    """Chromosome ``(n_bits(n_in),)`` of 0/1 → characteristic parameters.
+
+    Returns lists over the d inputs then the output (length d+1) for ``n_mf``,
+    ``mf_spacing``, ``mf_exp``, ``rb_spacing``, ``rb_exp``; ``rb_angle`` has d entries (rad).
+    """
+    bits = [int(b) for b in np.asarray(bits).ravel()]
+    if len(bits) != n_bits(n_in) or any(b not in (0, 1) for b in bits):
+        raise IkpipeError(f"fuzzy_ga: a chromosome for {n_in} inputs has {n_bits(n_in)} bits of 0/1")
+    out = {k: [] for k in ("n_mf", "mf_spacing", "mf_exp", "rb_spacing", "rb_exp", "rb_angle")}
+    pos = 0
+
+    def take(width):
+        nonlocal pos
+        pos += width
+        return _to_int(bits[pos - width:pos])
+
+    for v in range(n_in + 1):
+        out["n_mf"].append(MF_COUNTS[take(2)])
+        out["mf_spacing"].append(spacing_value(take(SPACING_BITS)))
+        out["mf_exp"].append(1 if take(1) else -1)
+        out["rb_spacing"].append(spacing_value(take(SPACING_BITS)))
+        out["rb_exp"].append(1 if take(1) else -1)
+        if v < n_in:
+            out["rb_angle"].append(2.0 * math.pi * take(ANGLE_BITS) / _ANGLES)
+    return out
+
+
+def encode(params: dict) -> np.ndarray:
+    """Characteristic parameters (as :func:`decode` returns) → chromosome of 0/1 ints.
+
+    Values between codes round to the nearest code (the encoding precision).
+    """
+    n_in = len(params["rb_angle"])
+    bits = []
+    for v in range(n_in + 1):
+        if params["n_mf"][v] not in MF_COUNTS:
+            raise IkpipeError(f"fuzzy_ga: number of MFs must be one of {MF_COUNTS}, got {params['n_mf'][v]}")
+        bits += _to_bits(MF_COUNTS.index(params["n_mf"][v]), 2)
+        bits += _to_bits(spacing_code(params["mf_spacing"][v]), SPACING_BITS)
+        bits += [int(params["mf_exp"][v] > 0)]
+        bits += _to_bits(spacing_code(params["rb_spacing"][v]), SPACING_BITS)
+        bits += [int(params["rb_exp"][v] > 0)]
+        if v < n_in:
+            bits += _to_bits(int(round(params["rb_angle"][v] / (2.0 * math.pi) * _ANGLES)) % _ANGLES, ANGLE_BITS)
+    return np.array(bits, dtype=np.int64)
+
+
+# -- the fuzzy system ------------------------------------------------------------------------------------
+
+def warp(u: np.ndarray, spacing: float, exponent: int) -> np.ndarray:
+    """sign(u)|u|^p with p = spacing^exponent: the characteristic spacing of points in [−1, 1]."""
+    return np.sign(u) * np.abs(u) ** (spacing**exponent)
+
+
+def mf_centres(n: int, spacing: float, exponent: int) -> np.ndarray:
+    """Centres ``(n,)`` of a variable's MFs in [−1, 1] (ascending, ends at ±1)."""
+    return warp(np.linspace(-1.0, 1.0, n), spacing, exponent)
+
+
+def output_values(c: np.ndarray, universe) -> np.ndarray:
+    """Output MF positions c ∈ [−1, 1] in J† units: −1 → lo, 0 → median, 1 → hi."""
+    lo, mid, hi = universe
+    return np.where(c < 0, mid + c * (mid - lo), mid + c * (hi - mid))
+
+
+def output_universe(y: np.ndarray) -> tuple[float, float, float]:
+    """(min, median, max) of a training output ``y (N,)``."""
+    return float(y.min()), float(np.median(y)), float(y.max())
+
+
+def rule_table(params: dict, universe) -> np.ndarray:
+    """Characteristic rule base: consequent of every rule, shape ``(n_1, …, n_d)``, in the
+    output ``universe`` (lo, median, hi)."""
+    n_in = len(params["rb_angle"])
+    a = np.cos(np.asarray(params["rb_angle"]))
+    grids = np.meshgrid(*[warp(np.linspace(-1.0, 1.0, params["n_mf"][i]), params["rb_spacing"][i],
+                               params["rb_exp"][i]) for i in range(n_in)], indexing="ij")
+    norm = np.abs(a).sum()
+    z = sum(a[i] * grids[i] for i in range(n_in)) / (norm if norm > 0 else 1.0)
+    o = warp(np.clip(z, -1.0, 1.0), params["rb_spacing"][n_in], params["rb_exp"][n_in])
+    n_out = params["n_mf"][n_in]
+    k = np.rint((o + 1.0) / 2.0 * (n_out - 1)).astype(int)
+    out_c = mf_centres(n_out, params["mf_spacing"][n_in], params["mf_exp"][n_in])
+    return output_values(out_c[k], universe)
+
+
+def interpolation_weights(x: np.ndarray, centres: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Fired rules and their strengths for Ruspini triangles: ``(N, 2^d)`` flat rule indices
+    (first input slowest) and weights ∏ μ (which sum to 1 per sample)."""
+    d = len(centres)
+    strides = np.cumprod([1] + [len(c) for c in centres[::-1]])[:-1][::-1]
+    segments, lams = [], []
+    for i, c in enumerate(centres):
+        j = np.clip(np.searchsorted(c, x[:, i], side="right") - 1, 0, len(c) - 2)
+        lams.append(np.clip((x[:, i] - c[j]) / (c[j + 1] - c[j]), 0.0, 1.0))
+        segments.append(j * strides[i])
+    base = np.sum(segments, axis=0)
+    idx = np.empty((len(x), 2**d), dtype=np.int64)
+    wts = np.empty((len(x), 2**d))
+    for corner in range(2**d):       # corner bit i (most significant first): upper MF of input i
+        upper = [(corner >> (d - 1 - i)) & 1 for i in range(d)]
+        idx[:, corner] = base + sum(int(strides[i]) for i in range(d) if upper[i])
+        wts[:, corner] = np.prod([lams[i] if upper[i] else 1.0 - lams[i] for i in range(d)], axis=0)
+    return idx, wts
+
+
+def memberships(x: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Triangular memberships ``(N, n)`` of ``x (N,)`` for ascending ``centres`` (Ruspini, shoulders)."""
+    idx, wts = interpolation_weights(x[:, None], [centres])
+    mu = np.zeros((len(x), len(centres)))
+    np.add.at(mu, (np.arange(len(x))[:, None], idx), wts)
+    return mu
+
+
+def infer(x: np.ndarray, centres: list[np.ndarray], table: np.ndarray) -> np.ndarray:
+    """Fuzzy system output ``(N,)``: weighted average of the rule consequents ``table``."""
+    idx, wts = interpolation_weights(x, centres)
+    return ordered_sum(wts * table.ravel()[idx], axis=1)
+
+
+def least_squares_table(x: np.ndarray, y: np.ndarray, centres: list[np.ndarray], ridge: float = 1e-12) -> np.ndarray:
+    """Rule consequents minimising Σ (y − ŷ)² for the given partition: ``(n_1, …, n_d)``."""
+    import scipy.sparse
+
+    idx, wts = interpolation_weights(x, centres)
+    shape = tuple(len(c) for c in centres)
+    a = scipy.sparse.csr_matrix((wts.ravel(), (np.repeat(np.arange(len(x)), idx.shape[1]), idx.ravel())),
+                                shape=(len(x), math.prod(shape)))
+    return solve_normal_equations(a.T @ a, a.T @ y, ridge).reshape(shape)
+
+
+def build_system(params: dict, x: np.ndarray, y: np.ndarray, universe, consequents: str):
+    """Input MF centres (list of ``(n_i,)``) and rule table for decoded ``params``."""
+    n_in = len(params["rb_angle"])
+    centres = [mf_centres(params["n_mf"][i], params["mf_spacing"][i], params["mf_exp"][i]) for i in range(n_in)]
+    if consequents == "least_squares":
+        return centres, least_squares_table(x, y, centres)
+    return centres, rule_table(params, universe)
+
+
+def fitness(y: np.ndarray, y_hat: np.ndarray) -> float:
+    """Eq. 5.5: 1 / (1 + Σ|error| / N)."""
+    return 1.0 / (1.0 + float(np.mean(np.abs(y - y_hat))))
+
+
+def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, parents: int,
+           mutation_probability: float, elitism: int, consequents: str, seed: int,
+           report: Callable[[int, dict], None] | None = None) -> tuple[np.ndarray, list[float], float]:
+    """Run the GA for one system on ``x (N, d)``, ``y (N,)``.
+
+    Returns (best chromosome, best fitness after each generation, seconds per generation).
+    """
+    import pygad
+
+    universe = output_universe(y)
+    n_in = x.shape[1]
+
+    def fitness_func(ga, solution, index):
+        params = decode(solution, n_in)
+        return fitness(y, infer(x, *build_system(params, x, y, universe, consequents)))
+
+    history: list[float] = []
+    clock = [time.perf_counter()]
+
+    def on_generation(ga):
+        best = float(np.max(ga.last_generation_fitness))
+        history.append(best)
+        now = time.perf_counter()
+        if report is not None:
+            report(len(history), {"best_fitness": best, "mean_abs_error": 1.0 / best - 1.0,
+                                  "seconds": now - clock[0]})
+        clock[0] = now
+
+    ga = pygad.GA(num_generations=generations, num_parents_mating=parents, fitness_func=fitness_func,
+                  sol_per_pop=population, num_genes=n_bits(n_in), gene_space=[0, 1], gene_type=int,
+                  parent_selection_type="rws", crossover_type="single_point", mutation_type="random",
+                  mutation_by_replacement=True, mutation_probability=mutation_probability,
+                  keep_elitism=elitism, random_seed=seed, on_generation=on_generation, suppress_warnings=True)
+    start = time.perf_counter()
+    ga.run()
+    per_generation = (time.perf_counter() - start) / max(generations, 1)
+    best = ga.population[int(np.argmax(ga.last_generation_fitness))]
+    return np.asarray(best, dtype=np.int64), history, per_generation
+
+
+# -- the model family ----------------------------------------------------------------------------------
+
+@register_family
+class FuzzyGA(Model):
+    """GA-designed fuzzy systems, one per J† element (thesis §5.2.2, §6.2.2, Table 6-2).
+
+    Hyper-parameters: ``generations`` (thesis: 100), ``population``, ``parents``
+    (mating pool size), ``mutation_probability`` (per bit), ``elitism`` (kept best
+    individuals, ≥ 1), ``consequents`` "characteristic" (thesis) or "least_squares".
+    """
+
+    family = "fuzzy_ga"
+    normalise_outputs = False      # eq. 5.5 is in J† units; the output universe is the element's range
+    hyper_defaults = {
+        "generations": 100,
+        "population": 40,
+        "parents": 20,
+        "mutation_probability": 0.02,
+        "elitism": 2,
+        "consequents": "characteristic",
+    }
+
+    def _check_family_hyper(self) -> None:
+        h = self.hyper
+        for key in ("generations", "population", "parents", "elitism"):
+            if isinstance(h[key], bool) or not isinstance(h[key], int) or h[key] < 1:
+                raise IkpipeError(f"fuzzy_ga: {key} must be a positive integer, got {h[key]!r}")
+        if h["population"] < 2 or not h["parents"] <= h["population"] or not h["elitism"] <= h["population"]:
+            raise IkpipeError(f"fuzzy_ga: need population >= 2 and parents, elitism <= population "
+                              f"(got population {h['population']}, parents {h['parents']}, elitism {h['elitism']})")
+        p = h["mutation_probability"]
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0 <= p <= 1:
+            raise IkpipeError(f"fuzzy_ga: mutation_probability must be in [0, 1], got {p!r}")
+        if h["consequents"] not in ("characteristic", "least_squares"):
+            raise IkpipeError(f"fuzzy_ga: consequents must be characteristic or least_squares, "
+                              f"got {h['consequents']!r}")
+
+    def _fit_core(self, x, y, *, val, callback, seed, group):
+        h = self.hyper
+        if x.shape[1] > 6:
+            raise IkpipeError(f"fuzzy_ga: {x.shape[1]} inputs would need up to 9^{x.shape[1]} rules; "
+                              "use base_rotation or fewer inputs (at most 6)")
+        chromosomes, centres, tables, universes, info = [], [], [], [], []
+        for k in range(y.shape[1]):
+            # keys s<k>.best_fitness etc.: one curve per system in MLflow
+            report = None if callback is None else (
+                lambda g, m, k=k: callback(g, {"system": k, **{f"s{k}.{name}": v for name, v in m.items()}}))
+            bits, history, per_gen = evolve(
+                x, y[:, k], generations=h["generations"], population=h["population"], parents=h["parents"],
+                mutation_probability=float(h["mutation_probability"]), elitism=h["elitism"],
+                consequents=h["consequents"], seed=seed * 1000 + k, report=report)
+            universe = output_universe(y[:, k])
+            c, table = build_system(decode(bits, x.shape[1]), x, y[:, k], universe, h["consequents"])
+            chromosomes.append(bits)
+            centres.append(np.concatenate(c))
+            tables.append(table.ravel())
+            universes.append(universe)
+            entry = {"best_fitness": history, "seconds_per_generation": per_gen}
+            if val is not None:
+                entry["val_mean_abs_error"] = float(np.mean(np.abs(infer(val[0], c, table) - val[1][:, k])))
+            info.append(entry)
+        state = {"chromosomes": np.stack(chromosomes), "universes": np.array(universes),
+                 "centres": centres, "tables": tables}
+        return state, {"epochs": h["generations"], "systems": info}
+
+    @staticmethod
+    def systems(state: dict, n_in: int) -> list[tuple[list[np.ndarray], np.ndarray]]:
+        """(input MF centres per input, rule table) of every system in a group ``state``."""
+        out = []
+        for bits, flat_c, flat_t in zip(state["chromosomes"], state["centres"], state["tables"]):
+            sizes = decode(bits, n_in)["n_mf"][:n_in]
+            centres = np.split(flat_c, np.cumsum(sizes)[:-1])
+            out.append((centres, flat_t.reshape(sizes)))
+        return out
+
+    def _predict_core(self, state, x):
+        return np.stack([infer(x, c, t) for c, t in self.systems(state, x.shape[1])], axis=1)
+
+
+def c_model_source(model, name: str) -> str:
+    """C export hook (ikpipe/export/c.py): the rule evaluation of every system."""
+    from ..export.fuzzy_c import fuzzy_ga_c_source
+
+    return fuzzy_ga_c_source(model, name)

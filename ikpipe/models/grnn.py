@@ -1,0 +1,95 @@
+"""Family ``grnn``: generalized regression neural network (MATLAB newgrnn).
+
+Thesis §4.2.4 (a radial-basis layer, then a summation layer of weighted and
+un-weighted sums and a division neuron), §6.3.2 (newgrnn on 10,002 samples,
+spread 0.2, planar maximum position error 0.020 m) and Appendix D.
+
+With one pattern neuron per training sample (c_j, t_j),
+a_j(x) = exp(−(b·‖x − c_j‖)²), b = √(ln 2)/spread = 0.8326/spread, and the
+output is the Nadaraya–Watson estimate y(x) = Σ_j a_j t_j / Σ_j a_j. Far from
+every sample (relative to the spread) all a_j underflow and MATLAB returns
+0/0 = NaN; here, when Σ_j a_j is below the smallest normal float64 (every weight
+zero or subnormal, so the ratio has lost its precision), the output is the
+target of the nearest training sample — the limit of the estimate as the spread
+shrinks — and :attr:`GRNN.fallback_count` counts such queries.
+
+Inputs and outputs are treated as in ``rbf`` (shared :class:`KernelModel`):
+raw features by default, no output normalisation (the weights sum to one, so an
+affine output map commutes with the estimate); ``spread_search`` picks the
+spread from ``spread_grid`` by the validation-split MSE.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import register_family
+# c_model_source: the C export looks its hook up in this module; one generator serves both families.
+from .rbf import KernelModel, c_model_source, kernel_b, mse, row_blocks, search_spread, sq_distances  # noqa: F401
+
+TINY = np.finfo(np.float64).tiny
+
+
+def grnn_predict(x: np.ndarray, centres: np.ndarray, targets: np.ndarray, b: float) -> tuple[np.ndarray, int]:
+    """GRNN output ``(M, n_out)`` and the number of underflow fallbacks.
+
+    ``x (M, d)``, ``centres (Q, d)``, ``targets (Q, n_out)``. Rows whose weight sum
+    Σ_j exp(−b²‖x − c_j‖²) is below the smallest normal float64 get the target of
+    the nearest centre (first one on ties). Evaluated in row blocks (bounded memory).
+    """
+    out = np.empty((len(x), targets.shape[1]))
+    fallbacks = 0
+    for rows in row_blocks(len(x), len(centres)):
+        d2 = sq_distances(x[rows], centres)
+        a = np.exp(-(b * b) * d2)
+        total = a.sum(axis=1)
+        low = total < TINY
+        total[low] = 1.0
+        out[rows] = (a @ targets) / total[:, None]
+        if low.any():
+            out[rows][low] = targets[np.argmin(d2[low], axis=1)]
+            fallbacks += int(low.sum())
+    return out, fallbacks
+
+
+@register_family
+class GRNN(KernelModel):
+    """Generalized regression network q ↦ J† (thesis §4.2.4, §6.3.2).
+
+    Hyper-parameters: ``spread`` (default 0.2 as the thesis), ``spread_search`` /
+    ``spread_grid``, ``input_scaling`` none | minmax. Learned state per group:
+    ``centres (Q, n_in)`` (the training inputs), ``targets (Q, n_out)``, ``b``, ``spread``.
+    ``fallback_count`` counts the queries answered by the nearest-sample fallback
+    since the model was built or loaded (training-time counts are in ``fit_info_``).
+    """
+
+    family = "grnn"
+    hyper_defaults = {**KernelModel.kernel_defaults, "spread": 0.2}
+
+    def __init__(self, **hyper):
+        super().__init__(**hyper)
+        self.fallback_count = 0
+
+    def _fit_core(self, x, y, *, val, callback, seed, group):
+        def fit(spread: float) -> dict:
+            return {"centres": x.copy(), "targets": y.copy(), "b": kernel_b(spread), "spread": spread}
+
+        info: dict = {}
+        spreads = self._spreads(val)
+        if len(spreads) == 1:
+            state = fit(spreads[0])
+        else:
+            _, state, info["spread_search"] = search_spread(
+                spreads, fit, lambda s: mse(grnn_predict(val[0], s["centres"], s["targets"], s["b"])[0], val[1]))
+        info["spread"], info["neurons"] = state["spread"], len(x)
+        if val is not None:
+            pred, info["val_fallbacks"] = grnn_predict(val[0], state["centres"], state["targets"], state["b"])
+            info["val_mse"] = mse(pred, val[1])
+        if callback is not None:
+            callback(len(x), {k: v for k, v in info.items() if isinstance(v, (int, float))})
+        return state, info
+
+    def _predict_core(self, state, x):
+        out, fallbacks = grnn_predict(x, state["centres"], state["targets"], float(state["b"]))
+        self.fallback_count += fallbacks
+        return out

@@ -1,0 +1,129 @@
+"""Family ``mlp``: tansig hidden layers, linear output, trained by LM / BR / Adam.
+
+Thesis §4.2.2 (MLP, LM), §6.3.1 (planar arm: 4 hidden layers of 30 tansig
+neurons, purelin output, LM), §6.4.2 and Appendix E (Titan II: four networks on
+J† column groups). The network sees ``model.input_features(q)`` mapped by
+mapminmax to [−1, 1] and predicts the group's J† elements mapped to [−1, 1];
+``model.networks_`` holds, per group, ``weights``, ``biases``, ``x_min``,
+``x_max``, ``y_min``, ``y_max`` and ``outputs`` (the layout the exporters read).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import IkpipeError
+from . import train_lm
+from .base import Model, register_family
+
+TRAINERS = ("lm", "br", "adam")
+TRAINER_MU = {"lm": 1e-3, "br": 5e-3}   # MATLAB trainlm / trainbr defaults
+
+
+@register_family
+class MLP(Model):
+    """Multilayer perceptron q ↦ J† (one network per output group).
+
+    Hyper-parameters: ``hidden`` layer sizes, shared by every group, or one list per
+    group (Titan II, Appendix E: ``[[18, 18, 18], [30, 30, 30, 30], [30, 30, 30, 30],
+    [30, 30, 30, 30]]`` with ``group_columns: [[1, 2, 3], [4], [5], [6]]``: 10,260
+    weights, 450 biases); ``trainer`` lm | br | adam; ``epochs``, ``goal`` (train MSE,
+    normalised units), ``min_grad``, ``mu``/``mu_dec``/``mu_inc``/``mu_max`` (None mu =
+    trainer default), ``max_fail`` (validation failures; Adam: patience), ``max_time``
+    seconds (None = no limit), ``chunk_rows`` (residual rows = samples × outputs per
+    chunk, MATLAB's mem_reduc; None = 2,048 samples), Adam's ``lr`` and ``batch_size``.
+    Performance is the MSE of the normalised outputs, as trainlm on mapminmax'd targets.
+    """
+
+    family = "mlp"
+    hyper_defaults = {
+        "hidden": [30, 30, 30, 30], "trainer": "lm", "epochs": 1000, "goal": 0.0, "min_grad": 1e-7,
+        "mu": None, "mu_dec": 0.1, "mu_inc": 10.0, "mu_max": 1e10, "max_fail": 6, "max_time": None,
+        "chunk_rows": None, "lr": 1e-3, "batch_size": 256,
+    }
+
+    @property
+    def networks_(self) -> list[dict]:
+        """Per group: weights, biases, x_min, x_max, y_min, y_max, outputs (export contract)."""
+        self._check_fitted()
+        return self.submodels_
+
+    def check_hyper(self, dof: int | None = None, task_dim: int | None = None, robot=None) -> None:
+        super().check_hyper(dof, task_dim, robot)
+        if robot is not None:
+            dof, task_dim = robot.dof, robot.task_dim
+        hidden = self.hyper["hidden"]
+        if _per_group(hidden) and dof is not None and task_dim is not None:
+            n_groups = len(self.resolve_groups(dof, task_dim))
+            if len(hidden) != n_groups:
+                raise IkpipeError(f"mlp: hidden gives {len(hidden)} layer lists but there are {n_groups} "
+                                  "output groups; give one list per group or a single list for all")
+
+    def _check_family_hyper(self) -> None:
+        h = self.hyper
+        hidden = h["hidden"]
+        for layers in (hidden if _per_group(hidden) else [hidden]):
+            if (not isinstance(layers, (list, tuple)) or not layers
+                    or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1 for s in layers)):
+                raise IkpipeError(f"mlp: hidden must be a non-empty list of positive layer sizes (or one such "
+                                  f"list per output group), got {hidden!r}")
+        if h["trainer"] not in TRAINERS:
+            raise IkpipeError(f"mlp: trainer must be one of {', '.join(TRAINERS)}, got {h['trainer']!r}")
+        _positive_int(h, "epochs")
+        _positive_int(h, "max_fail")
+        _positive_int(h, "batch_size")
+        if h["chunk_rows"] is not None:
+            _positive_int(h, "chunk_rows")
+        for key in ("mu_dec", "mu_inc", "mu_max", "lr", "min_grad", "goal", "mu", "max_time"):
+            value = h[key]
+            if value is None and key in ("mu", "max_time"):
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or value < 0 or (value == 0 and key not in ("min_grad", "goal")):
+                raise IkpipeError(f"mlp: {key} must be a positive number, got {value!r}")
+        if not h["mu_dec"] < 1 < h["mu_inc"]:
+            raise IkpipeError("mlp: need mu_dec < 1 < mu_inc")
+
+    def _fit_core(self, x, y, *, val, callback, seed, group):
+        h = self.hyper
+        hidden = h["hidden"][group] if _per_group(h["hidden"]) else h["hidden"]
+        sizes = train_lm.layer_sizes(x.shape[1], list(hidden), y.shape[1])
+        weights, biases = train_lm.nguyen_widrow(sizes, np.random.default_rng(seed))
+        max_time = math.inf if h["max_time"] is None else float(h["max_time"])
+        if h["trainer"] == "adam":
+            res = train_lm.train_adam(weights, biases, x, y, train_lm.AdamOptions(
+                epochs=h["epochs"], lr=h["lr"], batch_size=h["batch_size"], max_fail=h["max_fail"],
+                max_time=max_time, goal=h["goal"]), val=val, seed=seed, callback=callback)
+        else:
+            opts = train_lm.LMOptions(
+                epochs=h["epochs"], goal=h["goal"], min_grad=h["min_grad"],
+                mu=TRAINER_MU[h["trainer"]] if h["mu"] is None else float(h["mu"]), mu_dec=h["mu_dec"],
+                mu_inc=h["mu_inc"], mu_max=h["mu_max"], max_fail=h["max_fail"], max_time=max_time,
+                bayes=h["trainer"] == "br")
+            problem = train_lm.NetworkProblem(sizes, x, y, h["chunk_rows"])
+            val_sse = None if val is None else (lambda th: train_lm.sse_of(th, sizes, *val))
+            res = train_lm.levenberg_marquardt(train_lm.pack(weights, biases), problem, opts, val_sse=val_sse,
+                                               n_val=0 if val is None else val[1].size, callback=callback)
+        w, b = train_lm.unpack(res.theta, sizes)
+        info = {"epochs": res.epochs, "stop_reason": res.stop_reason, "best_epoch": res.best_epoch,
+                "train_mse_normalised": res.train_mse, "val_mse_normalised": res.val_mse,
+                "n_params": train_lm.n_params(sizes), "trainer": h["trainer"],
+                "dtype": "float32" if h["trainer"] == "adam" else "float64"}
+        if res.gamma is not None:
+            info["gamma"] = res.gamma
+        return {"weights": [a.copy() for a in w], "biases": [a.copy() for a in b]}, info
+
+    def _predict_core(self, state, x):
+        return train_lm.forward(state["weights"], state["biases"], x)[0]
+
+
+def _per_group(hidden) -> bool:
+    return isinstance(hidden, (list, tuple)) and bool(hidden) and isinstance(hidden[0], (list, tuple))
+
+
+def _positive_int(h: dict, key: str) -> None:
+    value = h[key]
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise IkpipeError(f"mlp: {key} must be an integer >= 1, got {value!r}")

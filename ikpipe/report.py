@@ -1,0 +1,201 @@
+"""Collect every ``<data-root>/<robot>/<family>/eval/metrics.json`` into ``reports/``: Markdown tables laid
+out like thesis Table 6-3 (planar3r circle; and §6.4.3's Titan II figures) and Table 6-4 (timing), the
+thesis' values in a column beside ours, and one figure comparing the families.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .errors import IkpipeError
+from .evaluation import plots
+from .fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
+
+THESIS_TABLE_6_3 = {
+    "anfis": (0.04, 1.9e-4, 3.3e-4, 0.030),
+    "fuzzy_ga": (0.05, 2.8e-4, 5e-4, 0.035),
+    "mlp": (0.005, 2.7e-5, 0.7e-4, 0.013),
+    "rbf": (0.15, 6e-4, 8e-4, 0.070),
+    "grnn": (0.025, 1.2e-4, 1.8e-4, 0.020),
+}
+"""Table 6-3, planar3r circle, maximum errors: J†, joint velocity (rad/s), Cartesian velocity (m/s), position (m)."""
+
+THESIS_TITAN = {"mlp": (0.03, 2.9e-4, 0.01, 1.3)}
+"""§6.4.3, Titan II 3-D path, MLP: J†, joint velocity (rad/s), Cartesian velocity (in/s), position (in)."""
+
+THESIS_TABLE_6_4 = {"conventional": (64.0, 45.0, 37.0), "ann": (15.6, 11.0, 9.06)}
+"""Table 6-4, IK time (ms) over the Original (Titan 3-D path), Circle and Rectangular trajectories."""
+
+TABLE_6_4_COLUMNS = {"path3d": 0, "circle": 1, "rectangle": 2}
+"""Our trajectories standing for Table 6-4's columns Original (the Titan's 3-D path), Circle, Rectangular."""
+
+COLUMNS = ("pinv_err_max", "qdot_err_max", "vel_err_max", "pos_err_max")
+
+TARGETS = (
+    ("planar3r", "mlp", "circle.open.pos_err_max_ratio", 1.1, "open-loop position error / DLS's own", ""),
+    ("planar3r", "mlp", "circle.closed.pos_err_max", 0.001, "closed-loop position error", "m"),
+    ("titan2", "mlp", "path3d.open.pos_err_max", 0.13, "open-loop position error (thesis 1.3 in)", "in"),
+    ("titan2", "mlp", "path3d.closed.pos_err_max", 0.01, "closed-loop position error", "in"),
+)
+"""The project's acceptance targets (issue 4): robot, family, metric, upper bound, meaning, unit."""
+
+
+def collect(data_root: Path) -> list[dict]:
+    """Every evaluation under ``data_root``: dicts with robot, family, metrics (metrics.json and
+    timing.json beside it) and eval info (eval.json), sorted by robot then family (``dls`` first)."""
+    found = []
+    for path in sorted(Path(data_root).glob("*/*/eval/metrics.json")):
+        robot, family = path.parts[-4], path.parts[-3]
+        try:
+            metrics = json.loads(path.read_text(encoding="utf-8"))
+            timing = path.with_name("timing.json")
+            if timing.exists():
+                metrics.update(json.loads(timing.read_text(encoding="utf-8")))
+            info_path = path.with_name("eval.json")
+            info = json.loads(info_path.read_text(encoding="utf-8")) if info_path.exists() else {}
+        except (OSError, ValueError) as exc:
+            raise IkpipeError(f"cannot read {path} ({exc}); rerun ikpipe eval for {robot} {family}") from exc
+        found.append({"robot": robot, "family": family, "metrics": metrics, "info": info})
+    if not found:
+        raise IkpipeError(f"no evaluations found: {data_root}/<robot>/<family>/eval/metrics.json does not exist; "
+                          "run `ikpipe eval` first (or give --data-root)")
+    return sorted(found, key=lambda e: (e["robot"], e["family"] != "dls", e["family"]))
+
+
+def _fmt(value) -> str:
+    return "—" if value is None else f"{value:.3g}"
+
+
+def _error_table(entries: list[dict], robot: str, traj: str, thesis: dict, units: tuple[str, ...]) -> list[str]:
+    rows = [e for e in entries if e["robot"] == robot and f"{traj}.open.pos_err_max" in e["metrics"]]
+    if not rows:
+        return [f"_No evaluation of {robot} {traj} found._", ""]
+    head = ["Family"]
+    for name, unit in zip(("J†", "joint velocity", "Cartesian velocity", "Cartesian position"), units):
+        label = f"{name} ({unit})" if unit else name
+        head += [f"{label} ours", "thesis"]
+    head += ["position / DLS", "closed-loop position", "clamps"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for e in rows:
+        m = e["metrics"]
+        ref = thesis.get(e["family"], (None,) * 4)
+        cells = [e["family"]]
+        for col, value in zip(COLUMNS, ref):
+            cells += [_fmt(m.get(f"{traj}.open.{col}")), _fmt(value)]
+        cells += [_fmt(m.get(f"{traj}.open.pos_err_max_ratio")), _fmt(m.get(f"{traj}.closed.pos_err_max")),
+                  _fmt(m.get(f"{traj}.open.clamps"))]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def _timing_table(entries: list[dict], robot: str) -> list[str]:
+    rows = [e for e in entries if e["robot"] == robot]
+    trajs = [t for t in TABLE_6_4_COLUMNS if any(f"{t}.time.model_us" in e["metrics"] for e in rows)]
+    if not trajs:
+        return [f"_No timing of {robot} found._", ""]
+    head = ["Method"] + [f"{t} ours (ms total / µs per step)" for t in trajs] + ["thesis (ms)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def cell(m, t, method):
+        per = m.get(f"{t}.time.{method}_us")
+        total = m.get(f"{t}.time.{method}_total_ms")
+        return "—" if per is None else f"{total:.4g} / {per:.3g}"
+
+    thesis_cols = [TABLE_6_4_COLUMNS[t] for t in trajs]
+    base = next((e for e in rows if e["family"] == "dls"), rows[0])["metrics"]
+    for method, label, key in (("svd", "conventional (SVD DLS)", "conventional"), ("chol", "Cholesky DLS", None)):
+        thesis = "—" if key is None else " / ".join(f"{THESIS_TABLE_6_4[key][c]:g}" for c in thesis_cols)
+        lines.append("| " + " | ".join([label] + [cell(base, t, method) for t in trajs] + [thesis]) + " |")
+    for e in rows:
+        if e["family"] == "dls":
+            continue
+        thesis = " / ".join(f"{THESIS_TABLE_6_4['ann'][c]:g}" for c in thesis_cols) if e["family"] == "mlp" else "—"
+        lines.append("| " + " | ".join([e["family"]] + [cell(e["metrics"], t, "model") for t in trajs]
+                                       + [thesis]) + " |")
+    speedups = []
+    for e in rows:
+        if e["family"] != "dls":
+            vals = [e["metrics"].get(f"{t}.time.svd_over_model") for t in trajs]
+            speedups.append(f"{e['family']}: " + ", ".join(f"{t} {_fmt(v)}×" for t, v in zip(trajs, vals)))
+    lines.append("")
+    if speedups:
+        lines += ["Speed-up of each model over the SVD DLS in the same process (thesis: ≈4×): "
+                  + "; ".join(speedups) + ".", ""]
+    return lines
+
+
+def _summary_table(entries: list[dict]) -> list[str]:
+    head = ["Robot", "Trajectory", "Family", "open: max position", "open / DLS", "closed: max position",
+            "max orientation (rad, open)", "clamps (open/closed)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for e in entries:
+        m = e["metrics"]
+        for traj in sorted({k.split(".")[0] for k in m if k.endswith(".open.pos_err_max")}):
+            lines.append("| " + " | ".join([
+                e["robot"], traj, e["family"], _fmt(m.get(f"{traj}.open.pos_err_max")),
+                _fmt(m.get(f"{traj}.open.pos_err_max_ratio")), _fmt(m.get(f"{traj}.closed.pos_err_max")),
+                _fmt(m.get(f"{traj}.open.ori_err_max")),
+                f"{_fmt(m.get(f'{traj}.open.clamps'))}/{_fmt(m.get(f'{traj}.closed.clamps'))}"]) + " |")
+    return lines + [""]
+
+
+def _targets_table(entries: list[dict]) -> list[str]:
+    lines = ["| Robot | Family | Target | Bound | Ours | Verdict |", "|---|---|---|---|---|---|"]
+    for robot, family, key, bound, what, unit in TARGETS:
+        entry = next((e for e in entries if e["robot"] == robot and e["family"] == family), None)
+        value = None if entry is None else entry["metrics"].get(key)
+        if value is None:
+            verdict = "not evaluated"
+        elif value <= bound:
+            verdict = "met"
+        else:
+            verdict = f"missed by {value - bound:.3g}{' ' + unit if unit else ''} ({value / bound:.2f}× the bound)"
+        suffix = f" {unit}" if unit else ""
+        lines.append(f"| {robot} | {family} | {what} (`{key}`) | ≤ {bound:g}{suffix} | {_fmt(value)} | {verdict} |")
+    return lines + [""]
+
+
+def build_report(entries: list[dict]) -> str:
+    """The Markdown report for collected evaluations."""
+    lines = [
+        "# ikpipe evaluation report", "",
+        "All errors are maxima of |error| over every element and step along the path each predictor drives "
+        "itself (open loop: θ_{k+1} = θ_k + J†(θ_k)·ẋ_d·Δt, as the thesis; closed loop: CLIK). "
+        "`dls` is the exact DLS reference the models imitate; `position / DLS` is the model's open-loop "
+        "position error over the DLS reference's own.", "",
+        "## Table 6-3 — 3-DOF planar arm, circle (open loop)", "",
+        *_error_table(entries, "planar3r", "circle", THESIS_TABLE_6_3, ("", "rad/s", "m/s", "m")),
+        "## §6.4.3 — Titan II, 3-D path (open loop)", "",
+        *_error_table(entries, "titan2", "path3d", THESIS_TITAN, ("", "rad/s", "in/s", "in")),
+        "## Table 6-4 — inverse-kinematics time", "",
+        "One configuration per call as in the 200 Hz loop, same process and trajectory for all methods, "
+        "median of repeats; totals are per-step time × trajectory steps. The thesis' columns are Original "
+        "(the Titan's 3-D path, our path3d), Circle and Rectangular; it timed compiled code on 2007 hardware, "
+        "so compare ratios, not milliseconds.", "",
+        "### Titan II", "", *_timing_table(entries, "titan2"),
+        "### 3-DOF planar arm", "", *_timing_table(entries, "planar3r"),
+        "## Targets", "", *_targets_table(entries),
+        "## Every trajectory", "",
+        *_summary_table(entries),
+        "![families](families.png)", "",
+    ]
+    return "\n".join(lines)
+
+
+def write_report(data_root: Path, out_dir: Path) -> list[Path]:
+    """Write ``report.md``, ``summary.json`` (every collected metric) and ``families.png`` into ``out_dir``."""
+    entries = collect(data_root)
+    out_dir = ensure_writable_dir(Path(out_dir))
+    write_text_atomic(out_dir / "report.md", build_report(entries))
+    write_json_atomic(out_dir / "summary.json",
+                      {f"{e['robot']}/{e['family']}": e["metrics"] for e in entries})
+    rows = []
+    for e in entries:
+        m = e["metrics"]
+        unit = e["info"].get("length_unit", "")
+        for traj in sorted({k.split(".")[0] for k in m if k.endswith(".open.pos_err_max")}):
+            rows.append({"label": f"{e['robot']} {traj}", "family": e["family"], "unit": unit,
+                         "open": m.get(f"{traj}.open.pos_err_max"), "closed": m.get(f"{traj}.closed.pos_err_max")})
+    plots.family_comparison(rows, out_dir / "families.png")
+    return [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]

@@ -1,0 +1,62 @@
+# Tiny preset for CI: the whole pipeline end to end in a few minutes on 2 cores.
+#   cp params/smoke.yaml params.yaml && dvc repro
+robots: [planar3r, titan2]
+families: [mlp, rbf, grnn, anfis, fuzzy_ga]
+
+sample:
+  planar3r: {n: 500, seed: 0, damping: 0.01, sampler: uniform, split: "0.7,0.15,0.15"}
+  titan2: {n: 500, seed: 0, damping: 0.01, sampler: uniform, split: "0.7,0.15,0.15"}
+
+train:
+  mlp:
+    trainer: lm
+    hidden: [8]
+    epochs: 10
+    seed: 0
+    by_robot:
+      titan2: {features: sincos, base_rotation: true}
+  rbf:
+    design: exact
+    spread: 1.0
+    seed: 0
+  grnn:
+    spread: 0.2
+    seed: 0
+  anfis:
+    n_mfs: 3
+    epochs: 2
+    workers: 1
+    seed: 0
+    by_robot:
+      titan2: {partition: cluster, n_rules: 4}
+  fuzzy_ga:
+    population: 6
+    parents: 3
+    elitism: 1
+    generations: 3
+    seed: 0
+
+eval:
+  modes: [open, closed]
+  closed_loop_gain: 10.0
+  timing_repeats: 1
+  timing_steps: 20
+  trajectories:
+    planar3r:
+      circle: {duration: 2.0}
+      rectangle: null
+    titan2:
+      path3d: {duration: 2.0}
+      circle: null
+      rectangle: null
+      teleop: {duration: 1.0}
+
+# export.<family>: formats (text, c, onnx) and the ONNX float type. Only mlp has text and
+# ONNX exporters; the Titan's J† spans tens of units, beyond float32's 1e-5 check, so
+# its ONNX graph is float64.
+export:
+  mlp: {formats: "text,c,onnx", onnx_dtype: float32, by_robot: {titan2: {onnx_dtype: float64}}}
+  rbf: {formats: c}
+  grnn: {formats: c}
+  anfis: {formats: c}
+  fuzzy_ga: {formats: c}

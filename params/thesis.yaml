@@ -1,0 +1,51 @@
+# The thesis' sizes (chapters 5 and 6): run with
+#   cp params/thesis.yaml params.yaml && dvc repro        (or: dvc exp run with -S overrides)
+# Hours on a 2-core machine, dominated by LM on the Titan's four networks (README).
+robots: [planar3r, titan2]
+families: [mlp, rbf, grnn, anfis, fuzzy_ga]
+
+sample:   # §5.2.1: 10,000 random + the 2 corner configurations; §6.4.2: 15,000 for the Titan
+  planar3r: {n: 10002, seed: 0, damping: 0.01, sampler: uniform, split: "0.8,0.1,0.1"}
+  titan2: {n: 15000, seed: 0, damping: 0.01, sampler: uniform, split: "0.8,0.1,0.1"}
+
+train:
+  mlp:          # §6.3.1: 4 hidden layers of 30 tansig, purelin output, LM (trainlm)
+    trainer: lm
+    hidden: [30, 30, 30, 30]
+    epochs: 1000
+    max_fail: 6
+    seed: 0
+    by_robot:   # §6.4.2, Figures 6-17/6-18, Appendix E: four networks, 10,260 weights, 450 biases
+      titan2:
+        group_columns: [[1, 2, 3], [4], [5], [6]]
+        hidden: [[18, 18, 18], [30, 30, 30, 30], [30, 30, 30, 30], [30, 30, 30, 30]]
+  rbf:          # §6.3.2: newrbe, spread 1.0 (the thesis could fit only 5,000 samples in memory)
+    design: exact
+    spread: 1.0
+    seed: 0
+  grnn:         # §6.3.2: newgrnn, spread 0.2, all 10,002 samples
+    spread: 0.2
+    seed: 0
+  anfis:        # Table 6-1: 9 triangular MFs per input, 3 inputs (9-9-9), linear consequents
+    n_mfs: 9
+    epochs: 30
+    seed: 0
+    by_robot:   # 9^6 rules would not fit: clustered rule base (genfis3)
+      titan2: {partition: cluster, n_rules: 60}
+  fuzzy_ga:     # §6.2.2: a hundred generations per run
+    population: 40
+    generations: 100
+    seed: 0
+
+eval:
+  modes: [open, closed]
+  closed_loop_gain: 10.0
+  timing_repeats: 5
+  timing_steps: 500
+
+export:
+  mlp: {formats: "text,c,onnx", onnx_dtype: float32, by_robot: {titan2: {onnx_dtype: float64}}}
+  rbf: {formats: c}
+  grnn: {formats: c}
+  anfis: {formats: c}
+  fuzzy_ga: {formats: c}

@@ -1,0 +1,136 @@
+"""`ikpipe eval`: outputs, stable metric names, byte-identical reruns, bad input → exit 2."""
+
+import csv
+import json
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from ikpipe.cli import app
+from ikpipe.dataset import read_split, sample
+from ikpipe.kinematics import load_robot
+from ikpipe.models import get_family
+
+PLANAR = load_robot("planar3r")
+SHORT = {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}},
+         "timing_repeats": 1, "timing_steps": 10}
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("eval")
+    sample(PLANAR, root / "ds.h5", n=300, seed=0, damping=0.01)
+    (root / "params.yaml").write_text(yaml.safe_dump({"eval": SHORT}))
+    train = read_split(root / "ds.h5", "train")
+    model = get_family("mlp")(hidden=[4], epochs=2)
+    model.fit(train["q"], train["pinv"].reshape(len(train["q"]), -1), robot=PLANAR)
+    model.save(root / "model")
+    return root
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def params_file(root, name, section):
+    path = root / name
+    path.write_text(yaml.safe_dump({"eval": section}))
+    return path
+
+
+def test_dls_reference_writes_metrics_curves_and_plots_and_reruns_byte_identically(workdir):
+    out = workdir / "dls1"
+    res = invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", out,
+                 "--params", workdir / "params.yaml", "--no-mlflow")
+    assert res.exit_code == 0, res.output
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["circle.open.pinv_err_max"] < 1e-12 and metrics["circle.open.pos_err_max"] > 0
+    assert metrics["circle.closed.pos_err_max"] < metrics["circle.open.pos_err_max"]
+    assert not any(".time." in k for k in metrics)
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["circle.time.svd_us"] > 0 and timing["rectangle.time.chol_us"] > 0
+    assert json.loads((out / "eval.json").read_text())["damping"] == 0.01
+    with open(out / "curves" / "circle_open.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 101 and float(rows[-1]["t"]) == pytest.approx(1.0)
+    assert float(max(rows, key=lambda r: float(r["pos_err"]))["pos_err"]) == pytest.approx(
+        metrics["circle.open.pos_err_norm_max"], rel=1e-8)
+    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert len(pngs) == 2 * (2 * 4 + 1) and "circle_path.png" in pngs
+    assert (out / "plots" / "circle_open_pos_err.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    again = workdir / "dls2"
+    res = invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", again,
+                 "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots")
+    assert res.exit_code == 0, res.output
+    for name in ("metrics.json", "curves/circle_open.csv", "curves/rectangle_closed.csv"):
+        assert (out / name).read_bytes() == (again / name).read_bytes()
+
+
+def test_model_metric_names_match_the_reference(workdir):
+    ref = workdir / "dls_names"
+    assert invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", ref,
+                  "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots").exit_code == 0
+    out = workdir / "mlp"
+    res = invoke("eval", "planar3r", "mlp", "--model", workdir / "model", "--data", workdir / "ds.h5",
+                 "--out", out, "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots")
+    assert res.exit_code == 0, res.output
+    model, dls = (json.loads((d / "metrics.json").read_text()) for d in (out, ref))
+    assert set(model) == set(dls)
+    assert model["circle.open.pinv_err_max"] > 1e-6
+    assert model["circle.open.dls_pos_err_max"] == dls["circle.open.pos_err_max"]
+
+
+@pytest.mark.parametrize("section, message", [
+    ({"trajectories": {"planar3r": {"spiral": {"dt": 0.01, "duration": 1.0}}}}, "unknown trajectory 'spiral'"),
+    ({"trajectories": {"planar3r": {"circle": {"dt": 0.0}}}}, "'dt' must be a number > 0"),
+    ({"trajectories": {"planar3r": {"circle": {"radius": 1.0, "center_angle_deg": 90.0}}}},
+     "leaves the workspace of planar3r at t ="),
+    ({"modes": ["sideways"]}, "eval.modes"),
+])
+def test_bad_params_exit_2_with_a_message(workdir, section, message):
+    path = params_file(workdir, "bad.yaml", {**SHORT, **section})
+    res = invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", workdir / "bad",
+                 "--params", path, "--no-mlflow", "--no-plots")
+    assert res.exit_code == 2
+    assert message in " ".join(res.output.split())
+    assert not (workdir / "bad" / "metrics.json").exists()
+
+
+def test_model_for_another_robot_and_misuse_exit_2(workdir):
+    damped = params_file(workdir, "damped.yaml", {**SHORT, "damping": 0.01})
+    cases = [
+        (["titan2", "mlp", "--model", workdir / "model", "--params", damped], "trained for robot planar3r"),
+        (["titan2", "dls", "--data", workdir / "ds.h5"], "sampled for robot 'planar3r', not 'titan2'"),
+        (["planar3r", "dls", "--model", workdir / "model", "--data", workdir / "ds.h5"], "drop --model"),
+        (["planar3r", "mlp", "--data", workdir / "ds.h5"], "give --model"),
+        (["planar3r", "rbf", "--model", workdir / "model", "--data", workdir / "ds.h5"], "not 'rbf'"),
+        (["planar3r", "dls"], "no DLS damping"),
+    ]
+    for args, message in cases:
+        params = [] if "--params" in args else ["--params", workdir / "params.yaml"]
+        res = invoke("eval", *args, "--out", workdir / "bad2", *params, "--no-mlflow", "--no-plots")
+        assert res.exit_code == 2, (args, res.output)
+        assert message in " ".join(res.output.split()), (args, res.output)
+
+
+@pytest.mark.slow
+def test_dls_reference_is_logged_to_one_mlflow_run(workdir, monkeypatch):
+    from mlflow.tracking import MlflowClient
+
+    uri = f"sqlite:///{workdir / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    for _ in range(2):
+        res = invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", workdir / "logged",
+                     "--params", workdir / "params.yaml", "--no-plots")
+        assert res.exit_code == 0, res.output
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.get_experiment_by_name("planar3r")
+    runs = client.search_runs([exp.experiment_id], filter_string="tags.family = 'dls'")
+    assert len(runs) == 1
+    metrics = json.loads((workdir / "logged" / "metrics.json").read_text())
+    assert runs[0].data.metrics["circle.open.pos_err_max"] == pytest.approx(metrics["circle.open.pos_err_max"])
+    names = {a.path for a in client.list_artifacts(runs[0].info.run_id, "eval")}
+    assert "eval/metrics.json" in names

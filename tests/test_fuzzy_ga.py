@@ -1,0 +1,170 @@
+"""Fuzzy-GA (thesis §5.2.2, Table 6-2, eq. 5.5): the chromosome, the fuzzy system built
+from it, the seeded GA and persistence."""
+
+import math
+
+import numpy as np
+import pytest
+import skfuzzy
+
+from ikpipe.errors import IkpipeError
+from ikpipe.models import get_family, load_model
+from ikpipe.models.fuzzy_ga import (MF_COUNTS, decode, encode, evolve, fitness, infer, least_squares_table,
+                                    memberships, mf_centres, n_bits, rule_table)
+
+
+def test_chromosome_length_follows_table_6_2():
+    # per input: 2 + 7 + 1 + 7 + 1 + 11 bits; the output has no angle
+    assert n_bits(3) == 3 * 29 + 18
+
+
+def test_encode_decode_round_trip_bits():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        bits = rng.integers(0, 2, n_bits(3))
+        np.testing.assert_array_equal(encode(decode(bits, 3)), bits)
+
+
+def test_decode_encode_round_trip_params_at_encoding_precision():
+    rng = np.random.default_rng(1)
+    params = {
+        "n_mf": [int(m) for m in rng.choice(MF_COUNTS, 4)],
+        "mf_spacing": [0.1 + 0.9 * k / 127 for k in rng.integers(0, 128, 4)],
+        "mf_exp": [int(e) for e in rng.choice([-1, 1], 4)],
+        "rb_spacing": [0.1 + 0.9 * k / 127 for k in rng.integers(0, 128, 4)],
+        "rb_exp": [int(e) for e in rng.choice([-1, 1], 4)],
+        "rb_angle": [2 * math.pi * k / 2048 for k in rng.integers(0, 2048, 3)],
+    }
+    back = decode(encode(params), 3)
+    assert back["n_mf"] == params["n_mf"] and back["mf_exp"] == params["mf_exp"]
+    for key in ("mf_spacing", "rb_spacing", "rb_angle"):
+        np.testing.assert_allclose(back[key], params[key], atol=1e-12)
+    # values off the code grid come back within half a code step (Table 6-2 precisions)
+    params["mf_spacing"][0], params["rb_angle"][0] = 0.4567, 1.0
+    back = decode(encode(params), 3)
+    assert abs(back["mf_spacing"][0] - 0.4567) <= 0.45 / 127 + 1e-12
+    assert abs(back["rb_angle"][0] - 1.0) <= math.pi / 2048 + 1e-12
+    assert 0.1 <= min(back["mf_spacing"]) and max(back["mf_spacing"]) <= 1.0
+
+
+def test_decode_rejects_wrong_length():
+    with pytest.raises(IkpipeError, match="bits"):
+        decode(np.zeros(10, dtype=int), 3)
+
+
+def test_spacing_exponent_crowds_mfs_at_the_centre_or_the_limits():
+    dense_centre = mf_centres(7, 0.5, -1)     # p = 2
+    dense_limits = mf_centres(7, 0.5, 1)      # p = 0.5
+    assert dense_centre[0] == -1 and dense_centre[-1] == 1
+    assert np.diff(dense_centre)[3] < np.diff(dense_centre)[0]
+    assert np.diff(dense_limits)[3] > np.diff(dense_limits)[0]
+
+
+def test_memberships_equal_skfuzzy_trimf():
+    c = mf_centres(5, 0.6, -1)
+    x = np.concatenate([np.linspace(-1, 1, 201), c])
+    feet = np.concatenate([[c[0]], c, [c[-1]]])
+    got = memberships(x, c)
+    for j in range(len(c)):
+        np.testing.assert_allclose(got[:, j], skfuzzy.trimf(x, feet[j:j + 3]), atol=1e-14)
+
+
+def test_inference_is_the_weighted_average_of_rule_consequents():
+    rng = np.random.default_rng(2)
+    centres = [mf_centres(3, 0.7, 1), mf_centres(5, 0.4, -1)]
+    table = rng.normal(size=(3, 5))
+    x = rng.uniform(-1, 1, (200, 2))
+    feet = [np.concatenate([[c[0]], c, [c[-1]]]) for c in centres]
+    mu = [np.stack([skfuzzy.trimf(x[:, i], feet[i][j:j + 3]) for j in range(len(c))], axis=1)
+          for i, c in enumerate(centres)]
+    w = mu[0][:, :, None] * mu[1][:, None, :]                    # product AND over every rule
+    want = np.einsum("nab,ab->n", w, table) / w.sum(axis=(1, 2))
+    np.testing.assert_allclose(infer(x, centres, table), want, atol=1e-12)
+
+
+def test_characteristic_rule_base_follows_the_hyperplane():
+    # normal (1, 0): the rule output depends on input 1 only, increasing, middle rule = middle output MF
+    params = {"n_mf": [5, 3, 5], "mf_spacing": [1.0] * 3, "mf_exp": [1] * 3, "rb_spacing": [1.0] * 3,
+              "rb_exp": [1] * 3, "rb_angle": [0.0, math.pi / 2]}
+    table = rule_table(params, (-2.0, 0.0, 2.0))
+    assert table.shape == (5, 3)
+    np.testing.assert_allclose(table, table[:, :1] * np.ones((1, 3)), atol=1e-12)
+    np.testing.assert_allclose(table[:, 0], [-2, -1, 0, 1, 2], atol=1e-12)
+    # the middle output MF sits at the median; each half maps linearly to its side of the range
+    np.testing.assert_allclose(rule_table(params, (-4.0, 1.0, 2.0))[:, 0], [-4, -1.5, 1, 1.5, 2], atol=1e-12)
+
+
+def test_least_squares_consequents_equal_direct_lstsq():
+    rng = np.random.default_rng(3)
+    centres = [mf_centres(3, 0.8, 1), mf_centres(3, 0.5, -1)]
+    x = rng.uniform(-1, 1, (300, 2))
+    y = np.sin(3 * x[:, 0]) + x[:, 1] ** 2
+    got = least_squares_table(x, y, centres, ridge=0.0)
+    basis = np.eye(9).reshape(9, 3, 3)
+    a = np.stack([infer(x, centres, b) for b in basis], axis=1)
+    want = np.linalg.lstsq(a, y, rcond=None)[0].reshape(3, 3)
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
+def test_fitness_is_equation_5_5():
+    assert fitness(np.array([1.0, 2.0]), np.array([1.5, 1.0])) == pytest.approx(1 / (1 + 0.75))
+
+
+def _data(n=400, seed=4):
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-2.0, 2.0, (n, 2))
+    return q, np.stack([np.sin(q[:, 0]) + 0.5 * q[:, 1], np.cos(q[:, 0] * q[:, 1])], axis=1)
+
+
+def test_seeded_ga_best_fitness_never_decreases_and_improves():
+    q, y = _data()
+    x = q / 2.0
+    reported = []
+    bits, history, per_gen = evolve(x, y[:, 0], generations=15, population=16, parents=8,
+                                    mutation_probability=0.05, elitism=2, consequents="characteristic",
+                                    seed=3, report=lambda g, m: reported.append((g, m["best_fitness"])))
+    assert len(history) == 15 and per_gen > 0
+    assert all(b >= a for a, b in zip(history, history[1:]))
+    assert history[-1] > history[0]
+    assert [g for g, _ in reported] == list(range(1, 16))
+    again, history2, _ = evolve(x, y[:, 0], generations=15, population=16, parents=8,
+                                mutation_probability=0.05, elitism=2, consequents="characteristic", seed=3)
+    np.testing.assert_array_equal(again, bits)
+    assert history2 == history
+
+
+@pytest.mark.parametrize("consequents", ["characteristic", "least_squares"])
+def test_save_load_predict_identical(tmp_path, consequents):
+    q, y = _data()
+    model = get_family("fuzzy_ga")(generations=3, population=8, parents=4, consequents=consequents)
+    model.fit(q, y, val=(q[:50], y[:50]))
+    model.save(tmp_path / "m")
+    loaded = load_model(tmp_path / "m")
+    q_new = np.random.default_rng(5).uniform(-2, 2, (60, 2))
+    np.testing.assert_array_equal(loaded.predict(q_new), model.predict(q_new))
+    info = model.fit_info_[0]["systems"]
+    assert len(info) == 2 and len(info[0]["best_fitness"]) == 3
+    # the stored fitness is eq. 5.5 of the stored system on the training data, in J† units
+    assert 1 / (1 + np.mean(np.abs(model.predict(q)[:, 0] - y[:, 0]))) == pytest.approx(info[0]["best_fitness"][-1])
+
+
+def test_bad_hyper_parameters_raise_user_errors():
+    q, y = _data(20)
+    with pytest.raises(IkpipeError, match="consequents"):
+        get_family("fuzzy_ga")(consequents="mean").fit(q, y)
+    with pytest.raises(IkpipeError, match="population"):
+        get_family("fuzzy_ga")(population=4, parents=8).fit(q, y)
+
+
+@pytest.mark.parametrize("hyper", [{}, {"consequents": "least_squares", "base_rotation": True,
+                                        "group_columns": [[2], [1]]}])
+def test_c_export_reproduces_predict(tmp_path, hyper):
+    from ikpipe.export import export_model
+    from ikpipe.kinematics import load_robot
+
+    robot = load_robot("planar3r")
+    q = robot.lower + np.random.default_rng(9).random((400, 3)) * (robot.upper - robot.lower)
+    model = get_family("fuzzy_ga")(generations=2, population=6, parents=3, **hyper)
+    model.fit(q, robot.dls(q, 0.01).reshape(400, -1), robot=robot)
+    report = export_model(model, robot, ["c"], tmp_path)["c"]
+    assert all(ch["configurations"] >= 1000 and ch["max_relative_error"] <= 1e-12 for ch in report["checks"])

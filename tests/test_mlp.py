@@ -1,0 +1,219 @@
+"""The MLP family and its trainers (thesis §4.2.2 eq. 4.4, §6.3.1): LM maths against
+independent computations (lstsq, finite differences, a plain matmul)."""
+
+import numpy as np
+import pytest
+
+from ikpipe.errors import IkpipeError
+from ikpipe.kinematics import load_robot
+from ikpipe.models import load_model
+from ikpipe.models import train_lm as T
+from ikpipe.models.mlp import MLP
+
+
+class LinearProblem:
+    """r(θ) = Aθ − b: SSE minimiser is lstsq(A, b); J = A."""
+
+    def __init__(self, a, b, chunk):
+        self.a, self.b, self.chunk = a, b, chunk
+        self.n_errors = len(b)
+
+    def terms(self, theta):
+        return T.accumulate_gauss_newton(lambda sl: (self.a[sl], self.a[sl] @ theta - self.b[sl]),
+                                         len(self.b), self.chunk, self.a.shape[1])
+
+    def sse(self, theta):
+        r = self.a @ theta - self.b
+        return float(r @ r)
+
+
+def test_one_lm_step_with_vanishing_mu_lands_on_the_lstsq_solution():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(300, 12)), rng.normal(size=300)
+    res = T.levenberg_marquardt(np.zeros(12), LinearProblem(a, b, 64), T.LMOptions(epochs=1, mu=1e-14))
+    assert res.epochs == 1
+    np.testing.assert_allclose(res.theta, np.linalg.lstsq(a, b, rcond=None)[0], rtol=0, atol=1e-10)
+
+
+def test_chunked_jtj_equals_unchunked():
+    """Both routes, chunked, against Jᵀ J of the whole explicit Jacobian in one matmul."""
+    rng = np.random.default_rng(2)
+    sizes = [3, 7, 5, 4]
+    w, b = T.nguyen_widrow(sizes, rng)
+    x, t = rng.uniform(-1, 1, (101, 3)), rng.uniform(-1, 1, (101, 4))
+    y, jac = T.network_jacobian(w, b, x)
+    r = (y - t).ravel()
+    full_jtj, full_jtr = jac.T @ jac, jac.T @ r
+    scale, gscale = np.abs(full_jtj).max(), np.abs(full_jtr).max()
+
+    def explicit(sl):
+        ys, js = T.network_jacobian(w, b, x[sl])
+        return js, (ys - t[sl]).ravel()
+
+    for chunk_samples in (1, 9, 101):
+        routes = {"structured": T.NetworkProblem(sizes, x, t, 4 * chunk_samples).terms(T.pack(w, b)),
+                  "explicit": T.accumulate_gauss_newton(explicit, 101, chunk_samples, T.n_params(sizes))}
+        for jtj, jtr, sse in routes.values():
+            np.testing.assert_allclose(T.symmetric_from_upper(jtj), full_jtj, rtol=0, atol=1e-12 * scale)
+            np.testing.assert_allclose(jtr, full_jtr, rtol=0, atol=1e-12 * gscale)
+            assert sse == pytest.approx(float(r @ r), rel=1e-12)
+
+
+def test_analytic_network_jacobian_equals_central_differences():
+    rng = np.random.default_rng(3)
+    sizes = [4, 6, 5, 3]
+    w, b = T.nguyen_widrow(sizes, rng)
+    x = rng.uniform(-1, 1, (9, 4))
+    theta = T.pack(w, b)
+    _, jac = T.network_jacobian(w, b, x)
+    eps, fd = 1e-6, np.empty_like(jac)
+    for i in range(len(theta)):
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += eps
+        tm[i] -= eps
+        fd[:, i] = (T.forward(*T.unpack(tp, sizes), x)[0] - T.forward(*T.unpack(tm, sizes), x)[0]).ravel() / (2 * eps)
+    np.testing.assert_allclose(jac, fd, rtol=0, atol=1e-8)
+
+
+def test_nguyen_widrow_rows_have_the_matlab_magnitude_and_are_seeded():
+    sizes = [3, 30, 30, 6]
+    w1, b1 = T.nguyen_widrow(sizes, np.random.default_rng(7))
+    w2, _ = T.nguyen_widrow(sizes, np.random.default_rng(7))
+    assert all(np.array_equal(p, q) for p, q in zip(w1, w2))
+    # initnw: |row| = 0.7·S^(1/R), times 2 for tansig's active range [-2, 2]
+    np.testing.assert_allclose(np.linalg.norm(w1[0], axis=1), 2 * 0.7 * 30 ** (1 / 3), rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(w1[1], axis=1), 2 * 0.7 * 30 ** (1 / 30), rtol=1e-12)
+    assert np.abs(b1[0]).max() == pytest.approx(2 * 0.7 * 30 ** (1 / 3))
+
+
+def test_best_validation_weights_are_returned_when_validation_error_rises():
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(200, 5))
+    b = a @ rng.normal(size=5) + 0.1 * rng.normal(size=200)
+    # validation prefers half the lstsq solution: the LM path from 0 passes near it, then moves away
+    target = 0.5 * np.linalg.lstsq(a, b, rcond=None)[0]
+
+    def score(theta):
+        return float(np.sum((theta - target) ** 2))
+
+    seen = []
+
+    def val_sse(theta):
+        seen.append(theta.copy())
+        return score(theta)
+
+    res = T.levenberg_marquardt(np.zeros(5), LinearProblem(a, b, 50),
+                                T.LMOptions(epochs=100, mu=1e3, mu_dec=0.5, max_fail=3),
+                                val_sse=val_sse, n_val=1)
+    assert res.stop_reason == "max_fail"
+    scores = [score(th) for th in seen]          # epoch 0 (start) .. last epoch
+    best = int(np.argmin(scores))
+    assert 0 < res.best_epoch == best == res.epochs - 3
+    np.testing.assert_array_equal(res.theta, seen[best])
+    assert res.val_mse == pytest.approx(min(scores))
+    assert res.train_mse == pytest.approx(np.sum((a @ seen[best] - b) ** 2) / 200)
+
+
+def test_bayesian_regularisation_gamma_alpha_beta_follow_foresee_hagan():
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1, 1, (200, 2))
+    t = np.sin(2 * x[:, :1]) * x[:, 1:] + 0.05 * rng.normal(size=(200, 1))
+    sizes = [2, 12, 1]
+    problem = T.NetworkProblem(sizes, x, t)
+    res = T.levenberg_marquardt(T.pack(*T.nguyen_widrow(sizes, rng)), problem,
+                                T.LMOptions(epochs=40, mu=5e-3, bayes=True))
+    p = T.n_params(sizes)
+    assert 0 < res.gamma < p
+    # γ = P − α tr((βJᵀJ + αI)⁻¹) with the previous α, β, then α = γ/(2 E_W), β = (n − γ)/(2 E_D)
+    prev, last = res.history[-2], res.history[-1]
+    jtj, _, sse = problem.terms(res.theta)
+    h = prev["beta"] * T.symmetric_from_upper(jtj) + prev["alpha"] * np.eye(p)
+    gamma = p - prev["alpha"] * np.trace(np.linalg.inv(h))
+    assert res.gamma == pytest.approx(gamma, rel=1e-9)
+    assert last["alpha"] == pytest.approx(gamma / (2 * res.theta @ res.theta), rel=1e-9)
+    assert last["beta"] == pytest.approx((t.size - gamma) / (2 * sse), rel=1e-9)
+    assert res.train_mse < 0.2 * np.var(t)
+
+
+def test_trace_inverse_matches_numpy():
+    rng = np.random.default_rng(6)
+    m = rng.normal(size=(20, 8))
+    jtj = m.T @ m
+    assert T.trace_inverse(np.asfortranarray(np.triu(jtj)), 0.3) == pytest.approx(
+        np.trace(np.linalg.inv(jtj + 0.3 * np.eye(8))), rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def planar_data():
+    robot = load_robot("planar3r")
+    rng = np.random.default_rng(0)
+    q = rng.uniform(robot.lower, robot.upper, (600, 3))
+    return robot, q, robot.dls(q, 0.1).reshape(600, -1)
+
+
+@pytest.mark.parametrize("trainer", ["lm", "br", "adam"])
+def test_every_trainer_reduces_the_error_below_the_label_variance(planar_data, trainer):
+    robot, q, y = planar_data
+    # first-order Adam gets far fewer effective iterations in the same test time: a looser bound
+    fast = {"lm": {"epochs": 30}, "br": {"epochs": 30}, "adam": {"epochs": 150, "lr": 1e-2, "batch_size": 64}}
+    bound = {"lm": 0.2, "br": 0.2, "adam": 0.6}
+    model = MLP(hidden=[10, 10], trainer=trainer, seed=1, **fast[trainer])
+    model.fit(q[:500], y[:500], val=(q[500:], y[500:]), robot=robot)
+    err = model.predict(q[500:]) - y[500:]
+    assert np.mean(err ** 2) < bound[trainer] * np.mean(np.var(y[500:], axis=0))
+    net = model.networks_[0]
+    assert [w.shape for w in net["weights"]] == [(10, 3), (10, 10), (6, 10)]
+    assert net["outputs"] == list(range(6))
+
+
+def test_networks_follow_the_export_layout(planar_data):
+    """predict = mapminmax⁻¹(net(mapminmax(x))) scattered by outputs, recomputed by hand."""
+    robot, q, y = planar_data
+    model = MLP(hidden=[5], epochs=3, group_columns=[[2], [1]], features="sincos").fit(q, y, robot=robot)
+    out = np.zeros_like(y)
+    x = model.input_features(q)
+    assert x.shape == (len(q), 6)
+    for net in model.networks_:
+        h = 2 * (x - net["x_min"]) / (net["x_max"] - net["x_min"]) - 1
+        for w, b in zip(net["weights"][:-1], net["biases"][:-1]):
+            h = np.tanh(h @ w.T + b)
+        yn = h @ net["weights"][-1].T + net["biases"][-1]
+        out[:, net["outputs"]] = (yn + 1) * (net["y_max"] - net["y_min"]) / 2 + net["y_min"]
+    np.testing.assert_array_equal(out, model.predict(q))
+    assert [net["outputs"] for net in model.networks_] == [[1, 3, 5], [0, 2, 4]]
+
+
+def test_save_load_predict_identical(planar_data, tmp_path):
+    robot, q, y = planar_data
+    model = MLP(hidden=[6, 4], epochs=5, base_rotation=True).fit(q, y, robot=robot, dataset_hash="abc")
+    model.save(tmp_path / "m")
+    back = load_model(tmp_path / "m")
+    assert isinstance(back, MLP) and back.dataset_hash_ == "abc" and back.robot_name_ == "planar3r"
+    np.testing.assert_array_equal(back.predict(q), model.predict(q))
+    assert all(np.array_equal(a, b) for a, b in zip(back.networks_[0]["weights"], model.networks_[0]["weights"]))
+
+
+def test_training_is_reproducible_for_a_seed(planar_data):
+    robot, q, y = planar_data
+    a = MLP(hidden=[5], epochs=4, seed=3).fit(q, y, robot=robot).predict(q)
+    b = MLP(hidden=[5], epochs=4, seed=3).fit(q, y, robot=robot).predict(q)
+    c = MLP(hidden=[5], epochs=4, seed=4).fit(q, y, robot=robot).predict(q)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_titan_appendix_e_architecture_has_10260_weights_and_450_biases():
+    robot = load_robot("titan2")
+    q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (40, 6))
+    model = MLP(hidden=[[18, 18, 18]] + [[30, 30, 30, 30]] * 3, group_columns=[[1, 2, 3], [4], [5], [6]],
+                epochs=1).fit(q, robot.dls(q, 0.1).reshape(40, -1), robot=robot)
+    assert sum(w.size for net in model.networks_ for w in net["weights"]) == 10260
+    assert sum(b.size for net in model.networks_ for b in net["biases"]) == 450
+
+
+@pytest.mark.parametrize("hyper", [{"hidden": []}, {"hidden": [10, 0]}, {"hidden": "30"}, {"epochs": 0},
+                                   {"hidden": [[3], [3]]}, {"hidden": [[3], []]},
+                                   {"trainer": "sgd"}, {"mu": -1.0}, {"mu_inc": 0.5}])
+def test_invalid_hyper_parameters_raise(planar_data, hyper):
+    robot, q, y = planar_data
+    with pytest.raises(IkpipeError):
+        MLP(**hyper).fit(q, y, robot=robot)

@@ -1,0 +1,177 @@
+"""The model interface (ikpipe.models.base): features, groups, normalisation, base rotation, persistence."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ikpipe.errors import IkpipeError
+from ikpipe.kinematics import load_robot
+from ikpipe.models import FAMILIES, get_family, load_model
+from ikpipe.models.base import (Model, check_groups, groups_from_columns, mapminmax, mapminmax_reverse,
+                                minmax_range, task_rotation)
+
+
+class Affine(Model):
+    """Least-squares affine map on normalised arrays: a minimal family (not registered)."""
+
+    family = "affine_test"
+    hyper_defaults = {"ridge": 0.0}
+
+    def _fit_core(self, x, y, *, val, callback, seed, group):
+        xa = np.c_[x, np.ones(len(x))]
+        coef = np.linalg.lstsq(xa, y, rcond=None)[0]
+        if callback:
+            callback(1, {"train_mse": float(np.mean((xa @ coef - y) ** 2))})
+        return {"coef": coef, "parts": [coef[:-1], coef[-1]], "note": "affine"}, {"epochs": 1}
+
+    def _predict_core(self, state, x):
+        return x @ state["parts"][0] + state["parts"][1]
+
+
+def labels(robot, n, seed=0, damping=0.05):
+    q = np.random.default_rng(seed).uniform(robot.lower, robot.upper, (n, robot.dof))
+    return q, robot.dls(q, damping).reshape(n, -1)
+
+
+def test_mapminmax_maps_the_range_to_minus_one_one_and_back():
+    x = np.random.default_rng(0).normal(size=(50, 3)) * [1, 10, 100]
+    lo, hi = minmax_range(x)
+    xn = mapminmax(x, lo, hi)
+    np.testing.assert_allclose(xn.min(axis=0), -1, atol=1e-15)
+    np.testing.assert_allclose(xn.max(axis=0), 1, atol=1e-15)
+    np.testing.assert_allclose(mapminmax_reverse(xn, lo, hi), x, rtol=1e-14)
+
+
+def test_a_constant_column_passes_with_unit_gain():
+    x = np.c_[np.full(5, 3.0), np.arange(5.0)]
+    lo, hi = minmax_range(x)
+    np.testing.assert_allclose(mapminmax(x, lo, hi)[:, 0], -1.0)   # x − min − 1
+
+
+def test_groups_from_columns_builds_the_titan_groups_of_figure_6_17():
+    groups = groups_from_columns([[1, 2, 3], [4], [5], [6]], dof=6, task=6)
+    assert [len(g) for g in groups] == [18, 6, 6, 6]
+    assert groups[1] == [3, 9, 15, 21, 27, 33]            # J†[r, 3] = element 6r + 3
+    pinv = np.arange(36.0).reshape(6, 6)
+    np.testing.assert_array_equal(pinv.ravel()[groups[3]], pinv[:, 5])
+
+
+@pytest.mark.parametrize("cols", [[[1, 2], [2, 3]], [[1, 2]], [[1, 2, 3, 4]], [[]], [], [[0, 1, 2]], "123"])
+def test_column_groups_must_cover_every_column_exactly_once(cols):
+    with pytest.raises(IkpipeError):
+        groups_from_columns(cols, dof=3, task=3)
+
+
+@pytest.mark.parametrize("groups", [[[0, 1], [1, 2, 3, 4, 5]], [[0, 1, 2]], [[0, 1, 2, 3, 4, 5, 6]], [[]],
+                                    [[0.5, 1, 2, 3, 4, 5]]])
+def test_element_groups_must_cover_every_element_exactly_once(groups):
+    with pytest.raises(IkpipeError):
+        check_groups(groups, 6)
+
+
+def test_fit_rejects_bad_groups_and_unknown_hyper_parameters():
+    robot = load_robot("planar3r")
+    q, y = labels(robot, 30)
+    with pytest.raises(IkpipeError, match="exactly once"):
+        Affine(groups=[[0, 1, 2], [2, 3, 4, 5]]).fit(q, y, robot=robot)
+    with pytest.raises(IkpipeError, match="unknown hyper-parameter"):
+        Affine(hiden=[3])
+    with pytest.raises(IkpipeError, match="features"):
+        Affine(features="quaternions").fit(q, y, robot=robot)
+
+
+@pytest.mark.parametrize("name", ["planar3r", "titan2", "wam7"])
+def test_dls_labels_satisfy_the_base_rotation_identity(name):
+    """J†(q) = J†(q with q₁ = 0) · blockdiag(Rz(q₁))ᵀ on the robot's task rows (DESIGN.md Facts)."""
+    robot = load_robot(name)
+    q = np.random.default_rng(1).uniform(robot.lower, robot.upper, (40, robot.dof))
+    q0 = q.copy()
+    q0[:, 0] = 0.0
+    rotated = robot.dls(q0, 0.05) @ task_rotation(robot.task, q[:, 0]).transpose(0, 2, 1)
+    np.testing.assert_allclose(rotated, robot.dls(q, 0.05), rtol=0, atol=1e-10)
+
+
+def test_base_rotation_model_learns_on_q2_to_qn_and_is_equivariant():
+    robot = load_robot("titan2")
+    q, y = labels(robot, 300)
+    model = Affine(base_rotation=True).fit(q, y, robot=robot)
+    assert model.input_features(q).shape == (300, 5)
+    np.testing.assert_array_equal(model.input_features(q), q[:, 1:])
+    q0 = q.copy()
+    q0[:, 0] = 0.0
+    np.testing.assert_allclose(model.predict_pinv(q),
+                               model.predict_pinv(q0) @ task_rotation(robot.task, q[:, 0]).transpose(0, 2, 1),
+                               rtol=0, atol=1e-12)
+
+
+def test_base_rotation_is_refused_when_the_task_breaks_the_symmetry(tmp_path):
+    joint = "{type: revolute, a: 1.0, alpha_deg: 0, d: 0, min_deg: -90, max_deg: 90}"
+    path = tmp_path / "xonly.yaml"
+    path.write_text(f"name: xonly\ntask: [x, z]\njoints:\n  - {joint}\n  - {joint}\n")
+    robot = load_robot(path)
+    q, y = labels(robot, 20)
+    with pytest.raises(IkpipeError, match="base_rotation"):
+        Affine(base_rotation=True).fit(q, y, robot=robot)
+
+
+def test_sincos_features_of_revolute_joints():
+    robot = load_robot("planar3r")
+    q, y = labels(robot, 20)
+    model = Affine(features="sincos").fit(q, y, robot=robot)
+    x = model.input_features(q)
+    np.testing.assert_array_equal(x[:, 0::2], np.sin(q))
+    np.testing.assert_array_equal(x[:, 1::2], np.cos(q))
+
+
+def test_groups_scatter_outputs_and_each_group_has_its_own_output_range():
+    robot = load_robot("planar3r")
+    q, y = labels(robot, 200)
+    model = Affine(group_columns=[[2], [1]]).fit(q, y, robot=robot)
+    whole = Affine().fit(q, y, robot=robot)
+    # an affine least-squares fit is separable per output: the grouped model equals the whole one
+    np.testing.assert_allclose(model.predict(q), whole.predict(q), rtol=0, atol=1e-10)
+    np.testing.assert_array_equal(model.submodels_[0]["y_min"], y[:, [1, 3, 5]].min(axis=0))
+
+
+def test_callback_sees_the_group_index():
+    robot = load_robot("planar3r")
+    q, y = labels(robot, 50)
+    seen = []
+    Affine(group_columns=[[1], [2]]).fit(q, y, robot=robot, callback=lambda step, m: seen.append(m["group"]))
+    assert seen == [0, 1]
+
+
+def test_save_load_round_trip_is_exact_and_bytes_are_stable(tmp_path):
+    robot = load_robot("wam7")
+    q, y = labels(robot, 100)
+    model = Affine(features="sincos", base_rotation=True, group_columns=[[1, 2, 3], [4, 5, 6]])
+    model.fit(q, y, robot=robot, dataset_hash="f00d")
+    model.save(tmp_path / "a")
+    model.save(tmp_path / "b")
+    for name in ("model.json", "arrays.npz"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+    back = Affine.load(tmp_path / "a")
+    np.testing.assert_array_equal(back.predict(q), model.predict(q))
+    assert back.dataset_hash_ == "f00d" and back.groups_ == model.groups_ and back.task_ == list(robot.task)
+    doc = json.loads((tmp_path / "a" / "model.json").read_text())
+    assert doc["family"] == "affine_test" and doc["dataset_hash"] == "f00d"
+    with np.load(tmp_path / "a" / "arrays.npz", allow_pickle=False) as npz:
+        assert "g0.coef" in npz.files and "g1.parts.1" in npz.files
+
+
+def test_load_errors_are_user_errors(tmp_path):
+    with pytest.raises(IkpipeError, match="does not exist"):
+        load_model(tmp_path)
+    (tmp_path / "model.json").write_text("{not json")
+    with pytest.raises(IkpipeError, match="JSON"):
+        load_model(tmp_path)
+    (tmp_path / "model.json").write_text(json.dumps({"format": "ikpipe-model", "family": "nope"}))
+    with pytest.raises(IkpipeError, match="unknown model family"):
+        load_model(tmp_path)
+
+
+def test_registry_lists_mlp_and_names_known_families_on_error():
+    assert FAMILIES["mlp"].family == "mlp"
+    with pytest.raises(IkpipeError, match="mlp"):
+        get_family("svm")

@@ -1,0 +1,75 @@
+"""`ikpipe report`: Table 6-3 / 6-4 layouts with the thesis' values beside ours."""
+
+import json
+
+from typer.testing import CliRunner
+
+from ikpipe.cli import app
+from ikpipe.report import build_report, collect, write_report
+
+
+def write_eval(root, robot, family, metrics, timing=None, unit="m"):
+    folder = root / robot / family / "eval"
+    folder.mkdir(parents=True)
+    (folder / "metrics.json").write_text(json.dumps(metrics))
+    (folder / "timing.json").write_text(json.dumps(timing or {}))
+    (folder / "eval.json").write_text(json.dumps({"length_unit": unit}))
+
+
+def errors(traj, pinv, qdot, vel, pos, closed, ratio):
+    return {f"{traj}.open.pinv_err_max": pinv, f"{traj}.open.qdot_err_max": qdot,
+            f"{traj}.open.vel_err_max": vel, f"{traj}.open.pos_err_max": pos,
+            f"{traj}.open.pos_err_max_ratio": ratio, f"{traj}.closed.pos_err_max": closed,
+            f"{traj}.open.clamps": 0, f"{traj}.closed.clamps": 0}
+
+
+def timing(traj, model, svd, chol, steps):
+    return {f"{traj}.time.model_us": model, f"{traj}.time.svd_us": svd, f"{traj}.time.chol_us": chol,
+            f"{traj}.time.model_total_ms": model * steps / 1e3, f"{traj}.time.svd_total_ms": svd * steps / 1e3,
+            f"{traj}.time.chol_total_ms": chol * steps / 1e3, f"{traj}.time.svd_over_model": svd / model}
+
+
+def make_data(root):
+    write_eval(root, "planar3r", "mlp", errors("circle", 0.0042, 3.1e-5, 6.6e-5, 0.0123, 0.0015, 1.05))
+    write_eval(root, "planar3r", "dls", errors("circle", 0.0, 0.0, 1.7e-5, 0.0117, 7e-5, 1.0))
+    write_eval(root, "titan2", "mlp", errors("path3d", 0.021, 2.2e-4, 0.0071, 0.111, 0.0093, 1.2),
+               timing("path3d", 40.0, 230.0, 500.0, 4001), unit="inch")
+
+
+def test_report_puts_thesis_values_beside_ours(tmp_path):
+    make_data(tmp_path)
+    entries = collect(tmp_path)
+    assert [(e["robot"], e["family"]) for e in entries] == [("planar3r", "dls"), ("planar3r", "mlp"),
+                                                            ("titan2", "mlp")]
+    text = build_report(entries)
+    mlp_row = next(line for line in text.splitlines() if line.startswith("| mlp | 0.0042"))
+    # ours then the thesis' Table 6-3 MLP row, column by column
+    assert "| 0.0042 | 0.005 | 3.1e-05 | 2.7e-05 | 6.6e-05 | 7e-05 | 0.0123 | 0.013 | 1.05 | 0.0015 | 0 |" in mlp_row
+    assert "| 0.0015 | missed by 0.0005 m (1.50× the bound) |" in text
+    titan_row = next(line for line in text.splitlines() if line.startswith("| mlp | 0.021"))
+    assert "| 0.111 | 1.3 |" in titan_row and "| 0.0071 | 0.01 |" in titan_row
+    timing_rows = [line for line in text.splitlines() if line.startswith("| conventional (SVD DLS)")]
+    assert timing_rows[0] == "| conventional (SVD DLS) | 920.2 / 230 | 64 |"   # 230 µs × 4001 steps; thesis 64 ms
+    assert "| mlp | 160 / 40 | 15.6 |" in text
+    assert "mlp: path3d 5.75×" in text
+    assert "| ≤ 1.1 | 1.05 | met |" in text                       # planar3r circle open / DLS
+    assert "| ≤ 0.13 in | 0.111 | met |" in text
+    assert "| ≤ 0.01 in | 0.0093 | met |" in text
+
+
+def test_write_report_and_cli(tmp_path):
+    make_data(tmp_path / "data")
+    paths = write_report(tmp_path / "data", tmp_path / "reports")
+    assert [p.name for p in paths] == ["report.md", "summary.json", "families.png"]
+    assert (tmp_path / "reports" / "families.png").read_bytes()[:4] == b"\x89PNG"
+    summary = json.loads((tmp_path / "reports" / "summary.json").read_text())
+    assert summary["titan2/mlp"]["path3d.time.svd_us"] == 230.0
+    res = CliRunner().invoke(app, ["report", "--data-root", str(tmp_path / "data"), "--out", str(tmp_path / "r2")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "r2" / "report.md").read_text() == (tmp_path / "reports" / "report.md").read_text()
+
+
+def test_report_without_evaluations_exits_2(tmp_path):
+    res = CliRunner().invoke(app, ["report", "--data-root", str(tmp_path), "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "run `ikpipe eval` first" in " ".join(res.output.split())
+    assert not (tmp_path / "r").exists()

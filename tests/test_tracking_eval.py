@@ -1,0 +1,173 @@
+"""Tracking θ̇ = J†(θ)·ẋ along trajectories (thesis §5.1 eq. 5.4, §6.4.3), open and closed loop."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ikpipe.errors import IkpipeError
+from ikpipe.evaluation import check_model_robot, evaluate
+from ikpipe.evaluation.metrics import error_curves
+from ikpipe.evaluation.tracking import dls_predictor, track
+from ikpipe.evaluation.trajectories import DEFAULTS, Trajectory, build
+from ikpipe.kinematics import load_robot
+
+PLANAR = load_robot("planar3r")
+TITAN = load_robot("titan2")
+TWO_LINK = """
+name: twolink
+length_unit: m
+task: [x, y]
+home_deg: [30, 60]
+joints:
+  - {type: revolute, a: 1.0, alpha_deg: 0, d: 0, min_deg: -180, max_deg: 180}
+  - {type: revolute, a: 0.8, alpha_deg: 0, d: 0, min_deg: -180, max_deg: 180}
+"""
+
+
+def circle(robot=PLANAR, **over):
+    return build(robot, "circle", {**DEFAULTS["trajectories"][robot.name]["circle"], **over})
+
+
+def line(robot, velocity, duration, dt):
+    """Straight line from the home end-effector position at constant velocity."""
+    t = np.arange(int(round(duration / dt)) + 1) * dt
+    p0 = robot.fk(robot.home)[0, :2, 3]
+    v = np.asarray(velocity, dtype=float)
+    return Trajectory("line", "line", t, p0 + np.outer(t, v), np.tile(v, (len(t), 1)), dt, robot.home.copy())
+
+
+def two_link_ik(p, a1=1.0, a2=0.8):
+    """Closed-form elbow-up (q2 > 0) inverse kinematics of the 2-link arm: p (K, 2) → q (K, 2)."""
+    c2 = (np.sum(p**2, axis=1) - a1**2 - a2**2) / (2 * a1 * a2)
+    q2 = np.arccos(c2)
+    q1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(a2 * np.sin(q2), a1 + a2 * np.cos(q2))
+    return np.stack([q1, q2], axis=1)
+
+
+@pytest.fixture(scope="module")
+def two_link(tmp_path_factory):
+    path = tmp_path_factory.mktemp("robot") / "twolink.yaml"
+    path.write_text(TWO_LINK)
+    return load_robot(path)
+
+
+def test_exact_dls_predictor_has_zero_pinv_and_joint_velocity_error():
+    traj = circle(duration=2.0)
+    trk = track(PLANAR, dls_predictor(PLANAR, 0.01), traj)
+    curves = error_curves(PLANAR, traj, trk, 0.01)
+    assert np.max(np.abs(curves["pinv_err"])) < 1e-12
+    assert np.max(np.abs(curves["qdot_err"])) < 1e-12
+
+
+def test_straight_line_with_exact_inverse_matches_closed_form_ik_to_first_order(two_link):
+    errors = []
+    for dt in (0.004, 0.002):
+        traj = line(two_link, [-0.15, 0.1], 2.0, dt)
+        trk = track(two_link, dls_predictor(two_link, 0.0), traj)
+        errors.append(np.max(np.abs(trk.q - two_link_ik(traj.x_d))))
+    assert errors[0] < 2e-3                          # Euler, O(Δt): integration accuracy only
+    assert errors[0] / errors[1] == pytest.approx(2.0, rel=0.1)
+
+
+def test_halving_dt_halves_the_open_loop_drift_of_the_exact_pseudo_inverse():
+    drift = []
+    for dt in (0.01, 0.005):
+        traj = circle(dt=dt)
+        trk = track(PLANAR, dls_predictor(PLANAR, 0.0), traj)
+        drift.append(np.max(np.linalg.norm(error_curves(PLANAR, traj, trk, 0.0)["pos_err"], axis=1)))
+    assert drift[0] / drift[1] == pytest.approx(2.0, rel=0.1)
+
+
+def test_closed_loop_tracks_better_than_open_loop():
+    traj = circle()
+    pred = dls_predictor(PLANAR, 0.01)
+    err = {}
+    for mode in ("open", "closed"):
+        trk = track(PLANAR, pred, traj, mode=mode, gain=10.0)
+        err[mode] = np.max(np.linalg.norm(error_curves(PLANAR, traj, trk, 0.01)["pos_err"], axis=1))
+    assert err["closed"] < 0.1 * err["open"]
+
+
+def test_closed_loop_corrects_orientation_on_a_6d_task():
+    traj = build(TITAN, "path3d", {**DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 4.0})
+    pred = dls_predictor(TITAN, 0.01)
+    ori = {mode: error_curves(TITAN, traj, track(TITAN, pred, traj, mode=mode), 0.01)["ori_err"].max()
+           for mode in ("open", "closed")}
+    assert ori["closed"] < 0.2 * ori["open"]
+
+
+def test_perturbed_dls_predictor_errors_equal_the_perturbation():
+    rng = np.random.default_rng(0)
+    delta = rng.normal(scale=1e-3, size=(3, 2))
+    exact = dls_predictor(PLANAR, 0.01)
+    traj = circle(duration=2.0)
+    trk = track(PLANAR, lambda q: exact(q) + delta.reshape(1, -1), traj)
+    curves = error_curves(PLANAR, traj, trk, 0.01)
+    np.testing.assert_allclose(curves["pinv_err"], np.broadcast_to(-delta.reshape(1, -1), (traj.steps, 6)),
+                               atol=1e-12)
+    np.testing.assert_allclose(curves["qdot_err"], -traj.xdot_d @ delta.T, atol=1e-12)
+
+
+def test_joint_limits_are_clamped_and_counted_but_continuous_joints_are_exempt():
+    dt, steps = 0.01, 501                        # 5 s at ω_z = 1 rad/s
+    t = np.arange(steps) * dt
+    xdot = np.zeros((steps, 6))
+    xdot[:, 5] = 1.0
+    R0 = TITAN.fk(TITAN.home)[0, :3, :3]
+    traj = Trajectory("spin", "spin", t, np.zeros((steps, 6)), xdot, dt, TITAN.home.copy(),
+                      np.repeat(R0[None], steps, axis=0))
+    pinv = np.zeros((6, 6))
+    pinv[4, 5] = 1.0                              # yaw (±90°) follows ω_z
+    pinv[5, 5] = 1.0                              # roll (continuous) follows ω_z
+    trk = track(TITAN, lambda q: pinv.reshape(1, -1), traj)
+    q5 = trk.q[:, 4]
+    assert q5.max() == pytest.approx(math.pi / 2) and np.all(q5 <= math.pi / 2)
+    expected = int(np.count_nonzero(TITAN.home[4] + dt * np.arange(1, steps) > math.pi / 2))
+    assert trk.clamps == expected > 0
+    assert not trk.clamped[:, 5].any()
+    assert trk.q[-1, 5] == pytest.approx(5.0)     # beyond ±180°: not clamped
+    assert np.all(trk.qdot[trk.clamped[:, 4], 4] < 1.0)   # applied velocity reflects the clamp
+
+
+def test_predictor_for_another_robot_is_rejected():
+    wrong = dls_predictor(TITAN, 0.01)
+    with pytest.raises(IkpipeError, match="another robot"):
+        track(PLANAR, lambda q: wrong(np.zeros((1, 6))), circle(duration=1.0))
+
+    class Model:
+        robot_name_, dof_, task_dim_ = "titan2", 6, 6
+    with pytest.raises(IkpipeError, match="trained for robot titan2"):
+        check_model_robot(Model(), PLANAR)
+
+
+def test_bad_dt_gain_and_mode_are_rejected():
+    traj = circle(duration=1.0)
+    pred = dls_predictor(PLANAR, 0.01)
+    bad = Trajectory(traj.name, traj.kind, traj.t, traj.x_d, traj.xdot_d, 0.0, traj.q0)
+    with pytest.raises(IkpipeError, match="dt must be > 0"):
+        track(PLANAR, pred, bad)
+    with pytest.raises(IkpipeError, match="unstable"):
+        track(PLANAR, pred, traj, mode="closed", gain=500.0)
+    with pytest.raises(IkpipeError, match="unknown tracking mode"):
+        track(PLANAR, pred, traj, mode="sideways")
+
+
+def test_non_finite_prediction_is_reported_with_time():
+    traj = circle(duration=1.0)
+    with pytest.raises(IkpipeError, match=r"non-finite J. at t = 0.000 s"):
+        track(PLANAR, lambda q: np.full((1, 6), np.nan), traj)
+
+
+def test_evaluate_reports_the_same_metric_names_for_a_model_and_the_reference():
+    params = {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}},
+              "timing_repeats": 1, "timing_steps": 20}
+    exact = dls_predictor(PLANAR, 0.01)
+    ref, _ = evaluate(PLANAR, None, params, 0.01)
+    model, results = evaluate(PLANAR, lambda q: exact(q) * 1.01, params, 0.01)
+    assert set(ref) == set(model)
+    assert ref["circle.open.pos_err_max_ratio"] == pytest.approx(1.0)
+    assert model["circle.open.pinv_err_max"] > 0 and ref["circle.open.pinv_err_max"] < 1e-12
+    assert model["circle.open.dls_pos_err_max"] == pytest.approx(ref["circle.open.pos_err_max"])
+    assert {"circle.time.model_us", "circle.time.svd_us", "circle.time.chol_us"} <= set(model)
+    assert [r.traj.name for r in results] == ["circle", "rectangle"]
