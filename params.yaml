@@ -26,16 +26,22 @@ train:
   grnn:
     spread: 0.2
     seed: 0
-  anfis:
-    n_mfs: 5
-    epochs: 10
+  anfis:        # beyond the thesis: learn on q2, q3 and rotate exactly (base_rotation), 29 MFs each
+    n_mfs: 29
+    base_rotation: true
+    epochs: 30
     seed: 0
     by_robot:
-      titan2: {partition: cluster, n_rules: 20}
-  fuzzy_ga:
+      titan2: {partition: cluster, n_rules: 30, n_mfs: 9, epochs: 3}
+  fuzzy_ga:     # GA designs the partition, least squares the rule outputs (README: reconstruction)
+    consequents: least_squares
+    base_rotation: true
     population: 20
+    parents: 10
     generations: 20
     seed: 0
+    by_robot:
+      titan2: {population: 10, parents: 5, generations: 4}
 
 eval:
   modes: [open, closed]

@@ -25,6 +25,9 @@ CONFIGS = [
     ("rbf", {"design": "incremental", "spread": 0.2, "max_neurons": 1000}),
     ("rbf", {"spread": 1.0}),
     ("rbf", {"spread_search": True, "spread_grid": [0.1, 0.14, 0.2, 0.28, 0.4]}),
+    # base-joint equivariance (DESIGN.md "Facts"): the kernels see (q2, q3) only, 2-D instead of 3-D
+    ("grnn", {"base_rotation": True, "spread_search": True, "spread_grid": [0.01, 0.02, 0.03, 0.05, 0.07, 0.1]}),
+    ("rbf", {"base_rotation": True, "spread": 0.05, "regularization": 1e-3}),
 ]
 
 
@@ -42,7 +45,7 @@ def latency_us(model, q: np.ndarray, repeats: int = 200) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("dataset")
-    parser.add_argument("--quick", action="store_true", help="only the spread-search rows")
+    parser.add_argument("--quick", action="store_true", help="only the rows with a spread search")
     args = parser.parse_args()
     robot = dataset_robot(args.dataset)
     tr, va, te = (read_split(args.dataset, s) for s in ("train", "val", "test"))

@@ -98,14 +98,18 @@ def train(
     hyper = resolve_hyper(family, params, parse_overrides(set_ or []), robot=arm.name)
     last_line = [0.0]
 
+    shown = ("train_mse", "val_mse", "mu", "gamma", "train_rmse", "val_rmse", "step_size", "best_fitness",
+             "mean_abs_error")
+
     def show(step, metrics):
+        # families report per-system values as "s<k>.<name>" (ANFIS, GA: one system per J† element)
         text = "  ".join(f"{k} {v:.4g}" for k, v in metrics.items()
-                         if k in ("train_mse", "val_mse", "mu", "gamma") and v is not None)
-        bar.update(task, description=f"{arm.name} {family} group {metrics.get('group', 0) + 1} "
-                                     f"epoch {step}  {text}")
+                         if k.rpartition(".")[2] in shown and isinstance(v, (int, float)) and v is not None)
+        where = f"system {metrics['system'] + 1}" if "system" in metrics else f"group {metrics.get('group', 0) + 1}"
+        bar.update(task, description=f"{arm.name} {family} {where} step {step}  {text}")
         if bar.disable and time.monotonic() - last_line[0] >= 5.0:   # logs (DVC, CI): a line every 5 s
             last_line[0] = time.monotonic()
-            err_console.print(f"epoch {step}  {text}", highlight=False)
+            err_console.print(f"{where} step {step}  {text}", highlight=False)
 
     bar = Progress(TextColumn("{task.description}"), console=err_console, transient=True,
                    disable=not sys.stderr.isatty())

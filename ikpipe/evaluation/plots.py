@@ -19,6 +19,8 @@ import numpy as np  # noqa: E402
 from ..fileio import atomic_output  # noqa: E402
 
 _METADATA = {"Software": None}      # no version string in the PNG: same inputs, same bytes
+MAX_POINTS = 800
+"""Samples drawn per line in the error-vs-time figures (longer series are strided)."""
 
 ERROR_FIGURES = {
     "pinv_err": ("J† error  J†_DLS − J†_model", "J†[{r},{c}]", ""),
@@ -45,9 +47,14 @@ def error_figures(t: np.ndarray, curves: dict[str, np.ndarray], *, dof: int, tas
     """
     lin = [r for r in task if r in ("x", "y", "z")]
     ang = [r for r in task if r not in lin]
+    # Draw at most ~MAX_POINTS samples per line: a 200 Hz Titan path has 4,000 steps and 36
+    # J† elements, and drawing every point made plotting most of an evaluation's run time.
+    # Maxima are in metrics.json; these figures show the shape over time.
+    stride = max(1, -(-len(t) // MAX_POINTS))
+    t = t[::stride]
     paths = []
     for key, (what, label, yunit) in ERROR_FIGURES.items():
-        values = curves[key]
+        values = curves[key][::stride]
         extra = {"vel_err": "ang_vel_err", "pos_err": "ori_err"}.get(key)
         extra = extra if extra in curves else None
         fig, axes = plt.subplots(3 if extra else 2, 1, figsize=(8, 7.5 if extra else 6), sharex=True)
@@ -65,7 +72,7 @@ def error_figures(t: np.ndarray, curves: dict[str, np.ndarray], *, dof: int, tas
         axes[1].plot(t, np.linalg.norm(values, axis=1), color="k", lw=1.0)
         axes[1].set_ylabel("2-norm")
         if extra:
-            data = curves[extra]
+            data = curves[extra][::stride]
             if data.ndim == 1:
                 axes[2].plot(t, data, color="tab:red", lw=1.0, label="orientation angle")
                 axes[2].set_ylabel("rad")
@@ -78,7 +85,7 @@ def error_figures(t: np.ndarray, curves: dict[str, np.ndarray], *, dof: int, tas
         axes[0].set_title(f"{title}: {what}", fontsize=10)
         for ax in axes:
             ax.grid(True, alpha=0.3)
-        fig.tight_layout()
+        fig.subplots_adjust(left=0.11, right=0.97, top=0.94, bottom=0.08, hspace=0.12)  # tight_layout is slow
         paths.append(save(fig, Path(out_dir) / f"{stem}_{key}.png"))
     return paths
 
