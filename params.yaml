@@ -11,28 +11,37 @@ sample:
   titan2: {n: 15000, seed: 0, damping: 0.01, sampler: uniform, split: "0.7,0.15,0.15"}
 
 train:
-  mlp:
+  mlp:          # LM (trainlm) on q2, q3 with the base rotation applied exactly
     trainer: lm
-    hidden: [20, 20]
+    hidden: [20, 20, 20]
+    base_rotation: true
     epochs: 300
-    max_fail: 6
+    max_fail: 25
     seed: 0
     by_robot:
-      titan2: {features: sincos, base_rotation: true, hidden: [24, 24], epochs: 150}
-  rbf:
+      titan2: {features: sincos, hidden: [24, 24], epochs: 120}
+  rbf:          # newrbe; the thesis' spread 1.0 makes the 7,002² Gaussian matrix singular here
     design: exact
-    spread: 1.0
+    base_rotation: true
+    spread: 0.05
+    regularization: 1.0e-3
     seed: 0
-  grnn:
-    spread: 0.2
+    by_robot:
+      titan2: {spread_search: true, spread_grid: [0.3, 0.5, 0.7, 1.0]}
+  grnn:         # newgrnn with the spread chosen on the validation split
+    base_rotation: true
+    spread_search: true
+    spread_grid: [0.01, 0.02, 0.03, 0.05, 0.07, 0.1]
     seed: 0
+    by_robot:
+      titan2: {spread_grid: [0.1, 0.2, 0.3, 0.5, 0.7]}
   anfis:        # beyond the thesis: learn on q2, q3 and rotate exactly (base_rotation), 29 MFs each
     n_mfs: 29
     base_rotation: true
     epochs: 30
     seed: 0
     by_robot:
-      titan2: {partition: cluster, n_rules: 30, n_mfs: 9, epochs: 3}
+      titan2: {partition: cluster, n_rules: 30, n_mfs: 9, epochs: 3, ridge: 1.0e-6}
   fuzzy_ga:     # GA designs the partition, least squares the rule outputs (README: reconstruction)
     consequents: least_squares
     base_rotation: true
@@ -41,7 +50,8 @@ train:
     generations: 20
     seed: 0
     by_robot:
-      titan2: {population: 10, parents: 5, generations: 4}
+      # least-squares consequents over a 5-input grid take ~8 s per generation and system here
+      titan2: {consequents: characteristic, population: 10, parents: 5, generations: 10}
 
 eval:
   modes: [open, closed]
@@ -50,10 +60,11 @@ eval:
   timing_steps: 500
 
 # export.<family>: formats (text, c, onnx) and the ONNX float type. Only mlp has text and
-# ONNX exporters; the Titan's J† spans tens of units, beyond float32's 1e-5 check, so
-# its ONNX graph is float64.
+# ONNX exporters. DLS labels reach ±1/(2λ) = ±50 near singularities, so a trained net's
+# outputs span ~100 units: float32 rounding then exceeds the 1e-5 check (8.4e-5 measured
+# on planar3r), and the graphs are exported in float64 (checked to 1e-10).
 export:
-  mlp: {formats: "text,c,onnx", onnx_dtype: float32, by_robot: {titan2: {onnx_dtype: float64}}}
+  mlp: {formats: "text,c,onnx", onnx_dtype: float64}
   rbf: {formats: c}
   grnn: {formats: c}
   anfis: {formats: c}

@@ -56,7 +56,8 @@ def collect(data_root: Path) -> list[dict]:
             info = json.loads(info_path.read_text(encoding="utf-8")) if info_path.exists() else {}
         except (OSError, ValueError) as exc:
             raise IkpipeError(f"cannot read {path} ({exc}); rerun ikpipe eval for {robot} {family}") from exc
-        found.append({"robot": robot, "family": family, "metrics": metrics, "info": info})
+        found.append({"robot": robot, "family": family, "metrics": metrics, "info": info,
+                      "model_dir": path.parent.parent / "model"})
     if not found:
         raise IkpipeError(f"no evaluations found: {data_root}/<robot>/<family>/eval/metrics.json does not exist; "
                           "run `ikpipe eval` first (or give --data-root)")
@@ -156,6 +157,41 @@ def _targets_table(entries: list[dict]) -> list[str]:
     return lines + [""]
 
 
+def model_size(model_dir: Path) -> dict:
+    """Size of a trained model folder: stored numbers (all arrays), neurons and fuzzy systems
+    as recorded in the ``train_metrics.json`` beside it (None where a family has none)."""
+    import numpy as np
+
+    size = {"values": None, "neurons": None, "systems": None}
+    arrays = Path(model_dir) / "arrays.npz"
+    if arrays.exists():
+        with np.load(arrays, allow_pickle=False) as npz:
+            size["values"] = int(sum(npz[k].size for k in npz.files))
+    metrics_path = Path(model_dir).parent / "train_metrics.json"
+    if metrics_path.exists():
+        groups = json.loads(metrics_path.read_text(encoding="utf-8")).get("groups") or []
+        if any("neurons" in g for g in groups):
+            size["neurons"] = int(sum(g.get("neurons", 0) for g in groups))
+        if any("systems" in g for g in groups):
+            size["systems"] = int(sum(len(g["systems"]) for g in groups))
+    return size
+
+
+def _size_table(entries: list[dict]) -> list[str]:
+    """Model size and per-call time per robot × family (the thesis' case against RBF/GRNN, §6.4.1)."""
+    lines = ["| Robot | Family | stored numbers | neurons | fuzzy systems | per-call time (µs, first trajectory) |",
+             "|---|---|---|---|---|---|"]
+    for e in entries:
+        if e["family"] == "dls" or "model_dir" not in e:
+            continue
+        size = model_size(e["model_dir"])
+        first = next((k for k in sorted(e["metrics"]) if k.endswith(".time.model_us")), None)
+        per_call = e["metrics"][first] if first else None
+        lines.append(f"| {e['robot']} | {e['family']} | {size['values'] or '—'} | {size['neurons'] or '—'} | "
+                     f"{size['systems'] or '—'} | {_fmt(per_call)} |")
+    return [*lines, ""]
+
+
 def build_report(entries: list[dict]) -> str:
     """The Markdown report for collected evaluations."""
     lines = [
@@ -175,6 +211,9 @@ def build_report(entries: list[dict]) -> str:
         "so compare ratios, not milliseconds.", "",
         "### Titan II", "", *_timing_table(entries, "titan2"),
         "### 3-DOF planar arm", "", *_timing_table(entries, "planar3r"),
+        "## Model size and per-call time", "",
+        "The thesis rejected RBF and GRNN for their neuron counts (one per training sample) and memory.", "",
+        *_size_table(entries),
         "## Targets", "", *_targets_table(entries),
         "## Every trajectory", "",
         *_summary_table(entries),

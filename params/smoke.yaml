@@ -17,9 +17,12 @@ train:
       titan2: {features: sincos, base_rotation: true}
   rbf:
     design: exact
-    spread: 1.0
+    base_rotation: true
+    spread: 0.1
+    regularization: 1.0e-3
     seed: 0
   grnn:
+    base_rotation: true
     spread: 0.2
     seed: 0
   anfis:
@@ -28,7 +31,7 @@ train:
     workers: 1
     seed: 0
     by_robot:
-      titan2: {partition: cluster, n_rules: 4}
+      titan2: {partition: cluster, n_rules: 4, ridge: 1.0e-6}
   fuzzy_ga:
     population: 6
     parents: 3

@@ -19,9 +19,10 @@ train:
       titan2:
         group_columns: [[1, 2, 3], [4], [5], [6]]
         hidden: [[18, 18, 18], [30, 30, 30, 30], [30, 30, 30, 30], [30, 30, 30, 30]]
-  rbf:          # §6.3.2: newrbe, spread 1.0 (the thesis could fit only 5,000 samples in memory)
-    design: exact
-    spread: 1.0
+  rbf:          # §6.3.2: newrbe, spread 1.0 (the thesis could fit only 5,000 samples in memory).
+    design: exact  # At spread 1.0 the Gaussian matrix is numerically singular; ikpipe refuses
+    spread: 1.0    # that, so a small ridge makes the thesis' spread solvable.
+    regularization: 1.0e-3
     seed: 0
   grnn:         # §6.3.2: newgrnn, spread 0.2, all 10,002 samples
     spread: 0.2
@@ -31,7 +32,7 @@ train:
     epochs: 30
     seed: 0
     by_robot:   # 9^6 rules would not fit: clustered rule base (genfis3)
-      titan2: {partition: cluster, n_rules: 60}
+      titan2: {partition: cluster, n_rules: 60, ridge: 1.0e-6}
   fuzzy_ga:     # §6.2.2: a hundred generations per run
     population: 40
     generations: 100
@@ -43,8 +44,8 @@ eval:
   timing_repeats: 5
   timing_steps: 500
 
-export:
-  mlp: {formats: "text,c,onnx", onnx_dtype: float32, by_robot: {titan2: {onnx_dtype: float64}}}
+export:    # float64 ONNX: trained nets' outputs span ~100 units, beyond float32's 1e-5 check
+  mlp: {formats: "text,c,onnx", onnx_dtype: float64}
   rbf: {formats: c}
   grnn: {formats: c}
   anfis: {formats: c}

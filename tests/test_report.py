@@ -73,3 +73,21 @@ def test_report_without_evaluations_exits_2(tmp_path):
     res = CliRunner().invoke(app, ["report", "--data-root", str(tmp_path), "--out", str(tmp_path / "r")])
     assert res.exit_code == 2 and "run `ikpipe eval` first" in " ".join(res.output.split())
     assert not (tmp_path / "r").exists()
+
+
+def test_model_size_counts_stored_numbers_neurons_and_systems(tmp_path):
+    import json
+
+    import numpy as np
+
+    from ikpipe.report import model_size
+
+    model = tmp_path / "rbf" / "model"
+    model.mkdir(parents=True)
+    np.savez(model / "arrays.npz", centres=np.zeros((40, 3)), weights=np.zeros((40, 6)), bias=np.zeros(6))
+    (tmp_path / "rbf" / "train_metrics.json").write_text(json.dumps({"groups": [{"neurons": 40}, {"neurons": 2}]}))
+    assert model_size(model) == {"values": 40 * 3 + 40 * 6 + 6, "neurons": 42, "systems": None}
+    fuzzy = tmp_path / "anfis" / "model"
+    fuzzy.mkdir(parents=True)
+    (tmp_path / "anfis" / "train_metrics.json").write_text(json.dumps({"groups": [{"systems": [{}, {}, {}]}]}))
+    assert model_size(fuzzy) == {"values": None, "neurons": None, "systems": 3}

@@ -195,12 +195,12 @@ def interpolation_weights(x: np.ndarray, centres: list[np.ndarray]) -> tuple[np.
         lams.append(np.clip((x[:, i] - c[j]) / (c[j + 1] - c[j]), 0.0, 1.0))
         segments.append(j * strides[i])
     base = np.sum(segments, axis=0)
-    idx = np.empty((len(x), 2**d), dtype=np.int64)
-    wts = np.empty((len(x), 2**d))
-    for corner in range(2**d):       # corner bit i (most significant first): upper MF of input i
-        upper = [(corner >> (d - 1 - i)) & 1 for i in range(d)]
-        idx[:, corner] = base + sum(int(strides[i]) for i in range(d) if upper[i])
-        wts[:, corner] = np.prod([lams[i] if upper[i] else 1.0 - lams[i] for i in range(d)], axis=0)
+    # corner bit i (most significant first) selects the upper MF of input i; one array op
+    # over all 2^d corners (a Python loop over corners dominated single-configuration calls)
+    upper = (np.arange(2**d)[:, None] >> np.arange(d - 1, -1, -1)[None, :]) & 1      # (2^d, d)
+    idx = base[:, None] + upper @ np.asarray(strides, dtype=np.int64)
+    lam = np.stack(lams, axis=1)[:, None, :]                                        # (N, 1, d)
+    wts = np.where(upper[None].astype(bool), lam, 1.0 - lam).prod(axis=2)
     return idx, wts
 
 
@@ -359,7 +359,14 @@ class FuzzyGA(Model):
         return out
 
     def _predict_core(self, state, x):
-        return np.stack([infer(x, c, t) for c, t in self.systems(state, x.shape[1])], axis=1)
+        # decoding the chromosomes costs more than inferring one configuration: do it once
+        # per group state (a tracking loop calls predict thousands of times); the state is
+        # kept in the cache so that its id cannot be reused by another object
+        cache = self.__dict__.setdefault("_decoded", {})
+        key = (id(state), x.shape[1])
+        if key not in cache:
+            cache[key] = (state, self.systems(state, x.shape[1]))
+        return np.stack([infer(x, c, t) for c, t in cache[key][1]], axis=1)
 
 
 def c_model_source(model, name: str) -> str:

@@ -1,7 +1,7 @@
 """Benchmark the kernel families (rbf exact / incremental, grnn) on a dataset: fit time,
 peak memory, neurons, single-configuration latency and test-split J† errors.
 
-    nice -n 10 python bench/bench_kernels.py DATASET.h5 [--quick]
+    nice -n 10 python bench/kernels.py DATASET.h5 [--quick]
 
 Prints one table row per configuration. Peak RSS is the process maximum so far
 (ru_maxrss), so rows are ordered smallest-memory first within each family.
