@@ -76,6 +76,17 @@ class Joint:
         return self.kind == "revolute"
 
 
+def joint_batch(q, dof: int, who: str) -> np.ndarray:
+    """``q`` as a float64 ``(N, dof)`` array (a single ``(dof,)`` becomes N = 1); IkpipeError
+    naming ``who`` (a robot or model family) for any other shape."""
+    arr = np.asarray(q, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != dof:
+        raise IkpipeError(f"{who}: joint values must have shape (N, {dof}), got {np.shape(q)}")
+    return arr
+
+
 class Robot:
     """A serial arm described by a standard-DH table and the task rows it controls.
 
@@ -129,12 +140,7 @@ class Robot:
     # -- input checking ---------------------------------------------------------------
     def as_batch(self, q) -> np.ndarray:
         """Return ``q`` as a float64 ``(N, dof)`` array (a single ``(dof,)`` becomes N = 1)."""
-        arr = np.asarray(q, dtype=np.float64)
-        if arr.ndim == 1:
-            arr = arr[None, :]
-        if arr.ndim != 2 or arr.shape[1] != self.dof:
-            raise IkpipeError(f"{self.name}: joint values must have shape (N, {self.dof}), got {np.shape(q)}")
-        return arr
+        return joint_batch(q, self.dof, self.name)
 
     # -- kinematics -------------------------------------------------------------------
     def frames(self, q) -> np.ndarray:

@@ -39,6 +39,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import IkpipeError
+from ..kinematics import joint_batch
 from ..fileio import atomic_output, ensure_writable_dir, write_json_atomic
 
 MODEL_FORMAT = "ikpipe-model"
@@ -275,12 +276,7 @@ class Model:
         return np.stack(parts, axis=1)
 
     def _as_q(self, q) -> np.ndarray:
-        arr = np.asarray(q, dtype=np.float64)
-        if arr.ndim == 1:
-            arr = arr[None, :]
-        if arr.ndim != 2 or arr.shape[1] != self.dof_:
-            raise IkpipeError(f"{self.family}: joint values must have shape (N, {self.dof_}), got {np.shape(q)}")
-        return arr
+        return joint_batch(q, self.dof_, self.family)
 
     # -- fit / predict --------------------------------------------------------------------------------
     def fit(self, q, y, *, val=None, callback: Callback | None = None, robot=None,
