@@ -59,13 +59,13 @@ eval:
   timing_repeats: 5
   timing_steps: 500
 
-# export.<family>: formats (text, c, onnx) and the ONNX float type. Only mlp has text and
-# ONNX exporters. DLS labels reach ±1/(2λ) = ±50 near singularities, so a trained net's
+# export.<family>: formats (text, c, onnx) and the ONNX float type. Every family has text and
+# C exporters, only mlp an ONNX one. DLS labels reach ±1/(2λ) = ±50 near singularities, so a trained net's
 # outputs span ~100 units: float32 rounding then exceeds the 1e-5 check (8.4e-5 measured
 # on planar3r), and the graphs are exported in float64 (checked to 1e-10).
 export:
   mlp: {formats: "text,c,onnx", onnx_dtype: float64}
-  rbf: {formats: c}
-  grnn: {formats: c}
-  anfis: {formats: c}
-  fuzzy_ga: {formats: c}
+  rbf: {formats: "text,c"}
+  grnn: {formats: "text,c"}
+  anfis: {formats: "text,c"}
+  fuzzy_ga: {formats: "text,c"}

@@ -1,7 +1,7 @@
 """LM benchmark on planar3r at the thesis' data size (§6.3.1: 10,002 samples, 4×30 tansig layers).
 
     nice -n 10 python bench/lm.py iter   [--iters 5]
-    nice -n 10 python bench/lm.py race   [--budgets 120,300] [--n 10002]
+    nice -n 10 python bench/lm.py race   [--budgets 120,300] [--trainers lm,adam] [--n 10002]
 
 ``iter``: median seconds per LM iteration (structured JᵀJ, see train_lm, + Cholesky
 μ loop) and, in the same run, the floor: seconds to form JᵀJ of the full
@@ -9,8 +9,10 @@
 pass of the explicit route (chunked analytic J + dsyrk). Target: iteration <= 1.5 × floor.
 
 ``race``: test RMS (J† elements, label units) reached by LM and by Adam after
-fixed wall-clock budgets, each budget a fresh run from the same Nguyen–Widrow
-start. The issue asks for 10/30/60 min: ``--budgets 600,1800,3600``.
+fixed budgets of single-threaded CPU time, both from the same Nguyen–Widrow start;
+one run per trainer scored at every budget. The issue asks for 10/30/60 min:
+``OPENBLAS_NUM_THREADS=1 python bench/lm.py race --budgets 600,1800,3600`` (the two
+trainers can run side by side: ``--trainers lm`` and ``--trainers adam``).
 """
 
 from __future__ import annotations
@@ -92,32 +94,84 @@ def bench_iter(n: int, iters: int) -> None:
     print(f"iterations: {', '.join(f'{s:.2f}' for s in per_iter)}")
 
 
-def bench_race(n: int, budgets: list[float], seed: int) -> None:
+def bench_race(n: int, budgets: list[float], seed: int, trainers: list[str]) -> None:
+    """One run per trainer to the largest budget, budgets measured in this process's CPU
+    seconds (single-threaded BLAS and torch), so a busy machine slows the race without
+    changing it. At each budget the trainer would return its best-validation weights so
+    far: that is what is scored. LM runs without trainlm's max_fail stop so that it uses
+    the whole budget; where max_fail = 6 would have stopped it is reported too.
+    """
+    import torch
+
+    from ikpipe.models.base import mapminmax, mapminmax_reverse, minmax_range
+
+    torch.set_num_threads(1)
     robot = load_robot("planar3r")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "planar.h5"
         sample(robot, path, n=n, seed=seed, damping=0.01)
         data = {s: read_split(path, s) for s in ("train", "val", "test")}
     xy = {s: (d["q"], d["pinv"].reshape(len(d["q"]), -1)) for s, d in data.items()}
+    # normalised as MLP.fit does: mapminmax on the training split's ranges
+    x_rng, y_rng = minmax_range(xy["train"][0]), minmax_range(xy["train"][1])
+    norm = {s: (mapminmax(q, *x_rng), mapminmax(y, *y_rng)) for s, (q, y) in xy.items()}
+    sizes = T.layer_sizes(3, HIDDEN, 6)
     print(f"planar3r {n} samples (train/val/test {', '.join(str(len(v[0])) for v in xy.values())}), "
-          f"hidden {HIDDEN}, budgets {budgets} s")
+          f"hidden {HIDDEN}, budgets {budgets} CPU s, trainers {trainers}", flush=True)
+    horizon = max(budgets)
     rows = []
-    for budget in budgets:
-        for trainer in ("lm", "adam"):
-            model = MLP(hidden=HIDDEN, trainer=trainer, epochs=10**6, max_time=budget, seed=seed,
-                        max_fail=10**6 if trainer == "adam" else 6)
-            t0 = time.perf_counter()
-            model.fit(*xy["train"], val=xy["val"], robot=robot)
-            wall = time.perf_counter() - t0
-            err = model.predict(xy["test"][0]) - xy["test"][1]
-            info = model.fit_info_[0]
-            rows.append((budget, trainer, float(np.sqrt(np.mean(err ** 2))), float(np.abs(err).max()),
-                         info["epochs"], info["stop_reason"], wall))
-            print(f"  budget {budget:g} s {trainer}: test RMS {rows[-1][2]:.4g} after {info['epochs']} epochs "
-                  f"({info['stop_reason']}, {wall:.0f} s)", flush=True)
-    print("\n| budget (s) | trainer | test RMS | test max-abs | epochs | stop | wall (s) |\n|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r[0]:g} | {r[1]} | {r[2]:.4g} | {r[3]:.3g} | {r[4]} | {r[5]} | {r[6]:.0f} |")
+    for trainer in trainers:
+        weights, biases = T.nguyen_widrow(sizes, np.random.default_rng(seed))
+        checkpoints = []   # (cpu s, epoch, test RMS, test max-abs) at each new best validation
+
+        def on_best(epoch, theta):
+            w, b = T.unpack(theta, sizes)
+            pred = mapminmax_reverse(T.forward(w, b, norm["test"][0])[0], *y_rng)
+            err = pred - xy["test"][1]
+            checkpoints.append((time.process_time() - cpu0, epoch, float(np.sqrt(np.mean(err ** 2))),
+                                float(np.abs(err).max())))
+
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        if trainer == "adam":
+            res = T.train_adam(weights, biases, *norm["train"], T.AdamOptions(
+                epochs=10**9, max_fail=10**9, max_time=horizon, clock=time.process_time),
+                val=norm["val"], seed=seed, on_best=on_best)
+        else:
+            problem = T.NetworkProblem(sizes, *norm["train"])
+            res = T.levenberg_marquardt(
+                T.pack(weights, biases), problem,
+                T.LMOptions(epochs=10**9, max_fail=10**9, max_time=horizon, clock=time.process_time),
+                val_sse=lambda th: T.sse_of(th, sizes, *norm["val"]), n_val=norm["val"][1].size,
+                on_best=on_best)
+        wall = time.perf_counter() - wall0
+        epoch_cpu = {m["epoch"]: m["time"] for m in res.history}
+        for budget in budgets:
+            cpu, epoch, rms, max_abs = [c for c in checkpoints if c[0] <= budget][-1]
+            rows.append((budget, trainer, rms, max_abs, epoch, sum(t <= budget for t in epoch_cpu.values())))
+        print(f"  {trainer}: {res.epochs} epochs in {wall:.0f} s wall", flush=True)
+        if trainer == "lm":
+            stop = _max_fail_stop([m["val_mse"] for m in res.history], 6)
+            if stop is not None:
+                best = [c for c in checkpoints if c[1] <= stop][-1]
+                print(f"  trainlm's max_fail = 6 would stop at epoch {stop} ({epoch_cpu[stop]:.0f} CPU s) "
+                      f"returning epoch {best[1]}: test RMS {best[2]:.4g}")
+    print("\n| budget (CPU s) | trainer | test RMS | test max-abs | best-val epoch | epochs run |\n"
+          "|---|---|---|---|---|---|")
+    for r in sorted(rows):
+        print(f"| {r[0]:g} | {r[1]} | {r[2]:.4g} | {r[3]:.3g} | {r[4]} | {r[5]} |")
+
+
+def _max_fail_stop(val_mse: list[float], max_fail: int) -> int | None:
+    """The epoch (1-based) at which trainlm's rule (max_fail rises without a new best) stops."""
+    best, fails = float("inf"), 0
+    for epoch, v in enumerate(val_mse, start=1):
+        if v < best:
+            best, fails = v, 0
+        elif v > best:
+            fails += 1
+        if fails >= max_fail:
+            return epoch
+    return None
 
 
 def main() -> None:
@@ -125,13 +179,14 @@ def main() -> None:
     parser.add_argument("mode", choices=["iter", "race"])
     parser.add_argument("--n", type=int, default=10_002, help="samples (thesis: 10,002)")
     parser.add_argument("--iters", type=int, default=5, help="LM iterations to time (iter)")
-    parser.add_argument("--budgets", default="120,300", help="comma-separated wall-clock budgets in seconds (race)")
+    parser.add_argument("--budgets", default="120,300", help="comma-separated CPU-second budgets (race)")
+    parser.add_argument("--trainers", default="lm,adam", help="comma-separated, lm and/or adam (race)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     if args.mode == "iter":
         bench_iter(args.n, args.iters)
     else:
-        bench_race(args.n, [float(b) for b in args.budgets.split(",")], args.seed)
+        bench_race(args.n, [float(b) for b in args.budgets.split(",")], args.seed, args.trainers.split(","))
 
 
 if __name__ == "__main__":

@@ -54,12 +54,12 @@ eval:
       rectangle: null
       teleop: {duration: 1.0}
 
-# export.<family>: formats (text, c, onnx) and the ONNX float type. Only mlp has text and
-# ONNX exporters; the Titan's J† spans tens of units, beyond float32's 1e-5 check, so
+# export.<family>: formats (text, c, onnx) and the ONNX float type. Every family has text and
+# C exporters, only mlp an ONNX one; the Titan's J† spans tens of units, beyond float32's 1e-5 check, so
 # its ONNX graph is float64.
 export:
   mlp: {formats: "text,c,onnx", onnx_dtype: float32, by_robot: {titan2: {onnx_dtype: float64}}}
-  rbf: {formats: c}
-  grnn: {formats: c}
-  anfis: {formats: c}
-  fuzzy_ga: {formats: c}
+  rbf: {formats: "text,c"}
+  grnn: {formats: "text,c"}
+  anfis: {formats: "text,c"}
+  fuzzy_ga: {formats: "text,c"}

@@ -46,7 +46,7 @@ eval:
 
 export:    # float64 ONNX: trained nets' outputs span ~100 units, beyond float32's 1e-5 check
   mlp: {formats: "text,c,onnx", onnx_dtype: float64}
-  rbf: {formats: c}
-  grnn: {formats: c}
-  anfis: {formats: c}
-  fuzzy_ga: {formats: c}
+  rbf: {formats: "text,c"}
+  grnn: {formats: "text,c"}
+  anfis: {formats: "text,c"}
+  fuzzy_ga: {formats: "text,c"}

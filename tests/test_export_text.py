@@ -113,3 +113,167 @@ def test_values_are_exact_and_in_appendix_e_order(tmp_path):
     assert layout["networks"][1]["outputs_pinv_1based"] == [[r, 4] for r in range(1, 7)]
     report = json.loads((tmp_path / "text" / "verification.json").read_text())
     assert report["checks"][0]["configurations"] >= 1000 and report["checks"][0]["max_relative_error"] <= 1e-12
+
+
+# -- kernel and fuzzy families (issues 7, 8): same three files, read back from the layout's formulas --
+
+def _read_files(folder):
+    layout = json.loads((folder / "layout.json").read_text())
+    weights = [float(line) for line in (folder / "weights.txt").read_text().splitlines()]
+    biases = [float(line) for line in (folder / "biases.txt").read_text().splitlines()]
+    return layout, weights, biases
+
+
+def _features(layout, q):
+    joints = range(1, layout["dof"]) if layout["base_rotation"] else range(layout["dof"])
+    x = []
+    for j in joints:
+        x += [math.sin(q[j]), math.cos(q[j])] if layout["features"] == "sincos" and layout["revolute"][j] \
+            else [q[j]]
+    return x
+
+
+def _scatter(pinv, net, v):
+    for e, vn, lo, hi in zip(net["outputs"], v, net["y_min"], net["y_max"]):
+        pinv[e] = (vn + 1) * (hi - lo) / 2 + lo
+
+
+def _normalise(x, net):
+    return [2 * (v - lo) / (hi - lo) - 1 for v, lo, hi in zip(x, net["x_min"], net["x_max"])]
+
+
+def kernel_loader(folder):
+    """radbas/dist layer then dotprod or normprod, per the layout's function formulas."""
+    layout, weights, biases = _read_files(folder)
+
+    def predict_one(q):
+        pinv = [0.0] * (layout["dof"] * len(layout["task"]))
+        for net in layout["networks"]:
+            n_in, n_hidden, n_out = net["layer_sizes"]
+            tw, tb = net["weights_offset"], net["biases_offset"]
+            centres = [weights[tw + j * n_in: tw + (j + 1) * n_in] for j in range(n_hidden)]
+            out_w = [weights[tw + n_in * n_hidden + k * n_hidden: tw + n_in * n_hidden + (k + 1) * n_hidden]
+                     for k in range(n_out)]
+            spread_b = biases[tb:tb + n_hidden]
+            u = _normalise(_features(layout, q), net)
+            dist = [math.sqrt(sum((uk - ck) ** 2 for uk, ck in zip(u, c))) for c in centres]
+            a = [math.exp(-(d * b) ** 2) for d, b in zip(dist, spread_b)]
+            if net["weight_function"][1] == "normprod":
+                total = sum(a)
+                nearest = min(range(n_hidden), key=lambda j: dist[j])
+                v = [sum(w * aj for w, aj in zip(row, a)) / total if total >= 2.2250738585072014e-308
+                     else row[nearest] for row in out_w]
+            else:
+                v = [sum(w * aj for w, aj in zip(row, a)) + b
+                     for row, b in zip(out_w, biases[tb + n_hidden: tb + n_hidden + n_out])]
+            _scatter(pinv, net, v)
+        return pinv
+
+    return lambda qs: np.array([predict_one(list(q)) for q in qs])
+
+
+def fuzzy_loader(folder):
+    """Grid/cluster ANFIS and Fuzzy-GA systems, per the layout's FUZZY formulas."""
+    layout, weights, biases = _read_files(folder)
+
+    def tri(u, a, b, c):
+        left = (u - a) / (b - a) if b > a else float(u >= b)
+        right = (c - u) / (c - b) if c > b else float(u <= b)
+        return max(0.0, min(left, right))
+
+    def grid_rules(mu_per_input):   # all MF combinations, first input slowest
+        rules = [1.0]
+        for mus in mu_per_input:
+            rules = [w * m for w in rules for m in mus]
+        return rules
+
+    def system(kind, s, u):
+        d = len(u)
+        prem = weights[s["premise_offset"]:s["premise_offset"] + s["n_premise"]]
+        cons = biases[s["consequents_offset"]:s["consequents_offset"] + s["n_consequents"]]
+        if kind == "fuzzy-ga":
+            mus, o = [], 0
+            for i, m in enumerate(s["n_mfs"]):
+                c = prem[o:o + m]
+                o += m
+                j = max(0, min(m - 2, max(k for k in range(m) if c[k] <= u[i]) if c[0] <= u[i] else 0))
+                lam = min(1.0, max(0.0, (u[i] - c[j]) / (c[j + 1] - c[j])))
+                mus.append([1 - lam if k == j else lam if k == j + 1 else 0.0 for k in range(m)])
+            return sum(w * t for w, t in zip(grid_rules(mus), cons))
+        if kind == "anfis-grid":
+            mus, o = [], 0
+            for i, m in enumerate(s["n_mfs"]):
+                mus.append([tri(u[i], *prem[o + 3 * k: o + 3 * k + 3]) for k in range(m)])
+                o += 3 * m
+            w = grid_rules(mus)
+        else:
+            r = s["n_rules"]
+            logw = [-0.5 * sum(((u[i] - prem[k * d + i]) / prem[r * d + k * d + i]) ** 2 for i in range(d))
+                    for k in range(r)]
+            w = [math.exp(v - max(logw)) for v in logw]
+        total = sum(w)
+        f = [sum(cons[k * (d + 1) + i] * u[i] for i in range(d)) + cons[k * (d + 1) + d] for k in range(len(w))]
+        return sum(wk / total * fk for wk, fk in zip(w, f)) if total > 0 else 0.0
+
+    def predict_one(q):
+        pinv = [0.0] * (layout["dof"] * len(layout["task"]))
+        for net in layout["networks"]:
+            u = _normalise(_features(layout, q), net)
+            _scatter(pinv, net, [system(net["kind"], s, u) for s in net["systems"]])
+        return pinv
+
+    return lambda qs: np.array([predict_one(list(q)) for q in qs])
+
+
+def _planar_data(n=300, seed=5):
+    robot = load_robot("planar3r")
+    q = robot.lower + np.random.default_rng(seed).random((n, robot.dof)) * (robot.upper - robot.lower)
+    return robot, q, robot.dls(q, 0.01).reshape(n, -1)
+
+
+@pytest.mark.parametrize("family,hyper", [
+    ("rbf", {"design": "exact", "spread": 0.6}),
+    ("rbf", {"design": "incremental", "spread": 0.5, "max_neurons": 25, "group_columns": [[1], [2]]}),
+    ("grnn", {"spread": 0.2}),
+    ("grnn", {"spread": 0.001}),   # every weight underflows away from the samples: nearest-sample fallback
+])
+def test_kernel_text_export_read_back_by_an_independent_loader(tmp_path, family, hyper):
+    robot, q, y = _planar_data()
+    model = get_family(family)(**hyper).fit(q, y, robot=robot)
+    export_model(model, robot, ["text"], tmp_path)
+    layout = json.loads((tmp_path / "text" / "layout.json").read_text())
+    assert [n["transfer"] for n in layout["networks"]] == [["radbas", "purelin"]] * len(model.groups_)
+    assert layout["n_weights"] == sum(len(s["centres"]) * (3 + len(s["outputs"])) for s in model.submodels_)
+    q_test = robot.lower + np.random.default_rng(8).random((20, 3)) * (robot.upper - robot.lower)
+    before = getattr(model, "fallback_count", 0)
+    expected = model.predict(q_test)
+    if hyper.get("spread") == 0.001:
+        assert model.fallback_count - before == 20
+    np.testing.assert_allclose(kernel_loader(tmp_path / "text")(q_test), expected, rtol=0,
+                               atol=1e-11 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("family,hyper", [
+    ("anfis", {"n_mfs": 3, "epochs": 2, "workers": 1}),
+    ("anfis", {"partition": "cluster", "n_rules": 4, "epochs": 2, "workers": 1, "features": "sincos",
+               "base_rotation": True}),
+    ("fuzzy_ga", {"generations": 2, "population": 6, "parents": 3}),
+    ("fuzzy_ga", {"generations": 2, "population": 6, "parents": 3, "consequents": "least_squares"}),
+])
+def test_fuzzy_text_export_read_back_by_an_independent_loader(tmp_path, family, hyper):
+    robot, q, y = _planar_data()
+    model = get_family(family)(**hyper).fit(q, y, robot=robot)
+    export_model(model, robot, ["text"], tmp_path)
+    layout = json.loads((tmp_path / "text" / "layout.json").read_text())
+    assert sum(len(n["systems"]) for n in layout["networks"]) == 6     # one system per J† element
+    q_test = robot.lower + np.random.default_rng(9).random((20, 3)) * (robot.upper - robot.lower)
+    expected = model.predict(q_test)
+    assert np.abs(expected).max() > 0.1
+    got = fuzzy_loader(tmp_path / "text")(q_test)
+    if layout["base_rotation"]:   # the loader above reads the regressor; rotate as the layout says
+        c, s = np.cos(q_test[:, :1]), np.sin(q_test[:, :1])
+        p = got.reshape(-1, 3, 2).copy()
+        got = np.stack([p[:, :, 0] * c - p[:, :, 1] * s, p[:, :, 0] * s + p[:, :, 1] * c], axis=2).reshape(-1, 6)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-11 * np.abs(expected).max())
+    report = json.loads((tmp_path / "text" / "verification.json").read_text())
+    assert report["checks"][0]["max_relative_error"] <= 1e-12

@@ -114,6 +114,36 @@ def test_best_validation_weights_are_returned_when_validation_error_rises():
     assert res.train_mse == pytest.approx(np.sum((a @ seen[best] - b) ** 2) / 200)
 
 
+def test_on_best_sees_every_new_best_validation_and_max_time_uses_the_given_clock():
+    rng = np.random.default_rng(4)
+    a = rng.normal(size=(200, 5))
+    b = a @ rng.normal(size=5) + 0.1 * rng.normal(size=200)
+    target = 0.5 * np.linalg.lstsq(a, b, rcond=None)[0]
+    ticks = iter(range(10**6))            # a clock that advances one "second" per reading
+    bests = []
+    res = T.levenberg_marquardt(np.zeros(5), LinearProblem(a, b, 50),
+                                T.LMOptions(epochs=100, mu=1e3, mu_dec=0.5, max_fail=10**6, max_time=12,
+                                            clock=lambda: float(next(ticks))),
+                                val_sse=lambda th: float(np.sum((th - target) ** 2)), n_val=1,
+                                on_best=lambda epoch, th: bests.append((epoch, th.copy())))
+    assert res.stop_reason == "max_time"
+    assert res.epochs == 6                # start + 2 readings per epoch (check, metrics) reach 12
+    assert bests[0][0] == 0 and [e for e, _ in bests] == sorted({e for e, _ in bests})
+    assert bests[-1][0] == res.best_epoch
+    np.testing.assert_array_equal(bests[-1][1], res.theta)
+    scores = [float(np.sum((th - target) ** 2)) for _, th in bests]
+    assert all(later < earlier for earlier, later in zip(scores, scores[1:]))
+
+    x = rng.uniform(-1, 1, (64, 2))
+    t = np.sin(x[:, :1] * 2)
+    w, bias = T.nguyen_widrow([2, 6, 1], np.random.default_rng(0))
+    adam_bests = []
+    res = T.train_adam(w, bias, x, t, T.AdamOptions(epochs=30, batch_size=16, max_fail=10**6), val=(x, t),
+                       on_best=lambda epoch, th: adam_bests.append((epoch, th.copy())))
+    assert adam_bests[-1][0] == res.best_epoch
+    np.testing.assert_array_equal(adam_bests[-1][1], res.theta)
+
+
 def test_bayesian_regularisation_gamma_alpha_beta_follow_foresee_hagan():
     rng = np.random.default_rng(5)
     x = rng.uniform(-1, 1, (200, 2))

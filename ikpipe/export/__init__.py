@@ -13,7 +13,7 @@ function looked up by name in the family's module (``ikpipe/models/<family>.py``
 falling back to the format module's ``BUILTIN_HOOKS`` (where the mlp's live):
 
     c_model_source(model, name) -> str          (see export/c.py)
-    text_export(model) -> (weights, biases, networks)   (export/text.py)
+    text_export(model) -> TextParts              (export/text.py)
     onnx_model_nodes(model, graph, x) -> str    (export/onnx.py)
 
 A family without a hook gets "FORMAT export not supported for FAMILY yet".

@@ -3,7 +3,8 @@
 
 The generated ``PREFIX_pinv`` computes, with no allocation and no mutable state:
 the model's input features (joint angles, or sin/cos; q₁ dropped with
-``base_rotation``), the family's regressor (per group: mapminmax of the input,
+``base_rotation``; or the robot's Jacobian, straight-line code from its DH table as
+the exported DLS uses), the family's regressor (per group: mapminmax of the input,
 the layers, the reverse mapminmax of the outputs, scattered into J†), and then,
 with ``base_rotation``, J† ← J†(q₁=0)·blockdiag(Rz(q₁))ᵀ. ``PREFIX_step``
 integrates θ̇ = J†·ẋ.
@@ -102,6 +103,10 @@ BUILTIN_HOOKS = {"mlp": mlp_c_source}
 
 def _features_c(model) -> tuple[list[str], int]:
     """C statements filling ``x[]`` like Model.input_features, and the feature count."""
+    if model.features_ == "jacobian":
+        from .dls_c import jacobian_c
+        robot = model.feature_robot_
+        return [jacobian_c(robot, "x")], robot.task_dim * robot.dof
     first = 1 if model.base_rotation_ else 0
     lines, k = [], 0
     for j in range(first, model.dof_):

@@ -183,6 +183,19 @@ def _jacobian(robot: Robot, prog: Program, rot, pos) -> list[list[Sym]]:
             for m, row in enumerate(robot.task_index)]
 
 
+def jacobian_c(robot: Robot, out: str = "x") -> str:
+    """Straight-line C filling ``out[m*dof + i]`` with the task-row Jacobian J[m][i] of
+    ``robot`` at ``q`` (the "jacobian" input features of a learned model, thesis Figure 5-4),
+    in the operation order of Robot.jacobian."""
+    prog = Program()
+    rot, pos = _chain(robot, prog)
+    jac = _jacobian(robot, prog, rot, pos)
+    for m, row in enumerate(jac):
+        for i, value in enumerate(row):
+            prog.store(f"{out}[{m * robot.dof + i}] = {value.c()};")
+    return prog.body()
+
+
 def _cholesky_solve(prog: Program, gram, rhs) -> list[list[Sym]]:
     """Solve G X = B (G k×k SPD, lower triangle; B k×r) as kinematics._cholesky_solve_soa does."""
     k, r = len(gram), len(rhs[0])

@@ -127,6 +127,9 @@ def build(model, dtype: str = "float32") -> bytes:
     hook = family_hook(model, "onnx_model_nodes", BUILTIN_HOOKS)
     if hook is None:
         raise IkpipeError(f"ONNX export not supported for {model.family} yet; use an mlp model")
+    if model.features_ == "jacobian":
+        raise IkpipeError("ONNX export of a model with features: jacobian is not supported (the graph "
+                          "would need the robot's kinematics); export it as c or text")
     if dtype not in DTYPES:
         raise IkpipeError(f"ONNX dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
     np_type, onnx_type, _ = DTYPES[dtype]

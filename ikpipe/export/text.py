@@ -9,17 +9,30 @@ the thesis' Titan II architecture (6→18→18→18→18 for J† columns 1-3 an
 biases, the ``lenw``/``lenb`` of Appendix E.
 
 ``layout.json`` says everything a loader needs: per network the layer sizes,
-transfer functions, offsets into both files, mapminmax ranges and the J†
-elements it fills; the input features and the base rotation.
+weight and transfer functions, offsets into both files, mapminmax ranges and the
+J† elements it fills; the input features and the base rotation.
 
-Family hook: ``text_export(model) -> (weights, biases, networks)`` in the
-family's module, or :data:`BUILTIN_HOOKS`; ``weights``/``biases`` are lists of
-arrays written in order, ``networks`` the per-network layout entries.
+Every family writes the same three files (issues 7, 8):
+
+- ``mlp``: layers ``dotprod`` + ``tansig`` …, last ``purelin``;
+- ``rbf`` / ``grnn`` as MATLAB's newrbe/newrb/newgrnn networks (thesis §4.2.3-4.2.4):
+  layer 1 ``dist`` + ``radbas`` (weights = centres ``[neuron][input]``, one bias
+  b = 0.8326/spread per neuron), layer 2 ``dotprod`` + ``purelin`` (rbf: weights
+  ``[output][neuron]`` and a bias per output) or ``normprod`` + ``purelin`` (grnn:
+  the training targets ``[output][neuron]``, no bias);
+- ``anfis`` / ``fuzzy_ga`` (thesis §5.2): one entry per group holding its fuzzy
+  systems, one per J† element; the premise (membership-function) parameters go to
+  ``weights.txt``, the consequents (rule outputs) to ``biases.txt``, system by system,
+  with each system's offsets in the layout.
+
+Family hook: ``text_export(model) -> TextParts`` in the family's module, or
+:data:`BUILTIN_HOOKS`.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,34 +43,142 @@ from .verify import C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_el
 
 FORMAT = "ikpipe-text-weights"
 FILES = ("weights.txt", "biases.txt", "layout.json")
+DBL_MIN = 2.2250738585072014e-308
+
+LAYERED_ORDER = ("network by network in group order; layer by layer; weight matrices row-major "
+                 "[neuron][input] (thesis Appendix E); biases likewise")
+FUNCTIONS_DOC = {
+    "dotprod": "n = W a (+ b)",
+    "dist": "n_j = b_j * sqrt(sum_k (a_k - W[j][k])^2)  (Euclidean distance to centre j, times its bias)",
+    "normprod": "n = W a / sum(a), no bias; if sum(a) < DBL_MIN (2.2250738585072014e-308): n = column j* of W, "
+                "j* the layer-1 neuron nearest to the input (smallest distance)",
+    "tansig": "f(n) = 2/(1 + exp(-2n)) - 1", "purelin": "f(n) = n", "radbas": "f(n) = exp(-n^2)",
+}
+FUZZY_ORDER = ("group by group, system by system (one per output element, in 'outputs' order): the system's "
+               "premise parameters in weights.txt, its consequents in biases.txt, at the offsets given")
+FUZZY_DOC = {
+    "anfis-grid": "premise: per input i (ascending), n_mfs[i] triangles [a, b, c] (3 values each), "
+                  "mu(u) = max(0, min((u - a)/(b - a), (c - u)/(c - b))) (a = b: 1 for u >= b on the left "
+                  "side; b = c: 1 for u <= b on the right side); rules: every combination of one MF per "
+                  "input, first input slowest; consequents [rule][p_1..p_d, r]: f = p . u + r; "
+                  "w = product of the memberships; output = sum_rules (w / sum w) f in rule order, "
+                  "0 if no rule fires",
+    "anfis-cluster": "premise: centres [rule][input] then sigmas [rule][input]; log w_r = -1/2 sum_i "
+                     "((u_i - c_ri)/sigma_ri)^2, w_r = exp(log w_r - max_r log w_r); consequents [rule]"
+                     "[p_1..p_d, r]: f = p . u + r; output = sum_rules (w / sum w) f",
+    "fuzzy-ga": "premise: per input i, n_mfs[i] ascending MF centres c (Ruspini triangles peaking at each "
+                "centre, shoulders outside [c_0, c_last]): segment j = largest index with c_j <= u, "
+                "clamped to [0, n - 2], lambda = clamp((u - c_j)/(c_j+1 - c_j), 0, 1), "
+                "mu_j = 1 - lambda, mu_j+1 = lambda, others 0; consequents: the rule table, one "
+                "constant per MF combination, first input slowest; output = sum_rules (product of the "
+                "memberships) * table value",
+}
 
 
-def mlp_text_export(model):
-    """Arrays and layout of an mlp: Appendix E order, ``[neuron][input]`` matrices."""
+class TextParts(NamedTuple):
+    """A family's contribution to the files: arrays written in order, layout entries."""
+
+    weights: list      # arrays concatenated into weights.txt
+    biases: list       # arrays concatenated into biases.txt
+    networks: list     # one layout entry per network (layered) or group (fuzzy)
+    order: str         # how the two files are laid out
+    functions: dict    # formulas of the functions the entries name
+
+
+def _io_entry(sub: dict, task: int) -> dict:
+    return {"x_min": _floats(sub["x_min"]), "x_max": _floats(sub["x_max"]),
+            "y_min": _floats(sub["y_min"]), "y_max": _floats(sub["y_max"]),
+            "outputs": [int(e) for e in sub["outputs"]],
+            "outputs_pinv_1based": [[int(e) // task + 1, int(e) % task + 1] for e in sub["outputs"]]}
+
+
+def _layered_parts(model, layers_of) -> TextParts:
+    """Layered networks; ``layers_of(sub) -> [(weight_function, transfer, W, b or None)]``."""
     weights, biases, networks = [], [], []
     w_off = b_off = 0
-    for g, net in enumerate(model.networks_):
-        ws = [np.asarray(w, np.float64) for w in net["weights"]]
-        bs = [np.asarray(b, np.float64) for b in net["biases"]]
+    for g, sub in enumerate(model.submodels_):
+        layers = layers_of(sub)
+        ws = [np.asarray(w, np.float64) for _, _, w, _ in layers]
+        bs = [np.asarray(b, np.float64) for _, _, _, b in layers if b is not None]
         n_w, n_b = sum(w.size for w in ws), sum(b.size for b in bs)
-        task = model.task_dim_
         networks.append({
-            "name": f"network {g + 1}",
+            "name": f"network {g + 1}", "kind": model.family,
             "layer_sizes": [ws[0].shape[1]] + [w.shape[0] for w in ws],
-            "transfer": ["tansig"] * (len(ws) - 1) + ["purelin"],
+            "weight_function": [wf for wf, _, _, _ in layers],
+            "transfer": [tf for _, tf, _, _ in layers],
+            "layer_has_bias": [b is not None for _, _, _, b in layers],
             "weights_offset": w_off, "n_weights": n_w, "biases_offset": b_off, "n_biases": n_b,
-            "x_min": _floats(net["x_min"]), "x_max": _floats(net["x_max"]),
-            "y_min": _floats(net["y_min"]), "y_max": _floats(net["y_max"]),
-            "outputs": [int(e) for e in net["outputs"]],
-            "outputs_pinv_1based": [[int(e) // task + 1, int(e) % task + 1] for e in net["outputs"]],
+            **_io_entry(sub, model.task_dim_),
         })
         weights += ws
         biases += bs
         w_off, b_off = w_off + n_w, b_off + n_b
-    return weights, biases, networks
+    used = {f for net in networks for f in net["weight_function"] + net["transfer"]}
+    return TextParts(weights, biases, networks, LAYERED_ORDER, {f: FUNCTIONS_DOC[f] for f in sorted(used)})
 
 
-BUILTIN_HOOKS = {"mlp": mlp_text_export}
+def mlp_text_export(model) -> TextParts:
+    """An mlp: Appendix E order, ``[neuron][input]`` matrices, tansig hidden and purelin output layers."""
+    def layers(sub):
+        n = len(sub["weights"])
+        return [("dotprod", "tansig" if i < n - 1 else "purelin", w, b)
+                for i, (w, b) in enumerate(zip(sub["weights"], sub["biases"]))]
+    return _layered_parts(model, layers)
+
+
+def kernel_text_export(model) -> TextParts:
+    """An rbf or grnn as MATLAB's two-layer radial-basis network (thesis §4.2.3-4.2.4)."""
+    def layers(sub):
+        centres = np.asarray(sub["centres"], np.float64)
+        first = ("dist", "radbas", centres, np.full(len(centres), float(sub["b"])))
+        if model.family == "grnn":
+            return [first, ("normprod", "purelin", np.asarray(sub["targets"], np.float64).T, None)]
+        return [first, ("dotprod", "purelin", np.asarray(sub["weights"], np.float64).T, sub["bias"])]
+    return _layered_parts(model, layers)
+
+
+def fuzzy_text_export(model) -> TextParts:
+    """ANFIS (grid or cluster premise) or Fuzzy-GA systems (thesis §5.2.1-5.2.2), one entry per group."""
+    from ..models.fuzzy_ga import FuzzyGA
+
+    weights, biases, networks = [], [], []
+    w_off = b_off = 0
+    n_in = len(model.submodels_[0]["x_min"])
+    for g, sub in enumerate(model.submodels_):
+        if model.family == "fuzzy_ga":
+            kind = "fuzzy-ga"
+            systems = [(list(c), [np.asarray(t, np.float64).ravel()], [len(ci) for ci in c])
+                       for c, t in FuzzyGA.systems(sub, n_in)]
+        elif sub["partition"] == "grid":
+            kind = "anfis-grid"
+            n_mfs = [int(m) for m in sub["n_mfs"]]
+            systems = [([p[i, :n_mfs[i]] for i in range(n_in)], [c], n_mfs)
+                       for p, c in zip(np.asarray(sub["premise"], np.float64), sub["consequents"])]
+        else:
+            kind = "anfis-cluster"
+            systems = [([c, s], [k], None) for c, s, k in zip(sub["centres"], sub["sigmas"], sub["consequents"])]
+        entries = []
+        for premise, consequents, n_mfs in systems:
+            premise = [np.asarray(a, np.float64) for a in premise]
+            consequents = [np.asarray(a, np.float64) for a in consequents]
+            n_p, n_c = sum(a.size for a in premise), sum(a.size for a in consequents)
+            entry = {"premise_offset": w_off, "n_premise": n_p, "consequents_offset": b_off, "n_consequents": n_c}
+            if n_mfs is not None:
+                entry["n_mfs"] = n_mfs
+            else:
+                entry["n_rules"] = int(premise[0].shape[0])
+            entries.append(entry)
+            weights += premise
+            biases += consequents
+            w_off, b_off = w_off + n_p, b_off + n_c
+        networks.append({"name": f"group {g + 1}", "kind": kind, "n_inputs": n_in,
+                         **_io_entry(sub, model.task_dim_), "systems": entries})
+    kinds = sorted({net["kind"] for net in networks})
+    return TextParts(weights, biases, networks, FUZZY_ORDER, {k: FUZZY_DOC[k] for k in kinds})
+
+
+BUILTIN_HOOKS = {"mlp": mlp_text_export, "rbf": kernel_text_export, "grnn": kernel_text_export,
+                 "anfis": fuzzy_text_export, "fuzzy_ga": fuzzy_text_export}
 
 
 def _floats(values) -> list[float]:
@@ -75,29 +196,33 @@ def build(model) -> dict[str, str]:
     """File name → text of the three files for ``model``."""
     hook = family_hook(model, "text_export", BUILTIN_HOOKS)
     if hook is None:
-        raise IkpipeError(f"text export not supported for {model.family} yet; use an mlp model")
-    weights, biases, networks = hook(model)
+        raise IkpipeError(f"text export not supported for {model.family} yet; use the c or onnx format")
+    parts = hook(model)
     layout = {
-        "format": FORMAT, "format_version": 1, "family": model.family, "robot": model.robot_name_,
+        "format": FORMAT, "format_version": 2, "family": model.family, "robot": model.robot_name_,
         "dof": model.dof_, "task": list(model.task_), "dataset_hash": model.dataset_hash_,
-        "n_weights": int(sum(np.size(w) for w in weights)), "n_biases": int(sum(np.size(b) for b in biases)),
+        "n_weights": int(sum(np.size(w) for w in parts.weights)),
+        "n_biases": int(sum(np.size(b) for b in parts.biases)),
         "value_format": "one value per line, %.17g (reads back exactly)",
-        "order": "network by network in group order; layer by layer; weight matrices row-major "
-                 "[neuron][input] (thesis Appendix E); biases likewise",
+        "order": parts.order,
         "features": model.features_,
         "features_doc": "network input x from joint values q: 'angles' x = q; 'sincos' x = sin q_j, cos q_j "
-                        "for each revolute joint j (prismatic q_j as is); with base_rotation q_1 is dropped",
+                        "for each revolute joint j (prismatic q_j as is); with base_rotation q_1 is dropped; "
+                        "'jacobian' x = the task rows of the geometric Jacobian J(q) of feature_robot_yaml, "
+                        "row-major [task row][joint] (thesis Figure 5-4)",
         "revolute": [bool(r) for r in model.revolute_],
         "base_rotation": bool(model.base_rotation_),
         "base_rotation_doc": "if true: J-dagger = J-dagger_net * blockdiag(Rz(q_1))^T over the task rows "
                              "(x,y and wx,wy pairs rotate, z and wz fixed)",
-        "normalisation": "mapminmax per network: x_n = 2(x - x_min)/(x_max - x_min) - 1; "
+        "normalisation": "mapminmax per network: u = 2(x - x_min)/(x_max - x_min) - 1; "
                          "y = (y_n + 1)(y_max - y_min)/2 + y_min",
-        "transfer_doc": "tansig(n) = 2/(1 + exp(-2n)) - 1; purelin(n) = n; layer output = f(W a + b)",
+        "functions": parts.functions,
         "pinv_layout": "element e of the flattened J-dagger is J-dagger[e // task][e % task] (row = joint)",
-        "networks": networks,
+        "networks": parts.networks,
     }
-    return {"weights.txt": _lines(weights), "biases.txt": _lines(biases), "layout.json": layout}
+    if model.feature_robot_ is not None:
+        layout["feature_robot_yaml"] = model.feature_robot_.source_text
+    return {"weights.txt": _lines(parts.weights), "biases.txt": _lines(parts.biases), "layout.json": layout}
 
 
 def write(files: dict, folder: Path) -> list[Path]:
@@ -122,26 +247,26 @@ def predict_from_files(files: dict, q: np.ndarray) -> np.ndarray:
     w_all = np.array(files["weights.txt"].split(), dtype=np.float64)
     b_all = np.array(files["biases.txt"].split(), dtype=np.float64)
     q = np.asarray(q, np.float64)
-    cols = range(1 if layout["base_rotation"] else 0, layout["dof"])
-    feats = []
-    for j in cols:
-        if layout["features"] == "sincos" and layout["revolute"][j]:
-            feats += [np.sin(q[:, j]), np.cos(q[:, j])]
-        else:
-            feats.append(q[:, j])
-    x = np.stack(feats, axis=1)
+    if layout["features"] == "jacobian":
+        from ..kinematics import Robot
+        x = Robot.from_yaml_text(layout["feature_robot_yaml"], "layout.json").jacobian(q).reshape(len(q), -1)
+    else:
+        cols = range(1 if layout["base_rotation"] else 0, layout["dof"])
+        feats = []
+        for j in cols:
+            if layout["features"] == "sincos" and layout["revolute"][j]:
+                feats += [np.sin(q[:, j]), np.cos(q[:, j])]
+            else:
+                feats.append(q[:, j])
+        x = np.stack(feats, axis=1)
     out = np.empty((len(q), layout["dof"] * len(layout["task"])))
     for net in layout["networks"]:
-        sizes, w_off, b_off = net["layer_sizes"], net["weights_offset"], net["biases_offset"]
-        a = 2.0 * (x - net["x_min"]) / (np.asarray(net["x_max"]) - net["x_min"]) - 1.0
-        for layer, (n_prev, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
-            w = w_all[w_off:w_off + n_out * n_prev].reshape(n_out, n_prev)
-            b = b_all[b_off:b_off + n_out]
-            w_off, b_off = w_off + w.size, b_off + n_out
-            a = a @ w.T + b
-            if net["transfer"][layer] == "tansig":
-                a = np.tanh(a)
-        out[:, net["outputs"]] = (a + 1.0) * (np.asarray(net["y_max"]) - net["y_min"]) / 2.0 + net["y_min"]
+        u = 2.0 * (x - net["x_min"]) / (np.asarray(net["x_max"]) - net["x_min"]) - 1.0
+        if "systems" in net:
+            v = np.stack([_read_system(net["kind"], sys, u, w_all, b_all) for sys in net["systems"]], axis=1)
+        else:
+            v = _read_layered(net, u, w_all, b_all)
+        out[:, net["outputs"]] = (v + 1.0) * (np.asarray(net["y_max"]) - net["y_min"]) / 2.0 + net["y_min"]
     if layout["base_rotation"]:
         task = layout["task"]
         c, s = np.cos(q[:, :1]), np.sin(q[:, :1])
@@ -152,6 +277,84 @@ def predict_from_files(files: dict, q: np.ndarray) -> np.ndarray:
                 pi, pj = pinv[:, :, i].copy(), pinv[:, :, j].copy()
                 pinv[:, :, i], pinv[:, :, j] = pi * c - pj * s, pi * s + pj * c
         out = pinv.reshape(len(q), -1)
+    return out
+
+
+def _read_layered(net: dict, a: np.ndarray, w_all: np.ndarray, b_all: np.ndarray) -> np.ndarray:
+    """One layered network (mlp, rbf, grnn) evaluated from the flat files, per FUNCTIONS_DOC."""
+    sizes, w_off, b_off = net["layer_sizes"], net["weights_offset"], net["biases_offset"]
+    nearest = None
+    for layer, (n_prev, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        w = w_all[w_off:w_off + n_out * n_prev].reshape(n_out, n_prev)
+        w_off += w.size
+        b = 0.0
+        if net["layer_has_bias"][layer]:
+            b, b_off = b_all[b_off:b_off + n_out], b_off + n_out
+        wf = net["weight_function"][layer]
+        if wf == "dist":
+            dist = np.sqrt(((a[:, None, :] - w[None]) ** 2).sum(axis=2))
+            nearest = dist.argmin(axis=1)
+            n = dist * b
+        elif wf == "normprod":
+            total = a.sum(axis=1, keepdims=True)
+            safe = total >= DBL_MIN
+            n = np.where(safe, a @ w.T / np.where(safe, total, 1.0), w.T[nearest])
+        else:
+            n = a @ w.T + b
+        a = {"tansig": np.tanh, "radbas": lambda v: np.exp(-v * v), "purelin": lambda v: v}[net["transfer"][layer]](n)
+    return a
+
+
+def _read_system(kind: str, sys: dict, u: np.ndarray, w_all: np.ndarray, b_all: np.ndarray) -> np.ndarray:
+    """One fuzzy system's normalised output ``(N,)`` from the flat files, per FUZZY_DOC."""
+    premise = w_all[sys["premise_offset"]:sys["premise_offset"] + sys["n_premise"]]
+    cons = b_all[sys["consequents_offset"]:sys["consequents_offset"] + sys["n_consequents"]]
+    d = u.shape[1]
+    if kind == "anfis-cluster":
+        c, sigma = premise.reshape(2, sys["n_rules"], d)
+        logw = -0.5 * (((u[:, None, :] - c[None]) / sigma[None]) ** 2).sum(axis=2)
+        w = np.exp(logw - logw.max(axis=1, keepdims=True))
+        return _weighted_linear(w, u, cons.reshape(sys["n_rules"], d + 1))
+    mus, offset = [], 0
+    for i, m in enumerate(sys["n_mfs"]):
+        x = u[:, i:i + 1]
+        if kind == "anfis-grid":
+            a, b, c = premise[offset:offset + 3 * m].reshape(m, 3).T
+            offset += 3 * m
+            with np.errstate(divide="ignore", invalid="ignore"):
+                left = np.where(b > a, (x - a) / (b - a), x >= b)
+                right = np.where(c > b, (c - x) / (c - b), x <= b)
+            mus.append(np.maximum(np.minimum(left, right), 0.0))
+        else:
+            centres = premise[offset:offset + m]
+            offset += m
+            seg = np.clip(np.searchsorted(centres, x[:, 0], side="right") - 1, 0, m - 2)
+            lam = np.clip((x[:, 0] - centres[seg]) / (centres[seg + 1] - centres[seg]), 0.0, 1.0)
+            mu = np.zeros((len(x), m))
+            mu[np.arange(len(x)), seg], mu[np.arange(len(x)), seg + 1] = 1.0 - lam, lam
+            mus.append(mu)
+    w = mus[0]
+    for mu in mus[1:]:                      # first input slowest
+        w = (w[:, :, None] * mu[:, None, :]).reshape(len(u), -1)
+    if kind == "fuzzy-ga":
+        return w @ cons
+    return _weighted_linear(w, u, cons.reshape(w.shape[1], d + 1))
+
+
+def _weighted_linear(w: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Σ_r (w_r / Σw) (p_r · [u, 1]); 0 where no rule fires. Sums run in index order, as
+    the model and the C do: large consequents cancel, so the order shows at 1e-12."""
+    total = _sum_in_order(w)
+    f = _sum_in_order(u[:, None, :] * p[None, :, :-1]) + p[:, -1]
+    wbar = w / np.where(total > 0, total, 1.0)[:, None]
+    return np.where(total > 0, _sum_in_order(wbar * f), 0.0)
+
+
+def _sum_in_order(a: np.ndarray) -> np.ndarray:
+    """Sum over the last axis strictly left to right."""
+    out = a[..., 0].copy()
+    for k in range(1, a.shape[-1]):
+        out += a[..., k]
     return out
 
 

@@ -39,14 +39,14 @@ import numpy as np
 
 from .. import __version__
 from ..errors import IkpipeError
-from ..kinematics import joint_batch
+from ..kinematics import Robot, joint_batch
 from ..fileio import atomic_output, ensure_writable_dir, write_json_atomic
 
 MODEL_FORMAT = "ikpipe-model"
 MODEL_FORMAT_VERSION = 1
-FEATURES = ("angles", "sincos")
+FEATURES = ("angles", "sincos", "jacobian")
 COMMON_DEFAULTS: dict[str, Any] = {
-    "features": "angles",      # "angles" (thesis) or "sincos"
+    "features": "angles",      # "angles" (thesis §6.2.1), "sincos", or "jacobian" (Figure 5-4)
     "base_rotation": False,    # learn on q2..qn and apply the exact base-joint rotation
     "groups": None,            # list of lists of flattened J† element indices (0-based)
     "group_columns": None,     # or: list of lists of 1-based J† column numbers (Figure 6-17)
@@ -72,10 +72,13 @@ def minmax_range(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     A constant column gets max = min + 2, so it maps to x − min − 1 (MATLAB's
     mapminmax passes such rows with unit gain) and the plain formula stays valid
-    for exporters (no division by zero).
+    for exporters (no division by zero). Constant means a range within 1e-12 of the
+    column's magnitude: Jacobian elements that are zero analytically vary by ~1e-14
+    of round-off, which a full-range map would blow up into noise inputs.
     """
     lo, hi = x.min(axis=0), x.max(axis=0)
-    hi = np.where(hi > lo, hi, lo + 2.0)
+    scale = np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    hi = np.where(hi - lo > 1e-12 * scale, hi, lo + 2.0)
     return lo.astype(np.float64), hi.astype(np.float64)
 
 
@@ -210,7 +213,8 @@ class Model:
     ``__init__(**hyper)`` only stores; :meth:`check_hyper` validates (``fit`` calls
     it, and the CLI calls it before creating an MLflow run). Fitted attributes end
     in ``_``: ``robot_name_ dof_ task_dim_ task_ revolute_ features_ base_rotation_
-    groups_ dataset_hash_ submodels_ fit_info_``.
+    groups_ dataset_hash_ submodels_ fit_info_ feature_robot_`` (the Robot whose
+    Jacobian is the input with features "jacobian", else None).
     """
 
     family: ClassVar[str] = ""
@@ -237,6 +241,9 @@ class Model:
                 check_base_rotation(tuple(robot.task), robot.joints[0].revolute)
         if h["features"] not in FEATURES:
             raise IkpipeError(f"features must be one of {', '.join(FEATURES)}, got {h['features']!r}")
+        if h["features"] == "jacobian" and h["base_rotation"] is True:
+            raise IkpipeError("base_rotation applies to joint-value features; with features: jacobian "
+                              "set base_rotation: false")
         if not isinstance(h["base_rotation"], bool):
             raise IkpipeError(f"base_rotation must be true or false, got {h['base_rotation']!r}")
         if isinstance(h["seed"], bool) or not isinstance(h["seed"], (int, np.integer)) or h["seed"] < 0:
@@ -262,8 +269,13 @@ class Model:
     # -- features ---------------------------------------------------------------------------------
     def input_features(self, q: np.ndarray) -> np.ndarray:
         """Regressor input ``(N, n_in)`` from ``q (N, dof)``: drop q₁ if base_rotation, then
-        angles as they are, or (sincos) sin and cos of each revolute angle (prismatic kept)."""
+        angles as they are, or (sincos) sin and cos of each revolute angle (prismatic kept),
+        or (jacobian, thesis §5.2 Figure 5-4) the task-row Jacobian J(q) of the training
+        robot flattened row-major ``[task row][joint]`` (n_in = task·dof; J in the robot's
+        length unit per radian)."""
         q = self._as_q(q)
+        if self.features_ == "jacobian":
+            return self.feature_robot_.jacobian(q).reshape(len(q), -1)
         cols = range(1 if self.base_rotation_ else 0, self.dof_)
         if self.features_ == "angles":
             return q[:, list(cols)].copy()
@@ -307,6 +319,9 @@ class Model:
         self.check_hyper(dof, len(task), robot)
         if self.hyper["base_rotation"] and robot is None:
             raise IkpipeError("base_rotation needs the robot (its task rows); pass robot=")
+        if self.hyper["features"] == "jacobian" and robot is None:
+            raise IkpipeError("features: jacobian needs the robot (its kinematics); pass robot=")
+        self.feature_robot_ = robot if self.hyper["features"] == "jacobian" else None
         self.robot_name_, self.dof_, self.task_dim_, self.task_ = name, dof, len(task), list(task)
         self.revolute_ = revolute
         self.features_, self.base_rotation_ = self.hyper["features"], self.hyper["base_rotation"]
@@ -388,6 +403,8 @@ class Model:
             "dataset_hash": self.dataset_hash_, "ikpipe_version": __version__, "numpy_version": np.__version__,
             "submodels": subs, "fit_info": _jsonable(self.fit_info_),
         }
+        if self.feature_robot_ is not None:   # the kinematics that compute the input features
+            doc["feature_robot_yaml"] = self.feature_robot_.source_text
         write_npz(folder / "arrays.npz", arrays)
         write_json_atomic(folder / "model.json", doc)
 
@@ -407,6 +424,9 @@ class Model:
             model.groups_, model.dataset_hash_ = doc["groups"], doc["dataset_hash"]
             model.submodels_ = [_join_state(meta, arrays) for meta in doc["submodels"]]
             model.fit_info_ = doc.get("fit_info", [])
+            model.feature_robot_ = None
+            if model.features_ == "jacobian":
+                model.feature_robot_ = Robot.from_yaml_text(doc["feature_robot_yaml"], f"{path}/model.json")
         except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
             raise IkpipeError(f"model folder {path} is damaged ({exc}); retrain with ikpipe train") from exc
         return model

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -264,6 +265,7 @@ class LMOptions:
     max_fail: int = 6
     max_time: float = math.inf
     bayes: bool = False
+    clock: Callable[[], float] = time.perf_counter   # for max_time and the "time" metric
 
 
 @dataclass
@@ -279,7 +281,7 @@ class LMResult:
 
 
 def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse=None,
-                        n_val: int = 0, callback=None) -> LMResult:
+                        n_val: int = 0, callback=None, on_best=None) -> LMResult:
     """Minimise the problem's SSE (or βE_D + αE_W when ``opts.bayes``) from ``theta0``.
 
     trainlm (thesis §4.2.2 eq. 4.4): try Δθ = −(JᵀJ + μI)⁻¹Jᵀr; accepted if the
@@ -287,6 +289,7 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
     Stops on epochs, goal (train MSE), min_grad (‖2Jᵀr‖), μ > μ_max, max_time, or
     ``max_fail`` consecutive validation-error rises; returns the best-validation
     parameters when ``val_sse`` (θ → validation SSE over ``n_val`` errors) is given.
+    ``on_best(epoch, θ)`` sees each new best-validation θ (checkpointing).
 
     trainbr (Foresee & Hagan 1997): performance F = βE_D + αE_W, step
     −(βJᵀJ + (α+μ)I)⁻¹(βJᵀr + αθ); after each accepted step γ = P − α·tr((βJᵀJ + αI)⁻¹),
@@ -297,7 +300,7 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
     n, p = problem.n_errors, len(theta)
     mu = opts.mu
     alpha, beta, gamma = 0.0, 1.0, (float(p) if opts.bayes else None)
-    start = time.perf_counter()
+    start = opts.clock()
     best = (math.inf, theta.copy(), 0)
     fails, epoch, reason = 0, 0, "epochs"
     history = []
@@ -309,6 +312,8 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
     vmse = val_sse(theta) / n_val if val_sse else None
     if vmse is not None:
         best = (vmse, theta.copy(), 0)
+        if on_best:
+            on_best(0, theta)
     while True:
         grad = 2.0 * (beta * jtr + alpha * theta)
         mse = sse / n
@@ -321,7 +326,7 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
         if float(np.linalg.norm(grad)) < opts.min_grad:
             reason = "min_grad"
             break
-        if time.perf_counter() - start >= opts.max_time:
+        if opts.clock() - start >= opts.max_time:
             reason = "max_time"
             break
         perf = score(sse, theta)
@@ -348,7 +353,7 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
             alpha = gamma / (2.0 * ew) if ew > 0 else 1.0
             # n − γ > 0 unless the data are fewer than the parameters; keep β positive then
             beta = max(n - gamma, 1.0) / (2.0 * sse) if sse > 0 else 1.0
-        metrics = {"epoch": epoch, "train_mse": sse / n, "mu": mu, "time": time.perf_counter() - start}
+        metrics = {"epoch": epoch, "train_mse": sse / n, "mu": mu, "time": opts.clock() - start}
         if opts.bayes:
             metrics.update(gamma=gamma, alpha=alpha, beta=beta)
         if val_sse:
@@ -356,6 +361,8 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
             metrics["val_mse"] = vmse
             if vmse < best[0]:
                 best, fails = (vmse, theta.copy(), epoch), 0
+                if on_best:
+                    on_best(epoch, theta)
             elif vmse > best[0]:
                 fails += 1
         history.append(metrics)
@@ -382,13 +389,15 @@ class AdamOptions:
     max_fail: int = 50
     max_time: float = math.inf
     goal: float = 0.0
+    clock: Callable[[], float] = time.perf_counter   # for max_time and the "time" metric
 
 
-def train_adam(weights, biases, x, t, opts: AdamOptions, *, val=None, seed: int = 0, callback=None) -> LMResult:
+def train_adam(weights, biases, x, t, opts: AdamOptions, *, val=None, seed: int = 0, callback=None,
+               on_best=None) -> LMResult:
     """Minibatch Adam on the MSE in float32 (torch); same stops as LM where they apply.
 
     ``max_fail`` counts epochs without a new best validation MSE (patience); the
-    best-validation parameters are returned.
+    best-validation parameters are returned; ``on_best(epoch, θ)`` sees each of them.
     """
     import torch
 
@@ -409,11 +418,11 @@ def train_adam(weights, biases, x, t, opts: AdamOptions, *, val=None, seed: int 
     def snapshot():
         return [p.detach().double().numpy().copy() for p in params]
 
-    start = time.perf_counter()
+    start = opts.clock()
     best = (math.inf, snapshot(), 0)
     fails, epoch, reason, history = 0, 0, "epochs", []
     while epoch < opts.epochs:
-        if time.perf_counter() - start >= opts.max_time:
+        if opts.clock() - start >= opts.max_time:
             reason = "max_time"
             break
         for idx in torch.randperm(len(xt), generator=gen).split(opts.batch_size):
@@ -424,12 +433,15 @@ def train_adam(weights, biases, x, t, opts: AdamOptions, *, val=None, seed: int 
         epoch += 1
         with torch.no_grad():
             mse = float(torch.mean((net(xt) - tt) ** 2))
-            metrics = {"epoch": epoch, "train_mse": mse, "time": time.perf_counter() - start}
+            metrics = {"epoch": epoch, "train_mse": mse, "time": opts.clock() - start}
             score = mse
             if xv is not None:
                 score = metrics["val_mse"] = float(torch.mean((net(xv) - tv) ** 2))
         if score < best[0]:
             best, fails = (score, snapshot(), epoch), 0
+            if on_best:
+                flat = best[1]
+                on_best(epoch, pack(flat[0::2], flat[1::2]))
         else:
             fails += 1
         history.append(metrics)
