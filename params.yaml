@@ -23,14 +23,17 @@ train:
   rbf:          # newrbe; the thesis' spread 1.0 makes the 7,002² Gaussian matrix singular here
     design: exact
     base_rotation: true
-    spread: 0.05
-    regularization: 1.0e-3
+    regularization: 1.0e-4
+    spread_search: true       # by the validation median: MSE is ruled by the few near-singular labels
+    spread_metric: median_abs
+    spread_grid: [0.05, 0.07, 0.1, 0.12, 0.15, 0.2]
     seed: 0
     by_robot:
-      titan2: {spread_search: true, spread_grid: [0.3, 0.5, 0.7, 1.0]}
+      titan2: {spread_grid: [0.3, 0.5, 0.7, 1.0]}
   grnn:         # newgrnn with the spread chosen on the validation split
     base_rotation: true
     spread_search: true
+    spread_metric: median_abs
     spread_grid: [0.01, 0.02, 0.03, 0.05, 0.07, 0.1]
     seed: 0
     by_robot:
@@ -45,13 +48,14 @@ train:
   fuzzy_ga:     # GA designs the partition, least squares the rule outputs (README: reconstruction)
     consequents: least_squares
     base_rotation: true
+    mf_bits: 4    # 3…33 MFs per input (the thesis' 2 bits give 3…9): two inputs, up to 1,089 rules
     population: 20
     parents: 10
     generations: 20
     seed: 0
     by_robot:
       # least-squares consequents over a 5-input grid take ~8 s per generation and system here
-      titan2: {consequents: characteristic, population: 10, parents: 5, generations: 10}
+      titan2: {consequents: characteristic, mf_bits: 2, population: 10, parents: 5, generations: 10}
 
 eval:
   modes: [open, closed]

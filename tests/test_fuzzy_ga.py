@@ -47,6 +47,27 @@ def test_decode_encode_round_trip_params_at_encoding_precision():
     assert 0.1 <= min(back["mf_spacing"]) and max(back["mf_spacing"]) <= 1.0
 
 
+def test_mf_bits_widen_the_mf_count_gene_and_round_trip(tmp_path):
+    assert n_bits(2, mf_bits=3) == 2 * 30 + 19
+    rng = np.random.default_rng(2)
+    bits = rng.integers(0, 2, n_bits(2, mf_bits=3))
+    np.testing.assert_array_equal(encode(decode(bits, 2, mf_bits=3), mf_bits=3), bits)
+    first = int("".join(map(str, bits[:3])), 2)          # MSB first: the first input's count gene
+    assert decode(bits, 2, mf_bits=3)["n_mf"][0] == 3 + 2 * first
+    x = rng.uniform(-1, 1, (400, 2))
+    y = np.sin(3 * x[:, :1]) * np.cos(2 * x[:, 1:])
+    model = get_family("fuzzy_ga")(mf_bits=3, consequents="least_squares", generations=3, population=6,
+                                   parents=3).fit(x, np.column_stack([y, -y]))
+    sizes = [len(c) for system in model.systems(model.submodels_[0], 2) for c in system[0]]
+    assert all(s in range(3, 18, 2) for s in sizes) and max(sizes) > 9   # beyond the thesis' 9
+    model.save(tmp_path)
+    np.testing.assert_array_equal(load_model(tmp_path).predict(x[:20]), model.predict(x[:20]))
+    with pytest.raises(IkpipeError, match="would need up to 33\\^6 rules"):
+        get_family("fuzzy_ga")(mf_bits=4).fit(np.zeros((10, 6)), np.zeros((10, 6)))
+    with pytest.raises(IkpipeError, match="mf_bits must be an integer 1..6"):
+        get_family("fuzzy_ga")(mf_bits=0).check_hyper()
+
+
 def test_decode_rejects_wrong_length():
     with pytest.raises(IkpipeError, match="bits"):
         decode(np.zeros(10, dtype=int), 3)

@@ -126,6 +126,33 @@ def test_spread_search_picks_the_generating_spread():
         get_family("rbf")(spread_search=True).fit(q, y)
 
 
+@pytest.mark.parametrize("family", ["rbf", "grnn"])
+def test_median_spread_metric_ignores_a_few_huge_validation_labels(family):
+    """Near-singular J† labels are a few huge values: with them in the validation split the
+    median absolute error still finds the generating spread."""
+    rng = np.random.default_rng(6)
+    q, qv = rng.uniform(-1, 1, (120, 2)), rng.uniform(-1, 1, (200, 2))
+    if family == "rbf":    # as test_spread_search_picks_the_generating_spread
+        w = rng.normal(size=(120, 2))
+        w -= w.mean(axis=0)
+        y, yv = direct_kernel(q, q, 0.25) @ w + 0.7, direct_kernel(qv, q, 0.25) @ w + 0.7
+    else:   # a GRNN of spread 0.25 interpolating given targets: only spread 0.25 reproduces it
+        t = rng.normal(size=(120, 2))
+        y = t
+        k = direct_kernel(qv, q, 0.25)
+        yv = k @ t / k.sum(axis=1, keepdims=True)
+    yv = yv.copy()
+    yv[:5] += 1e3                                   # five "near-singular" validation labels
+    grid = [0.15, 0.2, 0.25, 0.3, 0.35]
+    model = get_family(family)(spread_search=True, spread_grid=grid, spread_metric="median_abs").fit(
+        q, y, val=(qv, yv))
+    info = model.fit_info_[0]
+    table = {row["spread"]: row["val_median_abs"] for row in info["spread_search"]}
+    assert info["spread"] == 0.25 and table[0.25] < 1e-9 < min(v for s, v in table.items() if s != 0.25)
+    with pytest.raises(IkpipeError, match="spread_metric must be one of mse, median_abs"):
+        get_family(family)(spread_metric="max").check_hyper()
+
+
 def test_spread_search_skips_ill_conditioned_spreads(data):
     q, y, qv, yv = data
     model = get_family("rbf")(spread_search=True, spread_grid=[0.2, 5.0]).fit(q, y, val=(qv, yv))

@@ -13,14 +13,16 @@ not available; this is the design ikpipe uses):
 Chromosome (binary, standard base-2, most significant bit first), per input variable i,
 then the output variable (Table 6-2)::
 
-    n_mf        2 bits   {3, 5, 7, 9}  (odd, "two bits per variable")
+    n_mf        2 bits   {3, 5, 7, 9}  (odd, "two bits per variable"; ``mf_bits`` b gives
+                         3, 5, …, 2^(b+1) + 1, beyond the thesis)
     mf_spacing  7 bits   s = 0.1 + 0.9·k/127      (0.1 … 1.0, step ≈ 0.0071 ≤ 0.01)
     mf_exp      1 bit    e = −1 (0) or +1 (1)
     rb_spacing  7 bits   as mf_spacing
     rb_exp      1 bit    as mf_exp
     rb_angle   11 bits   φ = 2π·k/2048            (inputs only; 0 … 2π, step π/1024 ≤ π/512)
 
-i.e. 29 bits per input and 18 for the output (105 bits for three joint angles).
+i.e. 29 bits per input and 18 for the output (105 bits for three joint angles) with
+the thesis' two n_mf bits.
 
 - Membership functions. With exponent p = s^e ∈ [0.1, 10], the n centres of a variable
   are c_j = sign(u_j)|u_j|^p for u = linspace(−1, 1, n): p > 1 crowds the MFs at the
@@ -65,19 +67,26 @@ from ..errors import IkpipeError
 from .anfis import ordered_sum, solve_normal_equations
 from .base import Model, register_family
 
+MF_BITS = 2                        # thesis: two bits per variable for the number of MFs
 MF_COUNTS = (3, 5, 7, 9)
 SPACING_BITS, ANGLE_BITS = 7, 11
-INPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1 + ANGLE_BITS     # 29
-OUTPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1                 # 18
+INPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1 + ANGLE_BITS     # 29 (with MF_BITS)
+OUTPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1                 # 18 (with MF_BITS)
+MAX_RULES = 600_000                # the largest rule table a system may have
 _SPACING_MAX = 2**SPACING_BITS - 1
 _ANGLES = 2**ANGLE_BITS
 
 
 # -- chromosome ----------------------------------------------------------------------------------------
 
-def n_bits(n_in: int) -> int:
-    """Chromosome length for ``n_in`` inputs and one output."""
-    return n_in * INPUT_BITS + OUTPUT_BITS
+def n_bits(n_in: int, mf_bits: int = MF_BITS) -> int:
+    """Chromosome length for ``n_in`` inputs and one output, ``mf_bits`` bits per MF count."""
+    return n_in * (INPUT_BITS - MF_BITS + mf_bits) + OUTPUT_BITS - MF_BITS + mf_bits
+
+
+def mf_counts(mf_bits: int = MF_BITS) -> tuple[int, ...]:
+    """The odd MF counts ``mf_bits`` bits encode: 3, 5, … (thesis, 2 bits: 3, 5, 7, 9)."""
+    return tuple(3 + 2 * k for k in range(2**mf_bits))
 
 
 def _to_int(bits) -> int:
@@ -97,15 +106,16 @@ def spacing_code(s: float) -> int:
     return int(round((s - 0.1) / 0.9 * _SPACING_MAX))
 
 
-def decode(bits, n_in: int) -> dict:
-    """Chromosome ``(n_bits(n_in),)`` of 0/1 → characteristic parameters.
+def decode(bits, n_in: int, mf_bits: int = MF_BITS) -> dict:
+    """Chromosome ``(n_bits(n_in, mf_bits),)`` of 0/1 → characteristic parameters.
 
     Returns lists over the d inputs then the output (length d+1) for ``n_mf``,
     ``mf_spacing``, ``mf_exp``, ``rb_spacing``, ``rb_exp``; ``rb_angle`` has d entries (rad).
     """
     bits = [int(b) for b in np.asarray(bits).ravel()]
-    if len(bits) != n_bits(n_in) or any(b not in (0, 1) for b in bits):
-        raise IkpipeError(f"fuzzy_ga: a chromosome for {n_in} inputs has {n_bits(n_in)} bits of 0/1")
+    if len(bits) != n_bits(n_in, mf_bits) or any(b not in (0, 1) for b in bits):
+        raise IkpipeError(f"fuzzy_ga: a chromosome for {n_in} inputs has {n_bits(n_in, mf_bits)} bits of 0/1")
+    counts = mf_counts(mf_bits)
     out = {k: [] for k in ("n_mf", "mf_spacing", "mf_exp", "rb_spacing", "rb_exp", "rb_angle")}
     pos = 0
 
@@ -115,7 +125,7 @@ def decode(bits, n_in: int) -> dict:
         return _to_int(bits[pos - width:pos])
 
     for v in range(n_in + 1):
-        out["n_mf"].append(MF_COUNTS[take(2)])
+        out["n_mf"].append(counts[take(mf_bits)])
         out["mf_spacing"].append(spacing_value(take(SPACING_BITS)))
         out["mf_exp"].append(1 if take(1) else -1)
         out["rb_spacing"].append(spacing_value(take(SPACING_BITS)))
@@ -125,17 +135,18 @@ def decode(bits, n_in: int) -> dict:
     return out
 
 
-def encode(params: dict) -> np.ndarray:
+def encode(params: dict, mf_bits: int = MF_BITS) -> np.ndarray:
     """Characteristic parameters (as :func:`decode` returns) → chromosome of 0/1 ints.
 
     Values between codes round to the nearest code (the encoding precision).
     """
     n_in = len(params["rb_angle"])
+    counts = mf_counts(mf_bits)
     bits = []
     for v in range(n_in + 1):
-        if params["n_mf"][v] not in MF_COUNTS:
-            raise IkpipeError(f"fuzzy_ga: number of MFs must be one of {MF_COUNTS}, got {params['n_mf'][v]}")
-        bits += _to_bits(MF_COUNTS.index(params["n_mf"][v]), 2)
+        if params["n_mf"][v] not in counts:
+            raise IkpipeError(f"fuzzy_ga: number of MFs must be one of {counts}, got {params['n_mf'][v]}")
+        bits += _to_bits(counts.index(params["n_mf"][v]), mf_bits)
         bits += _to_bits(spacing_code(params["mf_spacing"][v]), SPACING_BITS)
         bits += [int(params["mf_exp"][v] > 0)]
         bits += _to_bits(spacing_code(params["rb_spacing"][v]), SPACING_BITS)
@@ -244,7 +255,7 @@ def fitness(y: np.ndarray, y_hat: np.ndarray) -> float:
 
 
 def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, parents: int,
-           mutation_probability: float, elitism: int, consequents: str, seed: int,
+           mutation_probability: float, elitism: int, consequents: str, seed: int, mf_bits: int = MF_BITS,
            report: Callable[[int, dict], None] | None = None) -> tuple[np.ndarray, list[float], float]:
     """Run the GA for one system on ``x (N, d)``, ``y (N,)``.
 
@@ -256,7 +267,7 @@ def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, p
     n_in = x.shape[1]
 
     def fitness_func(ga, solution, index):
-        params = decode(solution, n_in)
+        params = decode(solution, n_in, mf_bits)
         return fitness(y, infer(x, *build_system(params, x, y, universe, consequents)))
 
     history: list[float] = []
@@ -272,7 +283,7 @@ def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, p
         clock[0] = now
 
     ga = pygad.GA(num_generations=generations, num_parents_mating=parents, fitness_func=fitness_func,
-                  sol_per_pop=population, num_genes=n_bits(n_in), gene_space=[0, 1], gene_type=int,
+                  sol_per_pop=population, num_genes=n_bits(n_in, mf_bits), gene_space=[0, 1], gene_type=int,
                   parent_selection_type="rws", crossover_type="single_point", mutation_type="random",
                   mutation_by_replacement=True, mutation_probability=mutation_probability,
                   keep_elitism=elitism, random_seed=seed, on_generation=on_generation, suppress_warnings=True)
@@ -291,7 +302,8 @@ class FuzzyGA(Model):
 
     Hyper-parameters: ``generations`` (thesis: 100), ``population``, ``parents``
     (mating pool size), ``mutation_probability`` (per bit), ``elitism`` (kept best
-    individuals, ≥ 1), ``consequents`` "characteristic" (thesis) or "least_squares".
+    individuals, ≥ 1), ``consequents`` "characteristic" (thesis) or "least_squares",
+    ``mf_bits`` (bits per MF count: 2 as the thesis gives 3…9 MFs, 4 gives 3…33).
     """
 
     family = "fuzzy_ga"
@@ -303,6 +315,7 @@ class FuzzyGA(Model):
         "mutation_probability": 0.02,
         "elitism": 2,
         "consequents": "characteristic",
+        "mf_bits": MF_BITS,
     }
 
     def _check_family_hyper(self) -> None:
@@ -316,15 +329,20 @@ class FuzzyGA(Model):
         p = h["mutation_probability"]
         if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0 <= p <= 1:
             raise IkpipeError(f"fuzzy_ga: mutation_probability must be in [0, 1], got {p!r}")
+        m = h["mf_bits"]
+        if isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= 6:
+            raise IkpipeError(f"fuzzy_ga: mf_bits must be an integer 1..6 (3 to 2^(b+1) + 1 MFs), got {m!r}")
         if h["consequents"] not in ("characteristic", "least_squares"):
             raise IkpipeError(f"fuzzy_ga: consequents must be characteristic or least_squares, "
                               f"got {h['consequents']!r}")
 
     def _fit_core(self, x, y, *, val, callback, seed, group):
         h = self.hyper
-        if x.shape[1] > 6:
-            raise IkpipeError(f"fuzzy_ga: {x.shape[1]} inputs would need up to 9^{x.shape[1]} rules; "
-                              "use base_rotation or fewer inputs (at most 6)")
+        most = mf_counts(h["mf_bits"])[-1]
+        if most ** x.shape[1] > MAX_RULES:
+            raise IkpipeError(f"fuzzy_ga: {x.shape[1]} inputs with up to {most} MFs each would need up to "
+                              f"{most}^{x.shape[1]} rules (limit {MAX_RULES:,}); lower mf_bits, or use "
+                              "base_rotation or fewer inputs")
         chromosomes, centres, tables, universes, info = [], [], [], [], []
         for k in range(y.shape[1]):
             # keys s<k>.best_fitness etc.: one curve per system in MLflow
@@ -333,9 +351,10 @@ class FuzzyGA(Model):
             bits, history, per_gen = evolve(
                 x, y[:, k], generations=h["generations"], population=h["population"], parents=h["parents"],
                 mutation_probability=float(h["mutation_probability"]), elitism=h["elitism"],
-                consequents=h["consequents"], seed=seed * 1000 + k, report=report)
+                consequents=h["consequents"], seed=seed * 1000 + k, mf_bits=h["mf_bits"], report=report)
             universe = output_universe(y[:, k])
-            c, table = build_system(decode(bits, x.shape[1]), x, y[:, k], universe, h["consequents"])
+            c, table = build_system(decode(bits, x.shape[1], h["mf_bits"]), x, y[:, k], universe,
+                                    h["consequents"])
             chromosomes.append(bits)
             centres.append(np.concatenate(c))
             tables.append(table.ravel())
@@ -345,7 +364,7 @@ class FuzzyGA(Model):
                 entry["val_mean_abs_error"] = float(np.mean(np.abs(infer(val[0], c, table) - val[1][:, k])))
             info.append(entry)
         state = {"chromosomes": np.stack(chromosomes), "universes": np.array(universes),
-                 "centres": centres, "tables": tables}
+                 "centres": centres, "tables": tables, "mf_bits": h["mf_bits"]}
         return state, {"epochs": h["generations"], "systems": info}
 
     @staticmethod
@@ -353,7 +372,7 @@ class FuzzyGA(Model):
         """(input MF centres per input, rule table) of every system in a group ``state``."""
         out = []
         for bits, flat_c, flat_t in zip(state["chromosomes"], state["centres"], state["tables"]):
-            sizes = decode(bits, n_in)["n_mf"][:n_in]
+            sizes = decode(bits, n_in, int(state["mf_bits"]))["n_mf"][:n_in]
             centres = np.split(flat_c, np.cumsum(sizes)[:-1])
             out.append((centres, flat_t.reshape(sizes)))
         return out

@@ -16,7 +16,8 @@ shrinks — and :attr:`GRNN.fallback_count` counts such queries.
 Inputs and outputs are treated as in ``rbf`` (shared :class:`KernelModel`):
 raw features by default, no output normalisation (the weights sum to one, so an
 affine output map commutes with the estimate); ``spread_search`` picks the
-spread from ``spread_grid`` by the validation-split MSE.
+spread from ``spread_grid`` by the validation-split MSE or (``spread_metric:
+median_abs``) median absolute error.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 
 from .base import register_family
 # c_model_source: the C export looks its hook up in this module; one generator serves both families.
-from .rbf import KernelModel, c_model_source, kernel_b, mse, row_blocks, search_spread, sq_distances  # noqa: F401
+from .rbf import KernelModel, c_model_source, kernel_b, mse, row_blocks, sq_distances  # noqa: F401
 
 TINY = np.finfo(np.float64).tiny
 
@@ -57,7 +58,7 @@ class GRNN(KernelModel):
     """Generalized regression network q ↦ J† (thesis §4.2.4, §6.3.2).
 
     Hyper-parameters: ``spread`` (default 0.2 as the thesis), ``spread_search`` /
-    ``spread_grid``, ``input_scaling`` none | minmax. Learned state per group:
+    ``spread_grid`` / ``spread_metric``, ``input_scaling`` none | minmax. Learned state per group:
     ``centres (Q, n_in)`` (the training inputs), ``targets (Q, n_out)``, ``b``, ``spread``.
     ``fallback_count`` counts the queries answered by the nearest-sample fallback
     since the model was built or loaded (training-time counts are in ``fit_info_``).
@@ -79,8 +80,8 @@ class GRNN(KernelModel):
         if len(spreads) == 1:
             state = fit(spreads[0])
         else:
-            _, state, info["spread_search"] = search_spread(
-                spreads, fit, lambda s: mse(grnn_predict(val[0], s["centres"], s["targets"], s["b"])[0], val[1]))
+            _, state, info["spread_search"] = self._search(
+                spreads, fit, lambda s, xv: grnn_predict(xv, s["centres"], s["targets"], s["b"])[0], val)
         info["spread"], info["neurons"] = state["spread"], len(x)
         if val is not None:
             pred, info["val_fallbacks"] = grnn_predict(val[0], state["centres"], state["targets"], state["b"])

@@ -32,7 +32,11 @@ Designs (hyper-parameter ``design``):
 Inputs are the raw features by default (``input_scaling: none``, as MATLAB's
 radial-basis networks have no input processing); outputs are not normalised
 (an affine map per output commutes with the linear layer). ``spread_search``
-picks the spread from ``spread_grid`` by the validation-split MSE.
+picks the spread from ``spread_grid`` by the validation-split MSE, or with
+``spread_metric: median_abs`` by the median absolute error: the few near-singular
+labels (|J†| up to 1/(2λ)) dominate any mean of squares and pull the choice to
+spreads that are poor on every well-conditioned configuration (on planar3r the
+MSE picks 0.05, whose circle J† error is 600× that of the median's 0.12).
 """
 
 from __future__ import annotations
@@ -236,22 +240,23 @@ def ols_design(x: np.ndarray, y: np.ndarray, b: float, *, goal: float = 0.0, max
 
 # -- spread search -------------------------------------------------------------------------------------
 
-def search_spread(grid, fit: Callable[[float], object], val_error: Callable[[object], float]):
+def search_spread(grid, fit: Callable[[float], object], val_error: Callable[[object], float],
+                  key: str = "val_mse"):
     """Pick the spread of ``grid`` whose fitted state has the smallest validation error.
 
     ``fit(spread) -> state`` may raise :class:`IllConditionedError` (that spread is
     skipped, its error recorded as inf). Returns (best spread, its state, table of
-    {"spread", "val_mse"} for every candidate). IkpipeError if no spread worked.
+    {"spread", key} for every candidate). IkpipeError if no spread worked.
     """
     best, table = None, []
     for spread in grid:
         try:
             state = fit(float(spread))
         except IllConditionedError:
-            table.append({"spread": float(spread), "val_mse": math.inf})
+            table.append({"spread": float(spread), key: math.inf})
             continue
         err = float(val_error(state))
-        table.append({"spread": float(spread), "val_mse": err})
+        table.append({"spread": float(spread), key: err})
         if best is None or err < best[1]:
             best = (float(spread), err, state)
     if best is None:
@@ -265,6 +270,14 @@ def mse(pred: np.ndarray, target: np.ndarray) -> float:
     return float(np.mean((pred - target) ** 2))
 
 
+def median_abs(pred: np.ndarray, target: np.ndarray) -> float:
+    """Median absolute error over all samples and outputs."""
+    return float(np.median(np.abs(pred - target)))
+
+
+SPREAD_METRICS = {"mse": mse, "median_abs": median_abs}
+
+
 # -- model classes -------------------------------------------------------------------------------------
 
 class KernelModel(Model):
@@ -272,7 +285,7 @@ class KernelModel(Model):
 
     normalise_outputs = False    # affine output maps commute with both output layers
     kernel_defaults = {"spread": 1.0, "spread_search": False, "spread_grid": list(DEFAULT_SPREAD_GRID),
-                       "input_scaling": "none"}
+                       "spread_metric": "mse", "input_scaling": "none"}
 
     @property
     def normalise_inputs(self) -> bool:
@@ -286,6 +299,9 @@ class KernelModel(Model):
         _positive(self.family, "spread", h["spread"])
         if not isinstance(h["spread_search"], bool):
             raise IkpipeError(f"{self.family}: spread_search must be true or false, got {h['spread_search']!r}")
+        if h["spread_metric"] not in SPREAD_METRICS:
+            raise IkpipeError(f"{self.family}: spread_metric must be one of {', '.join(SPREAD_METRICS)}, "
+                              f"got {h['spread_metric']!r}")
         grid = h["spread_grid"]
         if not isinstance(grid, (list, tuple)) or not grid:
             raise IkpipeError(f"{self.family}: spread_grid must be a non-empty list of positive spreads")
@@ -301,14 +317,20 @@ class KernelModel(Model):
                               "with a non-zero val fraction or set spread_search: false")
         return [float(s) for s in self.hyper["spread_grid"]]
 
+    def _search(self, spreads, fit, predict, val):
+        """search_spread scoring ``predict(state, x_val)`` against ``val = (x_val, y_val)`` by ``spread_metric``."""
+        metric = self.hyper["spread_metric"]
+        error = SPREAD_METRICS[metric]
+        return search_spread(spreads, fit, lambda s: error(predict(s, val[0]), val[1]), f"val_{metric}")
+
 
 @register_family
 class RBF(KernelModel):
     """Gaussian RBF network q ↦ J† (thesis §4.2.3, §6.3.2; module docstring for the designs).
 
     Hyper-parameters: ``design`` exact | incremental; ``spread`` (thesis 1.0);
-    ``spread_search`` / ``spread_grid`` (pick the spread with the lowest validation
-    MSE); ``input_scaling`` none | minmax; exact: ``regularization`` λ (0 = exact
+    ``spread_search`` / ``spread_grid`` / ``spread_metric`` mse | median_abs (pick the
+    spread with the lowest validation error); ``input_scaling`` none | minmax; exact: ``regularization`` λ (0 = exact
     interpolation), ``max_condition``; incremental: ``goal`` (training SSE, J†
     units), ``max_neurons``. Learned state per group: ``centres (S, n_in)``,
     ``weights (S, n_out)``, ``bias (n_out,)``, ``b`` (= 0.8326/spread), ``spread``.
@@ -355,9 +377,8 @@ class RBF(KernelModel):
         if len(spreads) == 1:
             state = fit(spreads[0])
         else:
-            spread, state, table = search_spread(
-                spreads, fit, lambda s: mse(rbf_predict(val[0], s["centres"], s["weights"], s["bias"], s["b"]),
-                                            val[1]))
+            spread, state, table = self._search(
+                spreads, fit, lambda s, xv: rbf_predict(xv, s["centres"], s["weights"], s["bias"], s["b"]), val)
             info["spread_search"] = table
         info.update(state.pop("_info"))
         info["spread"], info["neurons"] = state["spread"], len(state["centres"])
