@@ -64,6 +64,8 @@ def test_mf_bits_widen_the_mf_count_gene_and_round_trip(tmp_path):
     np.testing.assert_array_equal(load_model(tmp_path).predict(x[:20]), model.predict(x[:20]))
     with pytest.raises(IkpipeError, match="would need up to 33\\^6 rules"):
         get_family("fuzzy_ga")(mf_bits=4).fit(np.zeros((10, 6)), np.zeros((10, 6)))
+    with pytest.raises(IkpipeError, match="least-squares consequents for 6 inputs with up to 9 MFs need up to 234 GiB"):
+        get_family("fuzzy_ga")(consequents="least_squares").fit(np.zeros((10, 6)), np.zeros((10, 6)))
     with pytest.raises(IkpipeError, match="mf_bits must be an integer 1..6"):
         get_family("fuzzy_ga")(mf_bits=0).check_hyper()
 

@@ -126,7 +126,8 @@ def build(model, dtype: str = "float32") -> bytes:
     """Serialized, checked ONNX model of ``model.predict`` in ``dtype`` (float32 or float64)."""
     hook = family_hook(model, "onnx_model_nodes", BUILTIN_HOOKS)
     if hook is None:
-        raise IkpipeError(f"ONNX export not supported for {model.family} yet; use an mlp model")
+        raise IkpipeError(f"ONNX export not supported for {model.family} yet; export it as c or text "
+                          "(ONNX covers mlp models)")
     if model.features_ == "jacobian":
         raise IkpipeError("ONNX export of a model with features: jacobian is not supported (the graph "
                           "would need the robot's kinematics); export it as c or text")

@@ -73,6 +73,7 @@ SPACING_BITS, ANGLE_BITS = 7, 11
 INPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1 + ANGLE_BITS     # 29 (with MF_BITS)
 OUTPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1                 # 18 (with MF_BITS)
 MAX_RULES = 600_000                # the largest rule table a system may have
+LEAST_SQUARES_MAX_BYTES = 4 * 2**30   # banded normal equations of the largest possible table
 _SPACING_MAX = 2**SPACING_BITS - 1
 _ANGLES = 2**ANGLE_BITS
 
@@ -343,6 +344,12 @@ class FuzzyGA(Model):
             raise IkpipeError(f"fuzzy_ga: {x.shape[1]} inputs with up to {most} MFs each would need up to "
                               f"{most}^{x.shape[1]} rules (limit {MAX_RULES:,}); lower mf_bits, or use "
                               "base_rotation or fewer inputs")
+        d = x.shape[1]
+        banded = (most ** (d - 1) + 1) * most ** d * 8   # band = stride of the first input
+        if h["consequents"] == "least_squares" and banded > LEAST_SQUARES_MAX_BYTES:
+            raise IkpipeError(f"fuzzy_ga: least-squares consequents for {d} inputs with up to {most} MFs "
+                              f"need up to {banded / 2**30:,.0f} GiB; use consequents: characteristic, "
+                              "lower mf_bits, or fewer inputs")
         chromosomes, centres, tables, universes, info = [], [], [], [], []
         for k in range(y.shape[1]):
             # keys s<k>.best_fitness etc.: one curve per system in MLflow
