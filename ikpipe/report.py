@@ -32,13 +32,21 @@ TABLE_6_4_COLUMNS = {"path3d": 0, "circle": 1, "rectangle": 2}
 
 COLUMNS = ("pinv_err_max", "qdot_err_max", "vel_err_max", "pos_err_max")
 
+COLUMN_NAMES = (("J† error", ""), ("joint-velocity error", "rad/s"), ("Cartesian-velocity error", "m/s"),
+                ("position error", "m"))
+
 TARGETS = (
     ("planar3r", "mlp", "circle.open.pos_err_max_ratio", 1.1, "open-loop position error / DLS's own", ""),
     ("planar3r", "mlp", "circle.closed.pos_err_max", 0.001, "closed-loop position error", "m"),
     ("titan2", "mlp", "path3d.open.pos_err_max", 0.13, "open-loop position error (thesis 1.3 in)", "in"),
     ("titan2", "mlp", "path3d.closed.pos_err_max", 0.01, "closed-loop position error", "in"),
+) + tuple(
+    ("planar3r", family, f"circle.open.{column}", thesis / 10, f"circle {name}, 1/10 of the thesis' {thesis:g}", unit)
+    for family in ("rbf", "grnn", "anfis", "fuzzy_ga")
+    for column, thesis, (name, unit) in zip(COLUMNS, THESIS_TABLE_6_3[family], COLUMN_NAMES)
 )
-"""The project's acceptance targets (issue 4): robot, family, metric, upper bound, meaning, unit."""
+"""The project's acceptance targets (issue 4 for the MLP; issues 7 and 8: every Table 6-3 maximum of
+the other families ≤ 1/10 of the thesis'): robot, family, metric, upper bound, meaning, unit."""
 
 
 def collect(data_root: Path) -> list[dict]:

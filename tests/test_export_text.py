@@ -277,3 +277,32 @@ def test_fuzzy_text_export_read_back_by_an_independent_loader(tmp_path, family, 
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-11 * np.abs(expected).max())
     report = json.loads((tmp_path / "text" / "verification.json").read_text())
     assert report["checks"][0]["max_relative_error"] <= 1e-12
+
+
+def test_exact_rbf_exports_allow_rounding_of_their_cancelling_sums_but_not_a_wrong_weight(tmp_path):
+    """Exact-RBF weights are large and cancel; the allowed error grows with Σ|a_j w_j| (computed
+    here directly), and a single changed weight is still caught."""
+    from ikpipe.export.verify import C_TOLERANCE, SUM_ROUNDING, VerificationError, configurations, \
+        model_allowed_error
+    from ikpipe.models.rbf import output_sum_scale
+
+    robot, q, y = _planar_data(400)
+    model = get_family("rbf")(design="exact", spread=0.9, regularization=1e-9).fit(q, y, robot=robot)
+    sub = model.submodels_[0]
+    qc = configurations(robot, 50, 0)
+    u = model.input_features(qc)           # input_scaling none: the features are the kernel inputs
+    a = np.exp(-(sub["b"] ** 2) * ((u[:, None, :] - sub["centres"][None]) ** 2).sum(axis=2))
+    direct = (a @ np.abs(sub["weights"]) + np.abs(sub["bias"])).max(axis=1)
+    np.testing.assert_allclose(output_sum_scale(model, qc), direct, rtol=1e-10)
+    assert direct.max() > 1e3 * np.abs(model.predict(qc)).max()     # a strongly cancelling design
+    allowed, note = model_allowed_error(model, qc, model.predict(qc), C_TOLERANCE)
+    assert allowed.min() >= C_TOLERANCE and allowed.max() == pytest.approx(
+        max(C_TOLERANCE, (SUM_ROUNDING * np.finfo(float).eps * direct
+                          / np.maximum(1, np.abs(model.predict(qc)).max(axis=1))).max()))
+    files = text.build(model)
+    assert text.verify(files, model, robot)[0].max_ratio <= 1.0
+    lines = files["weights.txt"].splitlines()
+    k = 400 * 3 + 7                              # an output-layer weight (after the 400 x 3 centres)
+    lines[k] = "%.17g" % (float(lines[k]) * (1 + 1e-9))
+    with pytest.raises(VerificationError, match="text weights differs"):
+        text.verify({**files, "weights.txt": "\n".join(lines) + "\n"}, model, robot)

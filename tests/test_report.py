@@ -55,6 +55,10 @@ def test_report_puts_thesis_values_beside_ours(tmp_path):
     assert "| ≤ 1.1 | 1.05 | met |" in text                       # planar3r circle open / DLS
     assert "| ≤ 0.13 in | 0.111 | met |" in text
     assert "| ≤ 0.01 in | 0.0093 | met |" in text
+    # issues 7 and 8: each Table 6-3 maximum of the other families against a tenth of the thesis'
+    assert "| planar3r | rbf | circle J† error, 1/10 of the thesis' 0.15 (`circle.open.pinv_err_max`) | ≤ 0.015 |" in text
+    assert "| planar3r | anfis | circle position error, 1/10 of the thesis' 0.03 (`circle.open.pos_err_max`) " \
+           "| ≤ 0.003 m | — | not evaluated |" in text
 
 
 def test_write_report_and_cli(tmp_path):

@@ -24,7 +24,8 @@ import numpy as np
 from ..errors import IkpipeError
 from . import family_hook
 from .cbuild import CFLAGS, CExport, c_array, check_prefix, header, run_harness, step_source
-from .verify import C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_element_name, step_reference
+from .verify import (C_TOLERANCE, N_VERIFY, Check, check, configurations, model_allowed_error, pinv_element_name,
+                     step_reference)
 
 
 TANSIG_C = """
@@ -171,7 +172,9 @@ def verify(export: CExport, model, robot, n: int = N_VERIFY, seed: int = 0, dt: 
     xdot = np.random.default_rng(seed + 1).uniform(-1.0, 1.0, (len(q), robot.task_dim))
     pinv_c, q_next_c = run_harness(export, q, xdot, dt, flags or CFLAGS)
     pinv_py = model.predict(q)
-    return [check(f"C {model.family} pinv", pinv_c, pinv_py, tolerance, q, pinv_element_name(robot.task_dim)),
+    allowed, note = model_allowed_error(model, q, pinv_py, tolerance)
+    return [check(f"C {model.family} pinv", pinv_c, pinv_py, tolerance, q, pinv_element_name(robot.task_dim),
+                  allowed, note),
             check(f"C {model.family} step", q_next_c, step_reference(q, pinv_py, xdot, dt), tolerance, q,
-                  lambda e: f"q[{e}] after one step")]
+                  lambda e: f"q[{e}] after one step", allowed, note)]
 

@@ -39,7 +39,8 @@ import numpy as np
 from ..errors import IkpipeError
 from ..fileio import write_json_atomic, write_text_atomic
 from . import family_hook
-from .verify import C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_element_name
+from .verify import (C_TOLERANCE, N_VERIFY, Check, check, configurations, model_allowed_error,
+                     pinv_element_name)
 
 FORMAT = "ikpipe-text-weights"
 FILES = ("weights.txt", "biases.txt", "layout.json")
@@ -52,7 +53,10 @@ FUNCTIONS_DOC = {
     "dist": "n_j = b_j * sqrt(sum_k (a_k - W[j][k])^2)  (Euclidean distance to centre j, times its bias)",
     "normprod": "n = W a / sum(a), no bias; if sum(a) < DBL_MIN (2.2250738585072014e-308): n = column j* of W, "
                 "j* the layer-1 neuron nearest to the input (smallest distance)",
-    "tansig": "f(n) = 2/(1 + exp(-2n)) - 1", "purelin": "f(n) = n", "radbas": "f(n) = exp(-n^2)",
+    "tansig": "f(n) = 2/(1 + exp(-2n)) - 1", "purelin": "f(n) = n",
+    "radbas": "f(n) = exp(-n^2); after dist evaluate it as exp(-b_j^2 * sum_k (a_k - W[j][k])^2), without the "
+              "square root, summing k in order: exact-RBF output weights are large and cancel, so the "
+              "rounding of sqrt-then-square shows at 1e-12",
 }
 FUZZY_ORDER = ("group by group, system by system (one per output element, in 'outputs' order): the system's "
                "premise parameters in weights.txt, its consequents in biases.txt, at the offsets given")
@@ -290,18 +294,25 @@ def _read_layered(net: dict, a: np.ndarray, w_all: np.ndarray, b_all: np.ndarray
         b = 0.0
         if net["layer_has_bias"][layer]:
             b, b_off = b_all[b_off:b_off + n_out], b_off + n_out
-        wf = net["weight_function"][layer]
+        wf, tf = net["weight_function"][layer], net["transfer"][layer]
         if wf == "dist":
-            dist = np.sqrt(((a[:, None, :] - w[None]) ** 2).sum(axis=2))
-            nearest = dist.argmin(axis=1)
-            n = dist * b
+            # as the model: squared distances summed input by input, and radbas(n) = exp(−b²·d²)
+            # without the square root (exact RBF weights are large and cancel: rounding shows)
+            d2 = np.zeros((len(a), n_out))
+            for k in range(n_prev):
+                d2 += (a[:, k, None] - w[None, :, k]) ** 2
+            nearest = d2.argmin(axis=1)
+            if tf == "radbas":
+                a = np.exp(d2 * -(b * b))
+                continue
+            n = np.sqrt(d2) * b
         elif wf == "normprod":
             total = a.sum(axis=1, keepdims=True)
             safe = total >= DBL_MIN
             n = np.where(safe, a @ w.T / np.where(safe, total, 1.0), w.T[nearest])
         else:
             n = a @ w.T + b
-        a = {"tansig": np.tanh, "radbas": lambda v: np.exp(-v * v), "purelin": lambda v: v}[net["transfer"][layer]](n)
+        a = {"tansig": np.tanh, "radbas": lambda v: np.exp(-v * v), "purelin": lambda v: v}[tf](n)
     return a
 
 
@@ -361,5 +372,7 @@ def _sum_in_order(a: np.ndarray) -> np.ndarray:
 def verify(files: dict, model, robot, n: int = N_VERIFY, seed: int = 0) -> list[Check]:
     """Read the files back and compare their J† with ``model.predict`` (≤ C_TOLERANCE)."""
     q = configurations(robot, n, seed)
-    return [check("text weights", predict_from_files(files, q), model.predict(q), C_TOLERANCE, q,
-                  pinv_element_name(robot.task_dim))]
+    pinv = model.predict(q)
+    allowed, note = model_allowed_error(model, q, pinv, C_TOLERANCE)
+    return [check("text weights", predict_from_files(files, q), pinv, C_TOLERANCE, q,
+                  pinv_element_name(robot.task_dim), allowed, note)]

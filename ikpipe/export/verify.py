@@ -107,6 +107,31 @@ def check(what: str, actual: np.ndarray, expected: np.ndarray, tolerance: float,
     return result
 
 
+SUM_ROUNDING = 16
+"""Ulps of the summed terms' magnitude allowed where a model's outputs are long cancelling sums."""
+
+
+def model_allowed_error(model, q: np.ndarray, pinv: np.ndarray, tolerance: float) -> tuple[np.ndarray | None, str]:
+    """Per-configuration allowed error for ``model``'s exports, ``(N,)``, and a note; (None, "")
+    when the fixed ``tolerance`` applies.
+
+    A family whose output is a sum of large, cancelling terms (the exact RBF: weights up
+    to ~1e5 for outputs of ~1) defines ``output_sum_scale(model, q) -> (N,)``, the largest
+    Σ|term| of an output in label units. Two correct float64 evaluations that sum in
+    different orders (BLAS in Python, index order in C) differ by up to a few ulps of
+    that sum, so the allowed error is max(tolerance, SUM_ROUNDING·ε·Σ|term| / max(1, |J†|)).
+    A wrong weight or index still gives errors of order one.
+    """
+    from . import family_hook
+
+    hook = family_hook(model, "output_sum_scale", {})
+    if hook is None:
+        return None, ""
+    scale = np.maximum(1.0, np.max(np.abs(pinv), axis=1))
+    allowed = np.maximum(tolerance, SUM_ROUNDING * np.finfo(np.float64).eps * hook(model, q) / scale)
+    return allowed, f"allowed error max({tolerance:g}, {SUM_ROUNDING}·eps·sum|terms|/max(1,|J†|)) per configuration"
+
+
 def pinv_element_name(task_dim: int):
     """``e ↦ "J†[r+1, c+1] (pinv[e])"``: names a flattened J† element 1-based like the thesis."""
     return lambda e: f"J†[{e // task_dim + 1},{e % task_dim + 1}] (pinv[{e}])"

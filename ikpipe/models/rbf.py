@@ -48,7 +48,7 @@ import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
 from ..errors import IkpipeError
-from .base import Model, register_family
+from .base import Model, mapminmax, register_family
 
 B_FACTOR = math.sqrt(math.log(2.0))
 """b·spread: radbas(b·spread) = 0.5 (MATLAB writes 0.8326)."""
@@ -399,6 +399,21 @@ def c_model_source(model, name: str) -> str:
     """Export hook (ikpipe.export.c): C kernel sum of an rbf or grnn model, see export/kernels_c.py."""
     from ..export.kernels_c import kernel_c_source   # lazy: models must not need the export package
     return kernel_c_source(model, name)
+
+
+def output_sum_scale(model, q: np.ndarray) -> np.ndarray:
+    """Export-verification hook (export/verify.py): per configuration ``q (N, dof)``, the
+    largest Σ_j |a_j·w_jk| + |bias_k| over the outputs, in J† units ``(N,)`` — the size of
+    the terms whose cancellation an exact design's large weights rely on."""
+    x = model.input_features(q)
+    scale = np.zeros(len(q))
+    for sub in model.submodels_:
+        u = mapminmax(x, sub["x_min"], sub["x_max"])
+        half = (np.asarray(sub["y_max"]) - np.asarray(sub["y_min"])) / 2.0
+        for rows in row_blocks(len(u), len(sub["centres"])):
+            terms = gaussian(u[rows], sub["centres"], float(sub["b"])) @ np.abs(sub["weights"]) + np.abs(sub["bias"])
+            scale[rows] = np.maximum(scale[rows], (terms * half).max(axis=1))
+    return scale
 
 
 def _positive(family: str, key: str, value, allow_zero: bool = False) -> None:
