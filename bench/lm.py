@@ -146,7 +146,7 @@ def bench_race(n: int, budgets: list[float], seed: int, trainers: list[str]) -> 
         wall = time.perf_counter() - wall0
         epoch_cpu = {m["epoch"]: m["time"] for m in res.history}
         for budget in budgets:
-            cpu, epoch, rms, max_abs = [c for c in checkpoints if c[0] <= budget][-1]
+            _, epoch, rms, max_abs = [c for c in checkpoints if c[0] <= budget][-1]
             rows.append((budget, trainer, rms, max_abs, epoch, sum(t <= budget for t in epoch_cpu.values())))
         print(f"  {trainer}: {res.epochs} epochs in {wall:.0f} s wall", flush=True)
         if trainer == "lm":

@@ -355,18 +355,12 @@ def _read_system(kind: str, sys: dict, u: np.ndarray, w_all: np.ndarray, b_all: 
 def _weighted_linear(w: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Σ_r (w_r / Σw) (p_r · [u, 1]); 0 where no rule fires. Sums run in index order, as
     the model and the C do: large consequents cancel, so the order shows at 1e-12."""
-    total = _sum_in_order(w)
-    f = _sum_in_order(u[:, None, :] * p[None, :, :-1]) + p[:, -1]
+    from ..models.anfis import ordered_sum
+
+    total = ordered_sum(w, axis=1)
+    f = ordered_sum(u[:, None, :] * p[None, :, :-1], axis=2) + p[:, -1]
     wbar = w / np.where(total > 0, total, 1.0)[:, None]
-    return np.where(total > 0, _sum_in_order(wbar * f), 0.0)
-
-
-def _sum_in_order(a: np.ndarray) -> np.ndarray:
-    """Sum over the last axis strictly left to right."""
-    out = a[..., 0].copy()
-    for k in range(1, a.shape[-1]):
-        out += a[..., k]
-    return out
+    return np.where(total > 0, ordered_sum(wbar * f, axis=1), 0.0)
 
 
 def verify(files: dict, model, robot, n: int = N_VERIFY, seed: int = 0) -> list[Check]:

@@ -339,12 +339,11 @@ class FuzzyGA(Model):
 
     def _fit_core(self, x, y, *, val, callback, seed, group):
         h = self.hyper
-        most = mf_counts(h["mf_bits"])[-1]
-        if most ** x.shape[1] > MAX_RULES:
-            raise IkpipeError(f"fuzzy_ga: {x.shape[1]} inputs with up to {most} MFs each would need up to "
-                              f"{most}^{x.shape[1]} rules (limit {MAX_RULES:,}); lower mf_bits, or use "
+        most, d = mf_counts(h["mf_bits"])[-1], x.shape[1]
+        if most ** d > MAX_RULES:
+            raise IkpipeError(f"fuzzy_ga: {d} inputs with up to {most} MFs each would need up to "
+                              f"{most}^{d} rules (limit {MAX_RULES:,}); lower mf_bits, or use "
                               "base_rotation or fewer inputs")
-        d = x.shape[1]
         banded = (most ** (d - 1) + 1) * most ** d * 8   # band = stride of the first input
         if h["consequents"] == "least_squares" and banded > LEAST_SQUARES_MAX_BYTES:
             raise IkpipeError(f"fuzzy_ga: least-squares consequents for {d} inputs with up to {most} MFs "

@@ -36,7 +36,7 @@ picks the spread from ``spread_grid`` by the validation-split MSE, or with
 ``spread_metric: median_abs`` by the median absolute error: the few near-singular
 labels (|J†| up to 1/(2λ)) dominate any mean of squares and pull the choice to
 spreads that are poor on every well-conditioned configuration (on planar3r the
-MSE picks 0.05, whose circle J† error is 600× that of the median's 0.12).
+MSE picks 0.05, whose circle J† error is 300× that of the median's 0.12).
 """
 
 from __future__ import annotations
@@ -410,9 +410,9 @@ def output_sum_scale(model, q: np.ndarray) -> np.ndarray:
     for sub in model.submodels_:
         u = mapminmax(x, sub["x_min"], sub["x_max"])
         half = (np.asarray(sub["y_max"]) - np.asarray(sub["y_min"])) / 2.0
-        for rows in row_blocks(len(u), len(sub["centres"])):
-            terms = gaussian(u[rows], sub["centres"], float(sub["b"])) @ np.abs(sub["weights"]) + np.abs(sub["bias"])
-            scale[rows] = np.maximum(scale[rows], (terms * half).max(axis=1))
+        # a_j ≥ 0, so the network with |weights| and |bias| sums the magnitudes of the terms
+        terms = rbf_predict(u, sub["centres"], np.abs(sub["weights"]), np.abs(sub["bias"]), float(sub["b"]))
+        scale = np.maximum(scale, (terms * half).max(axis=1))
     return scale
 
 
