@@ -63,19 +63,44 @@ def sample(
     damping: Annotated[float, typer.Option(help="DLS damping λ (length unit of the robot).")] = 0.01,
     sampler: Annotated[str, typer.Option(help="uniform or sobol.")] = "uniform",
     split: Annotated[str, typer.Option(help="train,val,test fractions summing to 1.")] = "0.7,0.15,0.15",
-    corners: Annotated[bool, typer.Option(help="Include the all-minimum and all-maximum configurations (thesis §5.2.1).")] = True,
+    corners: Annotated[bool, typer.Option(help="Include the all-minimum and all-maximum configurations (thesis §5.2.1; never with a region).")] = True,
+    region: Annotated[str | None, typer.Option("--region", help="Working region as a YAML mapping (joints_deg, reference_deg, radius or box, cone_deg, min_sigma); overrides --params.")] = None,
+    params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region (default: none, the whole joint box).")] = None,
 ):
-    """Sample joint space within the limits and label it with DLS pseudo-inverses (HDF5)."""
-    from .dataset import sample as sample_dataset
+    """Sample joint space (or a working region) and label it with DLS pseudo-inverses (HDF5)."""
+    import yaml
+
+    from .dataset import read_attrs, sample as sample_dataset
     from .kinematics import load_robot
+    from .params import read_params
+    from .region import describe, region_from_spec
 
     arm = load_robot(robot)
     fractions = parse_fractions(split, "--split")
+    where = "--region"
+    if region is not None:
+        try:
+            spec = yaml.safe_load(region)
+        except yaml.YAMLError as exc:
+            raise IkpipeError(f"--region is not valid YAML ({exc}); e.g. --region '{{radius: 10, cone_deg: 20}}'") from None
+    elif params is not None:
+        section = read_params(params).get("sample") or {}
+        spec = (section.get(arm.name) or {}).get("region") if isinstance(section, dict) else None
+        where = f"{params}: sample.{arm.name}.region"
+    else:
+        spec = None
+    working = None if spec is None else region_from_spec(arm, spec, where)
     with progress_bar(f"sampling {arm.name}") as bar:
         task = bar.add_task("sample", total=n)
         sample_dataset(arm, out, n=n, seed=seed, damping=damping, sampler=sampler, split=fractions,
-                       corners=corners, progress=lambda done, total: bar.update(task, completed=done))
-    err_console.print(f"wrote {out} ({n} configurations of {arm.name})", highlight=False)
+                       corners=corners, region=working, progress=lambda done, total: bar.update(task, completed=done))
+    attrs = read_attrs(out)
+    kept = ""
+    if working is not None:
+        kept = (f"; region: {describe(working, arm)}; kept {attrs['region_kept']:,} of {attrs['region_draws']:,} "
+                f"draws ({attrs['region_acceptance']:.2%}), {attrs['region_dropped_conditioning']:,} dropped by "
+                "the conditioning rule")
+    err_console.print(f"wrote {out} ({n} configurations of {arm.name}{kept})", highlight=False)
 
 
 @app.command()

@@ -11,6 +11,7 @@ preallocated datasets.
 from __future__ import annotations
 
 import functools
+import json
 import math
 import warnings
 from collections.abc import Callable
@@ -58,11 +59,13 @@ class JointSampler:
     Drawing in chunks gives exactly the same stream as one large draw.
     """
 
-    def __init__(self, robot: Robot, sampler: str, seed: int, corners: bool = True):
+    def __init__(self, robot: Robot, sampler: str, seed: int, corners: bool = True, box=None):
         if sampler not in SAMPLERS:
             raise IkpipeError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
         self.robot = robot
-        self._pending = [robot.lower[None, :], robot.upper[None, :]] if corners else []
+        self.lower, self.upper = (robot.lower, robot.upper) if box is None else (np.asarray(b, np.float64)
+                                                                                 for b in box)
+        self._pending = [self.lower[None, :], self.upper[None, :]] if corners else []
         if sampler == "uniform":
             rng = np.random.default_rng(seed)
             self._unit = lambda k: rng.random((k, robot.dof))
@@ -79,7 +82,7 @@ class JointSampler:
             head.append(self._pending.pop(0))
         rest = k - sum(len(h) for h in head)
         unit = self._unit(rest) if rest else np.empty((0, self.robot.dof))
-        body = self.robot.lower + unit * (self.robot.upper - self.robot.lower)
+        body = self.lower + unit * (self.upper - self.lower)
         return np.concatenate(head + [body]) if head else body
 
 
@@ -101,24 +104,86 @@ def label(robot: Robot, q: np.ndarray, damping: float) -> dict[str, np.ndarray]:
     return {"q": q, "pose": pose, "jacobian": jac, "pinv": pinv, "sigma": singular_values(jac)}
 
 
+MIN_ACCEPTANCE = 1e-4
+"""A region that keeps fewer of its draws than this is refused: it is (almost) empty."""
+
+MAX_DRAWS = 500_000_000
+"""A region whose acceptance would need more draws than this for ``n`` samples is refused."""
+
+
+class RegionStream:
+    """Labelled configurations of ``stream`` kept where they lie in ``region`` (None: all kept).
+
+    Without a region every draw is kept and drawn exactly as requested (the dataset's bytes
+    do not depend on the chunking). With one, draws come in chunks of WRITE_CHUNK; a draw is
+    kept when its pose satisfies the task region (FK first: cheaper than labelling) and its
+    σ_min(J) the conditioning rule. Counts: ``draws``, ``kept``, ``dropped_conditioning``.
+    """
+
+    def __init__(self, robot: Robot, stream: JointSampler, damping: float, region=None):
+        self.robot, self.stream, self.damping, self.region = robot, stream, damping, region
+        self.draws = self.kept = self.dropped_conditioning = 0
+        self._buffer: list[dict[str, np.ndarray]] = []
+        self._buffered = 0
+
+    def take(self, k: int, n_total: int) -> dict[str, np.ndarray]:
+        """The next ``k`` kept configurations' fields (see :func:`label`)."""
+        if self.region is None:
+            self.draws += k
+            self.kept += k
+            return label(self.robot, self.stream.draw(k), self.damping)
+        while self._buffered < k:
+            self._refill(n_total)
+        joined = {key: np.concatenate([b[key] for b in self._buffer]) for key in FIELDS}
+        head = {key: v[:k] for key, v in joined.items()}
+        rest = {key: v[k:] for key, v in joined.items()}
+        self._buffer, self._buffered = [rest], len(rest["q"])
+        return head
+
+    def _refill(self, n_total: int) -> None:
+        q = self.stream.draw(WRITE_CHUNK)
+        self.draws += len(q)
+        q = q[self.region.task_inside(self.robot, self.robot.fk(q))] if self.region.has_task_region else q
+        fields = label(self.robot, q, self.damping)
+        if self.region.min_sigma is not None:
+            good = fields["sigma"][:, -1] >= self.region.min_sigma
+            self.dropped_conditioning += int(np.count_nonzero(~good))
+            fields = {key: v[good] for key, v in fields.items()}
+        self.kept += len(fields["q"])
+        self._buffer.append(fields)
+        self._buffered += len(fields["q"])
+        rate = self.kept / self.draws
+        if rate < MIN_ACCEPTANCE or n_total / rate > MAX_DRAWS:
+            raise IkpipeError(
+                f"the working region keeps {self.kept:,} of {self.draws:,} draws ({rate:.2g}), too few for "
+                f"{n_total:,} samples (at least {MIN_ACCEPTANCE:g} and at most {MAX_DRAWS:,} draws); widen "
+                "radius/box or cone_deg, lower min_sigma, or narrow joints_deg around the reference")
+
+
 def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: float = 0.01,
-           sampler: str = "uniform", split=(0.7, 0.15, 0.15), corners: bool = True,
+           sampler: str = "uniform", split=(0.7, 0.15, 0.15), corners: bool = True, region=None,
            progress: Callable[[int, int], None] | None = None) -> Path:
     """Sample ``n`` configurations of ``robot``, label them and write the HDF5 dataset at ``out``.
 
     The first ``n_train`` configurations of the stream go to ``/train`` (the
     corner configurations among them), the next to ``/val``, the rest to
-    ``/test``. ``progress(done, n)`` is called after each chunk. The file
-    appears at ``out`` only when complete.
+    ``/test``. With ``region`` (a :class:`ikpipe.region.Region`) configurations are
+    drawn uniformly in its joint box and kept inside it (:class:`RegionStream`); the
+    corners are then left out (they lie outside any task region). ``progress(done, n)``
+    is called after each chunk. The file appears at ``out`` only when complete; its
+    attributes ``region_draws``, ``region_kept``, ``region_acceptance`` and
+    ``region_dropped_conditioning`` count what the region kept.
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
         raise IkpipeError(f"n must be a whole number > 0, got {n!r}")
+    corners = bool(corners) and region is None
     if corners and n < 2:
         raise IkpipeError("n must be >= 2 when the two corner configurations are included (or pass --no-corners)")
     if not (isinstance(damping, (int, float)) and math.isfinite(damping) and damping >= 0):
         raise IkpipeError(f"damping λ must be a finite number >= 0, got {damping!r}")
     sizes = split_sizes(int(n), tuple(float(f) for f in split))
-    stream = JointSampler(robot, sampler, seed, corners)
+    box = None if region is None else (region.joint_lower, region.joint_upper)
+    stream = RegionStream(robot, JointSampler(robot, sampler, seed, corners, box), damping, region)
     out = Path(out)
     with atomic_output(out) as tmp:
         with h5py.File(tmp, "w", track_order=False) as h5:
@@ -127,6 +192,7 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
                 "robot_yaml": robot.source_text, "damping": float(damping), "inverse": "dls",
                 "sampler": sampler, "seed": int(seed), "n": int(n), "corners": bool(corners),
                 "split": np.array(split, dtype=np.float64), "ikpipe_version": __version__,
+                "region": json.dumps(None if region is None else region.to_dict(), sort_keys=True),
             }
             for key, value in attrs.items():
                 h5.attrs[key] = value
@@ -136,12 +202,16 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
                 dsets = _create_fields(group, robot, size)
                 for lo in range(0, size, WRITE_CHUNK):
                     k = min(WRITE_CHUNK, size - lo)
-                    fields = label(robot, stream.draw(k), damping)
+                    fields = stream.take(k, int(n))
                     for key in FIELDS:
                         dsets[key][lo:lo + k] = fields[key]
                     done += k
                     if progress:
                         progress(done, int(n))
+            counts = {"draws": stream.draws, "kept": stream.kept, "acceptance": stream.kept / stream.draws,
+                      "dropped_conditioning": stream.dropped_conditioning}
+            for key, value in counts.items():
+                h5.attrs[f"region_{key}"] = value
     return out
 
 
@@ -192,6 +262,16 @@ def read_split(path: str | Path, split: str, fields=("q", "pinv")) -> dict[str, 
                               "it is incomplete or from another tool: recreate it with `ikpipe sample`") from exc
         except OSError as exc:
             raise IkpipeError(f"dataset {path} is corrupt ({exc}); recreate it with `ikpipe sample`") from exc
+
+
+def dataset_region(path: str | Path):
+    """The working region a dataset was drawn from (:class:`ikpipe.region.Region`), or None for the
+    whole joint box (and for datasets written before regions existed)."""
+    from .region import Region
+
+    text = read_attrs(path).get("region")
+    doc = json.loads(text) if text else None
+    return None if doc is None else Region.from_dict(doc)
 
 
 def dataset_robot(path: str | Path) -> Robot:

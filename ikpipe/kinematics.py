@@ -518,3 +518,26 @@ def _joint_from_entry(entry, where: str) -> Joint:
     if not lower < upper:
         raise IkpipeError(f"{where}: the minimum must be below the maximum")
     return Joint(kind, a, alpha, d, theta, offset, lower, upper, continuous)
+
+
+def invariant_joints(robot: Robot, q: np.ndarray, *, seed: int = 0, rtol: float = 1e-9) -> list[int]:
+    """Joints whose value the task Jacobian — and so every pseudo-inverse of it — does not depend on.
+
+    Detected numerically: at configurations ``q (N, dof)`` (e.g. a training split), joint j is
+    invariant when replacing q_j by seeded uniform values within its limits changes no element
+    of J by more than ``rtol`` · max(1, max|J|). The Titan II's roll joint is one (its axis holds
+    the TCP, and the base-frame Jacobian is blind to a rotation about the last axis); a planar
+    arm has none. Returns 0-based joint indices.
+    """
+    q = robot.as_batch(q)
+    rng = np.random.default_rng(seed)
+    jac = robot.jacobian(q)
+    scale = np.maximum(1.0, np.max(np.abs(jac), axis=(1, 2)))
+    out = []
+    for j in range(robot.dof):
+        moved = q.copy()
+        moved[:, j] = rng.uniform(robot.lower[j], robot.upper[j], len(q))
+        change = np.max(np.abs(robot.jacobian(moved) - jac), axis=(1, 2)) / scale
+        if np.all(change <= rtol):
+            out.append(j)
+    return out

@@ -14,6 +14,7 @@ train:
     hidden: [30, 30, 30, 30]
     epochs: 1000
     max_fail: 6
+    drop_invariant_inputs: false   # the thesis fed every joint angle
     seed: 0
     by_robot:   # §6.4.2, Figures 6-17/6-18, Appendix E: four networks, 10,260 weights, 450 biases
       titan2:
@@ -23,19 +24,23 @@ train:
     design: exact  # At spread 1.0 the Gaussian matrix is numerically singular; ikpipe refuses
     spread: 1.0    # that, so a small ridge makes the thesis' spread solvable.
     regularization: 1.0e-3
+    drop_invariant_inputs: false   # the thesis fed every joint angle
     seed: 0
   grnn:         # §6.3.2: newgrnn, spread 0.2, all 10,002 samples
     spread: 0.2
+    drop_invariant_inputs: false   # the thesis fed every joint angle
     seed: 0
   anfis:        # Table 6-1: 9 triangular MFs per input, 3 inputs (9-9-9), linear consequents
     n_mfs: 9
     epochs: 30
+    drop_invariant_inputs: false   # the thesis fed every joint angle
     seed: 0
     by_robot:   # 9^6 rules would not fit: clustered rule base (genfis3)
       titan2: {partition: cluster, n_rules: 60, ridge: 1.0e-6}
   fuzzy_ga:     # §6.2.2: a hundred generations per run
     population: 40
     generations: 100
+    drop_invariant_inputs: false   # the thesis fed every joint angle
     seed: 0
 
 eval:

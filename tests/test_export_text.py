@@ -49,9 +49,8 @@ def independent_loader(folder):
     task, dof = layout["task"], layout["dof"]
 
     def predict_one(q):
-        joints = range(1, dof) if layout["base_rotation"] else range(dof)
         x = []
-        for j in joints:
+        for j in layout["input_joints"]:
             x += [math.sin(q[j]), math.cos(q[j])] if layout["features"] == "sincos" and layout["revolute"][j] \
                 else [q[j]]
         pinv = [0.0] * (dof * len(task))

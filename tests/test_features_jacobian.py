@@ -70,7 +70,7 @@ def test_jacobian_feature_model_saves_loads_and_exports_to_c_and_text(tmp_path, 
     loaded = load_model(tmp_path / "model")
     q_test = q[:40] + 0.01
     assert np.array_equal(loaded.predict(q_test), model.predict(q_test))
-    assert json.loads((tmp_path / "model" / "model.json").read_text())["feature_robot_yaml"] == robot.source_text
+    assert json.loads((tmp_path / "model" / "model.json").read_text())["robot_yaml"] == robot.source_text
     reports = export_model(loaded, robot, ["c", "text"], tmp_path / "export")
     for fmt in ("c", "text"):      # compiled C (J from the DH table) and the text files match predict
         assert all(c["max_relative_error"] <= 1e-12 for c in reports[fmt]["checks"])

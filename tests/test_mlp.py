@@ -235,7 +235,7 @@ def test_titan_appendix_e_architecture_has_10260_weights_and_450_biases():
     robot = load_robot("titan2")
     q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (40, 6))
     model = MLP(hidden=[[18, 18, 18]] + [[30, 30, 30, 30]] * 3, group_columns=[[1, 2, 3], [4], [5], [6]],
-                epochs=1).fit(q, robot.dls(q, 0.1).reshape(40, -1), robot=robot)
+                epochs=1, drop_invariant_inputs=False).fit(q, robot.dls(q, 0.1).reshape(40, -1), robot=robot)
     assert sum(w.size for net in model.networks_ for w in net["weights"]) == 10260
     assert sum(b.size for net in model.networks_ for b in net["biases"]) == 450
 

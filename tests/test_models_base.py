@@ -96,8 +96,9 @@ def test_base_rotation_model_learns_on_q2_to_qn_and_is_equivariant():
     robot = load_robot("titan2")
     q, y = labels(robot, 300)
     model = Affine(base_rotation=True).fit(q, y, robot=robot)
-    assert model.input_features(q).shape == (300, 5)
-    np.testing.assert_array_equal(model.input_features(q), q[:, 1:])
+    # q1 by the rotation, q6 (roll about the TCP's own axis) as an invariant input
+    assert model.input_features(q).shape == (300, 4)
+    np.testing.assert_array_equal(model.input_features(q), q[:, 1:5])
     q0 = q.copy()
     q0[:, 0] = 0.0
     np.testing.assert_allclose(model.predict_pinv(q),

@@ -108,9 +108,8 @@ def _features_c(model) -> tuple[list[str], int]:
         from .dls_c import jacobian_c
         robot = model.feature_robot_
         return [jacobian_c(robot, "x")], robot.task_dim * robot.dof
-    first = 1 if model.base_rotation_ else 0
     lines, k = [], 0
-    for j in range(first, model.dof_):
+    for j in model.input_joints_:
         if model.features_ == "angles" or not model.revolute_[j]:
             lines.append(f"    x[{k}] = q[{j}];")
             k += 1

@@ -90,9 +90,9 @@ BUILTIN_HOOKS = {"mlp": mlp_onnx_nodes}
 
 def _features(model, graph: Graph, q: str) -> str:
     """Nodes computing Model.input_features: gather from [q, sin q, cos q]."""
-    dof, first = model.dof_, 1 if model.base_rotation_ else 0
+    dof = model.dof_
     index = []
-    for j in range(first, dof):
+    for j in model.input_joints_:
         if model.features_ == "sincos" and model.revolute_[j]:
             index += [dof + j, 2 * dof + j]
         else:

@@ -203,17 +203,19 @@ def build(model) -> dict[str, str]:
         raise IkpipeError(f"text export not supported for {model.family} yet; use the c or onnx format")
     parts = hook(model)
     layout = {
-        "format": FORMAT, "format_version": 2, "family": model.family, "robot": model.robot_name_,
+        "format": FORMAT, "format_version": 3, "family": model.family, "robot": model.robot_name_,
         "dof": model.dof_, "task": list(model.task_), "dataset_hash": model.dataset_hash_,
         "n_weights": int(sum(np.size(w) for w in parts.weights)),
         "n_biases": int(sum(np.size(b) for b in parts.biases)),
         "value_format": "one value per line, %.17g (reads back exactly)",
         "order": parts.order,
         "features": model.features_,
-        "features_doc": "network input x from joint values q: 'angles' x = q; 'sincos' x = sin q_j, cos q_j "
-                        "for each revolute joint j (prismatic q_j as is); with base_rotation q_1 is dropped; "
+        "features_doc": "network input x from joint values q: 'angles' x = q_j; 'sincos' x = sin q_j, cos q_j "
+                        "for each revolute joint j (prismatic q_j as is), j over input_joints (0-based; q_1 "
+                        "is left out with base_rotation, joints J-dagger does not depend on are left out); "
                         "'jacobian' x = the task rows of the geometric Jacobian J(q) of feature_robot_yaml, "
                         "row-major [task row][joint] (thesis Figure 5-4)",
+        "input_joints": [int(j) for j in model.input_joints_],
         "revolute": [bool(r) for r in model.revolute_],
         "base_rotation": bool(model.base_rotation_),
         "base_rotation_doc": "if true: J-dagger = J-dagger_net * blockdiag(Rz(q_1))^T over the task rows "
@@ -255,9 +257,8 @@ def predict_from_files(files: dict, q: np.ndarray) -> np.ndarray:
         from ..kinematics import Robot
         x = Robot.from_yaml_text(layout["feature_robot_yaml"], "layout.json").jacobian(q).reshape(len(q), -1)
     else:
-        cols = range(1 if layout["base_rotation"] else 0, layout["dof"])
         feats = []
-        for j in cols:
+        for j in layout["input_joints"]:
             if layout["features"] == "sincos" and layout["revolute"][j]:
                 feats += [np.sin(q[:, j]), np.cos(q[:, j])]
             else:

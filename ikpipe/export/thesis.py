@@ -24,5 +24,5 @@ def thesis_titan_mlp(robot: Robot, seed: int = 0, damping: float = 0.01):
     LM epoch on 40 configurations (Nguyen-Widrow weights after one step)."""
     q = configurations(robot, 40, seed)
     model = get_family("mlp")(hidden=TITAN_HIDDEN, trainer="lm", epochs=1, group_columns=TITAN_GROUP_COLUMNS,
-                              seed=seed)
+                              drop_invariant_inputs=False, seed=seed)
     return model.fit(q, robot.dls(q, damping).reshape(len(q), -1), robot=robot)

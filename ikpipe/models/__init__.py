@@ -107,7 +107,8 @@ def train_and_save(robot, family: str, data: Path, out: Path, hyper: dict, *, ca
 
             start = time.perf_counter()
             val = xy["val"] if len(xy["val"][0]) else None
-            model.fit(*xy["train"], val=val, callback=on_step, robot=robot, dataset_hash=digest)
+            model.fit(*xy["train"], val=val, callback=on_step, robot=robot, dataset_hash=digest,
+                      region=dataset.dataset_region(data))
             wall = time.perf_counter() - start
             model.save(staging)
             metrics = _split_metrics(model, xy)
@@ -115,7 +116,8 @@ def train_and_save(robot, family: str, data: Path, out: Path, hyper: dict, *, ca
             reasons = sorted({str(i.get("stop_reason", "done")) for i in infos})
             metrics.update(family=family, robot=robot.name, wall_time_s=wall, dataset_hash=digest,
                            epochs=max(int(i.get("epochs", 0) or 0) for i in infos), stop_reason=",".join(reasons),
-                           groups=infos)
+                           groups=infos, input_joints=[j + 1 for j in model.input_joints_],
+                           invariant_joints=[j + 1 for j in model.invariant_joints_])
             final = out / "model"
             staging.chmod(0o755)   # mkdtemp makes it private
             _replace_folder(staging, final)

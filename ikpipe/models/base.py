@@ -5,12 +5,16 @@ output the DLS pseudo-inverse flattened row-major ``y (N, dof*task)``, element
 ``r*task + c`` being J†[r, c]. :class:`Model` handles everything that is not the
 family's own regression:
 
-- input features: joint angles as in the thesis, or sin/cos of revolute angles;
+- input features: joint angles as in the thesis, or sin/cos of revolute angles, of the
+  joints J† depends on (``input_joints_``: q₁ is left out with base_rotation, and joints
+  the Jacobian is invariant to are detected and left out, such as the Titan II's roll);
 - base-joint equivariance (``base_rotation``): J†(q) = J†(q with q₁=0)·R(q₁)ᵀ with
   R = blockdiag(Rz(q₁)) over the task rows, so the regressor sees q₂…qₙ only;
 - output groups: which J† elements each sub-model learns (thesis Figure 6-17:
   the Titan II used four networks, columns 1–3, 4, 5 and 6);
 - MATLAB ``mapminmax`` normalisation of inputs and of each group's outputs to [−1, 1];
+- the working region of the training data (:mod:`ikpipe.region`), whose
+  :meth:`Model.region_status` tells when a configuration lies outside it;
 - save/load as ``model.json`` + ``arrays.npz`` (no pickle) with the dataset hash.
 
 A family subclasses :class:`Model`, decorates itself with :func:`register_family`,
@@ -39,17 +43,19 @@ import numpy as np
 
 from .. import __version__
 from ..errors import IkpipeError
-from ..kinematics import Robot, joint_batch
+from ..kinematics import Robot, invariant_joints, joint_batch
+from ..region import Region, full_region
 from ..fileio import atomic_output, ensure_writable_dir, write_json_atomic
 
 MODEL_FORMAT = "ikpipe-model"
-MODEL_FORMAT_VERSION = 1
+MODEL_FORMAT_VERSION = 2
 FEATURES = ("angles", "sincos", "jacobian")
 COMMON_DEFAULTS: dict[str, Any] = {
     "features": "angles",      # "angles" (thesis §6.2.1), "sincos", or "jacobian" (Figure 5-4)
     "base_rotation": False,    # learn on q2..qn and apply the exact base-joint rotation
     "groups": None,            # list of lists of flattened J† element indices (0-based)
     "group_columns": None,     # or: list of lists of 1-based J† column numbers (Figure 6-17)
+    "drop_invariant_inputs": True,   # leave out joints J† does not depend on (kinematics.invariant_joints)
     "seed": 0,
 }
 
@@ -213,8 +219,10 @@ class Model:
     ``__init__(**hyper)`` only stores; :meth:`check_hyper` validates (``fit`` calls
     it, and the CLI calls it before creating an MLflow run). Fitted attributes end
     in ``_``: ``robot_name_ dof_ task_dim_ task_ revolute_ features_ base_rotation_
-    groups_ dataset_hash_ submodels_ fit_info_ feature_robot_`` (the Robot whose
-    Jacobian is the input with features "jacobian", else None).
+    invariant_joints_ input_joints_ groups_ dataset_hash_ submodels_ fit_info_ robot_``
+    (the training Robot, None when fitted without one) ``feature_robot_`` (the Robot whose
+    Jacobian is the input with features "jacobian", else None) and ``region_`` (the
+    training data's :class:`ikpipe.region.Region`, None without a robot).
     """
 
     family: ClassVar[str] = ""
@@ -268,19 +276,18 @@ class Model:
 
     # -- features ---------------------------------------------------------------------------------
     def input_features(self, q: np.ndarray) -> np.ndarray:
-        """Regressor input ``(N, n_in)`` from ``q (N, dof)``: drop q₁ if base_rotation, then
-        angles as they are, or (sincos) sin and cos of each revolute angle (prismatic kept),
+        """Regressor input ``(N, n_in)`` from ``q (N, dof)``: the joints of ``input_joints_``
+        (q₁ dropped with base_rotation, invariant joints dropped), angles as they are, or (sincos) sin and cos of each revolute angle (prismatic kept),
         or (jacobian, thesis §5.2 Figure 5-4) the task-row Jacobian J(q) of the training
         robot flattened row-major ``[task row][joint]`` (n_in = task·dof; J in the robot's
         length unit per radian)."""
         q = self._as_q(q)
         if self.features_ == "jacobian":
             return self.feature_robot_.jacobian(q).reshape(len(q), -1)
-        cols = range(1 if self.base_rotation_ else 0, self.dof_)
         if self.features_ == "angles":
-            return q[:, list(cols)].copy()
+            return q[:, self.input_joints_].copy()
         parts = []
-        for j in cols:
+        for j in self.input_joints_:
             if self.revolute_[j]:
                 parts += [np.sin(q[:, j]), np.cos(q[:, j])]
             else:
@@ -292,12 +299,14 @@ class Model:
 
     # -- fit / predict --------------------------------------------------------------------------------
     def fit(self, q, y, *, val=None, callback: Callback | None = None, robot=None,
-            dataset_hash: str | None = None) -> "Model":
+            dataset_hash: str | None = None, region=None) -> "Model":
         """Learn J† from ``q (N, dof)`` and ``y (N, dof*task)``; ``val = (q_val, y_val)`` optional.
 
         ``robot`` (a kinematics.Robot) gives the name, task rows and joint kinds; without
         it task_dim = y.shape[1] / dof and all joints count as revolute. ``callback(step,
         metrics)`` receives the family's progress; ``metrics["group"]`` is the group index.
+        ``region`` (an :class:`ikpipe.region.Region`, with ``robot``) is where the data were
+        drawn; default the robot's whole joint box.
         """
         q = np.asarray(q, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
@@ -319,12 +328,20 @@ class Model:
         self.check_hyper(dof, len(task), robot)
         if self.hyper["base_rotation"] and robot is None:
             raise IkpipeError("base_rotation needs the robot (its task rows); pass robot=")
+        if not isinstance(self.hyper["drop_invariant_inputs"], bool):
+            raise IkpipeError(f"drop_invariant_inputs must be true or false, got {self.hyper['drop_invariant_inputs']!r}")
         if self.hyper["features"] == "jacobian" and robot is None:
             raise IkpipeError("features: jacobian needs the robot (its kinematics); pass robot=")
         self.feature_robot_ = robot if self.hyper["features"] == "jacobian" else None
+        self.robot_ = robot
+        self.region_ = None if robot is None else (region if region is not None else full_region(robot))
         self.robot_name_, self.dof_, self.task_dim_, self.task_ = name, dof, len(task), list(task)
         self.revolute_ = revolute
         self.features_, self.base_rotation_ = self.hyper["features"], self.hyper["base_rotation"]
+        detect = robot is not None and self.features_ != "jacobian" and self.hyper["drop_invariant_inputs"]
+        self.invariant_joints_ = invariant_joints(robot, q, seed=int(self.hyper["seed"])) if detect else []
+        self.input_joints_ = [j for j in range(1 if self.base_rotation_ else 0, dof)
+                              if j not in self.invariant_joints_]
         self.groups_ = self.resolve_groups(dof, len(task))
         self.dataset_hash_ = dataset_hash
         x, y = self.input_features(q), self._to_regressor_labels(q, y)
@@ -368,6 +385,16 @@ class Model:
             out = (pinv @ task_rotation(tuple(self.task_), q[:, 0]).transpose(0, 2, 1)).reshape(len(q), -1)
         return out
 
+    def region_status(self, q) -> np.ndarray:
+        """Extrapolation guard ``(N,)`` for q ``(N, dof)``: 0 inside the training region, else the
+        bits of :data:`ikpipe.region.OUTSIDE_JOINT_BOX` / ``OUTSIDE_TASK_REGION`` (the codes the
+        C export's ``PREFIX_pinv`` returns). A model fitted without a robot knows no region: 0."""
+        self._check_fitted()
+        q = self._as_q(q)
+        if self.region_ is None:
+            return np.zeros(len(q), dtype=np.int64)
+        return self.region_.status(self.robot_, q)
+
     def predict_pinv(self, q) -> np.ndarray:
         """J† estimate ``(N, dof, task)``."""
         return self.predict(q).reshape(-1, self.dof_, self.task_dim_)
@@ -400,11 +427,13 @@ class Model:
             "hyper": _jsonable(self.hyper), "robot": self.robot_name_, "dof": self.dof_,
             "task_dim": self.task_dim_, "task": self.task_, "revolute": self.revolute_,
             "features": self.features_, "base_rotation": self.base_rotation_, "groups": self.groups_,
+            "invariant_joints": self.invariant_joints_, "input_joints": self.input_joints_,
+            "region": None if self.region_ is None else self.region_.to_dict(),
             "dataset_hash": self.dataset_hash_, "ikpipe_version": __version__, "numpy_version": np.__version__,
             "submodels": subs, "fit_info": _jsonable(self.fit_info_),
         }
-        if self.feature_robot_ is not None:   # the kinematics that compute the input features
-            doc["feature_robot_yaml"] = self.feature_robot_.source_text
+        if self.robot_ is not None:   # the kinematics of the region guard and of jacobian features
+            doc["robot_yaml"] = self.robot_.source_text
         write_npz(folder / "arrays.npz", arrays)
         write_json_atomic(folder / "model.json", doc)
 
@@ -424,9 +453,18 @@ class Model:
             model.groups_, model.dataset_hash_ = doc["groups"], doc["dataset_hash"]
             model.submodels_ = [_join_state(meta, arrays) for meta in doc["submodels"]]
             model.fit_info_ = doc.get("fit_info", [])
-            model.feature_robot_ = None
-            if model.features_ == "jacobian":
-                model.feature_robot_ = Robot.from_yaml_text(doc["feature_robot_yaml"], f"{path}/model.json")
+            model.invariant_joints_ = [int(j) for j in doc.get("invariant_joints", [])]
+            model.input_joints_ = [int(j) for j in doc.get("input_joints", range(int(model.base_rotation_),
+                                                                                 model.dof_))]
+            model.robot_ = None
+            robot_yaml = doc.get("robot_yaml", doc.get("feature_robot_yaml"))   # the latter: format 1
+            if robot_yaml is not None:
+                model.robot_ = Robot.from_yaml_text(robot_yaml, f"{path}/model.json")
+            model.feature_robot_ = model.robot_ if model.features_ == "jacobian" else None
+            model.region_ = None
+            if model.robot_ is not None:
+                model.region_ = full_region(model.robot_) if doc.get("region") is None else Region.from_dict(
+                    doc["region"])
         except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
             raise IkpipeError(f"model folder {path} is damaged ({exc}); retrain with ikpipe train") from exc
         return model

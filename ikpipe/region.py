@@ -1,0 +1,221 @@
+"""Working regions: the part of a robot's configuration space a dataset is drawn from and a
+learned J† is trusted in.
+
+The thesis samples the whole joint box (§5.2.1, §6.4.2); a teleoperated arm works in a
+small part of it, and the box holds singularities whose DLS labels (up to ±1/(2λ)) rule
+every squared-error fit. A :class:`Region` is the conjunction of
+
+- a **joint box**: per-joint sub-ranges inside the limits; it also picks a solution
+  branch (elbow up/down, wrist flip) by the sign of a joint;
+- a **task region** around the end-effector pose of a reference configuration (default:
+  the robot's home, the §6.4.3 start pose for the Titan II): the TCP within a ball
+  (``radius``) or a box (``box``, offsets per base axis) of the reference TCP, and the tool
+  axis (z of the last frame) within a cone of ``cone_deg`` around the reference's;
+- a **conditioning rule**: configurations whose smallest singular value σ_min(J) lies
+  below ``min_sigma`` are dropped from the dataset.
+
+Datasets are drawn by rejection (:mod:`ikpipe.dataset`): configurations uniform in the
+joint box, kept where they satisfy the task region and the conditioning rule.
+
+:meth:`Region.status` is the extrapolation guard of a model trained on a region: 0 inside,
+bit :data:`OUTSIDE_JOINT_BOX` and bit :data:`OUTSIDE_TASK_REGION` otherwise (the same codes
+the exported C returns). The conditioning rule is not part of the guard: it needs an SVD a
+real-time controller does not want, and the task region is what keeps a region away from
+its singularities.
+
+Spec (params.yaml ``sample.<robot>.region``; degrees and the robot file's length unit)::
+
+    joints_deg: [null, [-41.4, 78.8], [-180, 0], null, null, null]   # null: the joint's limits
+    reference_deg: [0, 60, -110, 30, 0, 0]                            # default: home_deg
+    radius: 10.0                  # or box: [[-5, 5], [-5, 5], [-2, 2]]
+    cone_deg: 20.0
+    min_sigma: 0.1
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import IkpipeError
+from .kinematics import Robot
+
+OUTSIDE_JOINT_BOX = 1
+"""Status bit: a joint value lies outside the region's joint box."""
+
+OUTSIDE_TASK_REGION = 2
+"""Status bit: the TCP lies outside the position region or the tool axis outside the cone."""
+
+SPEC_KEYS = ("joints_deg", "reference_deg", "radius", "box", "cone_deg", "min_sigma")
+
+
+@dataclass(frozen=True)
+class Region:
+    """A working region of one robot (module docstring), in radians and the robot's length unit.
+
+    joint_lower, joint_upper ``(dof,)``: the joint box; reference_q ``(dof,)``: the configuration
+    whose TCP position and tool axis centre the task region; radius or box ``(3, 2)`` (offsets
+    from the reference TCP along the base axes, lower and upper) or neither; cone (rad) or None;
+    min_sigma or None.
+    """
+
+    joint_lower: np.ndarray
+    joint_upper: np.ndarray
+    reference_q: np.ndarray
+    radius: float | None = None
+    box: np.ndarray | None = None
+    cone: float | None = None
+    min_sigma: float | None = None
+
+    @property
+    def has_task_region(self) -> bool:
+        return self.radius is not None or self.box is not None or self.cone is not None
+
+    def reference_pose(self, robot: Robot) -> np.ndarray:
+        """End-effector pose ``(4, 4)`` of the reference configuration."""
+        return robot.fk(self.reference_q)[0]
+
+    def task_inside(self, robot: Robot, pose: np.ndarray) -> np.ndarray:
+        """Whether poses ``(N, 4, 4)`` satisfy the task region: bool ``(N,)``."""
+        ref = self.reference_pose(robot)
+        offset = pose[:, :3, 3] - ref[:3, 3]
+        inside = np.ones(len(pose), dtype=bool)
+        if self.radius is not None:
+            inside &= np.einsum("ni,ni->n", offset, offset) <= self.radius ** 2
+        if self.box is not None:
+            inside &= np.all((offset >= self.box[:, 0]) & (offset <= self.box[:, 1]), axis=1)
+        if self.cone is not None:
+            inside &= pose[:, :3, 2] @ ref[:3, 2] >= math.cos(self.cone)
+        return inside
+
+    def status(self, robot: Robot, q) -> np.ndarray:
+        """Extrapolation guard for q ``(N, dof)``: int ``(N,)``, 0 inside, else the OR of
+        :data:`OUTSIDE_JOINT_BOX` and :data:`OUTSIDE_TASK_REGION`."""
+        q = robot.as_batch(q)
+        # a continuous joint's value wraps, so its box bounds sampling only
+        beyond = ((q < self.joint_lower) | (q > self.joint_upper)) & ~robot.continuous
+        out = np.where(np.any(beyond, axis=1), OUTSIDE_JOINT_BOX, 0)
+        if self.has_task_region:
+            out |= np.where(self.task_inside(robot, robot.fk(q)), 0, OUTSIDE_TASK_REGION)
+        return out.astype(np.int64)
+
+    def to_dict(self) -> dict:
+        """JSON form (radians, the robot's length unit), stored in datasets and models."""
+        return {"joint_lower": self.joint_lower.tolist(), "joint_upper": self.joint_upper.tolist(),
+                "reference_q": self.reference_q.tolist(), "radius": self.radius,
+                "box": None if self.box is None else self.box.tolist(), "cone": self.cone,
+                "min_sigma": self.min_sigma}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "Region":
+        """Inverse of :meth:`to_dict`."""
+        try:
+            return cls(np.asarray(doc["joint_lower"], np.float64), np.asarray(doc["joint_upper"], np.float64),
+                       np.asarray(doc["reference_q"], np.float64), _opt_float(doc.get("radius")),
+                       None if doc.get("box") is None else np.asarray(doc["box"], np.float64),
+                       _opt_float(doc.get("cone")), _opt_float(doc.get("min_sigma")))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise IkpipeError(f"stored region is damaged ({exc}); resample the dataset and retrain") from exc
+
+
+def _opt_float(value) -> float | None:
+    return None if value is None else float(value)
+
+
+def full_region(robot: Robot) -> Region:
+    """The whole joint box (the thesis' sampling), no task region."""
+    return Region(robot.lower.copy(), robot.upper.copy(), robot.home.copy())
+
+
+def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
+    """Validate a region spec (module docstring; degrees for revolute joints) for ``robot``."""
+    if not isinstance(spec, dict):
+        raise IkpipeError(f"{where} must be a mapping with keys from {', '.join(SPEC_KEYS)}")
+    unknown = sorted(set(spec) - set(SPEC_KEYS))
+    if unknown:
+        raise IkpipeError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(SPEC_KEYS)}")
+    lower, upper = robot.lower.copy(), robot.upper.copy()
+    joints = spec.get("joints_deg")
+    if joints is not None:
+        if not isinstance(joints, list) or len(joints) != robot.dof:
+            raise IkpipeError(f"{where}.joints_deg must list {robot.dof} entries, [min, max] or null per joint")
+        for i, (entry, joint) in enumerate(zip(joints, robot.joints)):
+            if entry is None:
+                continue
+            if not (isinstance(entry, list) and len(entry) == 2):
+                raise IkpipeError(f"{where}.joints_deg[{i}] must be [min, max] or null, got {entry!r}")
+            lo, hi = (_to_internal(_number(v, f"{where}.joints_deg[{i}]"), joint.revolute) for v in entry)
+            if not lo < hi:
+                raise IkpipeError(f"{where}.joints_deg[{i}]: the minimum must be below the maximum")
+            if not joint.continuous and (lo < joint.lower - 1e-12 or hi > joint.upper + 1e-12):
+                raise IkpipeError(f"{where}.joints_deg[{i}] = {entry} leaves joint {i + 1}'s limits; "
+                                  "keep the box inside them")
+            lower[i], upper[i] = lo, hi
+    reference = robot.home.copy()
+    if spec.get("reference_deg") is not None:
+        ref = spec["reference_deg"]
+        if not isinstance(ref, list) or len(ref) != robot.dof:
+            raise IkpipeError(f"{where}.reference_deg must list {robot.dof} joint values")
+        reference = np.array([_to_internal(_number(v, f"{where}.reference_deg[{i}]"), j.revolute)
+                              for i, (v, j) in enumerate(zip(ref, robot.joints))])
+    radius = spec.get("radius")
+    if radius is not None:
+        radius = _number(radius, f"{where}.radius")
+        if radius <= 0:
+            raise IkpipeError(f"{where}.radius must be > 0 ({robot.length_unit}), got {radius}")
+    box = spec.get("box")
+    if box is not None:
+        try:
+            box = np.asarray(box, dtype=np.float64)
+        except (TypeError, ValueError):
+            box = None
+        if box is None or box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 0] > box[:, 1]):
+            raise IkpipeError(f"{where}.box must be [[x_lo, x_hi], [y_lo, y_hi], [z_lo, z_hi]] offsets from the "
+                              f"reference TCP ({robot.length_unit}), each lo <= hi")
+    cone = spec.get("cone_deg")
+    if cone is not None:
+        cone = _number(cone, f"{where}.cone_deg")
+        if not 0 < cone <= 180:
+            raise IkpipeError(f"{where}.cone_deg must be in (0, 180], got {cone}")
+        cone = math.radians(cone)
+    min_sigma = spec.get("min_sigma")
+    if min_sigma is not None:
+        min_sigma = _number(min_sigma, f"{where}.min_sigma")
+        if min_sigma < 0:
+            raise IkpipeError(f"{where}.min_sigma must be >= 0, got {min_sigma}")
+    region = Region(lower, upper, reference, radius, box, cone, min_sigma)
+    if np.any((reference < lower) | (reference > upper)):
+        raise IkpipeError(f"{where}: the reference configuration lies outside the region's joint box; "
+                          "widen joints_deg or move reference_deg")
+    return region
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise IkpipeError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _to_internal(value: float, revolute: bool) -> float:
+    return math.radians(value) if revolute else value
+
+
+def describe(region: Region, robot: Robot) -> str:
+    """One line for logs and reports, in degrees and the robot's unit."""
+    parts = []
+    for i, joint in enumerate(robot.joints):
+        lo, hi = region.joint_lower[i], region.joint_upper[i]
+        if (lo, hi) != (joint.lower, joint.upper) and math.isfinite(lo):
+            scale = 180 / math.pi if joint.revolute else 1.0
+            parts.append(f"q{i + 1} in [{lo * scale:.4g}, {hi * scale:.4g}]")
+    if region.radius is not None:
+        parts.append(f"TCP within {region.radius:g} {robot.length_unit} of the reference's")
+    if region.box is not None:
+        parts.append(f"TCP offset in box {region.box.tolist()} {robot.length_unit}")
+    if region.cone is not None:
+        parts.append(f"tool axis within {math.degrees(region.cone):g} deg of the reference's")
+    if region.min_sigma is not None:
+        parts.append(f"sigma_min(J) >= {region.min_sigma:g}")
+    return "; ".join(parts) or "the whole joint box"
