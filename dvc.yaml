@@ -7,10 +7,11 @@ stages:
     do:
       cmd: >-
         ikpipe sample ${key} --n ${item.n} --seed ${item.seed} --damping ${item.damping}
-        --sampler ${item.sampler} --split ${item.split} --out data/${key}/dataset.h5
+        --sampler ${item.sampler} --split ${item.split} --params params.yaml --out data/${key}/dataset.h5
       deps:
         - ikpipe/robots/${key}.yaml
         - ikpipe/kinematics.py
+        - ikpipe/region.py
         - ikpipe/dataset.py
       params:
         - sample.${key}
@@ -27,6 +28,7 @@ stages:
     deps:
       - data/${item.robot}/dataset.h5
       - ikpipe/models/base.py
+      - ikpipe/region.py
       - ikpipe/models/${item.family}.py
       - ikpipe/tracking.py
     params:
@@ -49,6 +51,7 @@ stages:
       - data/${item.robot}/dataset.h5
       - ikpipe/evaluation
       - ikpipe/models/base.py
+      - ikpipe/region.py
       - ikpipe/models/${item.family}.py
     params:
       - eval
@@ -102,6 +105,7 @@ stages:
       - data/${item.robot}/${item.family}/model
       - ikpipe/export
       - ikpipe/models/base.py
+      - ikpipe/region.py
       - ikpipe/models/${item.family}.py
     params:
       - export.${item.family}

@@ -5,10 +5,38 @@
 robots: [planar3r, titan2]
 families: [mlp, rbf, grnn, anfis, fuzzy_ga]
 
-# one entry per robot in `robots` (the sample stage iterates over these keys)
+# one entry per robot in `robots` (the sample stage iterates over these keys). `region` is the
+# working region the dataset is drawn from and the models are trusted in (ikpipe/region.py;
+# degrees, the robot's length unit), defined from the task, not from any evaluation path:
 sample:
-  planar3r: {n: 10002, seed: 0, damping: 0.01, sampler: uniform, split: "0.7,0.15,0.15"}
-  titan2: {n: 15000, seed: 0, damping: 0.01, sampler: uniform, split: "0.7,0.15,0.15"}
+  # The planar arm's task: the thesis' circle (r = 0.3 m) and rectangle start at the home pose,
+  # so they stay within 0.6 m of its TCP; the region is that reach plus a 0.2 m margin, on the
+  # home pose's elbow branch (q2, q3 >= 0; the stretched-arm singularity q2 = q3 = 0 lies 1.3 m
+  # beyond it). In it sigma_min(J) >= 0.6, so every label is well conditioned.
+  planar3r:
+    n: 10002
+    seed: 0
+    damping: 0.01
+    sampler: uniform
+    split: "0.7,0.15,0.15"
+    region: {joints_deg: [null, [0, 130], [0, 130]], radius: 0.8}
+  # The Titan II's teleoperation workspace around the §6.4.3 start pose 0/60/-110/30/0/0 deg:
+  # TCP within 10 in of the start pose's TCP, tool within 20 deg of its orientation, on its
+  # elbow branch (q3 < 0; the wrist flip q5 = +-90 deg lies on the joint limits), plus a margin
+  # of 2 in and 5 deg so that the workspace's edge is not the data's edge. The cone bounds the
+  # tool axis, so it holds every configuration whose whole orientation is within 25 deg. In it
+  # sigma_min(J) >= 0.38 (the elbow singularity q3 = 0 lies far outside).
+  titan2:
+    n: 20000
+    seed: 0
+    damping: 0.01
+    sampler: uniform
+    split: "0.7,0.15,0.15"
+    region:
+      joints_deg: [null, null, [-180, 0], null, null, null]
+      reference_deg: [0, 60, -110, 30, 0, 0]
+      radius: 12.0
+      cone_deg: 25.0
 
 train:
   mlp:          # LM (trainlm) on q2, q3 with the base rotation applied exactly
