@@ -49,7 +49,7 @@ static double now(void)
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
-typedef void (*pinv_fn)(const double *, double *);
+typedef int (*pinv_fn)(const double *, double *);
 
 static int cmp(const void *a, const void *b)
 {
@@ -156,7 +156,7 @@ def main() -> None:
             verified[label] = "1e-12 (DLS: max(1e-12, cond*eps))"
         else:
             for export, ref in ((mlp, model.predict(q)), (dls, robot.dls(q, DAMPING).reshape(len(q), -1))):
-                got, _ = run_harness(export, q, xdot, 0.0, flags)
+                got, _, _ = run_harness(export, q, xdot, 0.0, flags)
                 check(f"{export.prefix} {label}", got, ref, FAST_TOLERANCE, q)
             verified[label] = f"{FAST_TOLERANCE:g}"
 

@@ -37,7 +37,8 @@ def test_c_reproduces_predict_and_step(tmp_path, robot_name, columns, features, 
     q = robot.lower + rng.random((20, robot.dof)) * (robot.upper - robot.lower)
     xdot = rng.uniform(-1, 1, (20, robot.task_dim))
     export = c.generate(model)
-    pinv_c, q_next = run_harness(export, q, xdot, 0.02)
+    pinv_c, q_next, status = run_harness(export, q, xdot, 0.02)
+    assert np.array_equal(status, np.zeros(20))         # fitted on the whole joint box: q lies inside
     pinv = model.predict(q).reshape(20, robot.dof, robot.task_dim)
     expected = q + 0.02 * np.array([[sum(pinv[n, r, k] * xdot[n, k] for k in range(robot.task_dim))
                                      for r in range(robot.dof)] for n in range(20)])

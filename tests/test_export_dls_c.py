@@ -24,7 +24,8 @@ def test_dls_c_matches_robot_dls(name):
     robot = load_robot(name)
     export = dls_c.generate(robot, LAMBDA)
     q = configurations(robot, 1000, 0)
-    pinv_c, _ = run_harness(export, q, np.zeros((len(q), robot.task_dim)), 0.0)
+    pinv_c, _, status = run_harness(export, q, np.zeros((len(q), robot.task_dim)), 0.0)
+    assert not status.any()
     pinv_py = robot.dls(q, LAMBDA).reshape(len(q), -1)
     err = relative_error(pinv_c, pinv_py).max(axis=1)
     # within rounding everywhere; within 1e-12 except at badly conditioned configurations
@@ -40,7 +41,7 @@ def test_dls_c_matches_robot_dls(name):
 
 def test_titan_source_is_specialised():
     source = dls_c.generate(load_robot("titan2"), LAMBDA).files["ikpipe.c"]
-    body = source.split("void ikpipe_pinv", 1)[1].split("void ikpipe_step", 1)[0]
+    body = source.split("int ikpipe_pinv", 1)[1].split("int ikpipe_step", 1)[0]
     assert "for (" not in body                              # unrolled
     assert "cos(q[4] + 1.5707963267948966)" in body         # yaw offset folded into the argument
     assert "cos(q[5])" not in body                          # roll does not move the Jacobian's point

@@ -58,7 +58,8 @@ def _finish(folder: Path, fmt: str, paths: list[Path], checks, extra: dict, mode
     from ..tracking import read_run_id
     if model_dir is not None and read_run_id(model_dir) is not None:
         from ..tracking import log_to_model_run
-        metrics = {f"export_{fmt}_{c.what.split()[-1]}_max_rel_err": c.max_error for c in checks}
+        metrics = {f"export_{fmt}_{c.what.split()[-1]}_max_rel_err": c.max_error for c in checks
+                   if not c.what.endswith("status")}
         log_to_model_run(model_dir, metrics=metrics, artifacts=[*paths, folder / "verification.json"],
                          artifact_path=f"export/{fmt}")
     return report

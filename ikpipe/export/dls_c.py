@@ -13,18 +13,25 @@ identity, cos/sin of the constant DH twists are literals, and terms that are
 0 or ±1 times something are dropped or become plain (negated) copies, which is
 exact in IEEE arithmetic. Values no output depends on (e.g. a last joint that
 only rolls the tool about the Jacobian's reference point) are not computed.
+
+The exact DLS is valid everywhere, so its ``PREFIX_pinv`` returns status 0 always.
+The same symbolic forward kinematics generates the region guard of learned models
+(:func:`region_status_c`).
 """
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..kinematics import Robot, _check_damping, _folded_cos_sin, singular_values
-from .cbuild import CExport, c_double, check_prefix, header, run_harness, step_source
-from .verify import C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_element_name, step_reference
+from ..region import Region
+from .cbuild import EXACT_STATUS, CExport, c_double, check_prefix, header, run_harness, step_source
+from .verify import (C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_element_name, status_check,
+                     step_reference)
 
 
 @dataclass(frozen=True)
@@ -196,6 +203,64 @@ def jacobian_c(robot: Robot, out: str = "x") -> str:
     return prog.body()
 
 
+def _condition(lhs: Sym, op: str, rhs: float) -> str | bool:
+    """C text of ``lhs op rhs`` (op ``<=`` or ``>=``), or its value when ``lhs`` is a constant."""
+    if lhs.is_const():
+        return bool(lhs.const <= rhs if op == "<=" else lhs.const >= rhs)
+    return f"{lhs.c()} {op} {c_double(rhs)}"
+
+
+def _task_conditions(robot: Robot, region: Region, prog: Program) -> list[str | bool]:
+    """Conditions (C text, or constant bools) whose conjunction is Region.task_inside at ``q``,
+    in its operation order: offset = TCP − reference TCP; offset·offset ≤ radius²; box
+    bounds; tool z · reference tool z ≥ cos(cone)."""
+    ref = region.reference_pose(robot)
+    rot, pos = _chain(robot, prog)
+    offset = [prog.let(f"off{r}", sub(pos[-1][r], const(ref[r, 3]))) for r in range(3)]
+    out: list[str | bool] = []
+    if region.radius is not None:
+        dist2 = prog.let("dist2", dot((o, o) for o in offset))
+        out.append(_condition(dist2, "<=", region.radius ** 2))
+    if region.box is not None:
+        for r in range(3):
+            out += [_condition(offset[r], ">=", region.box[r, 0]), _condition(offset[r], "<=", region.box[r, 1])]
+    if region.cone is not None:
+        axis = prog.let("axis_dot", dot((rot[-1][r][2], const(ref[r, 2])) for r in range(3)))
+        out.append(_condition(axis, ">=", math.cos(region.cone)))
+    return out
+
+
+def region_status_c(robot: Robot, region: Region, name: str, up: str) -> tuple[str, str]:
+    """Region.status as straight-line C: (definition of ``static int NAME(const double q[UP_DOF])``
+    or "", and the C expression of the status at ``q``: a call of NAME, or a constant when no
+    check depends on q).
+
+    Joint box: ``q[i] < lower`` or ``> upper`` (finite bounds, continuous joints skipped) sets
+    UP_OUTSIDE_JOINT_BOX; task region: the negated conjunction of :func:`_task_conditions`
+    (so NaN poses count as outside, as in Python) sets UP_OUTSIDE_TASK_REGION.
+    """
+    joint = [f"q[{i}] {op} {c_double(bound)}"
+             for i in range(robot.dof) if not robot.continuous[i]
+             for op, bound in (("<", region.joint_lower[i]), (">", region.joint_upper[i])) if math.isfinite(bound)]
+    prog = Program()
+    task = _task_conditions(robot, region, prog) if region.has_task_region else []
+    if False in task:                           # outside whatever q is
+        task, always = [], f"{up}_OUTSIDE_TASK_REGION"
+    else:
+        task, always = [t for t in task if t is not True], "0"
+    if not joint and not task:
+        return "", always
+    prog.store(f"int status = {always};")
+    if joint:
+        prog.store("if (" + " ||\n        ".join(joint) + f")\n        status |= {up}_OUTSIDE_JOINT_BOX;")
+    if task:
+        prog.store("if (!(" + " &&\n          ".join(task) + f"))\n        status |= {up}_OUTSIDE_TASK_REGION;")
+    prog.store("return status;")
+    source = (f"/* status of q in the working region (ikpipe.region.Region.status) */\n"
+              f"static int {name}(const double q[{up}_DOF])\n{{\n{prog.body()}\n}}\n")
+    return source, f"{name}(q)"
+
+
 def _cholesky_solve(prog: Program, gram, rhs) -> list[list[Sym]]:
     """Solve G X = B (G k×k SPD, lower triangle; B k×r) as kinematics._cholesky_solve_soa does."""
     k, r = len(gram), len(rhs[0])
@@ -252,13 +317,14 @@ def generate(robot: Robot, damping: float, prefix: str = "ikpipe") -> CExport:
 #include <math.h>
 #include "{prefix}.h"
 
-void {prefix}_pinv(const double q[{up}_DOF], double pinv[{up}_DOF * {up}_TASK])
+int {prefix}_pinv(const double q[{up}_DOF], double pinv[{up}_DOF * {up}_TASK])
 {{
 {prog.body()}
+    return 0;   /* exact everywhere: no region to leave */
 }}
 {step_source(prefix)}"""
     hdr = header(prefix, n, m, f"exact DLS J-dagger of {robot.name}, task {' '.join(robot.task)}, "
-                              f"lambda = {c_double(damping)} {robot.length_unit}")
+                              f"lambda = {c_double(damping)} {robot.length_unit}", EXACT_STATUS)
     return CExport(prefix, n, m, {f"{prefix}.c": source, f"{prefix}.h": hdr})
 
 
@@ -283,14 +349,15 @@ def verify(export: CExport, robot: Robot, damping: float, n: int = N_VERIFY, see
     """Compile and run ``export`` on ``n`` seeded configurations; compare with Robot.dls.
 
     Raises VerificationError where C and Python differ by more than
-    :func:`allowed_error`.
+    :func:`allowed_error`, or where the C returns a non-zero status.
     """
     q = configurations(robot, n, seed)
     xdot = np.random.default_rng(seed + 1).uniform(-1.0, 1.0, (len(q), robot.task_dim))
-    pinv_c, q_next_c = run_harness(export, q, xdot, dt)
+    pinv_c, q_next_c, status_c = run_harness(export, q, xdot, dt)
     pinv_py = robot.dls(q, damping).reshape(len(q), -1)
     allowed = allowed_error(robot, q, damping)
     note = "allowed error max(1e-12, cond(Gram)·eps) per configuration"
     return [check("C dls pinv", pinv_c, pinv_py, C_TOLERANCE, q, pinv_element_name(robot.task_dim), allowed, note),
             check("C dls step", q_next_c, step_reference(q, pinv_py, xdot, dt), C_TOLERANCE, q,
-                  lambda e: f"q[{e}] after one step", allowed, note)]
+                  lambda e: f"q[{e}] after one step", allowed, note),
+            status_check("C dls status", status_c, np.zeros(len(q), np.int64), q)]

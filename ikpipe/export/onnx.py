@@ -26,7 +26,8 @@ from onnx import TensorProto, helper, numpy_helper
 
 from ..errors import IkpipeError
 from . import family_hook
-from .verify import N_VERIFY, ONNX_TOLERANCE, Check, VerificationError, check, configurations, pinv_element_name
+from .verify import (N_VERIFY, ONNX_TOLERANCE, Check, VerificationError, check, model_configurations,
+                     pinv_element_name)
 
 OPSET = 17
 FILE = "pinv.onnx"
@@ -167,7 +168,7 @@ def run(data: bytes, q: np.ndarray, dtype: str = "float32") -> np.ndarray:
 
 def verify(data: bytes, model, robot, n: int = N_VERIFY, seed: int = 0, dtype: str = "float32") -> list[Check]:
     """Compare onnxruntime's output with ``model.predict`` (≤ the dtype's tolerance)."""
-    q = configurations(robot, n, seed)
+    q = model_configurations(model, robot, n, seed)
     try:
         return [check(f"ONNX {dtype} pinv", run(data, q, dtype), model.predict(q), DTYPES[dtype][2], q,
                       pinv_element_name(robot.task_dim))]

@@ -10,7 +10,10 @@ biases, the ``lenw``/``lenb`` of Appendix E.
 
 ``layout.json`` says everything a loader needs: per network the layer sizes,
 weight and transfer functions, offsets into both files, mapminmax ranges and the
-J† elements it fills; the input features and the base rotation.
+J† elements it fills; the input features and the base rotation; and the working
+region the model was trained on (``region``, ``region_reference``, ``continuous``,
+``robot_yaml``, formulas in ``region_doc``), from which a controller computes the
+same extrapolation status as :meth:`Model.region_status` and the C export.
 
 Every family writes the same three files (issues 7, 8):
 
@@ -39,8 +42,8 @@ import numpy as np
 from ..errors import IkpipeError
 from ..fileio import write_json_atomic, write_text_atomic
 from . import family_hook
-from .verify import (C_TOLERANCE, N_VERIFY, Check, check, configurations, model_allowed_error,
-                     pinv_element_name)
+from .verify import (C_TOLERANCE, N_VERIFY, Check, check, model_allowed_error, model_configurations,
+                     pinv_element_name, status_check)
 
 FORMAT = "ikpipe-text-weights"
 FILES = ("weights.txt", "biases.txt", "layout.json")
@@ -77,6 +80,20 @@ FUZZY_DOC = {
                 "constant per MF combination, first input slowest; output = sum_rules (product of the "
                 "memberships) * table value",
 }
+
+
+REGION_DOC = (
+    "status of joint values q (rad, or the robot's length unit for prismatic joints): 0 inside the region "
+    "the model was trained on, else the OR of 1 (OUTSIDE_JOINT_BOX) and 2 (OUTSIDE_TASK_REGION); a controller "
+    "must treat a non-zero status as 'the learned J-dagger is extrapolating'. region null: always 0. "
+    "Bit 1 is set if q_j < region.joint_lower[j] or q_j > region.joint_upper[j] for some joint j with "
+    "continuous[j] false. Bit 2 (only if region.radius, region.box or region.cone is non-null) is set unless "
+    "all of the following hold, with T(q) the end-effector pose (forward kinematics of robot_yaml, 4x4), "
+    "p = T(q)[0:3][3] - region_reference.tcp (TCP offset, base axes) and z = T(q)[0:3][2] (tool z axis): "
+    "radius null or p.p <= radius^2; box null or box[i][0] <= p[i] <= box[i][1] for i = x, y, z; cone null "
+    "or z . region_reference.tool_z >= cos(cone) (cone in rad). region_reference is the pose of "
+    "region.reference_q: tcp = T(reference_q)[0:3][3], tool_z = T(reference_q)[0:3][2]. region.min_sigma "
+    "is the dataset's conditioning rule and not part of the status")
 
 
 class TextParts(NamedTuple):
@@ -203,7 +220,7 @@ def build(model) -> dict[str, str]:
         raise IkpipeError(f"text export not supported for {model.family} yet; use the c or onnx format")
     parts = hook(model)
     layout = {
-        "format": FORMAT, "format_version": 3, "family": model.family, "robot": model.robot_name_,
+        "format": FORMAT, "format_version": 4, "family": model.family, "robot": model.robot_name_,
         "dof": model.dof_, "task": list(model.task_), "dataset_hash": model.dataset_hash_,
         "n_weights": int(sum(np.size(w) for w in parts.weights)),
         "n_biases": int(sum(np.size(b) for b in parts.biases)),
@@ -225,10 +242,35 @@ def build(model) -> dict[str, str]:
         "functions": parts.functions,
         "pinv_layout": "element e of the flattened J-dagger is J-dagger[e // task][e % task] (row = joint)",
         "networks": parts.networks,
+        **_region_layout(model),
     }
     if model.feature_robot_ is not None:
         layout["feature_robot_yaml"] = model.feature_robot_.source_text
     return {"weights.txt": _lines(parts.weights), "biases.txt": _lines(parts.biases), "layout.json": layout}
+
+
+def _region_layout(model) -> dict:
+    """The layout's region entries (see REGION_DOC); the reference pose as exact floats."""
+    region, robot = getattr(model, "region_", None), getattr(model, "robot_", None)
+    out = {"region": None if region is None else region.to_dict(), "region_doc": REGION_DOC,
+           "region_reference": None, "continuous": [False] * model.dof_}
+    if robot is not None:
+        out["continuous"] = [bool(c) for c in robot.continuous]
+        out["robot_yaml"] = robot.source_text
+    if region is not None:
+        pose = region.reference_pose(robot)
+        out["region_reference"] = {"tcp": _floats(pose[:3, 3]), "tool_z": _floats(pose[:3, 2])}
+    return out
+
+
+def status_from_files(files: dict, q: np.ndarray) -> np.ndarray:
+    """Region status ``(N,)`` int64 of q ``(N, dof)`` from the layout alone (its region and robot)."""
+    layout = files["layout.json"]
+    if layout.get("region") is None:
+        return np.zeros(len(q), np.int64)
+    from ..kinematics import Robot
+    from ..region import Region
+    return Region.from_dict(layout["region"]).status(Robot.from_yaml_text(layout["robot_yaml"], "layout.json"), q)
 
 
 def write(files: dict, folder: Path) -> list[Path]:
@@ -365,9 +407,11 @@ def _weighted_linear(w: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def verify(files: dict, model, robot, n: int = N_VERIFY, seed: int = 0) -> list[Check]:
-    """Read the files back and compare their J† with ``model.predict`` (≤ C_TOLERANCE)."""
-    q = configurations(robot, n, seed)
+    """Read the files back and compare their J† with ``model.predict`` (≤ C_TOLERANCE) and their
+    region's status with ``model.region_status`` on :func:`.verify.model_configurations`."""
+    q = model_configurations(model, robot, n, seed)
     pinv = model.predict(q)
     allowed, note = model_allowed_error(model, q, pinv, C_TOLERANCE)
     return [check("text weights", predict_from_files(files, q), pinv, C_TOLERANCE, q,
-                  pinv_element_name(robot.task_dim), allowed, note)]
+                  pinv_element_name(robot.task_dim), allowed, note),
+            status_check("text region status", status_from_files(files, q), model.region_status(q), q)]

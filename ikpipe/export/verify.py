@@ -2,7 +2,10 @@
 measure, and the failure that stops an export.
 
 An export reports success only after its artifact reproduced the Python
-reference on ``N_VERIFY`` seeded, in-limit configurations (issue 5, item 6).
+reference on ``N_VERIFY`` seeded, in-limit configurations (issue 5, item 6), and,
+for a model trained on a working region that part of them leaves, up to
+``N_VERIFY / 2`` more drawn inside the region (:func:`model_configurations`), so
+that both outcomes of the region guard are checked.
 
 Error measure. For configuration n with reference output vector b_n (the J†
 elements, or the joint values after one step) and exported output a_n,
@@ -24,6 +27,7 @@ import numpy as np
 
 from ..dataset import JointSampler
 from ..kinematics import Robot
+from ..region import OUTSIDE_JOINT_BOX, OUTSIDE_TASK_REGION
 
 N_VERIFY = 1000
 """Configurations every export is checked on (issue 5: at least 1,000)."""
@@ -55,11 +59,14 @@ class Check:
     worst_config: int
     worst_element: int
     note: str = ""
+    outside: int | None = None   # status checks: configurations outside the model's region
 
     def as_dict(self) -> dict:
         out = {"what": self.what, "max_relative_error": self.max_error, "tolerance": self.tolerance,
                "max_error_over_allowed": self.max_ratio, "configurations": self.n,
                "worst_configuration": self.worst_config, "worst_element": self.worst_element}
+        if self.outside is not None:
+            out["outside_region"] = self.outside
         return {**out, "note": self.note} if self.note else out
 
 
@@ -67,6 +74,31 @@ def configurations(robot: Robot, n: int = N_VERIFY, seed: int = 0) -> np.ndarray
     """``(n, dof)`` seeded in-limit configurations: the all-minimum and all-maximum
     corners, then uniform draws (the dataset sampler's stream)."""
     return JointSampler(robot, "uniform", seed, corners=True).draw(n)
+
+
+INSIDE_DRAWS = 200
+"""Draws per wanted configuration :func:`model_configurations` spends looking inside a region."""
+
+
+def model_configurations(model, robot: Robot, n: int = N_VERIFY, seed: int = 0) -> np.ndarray:
+    """Configurations ``(n + m, dof)`` a model's exports are checked on: the ``n`` of
+    :func:`configurations` (the whole joint box), then, when some of them lie outside the
+    model's region (``model.region_status != 0``), ``m <= n // 2`` drawn uniformly in the
+    region's joint box (seed ``seed + 2``) and kept where the status is 0 (m = 0 when at most
+    INSIDE_DRAWS · n // 2 draws find none)."""
+    q = configurations(robot, n, seed)
+    region, want = getattr(model, "region_", None), n // 2
+    if region is None or want == 0 or not np.any(model.region_status(q)):
+        return q
+    sampler = JointSampler(robot, "uniform", seed + 2, corners=False, box=(region.joint_lower, region.joint_upper))
+    kept, found = [], 0
+    for _ in range(INSIDE_DRAWS // 10):
+        draw = sampler.draw(10 * want)
+        kept.append(draw[model.region_status(draw) == 0])
+        found += len(kept[-1])
+        if found >= want:
+            break
+    return np.concatenate([q, *kept])[:n + want]
 
 
 def relative_error(actual: np.ndarray, expected: np.ndarray) -> np.ndarray:
@@ -105,6 +137,30 @@ def check(what: str, actual: np.ndarray, expected: np.ndarray, tolerance: float,
             f"{float(err[n, e]):.3g} > allowed {float(limit[n]):.3g} "
             f"(error = |a - b| / max(1, max |b| of that configuration){'; ' + note if note else ''})")
     return result
+
+
+def status_check(what: str, actual: np.ndarray, expected: np.ndarray, q: np.ndarray) -> Check:
+    """Compare region statuses ``(N,)`` (int; 0 inside, else OUTSIDE_* bits) exactly at ``q (N, dof)``.
+
+    Returns a :class:`Check` whose ``outside`` counts the configurations with a non-zero
+    expected status; raises :class:`VerificationError` naming the first mismatching one.
+    """
+    actual, expected = np.asarray(actual), np.asarray(expected, np.int64)
+    if actual.shape != expected.shape:
+        raise VerificationError(f"{what}: {actual.shape} statuses, expected {expected.shape}")
+    wrong = np.flatnonzero(actual != expected)
+    if len(wrong):
+        k = int(wrong[0])
+        raise VerificationError(
+            f"{what} differs from Python at configuration #{k} q = {np.array2string(q[k], precision=17)}: "
+            f"exported status {int(actual[k])}, Python {int(expected[k])} ({OUTSIDE_JOINT_BOX}: outside the "
+            f"joint box, {OUTSIDE_TASK_REGION}: outside the task region); {len(wrong)} of {len(expected)} "
+            "configurations differ")
+    bits = [int(np.count_nonzero(expected & bit)) for bit in (OUTSIDE_JOINT_BOX, OUTSIDE_TASK_REGION)]
+    outside = int(np.count_nonzero(expected))
+    note = (f"{outside} of {len(expected)} configurations outside the region ({bits[0]} outside the joint box, "
+            f"{bits[1]} outside the task region); statuses equal exactly")
+    return Check(what, 0.0, 0.0, 0.0, len(expected), 0, 0, note, outside)
 
 
 SUM_ROUNDING = 16
