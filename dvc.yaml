@@ -50,6 +50,7 @@ stages:
       - data/${item.robot}/${item.family}/model
       - data/${item.robot}/dataset.h5
       - ikpipe/evaluation
+      - ikpipe/dataset.py
       - ikpipe/models/base.py
       - ikpipe/region.py
       - ikpipe/models/${item.family}.py
@@ -77,6 +78,8 @@ stages:
       deps:
         - data/${key}/dataset.h5
         - ikpipe/evaluation
+        - ikpipe/dataset.py
+        - ikpipe/region.py
         - ikpipe/kinematics.py
       params:
         - eval

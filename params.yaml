@@ -27,7 +27,7 @@ sample:
   # tool axis, so it holds every configuration whose whole orientation is within 25 deg. In it
   # sigma_min(J) >= 0.38 (the elbow singularity q3 = 0 lies far outside).
   titan2:
-    n: 20000
+    n: 15000
     seed: 0
     damping: 0.01
     sampler: uniform
@@ -47,7 +47,7 @@ train:
     max_fail: 25
     seed: 0
     by_robot:
-      titan2: {features: sincos, hidden: [24, 24], epochs: 120}
+      titan2: {features: sincos, hidden: [24, 24], epochs: 150}
   rbf:          # newrbe; the thesis' spread 1.0 makes the 7,002² Gaussian matrix singular here
     design: exact
     base_rotation: true
@@ -57,7 +57,7 @@ train:
     spread_grid: [0.05, 0.07, 0.1, 0.12, 0.15, 0.2]
     seed: 0
     by_robot:
-      titan2: {spread_grid: [0.3, 0.5, 0.7, 1.0]}
+      titan2: {spread_grid: [0.15, 0.2, 0.3, 0.5]}
   grnn:         # newgrnn with the spread chosen on the validation split
     base_rotation: true
     spread_search: true
@@ -65,7 +65,7 @@ train:
     spread_grid: [0.01, 0.02, 0.03, 0.05, 0.07, 0.1]
     seed: 0
     by_robot:
-      titan2: {spread_grid: [0.1, 0.2, 0.3, 0.5, 0.7]}
+      titan2: {spread_grid: [0.02, 0.03, 0.05, 0.07, 0.1, 0.2]}
   anfis:        # beyond the thesis: learn on q2, q3 and rotate exactly (base_rotation), 29 MFs each
     n_mfs: 29
     base_rotation: true
@@ -90,6 +90,17 @@ eval:
   closed_loop_gain: 10.0
   timing_repeats: 5
   timing_steps: 500
+  # The generalisation suite: seeded random smooth closed paths (3 harmonics, orientation held)
+  # from random start configurations inside the dataset's working region, tracked open and
+  # closed loop; amplitude bounds the offset, speed the peak linear speed (robot units). Paths
+  # the exact DLS cannot follow (joint limits, leaving the region) are dropped and counted.
+  suite:
+    count: 24
+    seed: 0
+    duration: 10.0
+    by_robot:
+      planar3r: {dt: 0.01, amplitude: 0.3, speed: 0.3}
+      titan2: {dt: 0.005, amplitude: 6.0, speed: 6.0}
 
 # export.<family>: formats (text, c, onnx) and the ONNX float type. Every family has text and
 # C exporters, only mlp an ONNX one. DLS labels reach ±1/(2λ) = ±50 near singularities, so a trained net's

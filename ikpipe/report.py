@@ -1,6 +1,8 @@
 """Collect every ``<data-root>/<robot>/<family>/eval/metrics.json`` into ``reports/``: Markdown tables laid
 out like thesis Table 6-3 (planar3r circle; and §6.4.3's Titan II figures) and Table 6-4 (timing), the
-thesis' values in a column beside ours, and one figure comparing the families.
+thesis' values in a column beside ours, what moves the arm (the J† columns of the linear task rows), the
+generalisation suite, the steps outside the working region, the acceptance targets, and one figure
+comparing the families.
 """
 
 from __future__ import annotations
@@ -31,22 +33,44 @@ TABLE_6_4_COLUMNS = {"path3d": 0, "circle": 1, "rectangle": 2}
 """Our trajectories standing for Table 6-4's columns Original (the Titan's 3-D path), Circle, Rectangular."""
 
 COLUMNS = ("pinv_err_max", "qdot_err_max", "vel_err_max", "pos_err_max")
+"""Table 6-3's columns; the thesis' J† figure is over every element of J† (all task columns)."""
+
+FAMILIES = tuple(THESIS_TABLE_6_3)
+"""The learned families of Table 6-3."""
 
 COLUMN_NAMES = (("J† error", ""), ("joint-velocity error", "rad/s"), ("Cartesian-velocity error", "m/s"),
                 ("position error", "m"))
 
 TARGETS = (
-    ("planar3r", "mlp", "circle.open.pos_err_max_ratio", 1.1, "open-loop position error / DLS's own", ""),
-    ("planar3r", "mlp", "circle.closed.pos_err_max", 0.001, "closed-loop position error", "m"),
-    ("titan2", "mlp", "path3d.open.pos_err_max", 0.13, "open-loop position error (thesis 1.3 in)", "in"),
-    ("titan2", "mlp", "path3d.closed.pos_err_max", 0.01, "closed-loop position error", "in"),
+    ("titan2", "mlp", "path3d.open.pos_err_max_ratio", 1.1, "3-D path open-loop position error / DLS's own", ""),
+    ("titan2", "mlp", "path3d.closed.pos_err_max_ratio", 1.1, "3-D path closed-loop position error / DLS's own",
+     ""),
+    ("titan2", "mlp", "suite.open.pos_err_max_p95_ratio", 1.1, "suite open-loop p95 position error / DLS's", ""),
+    ("titan2", "mlp", "suite.closed.pos_err_max_p95_ratio", 1.1, "suite closed-loop p95 position error / DLS's",
+     ""),
+) + tuple(
+    ("titan2", family, "path3d.open.pos_err_max_ratio", 5.0, "3-D path open-loop position error / DLS's own", "")
+    for family in FAMILIES
+) + tuple(
+    ("planar3r", "mlp", f"{traj}.open.pos_err_max_ratio", 1.1, f"{traj} open-loop position error / DLS's own", "")
+    for traj in ("circle", "rectangle")
+) + tuple(
+    ("planar3r", family, f"{traj}.closed.pos_err_max", 0.001, f"{traj} closed-loop position error", "m")
+    for family in FAMILIES for traj in ("circle", "rectangle")
 ) + tuple(
     ("planar3r", family, f"circle.open.{column}", thesis / 10, f"circle {name}, 1/10 of the thesis' {thesis:g}", unit)
     for family in ("rbf", "grnn", "anfis", "fuzzy_ga")
     for column, thesis, (name, unit) in zip(COLUMNS, THESIS_TABLE_6_3[family], COLUMN_NAMES)
 )
-"""The project's acceptance targets (issue 4 for the MLP; issues 7 and 8: every Table 6-3 maximum of
-the other families ≤ 1/10 of the thesis'): robot, family, metric, upper bound, meaning, unit."""
+"""The project's acceptance targets: the MLP as good as the DLS it imitates (position error within 10 %
+of the DLS's own on the Titan II 3-D path, open and closed loop, on the suite's p95, and on the planar
+circle and rectangle), every Titan II family within 5× the DLS on the 3-D path, every planar family
+within 1 mm in closed loop, and every Table 6-3 maximum of the other families ≤ 1/10 of the thesis':
+robot, family, metric, upper bound, meaning, unit."""
+
+TALLIES = (("titan2", "path3d.open.pos_err_max_ratio", 1.5, "3-D path open-loop position error / DLS's own"),)
+"""Shown below the targets: how many families of a robot have a metric within a bound (robot, metric,
+bound, meaning)."""
 
 
 def collect(data_root: Path) -> list[dict]:
@@ -81,10 +105,12 @@ def _error_table(entries: list[dict], robot: str, traj: str, thesis: dict, units
     if not rows:
         return [f"_No evaluation of {robot} {traj} found._", ""]
     head = ["Family"]
-    for name, unit in zip(("J†", "joint velocity", "Cartesian velocity", "Cartesian position"), units):
+    for name, unit in zip(("J† (all columns)", "joint velocity", "Cartesian velocity", "Cartesian position"), units):
         label = f"{name} ({unit})" if unit else name
         head += [f"{label} ours", "thesis"]
-    head += ["position / DLS", "closed-loop position", "clamps"]
+    head += ["position / DLS", "closed-loop position", "clamps", "J† linear columns ours",
+             f"suite p95 open ({units[3]})", "open / DLS", f"suite p95 closed ({units[3]})", "closed / DLS",
+             "out-of-region steps open/closed", "suite out-of-region steps open/closed"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for e in rows:
         m = e["metrics"]
@@ -93,9 +119,17 @@ def _error_table(entries: list[dict], robot: str, traj: str, thesis: dict, units
         for col, value in zip(COLUMNS, ref):
             cells += [_fmt(m.get(f"{traj}.open.{col}")), _fmt(value)]
         cells += [_fmt(m.get(f"{traj}.open.pos_err_max_ratio")), _fmt(m.get(f"{traj}.closed.pos_err_max")),
-                  _fmt(m.get(f"{traj}.open.clamps"))]
+                  _fmt(m.get(f"{traj}.open.clamps")), _fmt(m.get(f"{traj}.open.pinv_lin_err_max"))]
+        for mode in ("open", "closed"):
+            cells += [_fmt(m.get(f"suite.{mode}.pos_err_max_p95")), _fmt(m.get(f"suite.{mode}.pos_err_max_p95_ratio"))]
+        cells += [_pair(m, f"{traj}.{{}}.outside_steps"), _pair(m, "suite.{}.outside_steps")]
         lines.append("| " + " | ".join(cells) + " |")
     return lines + [""]
+
+
+def _pair(metrics: dict, pattern: str) -> str:
+    """``open/closed`` values of the metric ``pattern.format(mode)``."""
+    return "/".join(_fmt(metrics.get(pattern.format(mode))) for mode in ("open", "closed"))
 
 
 def _timing_table(entries: list[dict], robot: str) -> list[str]:
@@ -112,7 +146,8 @@ def _timing_table(entries: list[dict], robot: str) -> list[str]:
         return "—" if per is None else f"{total:.4g} / {per:.3g}"
 
     thesis_cols = [TABLE_6_4_COLUMNS[t] for t in trajs]
-    base = next((e for e in rows if e["family"] == "dls"), rows[0])["metrics"]
+    timed = [e for e in rows if any(f"{t}.time.svd_us" in e["metrics"] for t in trajs)]
+    base = next((e for e in timed if e["family"] == "dls"), (timed or rows)[0])["metrics"]
     for method, label, key in (("svd", "conventional (SVD DLS)", "conventional"), ("chol", "Cholesky DLS", None)):
         thesis = "—" if key is None else " / ".join(f"{THESIS_TABLE_6_4[key][c]:g}" for c in thesis_cols)
         lines.append("| " + " | ".join([label] + [cell(base, t, method) for t in trajs] + [thesis]) + " |")
@@ -144,8 +179,12 @@ def _summary_table(entries: list[dict]) -> list[str]:
             lines.append("| " + " | ".join([
                 e["robot"], traj, e["family"], _fmt(m.get(f"{traj}.open.pos_err_max")),
                 _fmt(m.get(f"{traj}.open.pos_err_max_ratio")), _fmt(m.get(f"{traj}.closed.pos_err_max")),
-                _fmt(m.get(f"{traj}.open.ori_err_max")),
-                f"{_fmt(m.get(f'{traj}.open.clamps'))}/{_fmt(m.get(f'{traj}.closed.clamps'))}"]) + " |")
+                _fmt(m.get(f"{traj}.open.ori_err_max")), _pair(m, f"{traj}.{{}}.clamps")]) + " |")
+        if "suite.open.pos_err_max_p95" in m:
+            lines.append("| " + " | ".join([
+                e["robot"], f"suite ({_fmt(m.get('suite.paths'))} paths, p95)", e["family"],
+                _fmt(m.get("suite.open.pos_err_max_p95")), _fmt(m.get("suite.open.pos_err_max_p95_ratio")),
+                _fmt(m.get("suite.closed.pos_err_max_p95")), "—", _pair(m, "suite.{}.clamps")]) + " |")
     return lines + [""]
 
 
@@ -162,7 +201,15 @@ def _targets_table(entries: list[dict]) -> list[str]:
             verdict = f"missed by {value - bound:.3g}{' ' + unit if unit else ''} ({value / bound:.2f}× the bound)"
         suffix = f" {unit}" if unit else ""
         lines.append(f"| {robot} | {family} | {what} (`{key}`) | ≤ {bound:g}{suffix} | {_fmt(value)} | {verdict} |")
-    return lines + [""]
+    lines.append("")
+    for robot, key, bound, what in TALLIES:
+        values = {e["family"]: e["metrics"].get(key) for e in entries
+                  if e["robot"] == robot and e["family"] in FAMILIES}
+        within = [f for f, v in values.items() if v is not None and v <= bound]
+        evaluated = sum(v is not None for v in values.values())
+        lines += [f"{robot} families with {what} (`{key}`) ≤ {bound:g}: {len(within)} of {evaluated} evaluated"
+                  + (f" ({', '.join(within)})" if within else "") + ".", ""]
+    return lines
 
 
 def model_size(model_dir: Path) -> dict:
@@ -208,6 +255,17 @@ def build_report(entries: list[dict]) -> str:
         "itself (open loop: θ_{k+1} = θ_k + J†(θ_k)·ẋ_d·Δt, as the thesis; closed loop: CLIK). "
         "`dls` is the exact DLS reference the models imitate; `position / DLS` is the model's open-loop "
         "position error over the DLS reference's own.", "",
+        "The `J† (all columns)` column is the one compared with the thesis: its figures (Figures 6-3, 6-11, "
+        "6-20) are over every element of J†. The paths command position and hold the orientation (ω_d = 0), "
+        "so in open loop only the J† columns of the linear task rows move the arm: `J† linear columns` is the "
+        "error over those "
+        "(columns 1–3 of the Titan II's 6 × 6 J†; on the planar arm both columns are linear, so it equals "
+        "the all-columns figure).", "",
+        "The suite (`suite p95`) is the 95th percentile over random smooth closed paths in the working region "
+        "of each path's maximum position error (open and closed loop), and its ratio to the exact DLS's "
+        "along its own paths; the paths are those the DLS follows without a clamp and inside the region, the "
+        "same for every family. Out-of-region steps count tracked configurations the model's region guard "
+        "rejects (the DLS: the dataset's region).", "",
         "## Table 6-3 — 3-DOF planar arm, circle (open loop)", "",
         *_error_table(entries, "planar3r", "circle", THESIS_TABLE_6_3, ("", "rad/s", "m/s", "m")),
         "## §6.4.3 — Titan II, 3-D path (open loop)", "",

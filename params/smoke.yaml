@@ -49,6 +49,7 @@ eval:
   closed_loop_gain: 10.0
   timing_repeats: 1
   timing_steps: 20
+  suite: {count: 4, duration: 2.0}
   trajectories:
     planar3r:
       circle: {duration: 2.0}

@@ -9,12 +9,17 @@ from typer.testing import CliRunner
 
 from ikpipe.cli import app
 from ikpipe.dataset import read_split, sample
+from ikpipe.evaluation.tracking import dls_predictor, track
+from ikpipe.evaluation.trajectories import DEFAULTS, build
 from ikpipe.kinematics import load_robot
 from ikpipe.models import get_family
+from ikpipe.region import region_from_spec
 
 PLANAR = load_robot("planar3r")
 SHORT = {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}},
-         "timing_repeats": 1, "timing_steps": 10}
+         "timing_repeats": 1, "timing_steps": 10, "suite": {"count": 3, "duration": 1.0}}
+REGION = region_from_spec(PLANAR, {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.2})
+"""Smaller than the circle (up to 0.6 m from the home TCP): the circle leaves it."""
 runner = CliRunner()
 
 
@@ -27,6 +32,11 @@ def workdir(tmp_path_factory):
     model = get_family("mlp")(hidden=[4], epochs=2)
     model.fit(train["q"], train["pinv"].reshape(len(train["q"]), -1), robot=PLANAR)
     model.save(root / "model")
+    sample(PLANAR, root / "region.h5", n=300, seed=0, damping=0.01, region=REGION)
+    train = read_split(root / "region.h5", "train")
+    model = get_family("mlp")(hidden=[4], epochs=2)
+    model.fit(train["q"], train["pinv"].reshape(len(train["q"]), -1), robot=PLANAR, region=REGION)
+    model.save(root / "region_model")
     return root
 
 
@@ -81,6 +91,26 @@ def test_model_metric_names_match_the_reference(workdir):
     assert set(model) == set(dls)
     assert model["circle.open.pinv_err_max"] > 1e-6
     assert model["circle.open.dls_pos_err_max"] == dls["circle.open.pos_err_max"]
+    assert model["suite.paths"] == dls["suite.paths"] == 3
+    assert model["suite.open.dls_pos_err_max_p95"] == dls["suite.open.pos_err_max_p95"]
+    assert model["circle.open.outside_steps"] == dls["circle.open.outside_steps"] == 0   # no region
+
+
+def test_steps_outside_the_dataset_region_are_counted_for_the_dls_and_the_model(workdir):
+    out = {}
+    for family, extra in (("dls", []), ("mlp", ["--model", workdir / "region_model"])):
+        res = invoke("eval", "planar3r", family, *extra, "--data", workdir / "region.h5", "--out",
+                     workdir / f"region_{family}", "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots")
+        assert res.exit_code == 0, res.output
+        out[family] = json.loads((workdir / f"region_{family}" / "metrics.json").read_text())
+    circle = build(PLANAR, "circle", {**DEFAULTS["trajectories"]["planar3r"]["circle"], "duration": 1.0})
+    q = track(PLANAR, dls_predictor(PLANAR, 0.01), circle).q
+    expected = int(sum(REGION.status(PLANAR, q) != 0))
+    assert out["dls"]["circle.open.outside_steps"] == out["mlp"]["circle.open.dls_outside_steps"] == expected > 0
+    assert out["mlp"]["circle.open.outside_steps"] > 0
+    for metrics in out.values():                 # kept only where the DLS stays inside the region
+        assert metrics["suite.open.dls_pos_err_max_p95"] == out["dls"]["suite.open.pos_err_max_p95"]
+    assert out["dls"]["suite.open.outside_steps"] == 0 and out["dls"]["suite.paths"] == 3
 
 
 @pytest.mark.parametrize("section, message", [

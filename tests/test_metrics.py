@@ -1,9 +1,12 @@
 """Table 6-3's error columns and Table 6-4's timing, checked against direct computations."""
 
+import math
+
 import numpy as np
 import pytest
 
-from ikpipe.evaluation.metrics import compare, dls_svd, error_curves, summarise, time_ik, timing_metrics
+from ikpipe.evaluation.metrics import (compare, dls_svd, error_curves, path_length, summarise, time_ik,
+                                       timing_metrics)
 from ikpipe.evaluation.tracking import Track, dls_predictor, track
 from ikpipe.evaluation.trajectories import DEFAULTS, build
 from ikpipe.kinematics import load_robot
@@ -73,3 +76,40 @@ def test_timing_measures_every_method_and_totals_are_per_step_times_steps():
     out = timing_metrics(per, 1001)
     assert out["svd_total_ms"] == pytest.approx(per["svd_us"] * 1001 / 1000)
     assert out["svd_over_model"] == pytest.approx(per["svd_us"] / per["model_us"])
+
+
+def test_pinv_error_is_split_into_the_linear_and_the_angular_task_columns():
+    rng = np.random.default_rng(4)
+    delta = rng.normal(scale=1e-3, size=(6, 6))
+    delta[:, :3] *= 0.1                                           # linear columns: 10× smaller
+    traj = build(TITAN, "path3d", {**DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 0.2})
+    exact = dls_predictor(TITAN, 0.01)
+    trk = track(TITAN, lambda q: exact(q) + delta.reshape(1, -1), traj)
+    out = summarise(error_curves(TITAN, traj, trk, 0.01), trk)
+    assert out["pinv_lin_err_max"] == pytest.approx(np.max(np.abs(delta[:, :3])), abs=1e-12)
+    assert out["pinv_ang_err_max"] == pytest.approx(np.max(np.abs(delta[:, 3:])), abs=1e-12)
+    assert out["pinv_lin_err_rms"] == pytest.approx(np.sqrt(np.mean(delta[:, :3] ** 2)), rel=1e-8)
+    assert out["pinv_ang_err_rms"] == pytest.approx(np.sqrt(np.mean(delta[:, 3:] ** 2)), rel=1e-8)
+    assert out["pinv_err_max"] == pytest.approx(np.max(np.abs(delta)), abs=1e-12)
+    assert not any(k.startswith("dls_pinv") for k in compare(out, out))
+
+
+def test_a_planar_task_has_only_linear_columns():
+    traj = build(PLANAR, "circle", {**DEFAULTS["trajectories"]["planar3r"]["circle"], "duration": 1.0})
+    exact = dls_predictor(PLANAR, 0.01)
+    trk = track(PLANAR, lambda q: exact(q) * 1.01, traj)
+    out = summarise(error_curves(PLANAR, traj, trk, 0.01), trk)
+    assert out["pinv_lin_err_max"] == out["pinv_err_max"] and "pinv_ang_err_max" not in out
+
+
+def test_relative_position_error_divides_by_the_commanded_path_length():
+    spec = DEFAULTS["trajectories"]["planar3r"]["circle"]
+    traj = build(PLANAR, "circle", spec)
+    segments = traj.steps - 1                                     # equal chords of one full turn
+    chords = segments * 2 * spec["radius"] * math.sin(math.pi / segments)
+    assert path_length(PLANAR, traj) == pytest.approx(chords, rel=1e-12)
+    trk = track(PLANAR, dls_predictor(PLANAR, 0.01), traj)
+    curves = error_curves(PLANAR, traj, trk, 0.01)
+    out = summarise(curves, trk, path_length=chords)
+    assert out["pos_err_rel_max"] == pytest.approx(np.max(np.hypot(*curves["pos_err"].T)) / chords, rel=1e-12)
+    assert "pos_err_rel_max" not in summarise(curves, trk)

@@ -29,18 +29,29 @@ def timing(traj, model, svd, chol, steps):
             f"{traj}.time.chol_total_ms": chol * steps / 1e3, f"{traj}.time.svd_over_model": svd / model}
 
 
+def suite(open_p95, open_ratio, closed_p95, closed_ratio, outside=(0, 0)):
+    return {"suite.paths": 24, "suite.dropped": 3, "suite.open.pos_err_max_p95": open_p95,
+            "suite.open.pos_err_max_p95_ratio": open_ratio, "suite.closed.pos_err_max_p95": closed_p95,
+            "suite.closed.pos_err_max_p95_ratio": closed_ratio, "suite.open.outside_steps": outside[0],
+            "suite.closed.outside_steps": outside[1], "suite.open.clamps": 0, "suite.closed.clamps": 2}
+
+
 def make_data(root):
     write_eval(root, "planar3r", "mlp", errors("circle", 0.0042, 3.1e-5, 6.6e-5, 0.0123, 0.0015, 1.05))
     write_eval(root, "planar3r", "dls", errors("circle", 0.0, 0.0, 1.7e-5, 0.0117, 7e-5, 1.0))
-    write_eval(root, "titan2", "mlp", errors("path3d", 0.021, 2.2e-4, 0.0071, 0.111, 0.0093, 1.2),
-               timing("path3d", 40.0, 230.0, 500.0, 4001), unit="inch")
+    titan = {**errors("path3d", 0.021, 2.2e-4, 0.0071, 0.111, 0.0093, 1.2), "path3d.open.pinv_lin_err_max": 0.004,
+             "path3d.closed.pos_err_max_ratio": 1.05, "path3d.open.outside_steps": 7,
+             "path3d.closed.outside_steps": 0, **suite(0.09, 1.08, 0.008, 1.3, (12, 1))}
+    write_eval(root, "titan2", "mlp", titan, timing("path3d", 40.0, 230.0, 500.0, 4001), unit="inch")
+    write_eval(root, "titan2", "rbf", {**errors("path3d", 0.5, 0.01, 0.1, 0.4, 0.05, 4.0)}, unit="inch")
+    write_eval(root, "titan2", "grnn", {**errors("path3d", 0.5, 0.01, 0.1, 0.6, 0.05, 6.0)}, unit="inch")
 
 
 def test_report_puts_thesis_values_beside_ours(tmp_path):
     make_data(tmp_path)
     entries = collect(tmp_path)
     assert [(e["robot"], e["family"]) for e in entries] == [("planar3r", "dls"), ("planar3r", "mlp"),
-                                                            ("titan2", "mlp")]
+                                                            ("titan2", "grnn"), ("titan2", "mlp"), ("titan2", "rbf")]
     text = build_report(entries)
     mlp_row = next(line for line in text.splitlines() if line.startswith("| mlp | 0.0042"))
     # ours then the thesis' Table 6-3 MLP row, column by column
@@ -48,14 +59,32 @@ def test_report_puts_thesis_values_beside_ours(tmp_path):
     assert "| 0.0015 | missed by 0.0005 m (1.50× the bound) |" in text
     titan_row = next(line for line in text.splitlines() if line.startswith("| mlp | 0.021"))
     assert "| 0.111 | 1.3 |" in titan_row and "| 0.0071 | 0.01 |" in titan_row
+    # then: J† linear columns, suite p95 and ratio open and closed, out-of-region steps (path, suite)
+    assert titan_row.endswith("| 1.2 | 0.0093 | 0 | 0.004 | 0.09 | 1.08 | 0.008 | 1.3 | 7/0 | 12/1 |")
+    assert "only the J† columns of the linear task rows move the arm" in text
+    assert "| titan2 | suite (24 paths, p95) | mlp | 0.09 | 1.08 | 0.008 | — | 0/2 |" in text
     timing_rows = [line for line in text.splitlines() if line.startswith("| conventional (SVD DLS)")]
     assert timing_rows[0] == "| conventional (SVD DLS) | 920.2 / 230 | 64 |"   # 230 µs × 4001 steps; thesis 64 ms
     assert "| mlp | 160 / 40 | 15.6 |" in text
     assert "mlp: path3d 5.75×" in text
     assert "| ≤ 1.1 | 1.05 | met |" in text                       # planar3r circle open / DLS
-    assert "| ≤ 0.13 in | 0.111 | met |" in text
-    assert "| ≤ 0.01 in | 0.0093 | met |" in text
-    # issues 7 and 8: each Table 6-3 maximum of the other families against a tenth of the thesis'
+    assert "(`rectangle.open.pos_err_max_ratio`) | ≤ 1.1 | — | not evaluated |" in text
+    assert "| titan2 | mlp | 3-D path open-loop position error / DLS's own (`path3d.open.pos_err_max_ratio`) " \
+           "| ≤ 1.1 | 1.2 | missed by 0.1 (1.09× the bound) |" in text
+    assert "(`path3d.closed.pos_err_max_ratio`) | ≤ 1.1 | 1.05 | met |" in text
+    assert "(`suite.open.pos_err_max_p95_ratio`) | ≤ 1.1 | 1.08 | met |" in text
+    assert "(`suite.closed.pos_err_max_p95_ratio`) | ≤ 1.1 | 1.3 | missed by 0.2 (1.18× the bound) |" in text
+    assert "| titan2 | rbf | 3-D path open-loop position error / DLS's own (`path3d.open.pos_err_max_ratio`) " \
+           "| ≤ 5 | 4 | met |" in text
+    assert "| titan2 | grnn | 3-D path open-loop position error / DLS's own (`path3d.open.pos_err_max_ratio`) " \
+           "| ≤ 5 | 6 | missed by 1 (1.20× the bound) |" in text
+    assert "| titan2 | anfis | 3-D path open-loop position error / DLS's own (`path3d.open.pos_err_max_ratio`) " \
+           "| ≤ 5 | — | not evaluated |" in text
+    assert "| planar3r | grnn | rectangle closed-loop position error (`rectangle.closed.pos_err_max`) | ≤ 0.001 m " \
+           "| — | not evaluated |" in text
+    assert "titan2 families with 3-D path open-loop position error / DLS's own (`path3d.open.pos_err_max_ratio`) " \
+           "≤ 1.5: 1 of 3 evaluated (mlp)." in text
+    # each Table 6-3 maximum of the other families against a tenth of the thesis'
     assert "| planar3r | rbf | circle J† error, 1/10 of the thesis' 0.15 (`circle.open.pinv_err_max`) | ≤ 0.015 |" in text
     assert "| planar3r | anfis | circle position error, 1/10 of the thesis' 0.03 (`circle.open.pos_err_max`) " \
            "| ≤ 0.003 m | — | not evaluated |" in text

@@ -4,11 +4,12 @@ import math
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import check_model_robot, evaluate
 from ikpipe.evaluation.metrics import error_curves
-from ikpipe.evaluation.tracking import dls_predictor, track
+from ikpipe.evaluation.tracking import dls_predictor, track, track_batch
 from ikpipe.evaluation.trajectories import DEFAULTS, Trajectory, build
 from ikpipe.kinematics import load_robot
 
@@ -161,7 +162,7 @@ def test_non_finite_prediction_is_reported_with_time():
 
 def test_evaluate_reports_the_same_metric_names_for_a_model_and_the_reference():
     params = {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}},
-              "timing_repeats": 1, "timing_steps": 20}
+              "timing_repeats": 1, "timing_steps": 20, "suite": {"count": 2, "duration": 1.0}}
     exact = dls_predictor(PLANAR, 0.01)
     ref, _ = evaluate(PLANAR, None, params, 0.01)
     model, results = evaluate(PLANAR, lambda q: exact(q) * 1.01, params, 0.01)
@@ -171,3 +172,103 @@ def test_evaluate_reports_the_same_metric_names_for_a_model_and_the_reference():
     assert model["circle.open.dls_pos_err_max"] == pytest.approx(ref["circle.open.pos_err_max"])
     assert {"circle.time.model_us", "circle.time.svd_us", "circle.time.chol_us"} <= set(model)
     assert [r.traj.name for r in results] == ["circle", "rectangle"]
+    assert model["suite.paths"] == ref["suite.paths"] == 2
+    assert ref["suite.open.pos_err_max_p95_ratio"] == 1.0
+
+
+def euler_reference(robot, predictor, traj, mode, gain):
+    """θ_{k+1} = clip(θ_k + J†(θ_k)·(ẋ_d,k + K·e_k)·Δt), written out step by step: e_k = x_d,k − p(θ_k)
+    and, for angular rows, the rotation vector of R_d,k·R(θ_k)ᵀ (K = 0 in open loop)."""
+    lin = [i for i in robot.task_index if i < 3]
+    ang = [i - 3 for i in robot.task_index if i >= 3]
+    lower = np.where(robot.continuous, -np.inf, robot.lower)
+    upper = np.where(robot.continuous, np.inf, robot.upper)
+    q = [traj.q0.copy()]
+    clamps = 0
+    for k in range(traj.steps - 1):
+        u = traj.xdot_d[k].copy()
+        if mode == "closed":
+            pose = robot.fk(q[-1])[0]
+            e = list(traj.x_d[k, : len(lin)] - pose[lin, 3])
+            if ang:
+                e += list(Rotation.from_matrix(traj.R_d[k] @ pose[:3, :3].T).as_rotvec()[ang])
+            u = u + gain * np.array(e)
+        nxt = q[-1] + predictor(q[-1][None])[0].reshape(robot.dof, robot.task_dim) @ u * traj.dt
+        clamps += int(np.count_nonzero((nxt < lower) | (nxt > upper)))
+        q.append(np.clip(nxt, lower, upper))
+    return np.array(q), clamps
+
+
+def shifted(traj, q0, name):
+    """``traj`` started from ``q0`` instead: the same commanded velocities, positions moved with the start."""
+    robot = TITAN if traj.R_d is not None else PLANAR
+    delta = np.zeros(traj.x_d.shape[1])
+    n_lin = sum(1 for i in robot.task_index if i < 3)
+    delta[:n_lin] = (robot.fk(q0)[0, :3, 3] - robot.fk(traj.q0)[0, :3, 3])[robot.task_index[:n_lin]]
+    R_d = None if traj.R_d is None else traj.R_d @ (robot.fk(traj.q0)[0, :3, :3].T @ robot.fk(q0)[0, :3, :3])
+    return Trajectory(name, traj.kind, traj.t, traj.x_d + delta, traj.xdot_d, traj.dt, q0, R_d)
+
+
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_track_batch_equals_step_by_step_euler_for_each_path(mode):
+    rng = np.random.default_rng(3)
+    exact = dls_predictor(PLANAR, 0.01)
+    base = circle(duration=1.0)
+    trajs = [base] + [shifted(base, PLANAR.home + rng.normal(scale=0.2, size=3), f"c{i}") for i in range(3)]
+    calls = []
+
+    def predictor(q):
+        calls.append(q.shape)
+        return exact(q) * 1.02
+    tracks = track_batch(PLANAR, predictor, trajs, mode=mode, gain=10.0)
+    assert calls == [(4, 3)] * base.steps                      # lockstep: one call per step for all paths
+    for traj, trk in zip(trajs, tracks):
+        q, clamps = euler_reference(PLANAR, lambda q: exact(q) * 1.02, traj, mode, 10.0)
+        np.testing.assert_allclose(trk.q, q, rtol=0, atol=1e-12)
+        assert trk.clamps == clamps
+        single = track(PLANAR, lambda q: exact(q) * 1.02, traj, mode=mode, gain=10.0)
+        for name in ("q", "pinv", "command", "qdot", "clamped"):
+            np.testing.assert_allclose(getattr(trk, name), getattr(single, name), rtol=0, atol=1e-12)
+
+
+def test_track_batch_closed_loop_with_orientation_and_clamps_matches_the_euler_reference():
+    base = build(TITAN, "path3d", {**DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 0.5})
+    near_limit = TITAN.home.copy()
+    near_limit[4] = math.pi / 2 - 1e-3                        # yaw 0.06° from its limit: clamps
+    trajs = [base, shifted(base, near_limit, "limit")]
+    exact = dls_predictor(TITAN, 0.01)
+    pinv = np.zeros((6, 6))
+    pinv[4, 3:] = 1.0                                         # yaw follows every angular row
+
+    def predictor(q):
+        return exact(q) + pinv.reshape(1, -1) * 0.3
+    tracks = track_batch(TITAN, predictor, trajs, mode="closed", gain=10.0)
+    assert tracks[1].clamps > 0
+    for traj, trk in zip(trajs, tracks):
+        q, clamps = euler_reference(TITAN, predictor, traj, "closed", 10.0)
+        np.testing.assert_allclose(trk.q, q, rtol=0, atol=1e-12)
+        assert trk.clamps == clamps
+
+
+def test_track_batch_refuses_paths_with_different_steps():
+    with pytest.raises(IkpipeError, match="must share dt and steps"):
+        track_batch(PLANAR, dls_predictor(PLANAR, 0.01), [circle(duration=1.0), circle(duration=2.0)])
+    with pytest.raises(IkpipeError, match="at least one trajectory"):
+        track_batch(PLANAR, dls_predictor(PLANAR, 0.01), [])
+
+
+def test_outside_steps_count_the_tracked_configurations_the_guard_rejects():
+    params = {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": None}}, "suite": None}
+    threshold = PLANAR.home[0] + 0.05
+    calls = []
+
+    def status(q):
+        calls.append(len(q))
+        return (q[:, 0] > threshold).astype(np.int64)
+    out, results = evaluate(PLANAR, None, params, 0.01, timing=False, region_status=status)
+    trk = results[0].tracks["open"]
+    assert out["circle.open.outside_steps"] == np.count_nonzero(trk.q[:, 0] > threshold) > 0
+    assert out["circle.open.dls_outside_steps"] == out["circle.open.outside_steps"]
+    assert all(n == trk.q.shape[0] for n in calls) and len(calls) == 4   # one vectorised call per track
+    plain, _ = evaluate(PLANAR, None, params, 0.01, timing=False)
+    assert plain["circle.open.outside_steps"] == 0 and "suite.paths" not in plain

@@ -5,7 +5,8 @@ write metrics.json, per-step error curves (CSV, for ``dvc plots``) and PNG figur
 Metric names are flat and the same for every family: ``<trajectory>.<mode>.<metric>`` for the predictor's
 own path (mode ``open`` or ``closed``), ``<trajectory>.<mode>.dls_<metric>`` for the DLS reference's path,
 ``<trajectory>.<mode>.<metric>_ratio`` = predictor / DLS, and ``<trajectory>.time.<method>_us`` etc. for
-the per-step IK timing (see :mod:`.metrics`).
+the per-step IK timing (see :mod:`.metrics`). The generalisation suite (:mod:`.suite`: random smooth
+paths in the working region) adds ``suite.paths``, ``suite.dropped`` and ``suite.<mode>.<metric>``.
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
 from ..kinematics import Robot
 from ..params import read_params
+from ..region import Region
 from . import metrics as M
 from . import plots
-from .tracking import MODES, Predictor, Track, dls_predictor, track
+from .suite import evaluate_suite, suite_spec
+from .tracking import MODES, Predictor, Track, dls_predictor, track_batch
 from .trajectories import Trajectory, build_all, merged_params
 
 
@@ -39,12 +42,16 @@ class TrajectoryResult:
 
 
 def evaluate(robot: Robot, predictor: Predictor | None, params: dict | None, damping: float, *,
-             timing: bool = True, progress: Callable[[str], None] | None = None
+             timing: bool = True, progress: Callable[[str], None] | None = None,
+             region_status: Callable[[np.ndarray], np.ndarray] | None = None, region: Region | None = None
              ) -> tuple[dict[str, float], list[TrajectoryResult]]:
-    """Track every trajectory params define for ``robot`` in every mode.
+    """Track every trajectory params define for ``robot`` in every mode, then the generalisation suite.
+    Trajectories of equal dt and length are tracked in lockstep (:func:`.tracking.track_batch`).
 
     ``predictor`` None evaluates the DLS reference itself. ``params`` is params.yaml's ``eval`` section
-    (merged over the defaults). Returns (flat metrics, per-trajectory results).
+    (merged over the defaults). ``region_status`` (q ``(N, dof)`` → ``(N,)`` int, 0 inside) counts each
+    track's ``outside_steps`` (None: none counted); ``region`` (None: the whole joint box) is where the
+    suite draws and keeps its paths. Returns (flat metrics, per-trajectory results).
     """
     cfg = merged_params(params)
     modes = cfg.get("modes", list(MODES))
@@ -53,33 +60,44 @@ def evaluate(robot: Robot, predictor: Predictor | None, params: dict | None, dam
     gain = float(cfg["closed_loop_gain"])
     reference = dls_predictor(robot, damping)
     model = reference if predictor is None else predictor
+    trajs = build_all(robot, cfg)
+    if any(traj.name == "suite" for traj in trajs):
+        raise IkpipeError("params.yaml: no trajectory may be named 'suite' (the generalisation suite's metrics)")
+    suite = suite_spec(robot, cfg.get("suite"))
     out: dict[str, float] = {}
-    results = []
-    for traj in build_all(robot, cfg):
-        res = TrajectoryResult(traj)
-        for mode in modes:
+    results = [TrajectoryResult(traj) for traj in trajs]
+    batches: dict[tuple[float, int], list[TrajectoryResult]] = {}
+    for res in results:   # trajectories sharing dt and length advance in lockstep, one call per step
+        batches.setdefault((res.traj.dt, res.traj.steps), []).append(res)
+    for mode in modes:
+        for batch in batches.values():
             if progress:
-                progress(f"{traj.name} {mode} loop")
-            ref = track(robot, reference, traj, mode=mode, gain=gain)
-            ref_curves = M.error_curves(robot, traj, ref, damping)
-            if predictor is None:
-                trk, curves = ref, ref_curves
-            else:
-                trk = track(robot, model, traj, mode=mode, gain=gain)
-                curves = M.error_curves(robot, traj, trk, damping)
-            res.tracks[mode], res.curves[mode] = trk, curves
-            res.ref_tracks[mode], res.ref_curves[mode] = ref, ref_curves
-            stats = M.compare(M.summarise(curves, trk), M.summarise(ref_curves, ref))
-            out.update({f"{traj.name}.{mode}.{k}": v for k, v in stats.items()})
-        if timing:
-            if progress:
-                progress(f"{traj.name} timing")
-            ref = res.ref_tracks[modes[0]]
-            pick = np.unique(np.linspace(0, traj.steps - 1, min(traj.steps, int(cfg["timing_steps"]))).astype(int))
-            per_step = M.time_ik(robot, model, ref.q[pick], traj.xdot_d[pick], damping,
-                                 repeats=int(cfg["timing_repeats"]))
-            out.update({f"{traj.name}.time.{k}": v for k, v in M.timing_metrics(per_step, traj.steps).items()})
-        results.append(res)
+                progress(f"{', '.join(res.traj.name for res in batch)} {mode} loop")
+            batch_trajs = [res.traj for res in batch]
+            refs = track_batch(robot, reference, batch_trajs, mode=mode, gain=gain)
+            trks = refs if predictor is None else track_batch(robot, model, batch_trajs, mode=mode, gain=gain)
+            for res, ref, trk in zip(batch, refs, trks):
+                traj = res.traj
+                ref_curves = M.error_curves(robot, traj, ref, damping)
+                curves = ref_curves if predictor is None else M.error_curves(robot, traj, trk, damping)
+                res.tracks[mode], res.curves[mode] = trk, curves
+                res.ref_tracks[mode], res.ref_curves[mode] = ref, ref_curves
+                length = M.path_length(robot, traj)
+                stats = M.compare(M.summarise(curves, trk, path_length=length, region_status=region_status),
+                                  M.summarise(ref_curves, ref, path_length=length, region_status=region_status))
+                out.update({f"{traj.name}.{mode}.{k}": v for k, v in stats.items()})
+    for res in results if timing else []:
+        traj = res.traj
+        if progress:
+            progress(f"{traj.name} timing")
+        ref = res.ref_tracks[modes[0]]
+        pick = np.unique(np.linspace(0, traj.steps - 1, min(traj.steps, int(cfg["timing_steps"]))).astype(int))
+        per_step = M.time_ik(robot, model, ref.q[pick], traj.xdot_d[pick], damping,
+                             repeats=int(cfg["timing_repeats"]))
+        out.update({f"{traj.name}.time.{k}": v for k, v in M.timing_metrics(per_step, traj.steps).items()})
+    if suite is not None:
+        out.update(evaluate_suite(robot, predictor, suite, damping, modes=modes, gain=gain, region=region,
+                                  region_status=region_status, progress=progress))
     return out, results
 
 
@@ -178,13 +196,22 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
     ``dls``) on ``robot``'s trajectories, write ``out_dir`` and log to MLflow; returns the metrics.
 
     Every input is checked (model family and robot, dataset robot, params) before any tracking starts.
+    Steps outside the working region are counted with ``model.region_status`` (the DLS: the dataset's
+    region, none without one); the suite's paths come from the dataset's region (without ``data``: the
+    model's), the same for every family.
     """
     params = read_params(params_path)
     damping = reference_damping(robot, data, params)
+    region = None
+    if data is not None:
+        from ..dataset import dataset_region
+
+        region = dataset_region(data)
     if family == "dls":
         if model_dir is not None:
             raise IkpipeError("family dls is the exact DLS reference: drop --model (give --data for its damping)")
         predictor = None
+        region_status = None if region is None else (lambda q: region.status(robot, q))
     else:
         if model_dir is None:
             raise IkpipeError(f"give --model DIR, the {family} model folder written by ikpipe train")
@@ -195,8 +222,11 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
         if model.family != family:
             raise IkpipeError(f"{model_dir} holds a {model.family!r} model, not {family!r}")
         check_model_robot(model, robot)
-        predictor = model.predict
-    metrics, results = evaluate(robot, predictor, params.get("eval"), damping, progress=progress)
+        predictor, region_status = model.predict, model.region_status
+        if data is None:
+            region = getattr(model, "region_", None)
+    metrics, results = evaluate(robot, predictor, params.get("eval"), damping, progress=progress,
+                                region_status=region_status, region=region)
     written = write_outputs(out_dir, robot, family, damping, metrics, results, plot=plot)
     if mlflow:
         from .. import tracking

@@ -2,8 +2,9 @@
 the HLC loop of §3.3 and Figure 6-24).
 
 A predictor maps joint values ``(N, dof)`` to J† flattened row-major ``(N, dof*task)`` — a trained
-model's ``predict`` or :func:`dls_predictor`, the conventional DLS computed exactly. Tracking calls it
-with one configuration per step, as a 200 Hz controller does.
+model's ``predict`` or :func:`dls_predictor`, the conventional DLS computed exactly. :func:`track` calls it
+with one configuration per step, as a 200 Hz controller does; :func:`track_batch` advances P paths in
+lockstep with one call on ``(P, dof)`` per step (the same arithmetic per path).
 
 - open loop (the thesis): θ_{k+1} = θ_k + J†(θ_k)·ẋ_d,k·Δt;
 - closed loop (CLIK): the command is ẋ_d,k + K·e_k, e_k = (x_d,k − x(θ_k), orientation error) where the
@@ -81,45 +82,69 @@ def track(robot: Robot, predictor: Predictor, traj: Trajectory, *, mode: str = "
     """Integrate θ along ``traj`` with ``predictor`` (forward Euler, one configuration per call).
 
     ``mode`` "open" (thesis) or "closed" (CLIK with gain K = ``gain`` 1/s; K·Δt < 2 for stability).
+    :func:`track_batch` with this one path.
+    """
+    return track_batch(robot, predictor, [traj], mode=mode, gain=gain)[0]
+
+
+def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *, mode: str = "open",
+                gain: float = 10.0) -> list[Track]:
+    """Integrate P trajectories in lockstep: per step one predictor call on the P configurations
+    ``(P, dof)`` → ``(P, dof*task)``, then per path exactly :func:`track`'s arithmetic (the same
+    command, clamping and CLIK error), so every path's :class:`Track` is the one tracking it alone gives.
+
+    The trajectories must share dt and the number of steps (each has its own q0, x_d, ẋ_d, R_d).
+    Returns one Track per trajectory, in order.
     """
     if mode not in MODES:
         raise IkpipeError(f"unknown tracking mode {mode!r}; use one of {', '.join(MODES)}")
-    dt = traj.dt
+    if not trajs:
+        raise IkpipeError("track_batch needs at least one trajectory")
+    first = trajs[0]
+    dt, steps = first.dt, first.steps
     if not (math.isfinite(dt) and dt > 0):
-        raise IkpipeError(f"trajectory {traj.name}: time step dt must be > 0, got {dt}")
+        raise IkpipeError(f"trajectory {first.name}: time step dt must be > 0, got {dt}")
     if mode == "closed" and not (math.isfinite(gain) and 0 < gain * dt < 2):
         raise IkpipeError(f"closed-loop gain K = {gain} 1/s with dt = {dt} s is unstable or invalid; "
                           f"choose 0 < K < {2 / dt:g}")
-    if traj.x_d.shape[1] != robot.task_dim or traj.q0.shape != (robot.dof,):
-        raise IkpipeError(f"trajectory {traj.name} does not fit robot {robot.name} (task {list(robot.task)})")
-    steps, dof, task = traj.steps, robot.dof, robot.task_dim
+    for traj in trajs:
+        if traj.x_d.shape[1] != robot.task_dim or traj.q0.shape != (robot.dof,):
+            raise IkpipeError(f"trajectory {traj.name} does not fit robot {robot.name} (task {list(robot.task)})")
+        if traj.dt != dt or traj.steps != steps:
+            raise IkpipeError(f"trajectories tracked together must share dt and steps: {traj.name} has "
+                              f"dt {traj.dt} s and {traj.steps} steps, {first.name} {dt} s and {steps}")
+    n, dof, task = len(trajs), robot.dof, robot.task_dim
     lower = np.where(robot.continuous, -np.inf, robot.lower)
     upper = np.where(robot.continuous, np.inf, robot.upper)
-    q = np.empty((steps, dof))
-    pinv = np.empty((steps, dof, task))
-    command = traj.xdot_d.copy()
-    qdot = np.empty((steps, dof))
-    clamped = np.zeros((steps, dof), dtype=bool)
-    q[0] = traj.q0
+    q = np.empty((n, steps, dof))
+    pinv = np.empty((n, steps, dof, task))
+    command = np.stack([traj.xdot_d for traj in trajs])
+    qdot = np.empty((n, steps, dof))
+    clamped = np.zeros((n, steps, dof), dtype=bool)
+    x_d = np.stack([traj.x_d for traj in trajs])
+    R_d = None if first.R_d is None else np.stack([traj.R_d for traj in trajs])
+    q[:, 0] = np.stack([traj.q0 for traj in trajs])
     for k in range(steps):
-        out = np.asarray(predictor(q[k : k + 1]), dtype=np.float64)
-        if out.shape != (1, dof * task):
-            raise IkpipeError(f"predictor returned shape {out.shape} for one configuration; {robot.name} needs "
-                              f"(1, {dof * task}) (dof {dof} × task {task}) — was it trained for another robot?")
+        out = np.asarray(predictor(q[:, k]), dtype=np.float64)
+        if out.shape != (n, dof * task):
+            raise IkpipeError(f"predictor returned shape {out.shape} for {n} configuration(s); {robot.name} needs "
+                              f"({n}, {dof * task}) (dof {dof} × task {task}) — was it trained for another robot?")
         if not np.all(np.isfinite(out)):
-            raise IkpipeError(f"predictor returned a non-finite J† at t = {traj.t[k]:.3f} s "
-                              f"(q = {np.round(q[k], 4).tolist()}); the model is broken or far outside its data")
-        pinv[k] = out.reshape(dof, task)
+            p = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
+            raise IkpipeError(f"predictor returned a non-finite J† at t = {first.t[k]:.3f} s of trajectory "
+                              f"{trajs[p].name} (q = {np.round(q[p, k], 4).tolist()}); the model is broken or "
+                              "far outside its data")
+        pinv[:, k] = out.reshape(n, dof, task)
         if mode == "closed":
-            pose = robot.fk(q[k : k + 1])
-            R_d = None if traj.R_d is None else traj.R_d[k : k + 1]
-            command[k] += gain * task_error(robot, pose, traj.x_d[k : k + 1], R_d)[0]
-        qdot[k] = pinv[k] @ command[k]
+            pose = robot.fk(q[:, k])
+            command[:, k] += gain * task_error(robot, pose, x_d[:, k], None if R_d is None else R_d[:, k])
+        qdot[:, k] = (pinv[:, k] @ command[:, k, :, None])[:, :, 0]
         if k + 1 < steps:
-            nxt = q[k] + qdot[k] * dt
-            clamped[k] = (nxt < lower) | (nxt > upper)
-            if clamped[k].any():
-                nxt = np.clip(nxt, lower, upper)
-                qdot[k] = (nxt - q[k]) / dt
-            q[k + 1] = nxt
-    return Track(mode, float(gain), q, pinv, command, qdot, clamped)
+            nxt = q[:, k] + qdot[:, k] * dt
+            clamped[:, k] = (nxt < lower) | (nxt > upper)
+            hit = np.flatnonzero(clamped[:, k].any(axis=1))
+            if hit.size:
+                nxt[hit] = np.clip(nxt[hit], lower, upper)
+                qdot[hit, k] = (nxt[hit] - q[hit, k]) / dt
+            q[:, k + 1] = nxt
+    return [Track(mode, float(gain), q[p], pinv[p], command[p], qdot[p], clamped[p]) for p in range(n)]

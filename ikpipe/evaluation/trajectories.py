@@ -58,6 +58,16 @@ DEFAULTS: dict = {
                        "motion_scale": 1.0, "base_rotation_deg": [0.0, 0.0, 0.0]},
         },
     },
+    # generalisation suite (ikpipe/evaluation/suite.py): random smooth closed paths in the working region;
+    # dt, amplitude (largest offset, length unit) and speed (peak linear speed, unit/s) per robot
+    "suite": {
+        "count": 24, "seed": 0, "duration": 10.0, "harmonics": 3, "min_sigma": 0.2, "tries": 4,
+        "dt": 0.01, "amplitude": 0.3, "speed": 0.3,
+        "by_robot": {
+            "planar3r": {"dt": 0.01, "amplitude": 0.3, "speed": 0.3},
+            "titan2": {"dt": 0.005, "amplitude": 6.0, "speed": 6.0},
+        },
+    },
 }
 """Defaults of params.yaml's ``eval`` section (lengths in the robot's unit, angles in degrees)."""
 
