@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import IkpipeError
-from .kinematics import Robot
+from .kinematics import Robot, _number
 
 OUTSIDE_JOINT_BOX = 1
 """Status bit: a joint value lies outside the region's joint box."""
@@ -190,12 +190,6 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
         raise IkpipeError(f"{where}: the reference configuration lies outside the region's joint box; "
                           "widen joints_deg or move reference_deg")
     return region
-
-
-def _number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise IkpipeError(f"{where} must be a finite number, got {value!r}")
-    return float(value)
 
 
 def _to_internal(value: float, revolute: bool) -> float:
