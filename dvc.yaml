@@ -1,6 +1,6 @@
 # The study: sample → train → eval → export → report, for every robot × family.
-# Every cmd is an `ikpipe` command; deps name the modules each stage imports, so
-# editing one family's module reruns only that family's stages.
+# Every cmd is an `ikpipe` command; deps name the modules each stage imports. Loading
+# ikpipe.models imports every family, so model stages depend on the whole package.
 stages:
   sample:
     foreach: ${sample}
@@ -27,9 +27,8 @@ stages:
       --out data/${item.robot}/${item.family} --params params.yaml
     deps:
       - data/${item.robot}/dataset.h5
-      - ikpipe/models/base.py
+      - ikpipe/models
       - ikpipe/region.py
-      - ikpipe/models/${item.family}.py
       - ikpipe/tracking.py
     params:
       - train.${item.family}
@@ -51,9 +50,8 @@ stages:
       - data/${item.robot}/dataset.h5
       - ikpipe/evaluation
       - ikpipe/dataset.py
-      - ikpipe/models/base.py
+      - ikpipe/models
       - ikpipe/region.py
-      - ikpipe/models/${item.family}.py
     params:
       - eval
     outs:
@@ -107,9 +105,8 @@ stages:
     deps:
       - data/${item.robot}/${item.family}/model
       - ikpipe/export
-      - ikpipe/models/base.py
+      - ikpipe/models
       - ikpipe/region.py
-      - ikpipe/models/${item.family}.py
     params:
       - export.${item.family}
     outs:

@@ -55,14 +55,14 @@ def test_unsupported_family_is_a_clear_error():
 def test_corrupted_c_fails_verification(tmp_path, monkeypatch):
     robot, model = tiny_mlp("titan2", group_columns=TITAN_COLUMNS)
     model.save(tmp_path / "model")
-    original = c.BUILTIN_HOOKS["mlp"]
+    original = c.MODEL_SOURCES["mlp"]
 
     def corrupted(m, name):   # one output scale off by 1e-9 relative
         src = original(m, name)
         first = re.search(r"_y_half\[\d+\] = \{\n    ([-0-9.e]+)", src).group(1)
         return src.replace(first, repr(float(first) * (1 + 1e-9)), 1)
 
-    monkeypatch.setitem(c.BUILTIN_HOOKS, "mlp", corrupted)
+    monkeypatch.setitem(c.MODEL_SOURCES, "mlp", corrupted)
     with pytest.raises(VerificationError, match=r"differs from Python at configuration #\d+"):
         export_model(model, robot, ["c"], tmp_path / "direct")
     result = CliRunner().invoke(app, ["export", "titan2", "mlp", "--model", str(tmp_path / "model"),

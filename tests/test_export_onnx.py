@@ -40,11 +40,11 @@ def test_onnx_matches_predict_with_dynamic_batch(tmp_path, robot_name, columns, 
 
 def test_corrupted_graph_fails_verification(monkeypatch):
     robot, model = tiny_mlp("planar3r")
-    original = onnx_export.BUILTIN_HOOKS["mlp"]
+    original = onnx_export.MODEL_NODES["mlp"]
 
     def corrupted(m, graph, x):   # J† scaled by 1 + 1e-4
         return graph.op("Mul", original(m, graph, x), graph.const("oops", 1.0001))
 
-    monkeypatch.setitem(onnx_export.BUILTIN_HOOKS, "mlp", corrupted)
+    monkeypatch.setitem(onnx_export.MODEL_NODES, "mlp", corrupted)
     with pytest.raises(VerificationError, match="ONNX float32 pinv differs from Python at configuration"):
         onnx_export.verify(onnx_export.build(model), model, robot)

@@ -244,10 +244,9 @@ def test_kernel_text_export_read_back_by_an_independent_loader(tmp_path, family,
     assert [n["transfer"] for n in layout["networks"]] == [["radbas", "purelin"]] * len(model.groups_)
     assert layout["n_weights"] == sum(len(s["centres"]) * (3 + len(s["outputs"])) for s in model.submodels_)
     q_test = robot.lower + np.random.default_rng(8).random((20, 3)) * (robot.upper - robot.lower)
-    before = getattr(model, "fallback_count", 0)
     expected = model.predict(q_test)
     if hyper.get("spread") == 0.001:
-        assert model.fallback_count - before == 20
+        assert model.count_fallbacks(q_test) == 20
     np.testing.assert_allclose(kernel_loader(tmp_path / "text")(q_test), expected, rtol=0,
                                atol=1e-11 * np.abs(expected).max())
 
@@ -282,8 +281,7 @@ def test_exact_rbf_exports_allow_rounding_of_their_cancelling_sums_but_not_a_wro
     """Exact-RBF weights are large and cancel; the allowed error grows with Σ|a_j w_j| (computed
     here directly), and a single changed weight is still caught."""
     from ikpipe.export.verify import C_TOLERANCE, SUM_ROUNDING, VerificationError, configurations, \
-        model_allowed_error
-    from ikpipe.models.rbf import output_sum_scale
+        model_allowed_error, rbf_output_sum_scale
 
     robot, q, y = _planar_data(400)
     model = get_family("rbf")(design="exact", spread=0.9, regularization=1e-9).fit(q, y, robot=robot)
@@ -292,7 +290,7 @@ def test_exact_rbf_exports_allow_rounding_of_their_cancelling_sums_but_not_a_wro
     u = model.input_features(qc)           # input_scaling none: the features are the kernel inputs
     a = np.exp(-(sub["b"] ** 2) * ((u[:, None, :] - sub["centres"][None]) ** 2).sum(axis=2))
     direct = (a @ np.abs(sub["weights"]) + np.abs(sub["bias"])).max(axis=1)
-    np.testing.assert_allclose(output_sum_scale(model, qc), direct, rtol=1e-10)
+    np.testing.assert_allclose(rbf_output_sum_scale(model, qc), direct, rtol=1e-10)
     assert direct.max() > 1e3 * np.abs(model.predict(qc)).max()     # a strongly cancelling design
     allowed, note = model_allowed_error(model, qc, model.predict(qc), C_TOLERANCE)
     assert allowed.min() >= C_TOLERANCE and allowed.max() == pytest.approx(

@@ -16,7 +16,7 @@ from ikpipe.export import export_model
 from ikpipe.export.onnx import build as onnx_build
 from ikpipe.kinematics import load_robot
 from ikpipe.models import get_family, load_model
-from ikpipe.models.base import mapminmax, minmax_range
+from ikpipe.models.preprocessing import mapminmax, minmax_range
 
 
 def finite_difference_jacobian(robot, q, h=1e-6):

@@ -164,7 +164,9 @@ def test_save_load_predict_identical(tmp_path, consequents):
     model.save(tmp_path / "m")
     loaded = load_model(tmp_path / "m")
     q_new = np.random.default_rng(5).uniform(-2, 2, (60, 2))
+    attributes = dict(vars(loaded))
     np.testing.assert_array_equal(loaded.predict(q_new), model.predict(q_new))
+    assert vars(loaded).keys() == attributes.keys() and all(vars(loaded)[k] is v for k, v in attributes.items())
     info = model.fit_info_[0]["systems"]
     assert len(info) == 2 and len(info[0]["best_fitness"]) == 3
     # the stored fitness is eq. 5.5 of the stored system on the training data, in J† units

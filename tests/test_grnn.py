@@ -7,7 +7,7 @@ import pytest
 
 from ikpipe.errors import IkpipeError
 from ikpipe.models import get_family, load_model
-from ikpipe.models import rbf as rbf_mod
+from ikpipe.models import kernels
 from ikpipe.models.grnn import grnn_predict
 
 
@@ -35,13 +35,13 @@ def test_grnn_equals_nadaraya_watson(data):
     model = get_family("grnn")().fit(q, y)    # thesis spread 0.2, raw inputs
     assert model.submodels_[0]["spread"] == 0.2
     np.testing.assert_allclose(model.predict(qv), nadaraya_watson(qv, q, y, 0.2), rtol=1e-12, atol=1e-13)
-    assert model.fallback_count == 0
+    assert model.count_fallbacks(qv) == 0
 
 
 def test_blocks_do_not_change_the_estimate(data, monkeypatch):
     q, y, qv, _ = data
-    monkeypatch.setattr(rbf_mod, "CHUNK_ELEMENTS", 4 * len(q))    # 4 query rows per block
-    out, fallbacks = grnn_predict(qv, q, y, rbf_mod.kernel_b(0.15))
+    monkeypatch.setattr(kernels, "CHUNK_ELEMENTS", 4 * len(q))    # 4 query rows per block
+    out, fallbacks = grnn_predict(qv, q, y, kernels.kernel_b(0.15))
     np.testing.assert_allclose(out, nadaraya_watson(qv, q, y, 0.15), rtol=1e-12, atol=1e-13)
     assert fallbacks == 0
 
@@ -52,14 +52,13 @@ def test_underflow_falls_back_to_nearest_sample_and_is_counted(data):
     far = np.array([[40.0, -3.0], [-25.0, 30.0]])          # every weight is exp(-(83·d)²) = 0
     near = q[:3] + 1e-4
     out = model.predict(np.vstack([near, far]))
+    assert model.count_fallbacks(np.vstack([near, far])) == 2 and model.count_fallbacks(far[:1]) == 1
     assert np.isfinite(out).all()
     nearest = np.argmin(((q[None, :, :] - far[:, None, :]) ** 2).sum(axis=2), axis=1)
-    # up to the rounding of base.py's identity mapminmax ((y + 1)·2/2 − 1)
+    # up to the rounding of the identity mapminmax ((y + 1)·2/2 − 1)
     np.testing.assert_allclose(out[3:], y[nearest], rtol=0, atol=4e-16)
     np.testing.assert_allclose(out[:3], nadaraya_watson(near, q, y, 0.01), rtol=1e-10, atol=1e-15)
-    assert model.fallback_count == 2
-    model.predict(far[:1])
-    assert model.fallback_count == 3
+    np.testing.assert_array_equal(model.predict(np.vstack([near, far])), out)   # predict changes nothing
     # the formula itself would give 0/0 there
     with np.errstate(invalid="ignore"):
         assert np.isnan(nadaraya_watson(far, q, y, 0.01)).all()
@@ -84,7 +83,7 @@ def test_save_load_predict_identical(data, tmp_path):
     model = get_family("grnn")(spread=0.1, input_scaling="minmax").fit(q, y, dataset_hash="h")
     model.save(tmp_path / "m")
     loaded = load_model(tmp_path / "m")
-    assert type(loaded).family == "grnn" and loaded.fallback_count == 0 and loaded.dataset_hash_ == "h"
+    assert type(loaded).family == "grnn" and loaded.count_fallbacks(qv) == 0 and loaded.dataset_hash_ == "h"
     assert np.array_equal(loaded.predict(qv), model.predict(qv))
 
 
@@ -99,6 +98,7 @@ def test_c_export_reproduces_predict_including_fallbacks():
     """The C kernel sum matches predict on both paths: with spread 0.005 most verification
     configurations are farther than 0.16 rad from all 60 samples, so every weight underflows."""
     from ikpipe.export import c as c_export
+    from ikpipe.export.verify import model_configurations
     from ikpipe.kinematics import load_robot
     robot = load_robot("planar3r")
     rng = np.random.default_rng(2)
@@ -107,7 +107,7 @@ def test_c_export_reproduces_predict_including_fallbacks():
     export = c_export.generate(model, "g")
     checks = c_export.verify(export, model, robot, n=200)
     assert all(c.max_error < 1e-12 for c in checks)
-    assert 100 < model.fallback_count < 200        # both paths were exercised
+    assert 100 < model.count_fallbacks(model_configurations(model, robot, 200)) < 200   # both paths exercised
     wide = get_family("grnn")(spread=0.5).fit(q, robot.dls(q, 0.01).reshape(60, -1), robot=robot)
     assert all(c.max_error < 1e-12 for c in c_export.verify(c_export.generate(wide, "g"), wide, robot, n=200))
-    assert wide.fallback_count == 0
+    assert wide.count_fallbacks(model_configurations(wide, robot, 200)) == 0

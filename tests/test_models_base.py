@@ -1,4 +1,5 @@
-"""The model interface (ikpipe.models.base): features, groups, normalisation, base rotation, persistence."""
+"""The model interface (ikpipe.models.base, .preprocessing, .persistence): features, groups, normalisation,
+base rotation, persistence."""
 
 import json
 
@@ -8,8 +9,9 @@ import pytest
 from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import load_robot
 from ikpipe.models import FAMILIES, get_family, load_model
-from ikpipe.models.base import (Model, check_groups, groups_from_columns, mapminmax, mapminmax_reverse,
-                                minmax_range, task_rotation)
+from ikpipe.models.base import Model
+from ikpipe.models.preprocessing import (check_groups, groups_from_columns, mapminmax, mapminmax_reverse,
+                                         minmax_range, task_rotation)
 
 
 class Affine(Model):

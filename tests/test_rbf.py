@@ -8,8 +8,9 @@ from scipy.spatial.distance import cdist
 
 from ikpipe.errors import IkpipeError
 from ikpipe.models import get_family, load_model
-from ikpipe.models import rbf as rbf_mod
-from ikpipe.models.rbf import IllConditionedError, exact_design, kernel_b, ols_design
+from ikpipe.models import kernels
+from ikpipe.models.kernels import IllConditionedError, kernel_b
+from ikpipe.models.rbf import exact_design, ols_design
 
 
 def direct_kernel(x, c, spread):
@@ -32,7 +33,7 @@ def data():
 
 def test_kernel_is_half_at_distance_spread():
     x, c = np.array([[0.0, 0.0]]), np.array([[0.3, 0.4]])   # distance 0.5
-    a = rbf_mod.gaussian(x, c, kernel_b(0.5))
+    a = kernels.gaussian(x, c, kernel_b(0.5))
     assert a[0, 0] == pytest.approx(0.5, rel=1e-12)
     assert kernel_b(1.0) == pytest.approx(0.8326, abs=1e-4)
 
@@ -165,7 +166,7 @@ def test_prediction_in_small_blocks_equals_direct_formula(data, monkeypatch):
     model = get_family("rbf")(spread=0.15).fit(q, y)
     sub = model.submodels_[0]
     expected = direct_kernel(qv, sub["centres"], 0.15) @ sub["weights"] + sub["bias"]
-    monkeypatch.setattr(rbf_mod, "CHUNK_ELEMENTS", 7 * len(q))   # 7 rows per block, last one partial
+    monkeypatch.setattr(kernels, "CHUNK_ELEMENTS", 7 * len(q))   # 7 rows per block, last one partial
     np.testing.assert_allclose(model.predict(qv), expected, atol=1e-10)
 
 
@@ -210,7 +211,7 @@ def planar_data(n, seed):
                                    {"design": "incremental", "spread": 0.6, "max_neurons": 40,
                                     "group_columns": [[1], [2]], "features": "sincos", "base_rotation": True}])
 def test_c_export_reproduces_predict(hyper):
-    """The C kernel sum (export hook) compiles with the export's strict flags and matches predict."""
+    """The C kernel sum compiles with the export's strict flags and matches predict."""
     from ikpipe.export import c as c_export
     robot, q, y = planar_data(300, 1)
     model = get_family("rbf")(**hyper).fit(q, y, robot=robot)

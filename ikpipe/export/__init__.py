@@ -7,21 +7,10 @@ Layout of an export folder ``OUT``::
     OUT/text/weights.txt biases.txt layout.json verification.json
     OUT/c/ikpipe.c ikpipe.h verification.json
     OUT/onnx/pinv.onnx verification.json
-
-Family hooks. Each format asks the model's family for its part through a
-function looked up by name in the family's module (``ikpipe/models/<family>.py``),
-falling back to the format module's ``BUILTIN_HOOKS`` (where the mlp's live):
-
-    c_model_source(model, name) -> str          (see export/c.py)
-    text_export(model) -> TextParts              (export/text.py)
-    onnx_model_nodes(model, graph, x) -> str    (export/onnx.py)
-
-A family without a hook gets "FORMAT export not supported for FAMILY yet".
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from ..errors import IkpipeError
@@ -30,13 +19,6 @@ from .verify import N_VERIFY, VerificationError
 
 FORMATS = ("text", "c", "onnx")
 """Formats of a learned model, in the order they are produced."""
-
-
-def family_hook(model, name: str, builtin: dict):
-    """The export hook ``name`` for ``model``'s family, or None if there is none."""
-    module = sys.modules.get(type(model).__module__)
-    hook = getattr(module, name, None)
-    return hook if callable(hook) else builtin.get(model.family)
 
 
 def parse_formats(text: str, allowed=FORMATS) -> list[str]:
@@ -124,4 +106,4 @@ def export_dls(robot, damping: float, out, *, n_verify: int = N_VERIFY, seed: in
                                                 "compiler": compiler_version()}, None)
 
 
-__all__ = ["FORMATS", "VerificationError", "export_dls", "export_model", "family_hook", "parse_formats"]
+__all__ = ["FORMATS", "VerificationError", "export_dls", "export_model", "parse_formats"]

@@ -15,9 +15,8 @@ and tool z axis from the symbolic forward kinematics against the reference pose'
 constants (:func:`.dls_c.region_status_c`); 0 for a model without a region.
 ``PREFIX_step`` integrates θ̇ = J†·ẋ and returns the same status.
 
-Family hook: the regressor part comes from ``c_model_source(model, name) -> str``
-defined in the family's module (``ikpipe/models/<family>.py``), or from
-:data:`BUILTIN_HOOKS` (the mlp's lives here). It returns C text defining
+The regressor part comes from the family's generator in :data:`MODEL_SOURCES`,
+``source(model, name) -> str``: C text defining
 ``static void NAME(const double x[N_IN], double y[DOF*TASK])`` (plus any
 ``static const`` data) that maps the input features ``x`` = ``model.input_features(q)``
 to all flattened J† elements before the base rotation.
@@ -28,8 +27,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import IkpipeError
-from . import family_hook
-from .cbuild import CFLAGS, CExport, c_array, check_prefix, header, run_harness, step_source
+from .cbuild import (CFLAGS, CExport, c_array, check_prefix, header, mapminmax_c, mapminmax_reverse_c, run_harness,
+                     step_source)
+from .fuzzy_c import anfis_c_source, fuzzy_ga_c_source
+from .kernels_c import kernel_c_source
 from .verify import (C_TOLERANCE, N_VERIFY, Check, check, model_allowed_error, model_configurations,
                      pinv_element_name, status_check, step_reference)
 
@@ -74,13 +75,7 @@ def mlp_c_source(model, name: str) -> str:
         w, b = [np.asarray(a, np.float64) for a in net["weights"]], [np.asarray(a, np.float64) for a in net["biases"]]
         n_in = w[0].shape[1]
         width = max([n_in] + [m.shape[0] for m in w])
-        x_range = np.asarray(net["x_max"], np.float64) - np.asarray(net["x_min"], np.float64)
-        y_half = (np.asarray(net["y_max"], np.float64) - np.asarray(net["y_min"], np.float64)) / 2.0
-        outputs = [int(e) for e in net["outputs"]]
-        data = [f"static const double {p}_x_min[{n_in}] = {c_array(net['x_min'])};",
-                f"static const double {p}_x_range[{n_in}] = {c_array(x_range)};"]
-        body = [f"    for (i = 0; i < {n_in}; ++i)",
-                f"        u[i] = 2.0 * (x[i] - {p}_x_min[i]) / {p}_x_range[i] - 1.0;"]
+        data, body = mapminmax_c(p, net, "i")
         src, dst = "u", "v"
         for layer, (wl, bl) in enumerate(zip(w, b), start=1):
             n_out, n_prev = wl.shape
@@ -90,11 +85,9 @@ def mlp_c_source(model, name: str) -> str:
             if layer < len(w):   # a separate pass: -ffast-math builds vectorise the library tanh here
                 body.append(f"    for (j = 0; j < {n_out}; ++j) {dst}[j] = ikpipe_tansig({dst}[j]);")
             src, dst = dst, src
-        data.append(f"static const double {p}_y_min[{len(outputs)}] = {c_array(net['y_min'])};")
-        data.append(f"static const double {p}_y_half[{len(outputs)}] = {c_array(y_half)};")
-        data.append(f"static const int {p}_out[{len(outputs)}] = {{{', '.join(map(str, outputs))}}};")
-        body += [f"    for (j = 0; j < {len(outputs)}; ++j)",
-                 f"        y[{p}_out[j]] = ({src}[j] + 1.0) * {p}_y_half[j] + {p}_y_min[j];"]
+        out_data, out_body = mapminmax_reverse_c(p, net, "j", src)
+        data += out_data
+        body += out_body
         sizes = " -> ".join(str(s) for s in [n_in] + [m.shape[0] for m in w])
         parts.append(f"/* network {g + 1} ({sizes}, tansig hidden layers, linear output) */\n" + "\n".join(data))
         parts.append(f"static void {p}(const double *x, double *y)\n{{\n    double u[{width}], v[{width}];\n"
@@ -104,8 +97,9 @@ def mlp_c_source(model, name: str) -> str:
     return "\n".join(parts)
 
 
-BUILTIN_HOOKS = {"mlp": mlp_c_source}
-"""C hooks of families whose module does not define ``c_model_source`` itself."""
+MODEL_SOURCES = {"mlp": mlp_c_source, "rbf": kernel_c_source, "grnn": kernel_c_source,
+                 "anfis": anfis_c_source, "fuzzy_ga": fuzzy_ga_c_source}
+"""Family → generator of its regressor's C (see the module docstring)."""
 
 
 def _features_c(model) -> tuple[list[str], int]:
@@ -126,7 +120,7 @@ def _features_c(model) -> tuple[list[str], int]:
 
 
 def _rotation_c(model, up: str) -> list[str]:
-    """C applying J† ← J†·blockdiag(Rz(q₁))ᵀ over the task rows (base.task_rotation)."""
+    """C applying J† ← J†·blockdiag(Rz(q₁))ᵀ over the task rows (preprocessing.task_rotation)."""
     task = list(model.task_)
     pairs = [(task.index(a), task.index(b)) for a, b in (("x", "y"), ("wx", "wy")) if a in task]
     if not (model.base_rotation_ and pairs):
@@ -142,13 +136,13 @@ def _rotation_c(model, up: str) -> list[str]:
 def generate(model, prefix: str = "ikpipe") -> CExport:
     """C module (``PREFIX.c``, ``PREFIX.h``) computing ``model``'s J† as its predict does."""
     check_prefix(prefix)
-    hook = family_hook(model, "c_model_source", BUILTIN_HOOKS)
-    if hook is None:
+    source = MODEL_SOURCES.get(model.family)
+    if source is None:
         raise IkpipeError(f"C export not supported for {model.family} yet; export it as "
                           f"--format onnx or text if available, or use an mlp model")
     up = prefix.upper()
     feats, n_in = _features_c(model)
-    regressor = hook(model, f"{prefix}_model")
+    regressor = source(model, f"{prefix}_model")
     guard, status = "", "0"
     if getattr(model, "region_", None) is not None:
         from .dls_c import region_status_c

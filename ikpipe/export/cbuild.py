@@ -36,7 +36,7 @@ from ..region import OUTSIDE_JOINT_BOX, OUTSIDE_TASK_REGION
 from .verify import VerificationError
 
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
-"""Flags the exported C must compile cleanly with (issue 5, item 6)."""
+"""Flags the exported C must compile cleanly with."""
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,35 @@ def c_array(values, per_line: int = 4, indent: str = "    ") -> str:
     flat = [c_double(v) for v in arr.ravel()]
     lines = [", ".join(flat[i:i + per_line]) for i in range(0, len(flat), per_line)]
     return "{\n" + ",\n".join(indent + line for line in lines) + "\n}"
+
+
+def mapminmax_c(p: str, sub: dict, index: str) -> tuple[list[str], list[str]]:
+    """Static data ``P_x_min``, ``P_x_range`` and the loop over the int ``index`` computing a
+    group's regressor input ``u[] = 2(x[] − x_min)/(x_max − x_min) − 1`` (models.preprocessing.mapminmax,
+    same operations in the same order) from the features ``x[]``."""
+    n_in = len(sub["x_min"])
+    x_range = np.asarray(sub["x_max"], np.float64) - np.asarray(sub["x_min"], np.float64)
+    data = [f"static const double {p}_x_min[{n_in}] = {c_array(sub['x_min'])};",
+            f"static const double {p}_x_range[{n_in}] = {c_array(x_range)};"]
+    body = [f"    for ({index} = 0; {index} < {n_in}; ++{index})",
+            f"        u[{index}] = 2.0 * (x[{index}] - {p}_x_min[{index}]) / {p}_x_range[{index}] - 1.0;"]
+    return data, body
+
+
+def mapminmax_reverse_c(p: str, sub: dict, index: str, src: str) -> tuple[list[str], list[str]]:
+    """Static data ``P_y_min``, ``P_y_half``, ``P_out`` and the loop over the int ``index``
+    scattering a group's regressor outputs ``src[]`` into J† ``y[]`` as
+    ``(src + 1)·(y_max − y_min)/2 + y_min`` (models.preprocessing.mapminmax_reverse; the halving is
+    exact, so multiplying by the stored half rounds as Python does)."""
+    outputs = [int(e) for e in sub["outputs"]]
+    n = len(outputs)
+    y_half = (np.asarray(sub["y_max"], np.float64) - np.asarray(sub["y_min"], np.float64)) / 2.0
+    data = [f"static const double {p}_y_min[{n}] = {c_array(sub['y_min'])};",
+            f"static const double {p}_y_half[{n}] = {c_array(y_half)};",
+            f"static const int {p}_out[{n}] = {{{', '.join(map(str, outputs))}}};"]
+    body = [f"    for ({index} = 0; {index} < {n}; ++{index})",
+            f"        y[{p}_out[{index}]] = ({src}[{index}] + 1.0) * {p}_y_half[{index}] + {p}_y_min[{index}];"]
+    return data, body
 
 
 LEARNED_STATUS = """A learned J-dagger is trusted only where it was trained. The status is 0 when q

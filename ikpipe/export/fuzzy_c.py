@@ -1,18 +1,17 @@
 """C rule evaluation of the fuzzy families (ANFIS, Fuzzy-GA) for the C export (export/c.py).
 
-The families' ``c_model_source`` hooks (ikpipe/models/anfis.py, fuzzy_ga.py) call
-these generators. Each returns C defining ``static void NAME(const double *x, double *y)``
+Each generator returns C defining ``static void NAME(const double *x, double *y)``
 that maps the input features to every flattened J† element, evaluating each fuzzy
 system with the same operations in the same order as the Python code
 (ikpipe.models.anfis / fuzzy_ga), so the export verifies to float64 round-off:
 
-- input normalisation ``u = 2(x − x_min)/(x_max − x_min) − 1`` per group (base.mapminmax);
+- input normalisation ``u = 2(x − x_min)/(x_max − x_min) − 1`` per group (preprocessing.mapminmax);
 - ANFIS grid: triangular memberships, rules in ascending index (first input slowest)
   over the fired MF ranges, product AND, Σw, then Σ (w/Σw)·f_r with f_r = p_r·[u, 1];
   ANFIS cluster: log Gaussian strengths, shifted by their maximum, softmax, Σ w̄ f;
 - Fuzzy-GA: the two fired triangles per input (Ruspini partition) and the 2^d corner
   rules of the rule table, weighted average;
-- output ``y = (y_n + 1)(y_max − y_min)/2 + y_min`` (base.mapminmax_reverse).
+- output ``y = (y_n + 1)(y_max − y_min)/2 + y_min`` (preprocessing.mapminmax_reverse).
 """
 
 from __future__ import annotations
@@ -21,29 +20,8 @@ import math
 
 import numpy as np
 
-from .cbuild import c_array
-
-
-def _group_io(p: str, sub: dict, n_in: int) -> tuple[list[str], list[str]]:
-    """Static data and statements for one group's input normalisation into ``u``."""
-    x_range = np.asarray(sub["x_max"], np.float64) - np.asarray(sub["x_min"], np.float64)
-    data = [f"static const double {p}_x_min[{n_in}] = {c_array(sub['x_min'])};",
-            f"static const double {p}_x_range[{n_in}] = {c_array(x_range)};"]
-    body = [f"    for (i = 0; i < {n_in}; ++i)", f"        u[i] = 2.0 * (x[i] - {p}_x_min[i]) / {p}_x_range[i] - 1.0;"]
-    return data, body
-
-
-def _group_output(p: str, sub: dict) -> tuple[list[str], list[str]]:
-    """Static data and statements scattering the systems' outputs ``v`` into ``y``."""
-    outputs = [int(e) for e in sub["outputs"]]
-    y_min = np.asarray(sub["y_min"], np.float64)
-    y_span = np.asarray(sub["y_max"], np.float64) - y_min
-    k = len(outputs)
-    data = [f"static const double {p}_y_min[{k}] = {c_array(y_min)};",
-            f"static const double {p}_y_span[{k}] = {c_array(y_span)};",
-            f"static const int {p}_out[{k}] = {{{', '.join(map(str, outputs))}}};"]
-    body = [f"    for (j = 0; j < {k}; ++j)", f"        y[{p}_out[j]] = (v[j] + 1.0) * {p}_y_span[j] / 2.0 + {p}_y_min[j];"]
-    return data, body
+from ..models.fuzzy_ga import FuzzyGA
+from .cbuild import c_array, mapminmax_c, mapminmax_reverse_c
 
 
 def _assemble(name: str, helpers: str, groups: list[tuple[list[str], str]]) -> str:
@@ -171,7 +149,7 @@ static double {name}_cluster(const double *u, int n_rules, const double *centre,
     groups = []
     for g, sub in enumerate(model.submodels_):
         p = f"{name}_g{g}"
-        data, body = _group_io(p, sub, n_in)
+        data, body = mapminmax_c(p, sub, "i")
         cons = np.asarray(sub["consequents"], np.float64)
         n_sys, n_rules = cons.shape[0], cons.shape[1]
         data.append(f"static const double {p}_cons[{n_sys}][{n_rules * (n_in + 1)}] = "
@@ -190,7 +168,7 @@ static double {name}_cluster(const double *u, int n_rules, const double *centre,
             data.append(f"static const double {p}_centre[{n_sys}][{centres.shape[1]}] = {c_array(centres)};")
             data.append(f"static const double {p}_sigma[{n_sys}][{sigmas.shape[1]}] = {c_array(sigmas)};")
             call = f"{name}_cluster(u, {n_rules}, {p}_centre[j], {p}_sigma[j], {p}_cons[j])"
-        out_data, out_body = _group_output(p, sub)
+        out_data, out_body = mapminmax_reverse_c(p, sub, "j", "v")
         body += [f"    for (j = 0; j < {n_sys}; ++j)", f"        v[j] = {call};"] + out_body
         groups.append((data + out_data, _function(p, n_in, n_sys, body)))
     return _assemble(name, helpers, groups)
@@ -198,8 +176,6 @@ static double {name}_cluster(const double *u, int n_rules, const double *centre,
 
 def fuzzy_ga_c_source(model, name: str) -> str:
     """C for a ``fuzzy_ga`` model (thesis §5.2.2): MF centres and rule table per system."""
-    from ..models.fuzzy_ga import FuzzyGA
-
     n_in = len(model.submodels_[0]["x_min"])
     helpers = f"""
 /* Ruspini triangles over ascending centres c[0..n-1]: fired segment j and the upper weight */
@@ -241,7 +217,7 @@ static double {name}_system(const double *u, const int *n, const int *offset, co
     groups = []
     for g, sub in enumerate(model.submodels_):
         p = f"{name}_g{g}"
-        data, body = _group_io(p, sub, n_in)
+        data, body = mapminmax_c(p, sub, "i")
         systems = FuzzyGA.systems(sub, n_in)
         calls = []
         for k, (centres, table) in enumerate(systems):
@@ -253,6 +229,6 @@ static double {name}_system(const double *u, const int *n, const int *offset, co
                      f"static const double {q}_c[{sum(sizes)}] = {c_array(np.concatenate(centres))};",
                      f"static const double {q}_table[{math.prod(sizes)}] = {c_array(table.ravel())};"]
             calls.append(f"    v[{k}] = {name}_system(u, {q}_n, {q}_offset, {q}_c, {q}_table);")
-        out_data, out_body = _group_output(p, sub)
+        out_data, out_body = mapminmax_reverse_c(p, sub, "j", "v")
         groups.append((data + out_data, _function(p, n_in, len(systems), body + calls + out_body)))
     return _assemble(name, helpers, groups)

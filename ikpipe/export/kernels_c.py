@@ -1,13 +1,12 @@
-"""C regressor of the Gaussian-kernel families ``rbf`` and ``grnn`` (the ``c_model_source``
-hook of :mod:`ikpipe.models.rbf` and :mod:`ikpipe.models.grnn`; thesis §4.2.3-4.2.4).
+"""C regressor of the Gaussian-kernel families ``rbf`` and ``grnn`` for the C export
+(export/c.py; thesis §4.2.3-4.2.4).
 
 Per group, one kernel sum over the stored neurons, in the order Python evaluates it:
 u = mapminmax(x); d²_j = Σ_k (u_k − c_jk)² (k ascending); a_j = exp(−b²·d²_j); then
 
 - rbf:  y_n = Σ_j a_j·W[j] + bias;
 - grnn: y_n = Σ_j a_j·T[j] / Σ_j a_j, or T[nearest] when Σ_j a_j is below the smallest
-  normal double (the fallback of :func:`ikpipe.models.grnn.grnn_predict`; the C has no
-  mutable state, so it does not count fallbacks);
+  normal double (the fallback of :func:`ikpipe.models.grnn.grnn_predict`);
 
 and y = (y_n + 1)·(y_max − y_min)/2 + y_min scattered into J†. exp is skipped below −745.2,
 where it is exactly 0 in double (its underflow path is slow, and most neurons are far). Python sums with BLAS in
@@ -21,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import IkpipeError
-from .cbuild import c_array, c_double
+from .cbuild import c_array, c_double, mapminmax_c, mapminmax_reverse_c
 
 DBL_MIN_C = "2.2250738585072014e-308"   # DBL_MIN without <float.h> (the header promises only <math.h>)
 
@@ -38,16 +37,12 @@ def kernel_c_source(model, name: str) -> str:
         n_neurons, n_in = centres.shape
         n_out = table.shape[1]
         b = float(sub["b"])
-        x_range = np.asarray(sub["x_max"], np.float64) - np.asarray(sub["x_min"], np.float64)
-        y_half = (np.asarray(sub["y_max"], np.float64) - np.asarray(sub["y_min"], np.float64)) / 2.0
-        outputs = [int(e) for e in sub["outputs"]]
-        data = [f"static const double {p}_x_min[{n_in}] = {c_array(sub['x_min'])};",
-                f"static const double {p}_x_range[{n_in}] = {c_array(x_range)};",
+        in_data, in_body = mapminmax_c(p, sub, "k")
+        out_data, out_body = mapminmax_reverse_c(p, sub, "k", "acc")
+        data = [*in_data,
                 f"static const double {p}_c[{n_neurons}][{n_in}] = {c_array(centres, indent='')};",
                 f"static const double {p}_t[{n_neurons}][{n_out}] = {c_array(table, indent='')};",
-                f"static const double {p}_y_min[{n_out}] = {c_array(sub['y_min'])};",
-                f"static const double {p}_y_half[{n_out}] = {c_array(y_half)};",
-                f"static const int {p}_out[{n_out}] = {{{', '.join(map(str, outputs))}}};"]
+                *out_data]
         if model.family == "rbf":
             data.append(f"static const double {p}_bias[{n_out}] = {c_array(sub['bias'])};")
         grnn = model.family == "grnn"
@@ -55,8 +50,7 @@ def kernel_c_source(model, name: str) -> str:
                 f"    double u[{n_in}], acc[{n_out}];",
                 "    double den = 0.0, best = HUGE_VAL;" if grnn else "",
                 "    int i, j, k, nearest = 0;" if grnn else "    int i, j, k;",
-                f"    for (k = 0; k < {n_in}; ++k)",
-                f"        u[k] = 2.0 * (x[k] - {p}_x_min[k]) / {p}_x_range[k] - 1.0;",
+                *in_body,
                 f"    for (k = 0; k < {n_out}; ++k) acc[k] = 0.0;",
                 f"    for (j = 0; j < {n_neurons}; ++j) {{",
                 "        double d2 = 0.0, a;",
@@ -74,8 +68,7 @@ def kernel_c_source(model, name: str) -> str:
                      f"        acc[k] = den < {DBL_MIN_C} ? {p}_t[nearest][k] : acc[k] / den;"]
         else:
             body += [f"    for (k = 0; k < {n_out}; ++k) acc[k] += {p}_bias[k];"]
-        body += [f"    for (k = 0; k < {n_out}; ++k)",
-                 f"        y[{p}_out[k]] = (acc[k] + 1.0) * {p}_y_half[k] + {p}_y_min[k];"]
+        body += out_body
         what = (f"rbf network, {n_neurons} Gaussian neurons" if not grnn
                 else f"grnn, {n_neurons} pattern neurons") + f", spread {sub['spread']:g}"
         parts.append(f"/* group {g + 1}: {what}, {n_in} inputs, {n_out} outputs */\n" + "\n".join(data))

@@ -12,10 +12,9 @@ for a planar3r 4×30 net); verification then fails and says so, and
 The graph holds the whole of ``model.predict``: input features (Gather, Sin,
 Cos), the family's regressor, and the base rotation J†·blockdiag(Rz(q₁))ᵀ.
 
-Family hook: ``onnx_model_nodes(model, graph: Graph, x: str) -> str`` in the
-family's module, or :data:`BUILTIN_HOOKS`, adds nodes mapping the feature tensor
-named ``x`` ``(N, n_in)`` to a tensor ``(N, dof*task)`` (all J† elements before
-the base rotation) and returns its name.
+The family's entry of :data:`MODEL_NODES`, ``nodes(model, graph: Graph, x: str) -> str``,
+adds nodes mapping the feature tensor named ``x`` ``(N, n_in)`` to a tensor
+``(N, dof*task)`` (all J† elements before the base rotation) and returns its name.
 """
 
 from __future__ import annotations
@@ -25,7 +24,6 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from ..errors import IkpipeError
-from . import family_hook
 from .verify import (N_VERIFY, ONNX_TOLERANCE, Check, VerificationError, check, model_configurations,
                      pinv_element_name)
 
@@ -86,7 +84,8 @@ def mlp_onnx_nodes(model, graph: Graph, x: str) -> str:
     return graph.op("Gather", joined, graph.const("order", position, np.int64), axis=1)
 
 
-BUILTIN_HOOKS = {"mlp": mlp_onnx_nodes}
+MODEL_NODES = {"mlp": mlp_onnx_nodes}
+"""Family → builder of its regressor's nodes (see the module docstring)."""
 
 
 def _features(model, graph: Graph, q: str) -> str:
@@ -105,7 +104,7 @@ def _features(model, graph: Graph, q: str) -> str:
 
 
 def _rotation(model, graph: Graph, q: str, flat: str) -> str:
-    """J† ← J†·blockdiag(Rz(q₁))ᵀ over the task rows (as base.task_rotation), ``(N, dof*task)``."""
+    """J† ← J†·blockdiag(Rz(q₁))ᵀ over the task rows (as preprocessing.task_rotation), ``(N, dof*task)``."""
     dof, task = model.dof_, list(model.task_)
     m = len(task)
     pinv = graph.op("Reshape", flat, graph.const("shape3", [-1, dof, m], np.int64))
@@ -125,8 +124,8 @@ def _rotation(model, graph: Graph, q: str, flat: str) -> str:
 
 def build(model, dtype: str = "float32") -> bytes:
     """Serialized, checked ONNX model of ``model.predict`` in ``dtype`` (float32 or float64)."""
-    hook = family_hook(model, "onnx_model_nodes", BUILTIN_HOOKS)
-    if hook is None:
+    nodes = MODEL_NODES.get(model.family)
+    if nodes is None:
         raise IkpipeError(f"ONNX export not supported for {model.family} yet; export it as c or text "
                           "(ONNX covers mlp models)")
     if model.features_ == "jacobian":
@@ -137,7 +136,7 @@ def build(model, dtype: str = "float32") -> bytes:
     np_type, onnx_type, _ = DTYPES[dtype]
     graph = Graph(np_type)
     dof, n_out = model.dof_, model.dof_ * model.task_dim_
-    y = hook(model, graph, _features(model, graph, "q"))
+    y = nodes(model, graph, _features(model, graph, "q"))
     if model.base_rotation_:
         y = _rotation(model, graph, "q", y)
     graph.nodes.append(helper.make_node("Identity", [y], ["pinv"]))

@@ -15,7 +15,8 @@ region the model was trained on (``region``, ``region_reference``, ``continuous`
 ``robot_yaml``, formulas in ``region_doc``), from which a controller computes the
 same extrapolation status as :meth:`Model.region_status` and the C export.
 
-Every family writes the same three files (issues 7, 8):
+Every family writes the same three files, its parts built by its entry of
+:data:`TEXT_PARTS`:
 
 - ``mlp``: layers ``dotprod`` + ``tansig`` …, last ``purelin``;
 - ``rbf`` / ``grnn`` as MATLAB's newrbe/newrb/newgrnn networks (thesis §4.2.3-4.2.4):
@@ -27,9 +28,6 @@ Every family writes the same three files (issues 7, 8):
   systems, one per J† element; the premise (membership-function) parameters go to
   ``weights.txt``, the consequents (rule outputs) to ``biases.txt``, system by system,
   with each system's offsets in the layout.
-
-Family hook: ``text_export(model) -> TextParts`` in the family's module, or
-:data:`BUILTIN_HOOKS`.
 """
 
 from __future__ import annotations
@@ -41,7 +39,8 @@ import numpy as np
 
 from ..errors import IkpipeError
 from ..fileio import write_json_atomic, write_text_atomic
-from . import family_hook
+from ..models.fuzzy_ga import FuzzyGA
+from ..models.fuzzy_numerics import ordered_sum
 from .verify import (C_TOLERANCE, N_VERIFY, Check, check, model_allowed_error, model_configurations,
                      pinv_element_name, status_check)
 
@@ -160,8 +159,6 @@ def kernel_text_export(model) -> TextParts:
 
 def fuzzy_text_export(model) -> TextParts:
     """ANFIS (grid or cluster premise) or Fuzzy-GA systems (thesis §5.2.1-5.2.2), one entry per group."""
-    from ..models.fuzzy_ga import FuzzyGA
-
     weights, biases, networks = [], [], []
     w_off = b_off = 0
     n_in = len(model.submodels_[0]["x_min"])
@@ -198,8 +195,9 @@ def fuzzy_text_export(model) -> TextParts:
     return TextParts(weights, biases, networks, FUZZY_ORDER, {k: FUZZY_DOC[k] for k in kinds})
 
 
-BUILTIN_HOOKS = {"mlp": mlp_text_export, "rbf": kernel_text_export, "grnn": kernel_text_export,
-                 "anfis": fuzzy_text_export, "fuzzy_ga": fuzzy_text_export}
+TEXT_PARTS = {"mlp": mlp_text_export, "rbf": kernel_text_export, "grnn": kernel_text_export,
+              "anfis": fuzzy_text_export, "fuzzy_ga": fuzzy_text_export}
+"""Family → ``parts(model) -> TextParts``."""
 
 
 def _floats(values) -> list[float]:
@@ -215,10 +213,10 @@ def _lines(arrays) -> str:
 
 def build(model) -> dict[str, str]:
     """File name → text of the three files for ``model``."""
-    hook = family_hook(model, "text_export", BUILTIN_HOOKS)
-    if hook is None:
+    parts_of = TEXT_PARTS.get(model.family)
+    if parts_of is None:
         raise IkpipeError(f"text export not supported for {model.family} yet; use the c or onnx format")
-    parts = hook(model)
+    parts = parts_of(model)
     layout = {
         "format": FORMAT, "format_version": 4, "family": model.family, "robot": model.robot_name_,
         "dof": model.dof_, "task": list(model.task_), "dataset_hash": model.dataset_hash_,
@@ -398,8 +396,6 @@ def _read_system(kind: str, sys: dict, u: np.ndarray, w_all: np.ndarray, b_all: 
 def _weighted_linear(w: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Σ_r (w_r / Σw) (p_r · [u, 1]); 0 where no rule fires. Sums run in index order, as
     the model and the C do: large consequents cancel, so the order shows at 1e-12."""
-    from ..models.anfis import ordered_sum
-
     total = ordered_sum(w, axis=1)
     f = ordered_sum(u[:, None, :] * p[None, :, :-1], axis=2) + p[:, -1]
     wbar = w / np.where(total > 0, total, 1.0)[:, None]

@@ -2,7 +2,7 @@
 measure, and the failure that stops an export.
 
 An export reports success only after its artifact reproduced the Python
-reference on ``N_VERIFY`` seeded, in-limit configurations (issue 5, item 6), and,
+reference on ``N_VERIFY`` seeded, in-limit configurations, and,
 for a model trained on a working region that part of them leaves, up to
 ``N_VERIFY / 2`` more drawn inside the region (:func:`model_configurations`), so
 that both outcomes of the region guard are checked.
@@ -30,7 +30,7 @@ from ..kinematics import Robot
 from ..region import OUTSIDE_JOINT_BOX, OUTSIDE_TASK_REGION
 
 N_VERIFY = 1000
-"""Configurations every export is checked on (issue 5: at least 1,000)."""
+"""Configurations every export is checked on (at least 1,000)."""
 
 C_TOLERANCE = 1e-12
 """Largest accepted error of float64 C against Python."""
@@ -167,24 +167,42 @@ SUM_ROUNDING = 16
 """Ulps of the summed terms' magnitude allowed where a model's outputs are long cancelling sums."""
 
 
+def rbf_output_sum_scale(model, q: np.ndarray) -> np.ndarray:
+    """Per configuration ``q (N, dof)`` of an rbf model, the largest Σ_j |a_j·w_jk| + |bias_k|
+    over the outputs, in J† units ``(N,)``: the size of the terms whose cancellation an
+    exact design's large weights rely on."""
+    # lazy: the DLS export verifies with this module and needs no model family
+    from ..models.rbf import rbf_predict
+
+    scale = np.zeros(len(q))
+    for sub, u in model.normalised_inputs(q):
+        half = (np.asarray(sub["y_max"]) - np.asarray(sub["y_min"])) / 2.0
+        # a_j ≥ 0, so the network with |weights| and |bias| sums the magnitudes of the terms
+        terms = rbf_predict(u, sub["centres"], np.abs(sub["weights"]), np.abs(sub["bias"]), float(sub["b"]))
+        scale = np.maximum(scale, (terms * half).max(axis=1))
+    return scale
+
+
+OUTPUT_SUM_SCALES = {"rbf": rbf_output_sum_scale}
+"""Family → ``scale(model, q) -> (N,)`` for the families whose outputs are long cancelling sums."""
+
+
 def model_allowed_error(model, q: np.ndarray, pinv: np.ndarray, tolerance: float) -> tuple[np.ndarray | None, str]:
     """Per-configuration allowed error for ``model``'s exports, ``(N,)``, and a note; (None, "")
     when the fixed ``tolerance`` applies.
 
     A family whose output is a sum of large, cancelling terms (the exact RBF: weights up
-    to ~1e5 for outputs of ~1) defines ``output_sum_scale(model, q) -> (N,)``, the largest
+    to ~1e5 for outputs of ~1) has an entry in :data:`OUTPUT_SUM_SCALES` giving the largest
     Σ|term| of an output in label units. Two correct float64 evaluations that sum in
     different orders (BLAS in Python, index order in C) differ by up to a few ulps of
     that sum, so the allowed error is max(tolerance, SUM_ROUNDING·ε·Σ|term| / max(1, |J†|)).
     A wrong weight or index still gives errors of order one.
     """
-    from . import family_hook
-
-    hook = family_hook(model, "output_sum_scale", {})
-    if hook is None:
+    sum_scale = OUTPUT_SUM_SCALES.get(model.family)
+    if sum_scale is None:
         return None, ""
     scale = np.maximum(1.0, np.max(np.abs(pinv), axis=1))
-    allowed = np.maximum(tolerance, SUM_ROUNDING * np.finfo(np.float64).eps * hook(model, q) / scale)
+    allowed = np.maximum(tolerance, SUM_ROUNDING * np.finfo(np.float64).eps * sum_scale(model, q) / scale)
     return allowed, f"allowed error max({tolerance:g}, {SUM_ROUNDING}·eps·sum|terms|/max(1,|J†|)) per configuration"
 
 

@@ -17,7 +17,9 @@ import yaml
 
 from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir, file_sha256, write_json_atomic
-from .base import FAMILIES, Model, groups_from_columns, read_model_json, register_family
+from .base import FAMILIES, Model, register_family
+from .persistence import read_model_json
+from .preprocessing import groups_from_columns
 
 _FAMILY_MODULES = ("mlp", "rbf", "grnn", "anfis", "fuzzy_ga")
 

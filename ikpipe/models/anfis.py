@@ -2,7 +2,7 @@
 
 ANFIS has a single output (thesis §4.1.2), so the family trains one fuzzy inference
 system per J† element (six for the planar arm, Table 6-1). Each system maps the
-normalised regressor input ``x (N, d)`` (``mapminmax`` to [−1, 1], see base.py) to one
+normalised regressor input ``x (N, d)`` (``mapminmax`` to [−1, 1], see preprocessing.py) to one
 normalised J† element:
 
 - premise, ``partition="grid"`` (thesis, MATLAB ``genfis1``): ``n_mfs`` triangular
@@ -47,11 +47,11 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Callable
 
 import numpy as np
-import scipy.linalg
 import scipy.sparse
 
 from ..errors import IkpipeError
 from .base import Model, register_family
+from .fuzzy_numerics import ordered_sum, solve_normal_equations
 
 _CHUNK = 4096          # rows per chunk: bounds the (chunk, rules) work arrays
 
@@ -144,19 +144,6 @@ def softmax_rows(logw: np.ndarray) -> np.ndarray:
     return e / e.sum(axis=1, keepdims=True)
 
 
-def ordered_sum(a: np.ndarray, axis: int) -> np.ndarray:
-    """Sum along ``axis`` strictly left to right.
-
-    numpy's sum/einsum may reorder (pairwise, SIMD); the C export adds in index order,
-    and with large, cancelling consequents the order shows, so predictions use this.
-    """
-    a = np.moveaxis(a, axis, 0)
-    out = a[0].copy()
-    for term in a[1:]:
-        out += term
-    return out
-
-
 def linear_terms(x: np.ndarray, p: np.ndarray) -> np.ndarray:
     """p_n · [x_n, 1] row by row, summed in index order: ``x (N, d)``, ``p (N, d+1)`` → ``(N,)``."""
     return ordered_sum(x * p[:, :-1], axis=1) + p[:, -1]
@@ -173,38 +160,6 @@ def design_matrix(x: np.ndarray, wbar: np.ndarray) -> np.ndarray:
     """Dense consequent design matrix ``(N, R*(d+1))``: column r*(d+1)+j is w̄_r·[x, 1]_j."""
     xa = np.column_stack([x, np.ones(len(x))])
     return (wbar[:, :, None] * xa[:, None, :]).reshape(len(x), -1)
-
-
-def solve_normal_equations(gram, rhs: np.ndarray, ridge: float) -> np.ndarray:
-    """Least-squares solution from AᵀA (dense or scipy.sparse) and Aᵀy, float64.
-
-    AᵀA + ridge·mean(diag)·I is factorised by Cholesky: banded (``solveh_banded``) when
-    the sparse AᵀA of a triangular grid has a narrow band (rules interact only with grid
-    neighbours), dense otherwise. The tiny ridge gives rules that no sample fires (zero
-    rows) a zero consequent, as the minimum-norm solution would; if Cholesky still fails,
-    a minimum-norm least-squares solve of the normal equations is used.
-    """
-    k = gram.shape[0]
-    diag = gram.diagonal()
-    shift = ridge * max(float(np.mean(diag)), np.finfo(float).tiny)
-    if scipy.sparse.issparse(gram):
-        coo = gram.tocoo()
-        band = int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
-        if 3 * band < k:
-            upper = coo.row <= coo.col
-            ab = np.zeros((band + 1, k))
-            ab[band + coo.row[upper] - coo.col[upper], coo.col[upper]] = coo.data[upper]
-            ab[band] += shift
-            try:
-                return scipy.linalg.solveh_banded(ab, rhs, check_finite=False)
-            except np.linalg.LinAlgError:
-                pass
-        gram = gram.toarray()
-    try:
-        factor = scipy.linalg.cho_factor(gram + shift * np.eye(k), lower=True, check_finite=False)
-        return scipy.linalg.cho_solve(factor, rhs, check_finite=False)
-    except np.linalg.LinAlgError:
-        return scipy.linalg.lstsq(gram, rhs, check_finite=False)[0]
 
 
 def lse_consequents(x: np.ndarray, y: np.ndarray, premise, fired=None, ridge: float = 1e-12) -> np.ndarray:
@@ -554,9 +509,3 @@ class Anfis(Model):
         return np.stack([system_predict(p, c, x) for p, c in zip(self.premises(state), state["consequents"])],
                         axis=1)
 
-
-def c_model_source(model, name: str) -> str:
-    """C export hook (ikpipe/export/c.py): the rule evaluation of every system."""
-    from ..export.fuzzy_c import anfis_c_source
-
-    return anfis_c_source(model, name)

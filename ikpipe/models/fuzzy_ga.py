@@ -2,7 +2,7 @@
 (thesis §4.1.3, §5.2.2, Figure 5-6, eq. 5.5, §6.2.2, Table 6-2; Park, Cho & Cha 1995 [17]).
 
 As for ANFIS, one fuzzy system per J† element (six for the planar arm, §6.2.2). Its
-inputs are the regressor features normalised to [−1, 1] (``mapminmax``, base.py); its
+inputs are the regressor features normalised to [−1, 1] (``mapminmax``, preprocessing.py); its
 output universe is the element's training range [lo, hi] with its middle at the
 training median (outputs are *not* normalised, so eq. 5.5 measures the error in J†
 units as the thesis did).
@@ -64,8 +64,8 @@ from typing import Callable
 import numpy as np
 
 from ..errors import IkpipeError
-from .anfis import ordered_sum, solve_normal_equations
 from .base import Model, register_family
+from .fuzzy_numerics import ordered_sum, solve_normal_equations
 
 MF_BITS = 2                        # thesis: two bits per variable for the number of MFs
 MF_COUNTS = (3, 5, 7, 9)
@@ -383,19 +383,11 @@ class FuzzyGA(Model):
             out.append((centres, flat_t.reshape(sizes)))
         return out
 
-    def _predict_core(self, state, x):
-        # decoding the chromosomes costs more than inferring one configuration: do it once
-        # per group state (a tracking loop calls predict thousands of times); the state is
-        # kept in the cache so that its id cannot be reused by another object
-        cache = self.__dict__.setdefault("_decoded", {})
-        key = (id(state), x.shape[1])
-        if key not in cache:
-            cache[key] = (state, self.systems(state, x.shape[1]))
-        return np.stack([infer(x, c, t) for c, t in cache[key][1]], axis=1)
+    def _prepare_group(self, state):
+        # decoding the chromosomes costs more than inferring one configuration, and a
+        # tracking loop calls predict thousands of times: decode once per group
+        return self.systems(state, len(state["x_min"]))
 
+    def _predict_core(self, systems, x):
+        return np.stack([infer(x, c, t) for c, t in systems], axis=1)
 
-def c_model_source(model, name: str) -> str:
-    """C export hook (ikpipe/export/c.py): the rule evaluation of every system."""
-    from ..export.fuzzy_c import fuzzy_ga_c_source
-
-    return fuzzy_ga_c_source(model, name)

@@ -11,9 +11,9 @@ every sample (relative to the spread) all a_j underflow and MATLAB returns
 0/0 = NaN; here, when Σ_j a_j is below the smallest normal float64 (every weight
 zero or subnormal, so the ratio has lost its precision), the output is the
 target of the nearest training sample — the limit of the estimate as the spread
-shrinks — and :attr:`GRNN.fallback_count` counts such queries.
+shrinks — and :meth:`GRNN.count_fallbacks` counts such queries.
 
-Inputs and outputs are treated as in ``rbf`` (shared :class:`KernelModel`):
+Inputs and outputs are treated as in ``rbf`` (shared :class:`.kernels.KernelModel`):
 raw features by default, no output normalisation (the weights sum to one, so an
 affine output map commutes with the estimate); ``spread_search`` picks the
 spread from ``spread_grid`` by the validation-split MSE or (``spread_metric:
@@ -25,8 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import register_family
-# c_model_source: the C export looks its hook up in this module; one generator serves both families.
-from .rbf import KernelModel, c_model_source, kernel_b, mse, row_blocks, sq_distances  # noqa: F401
+from .kernels import KernelModel, kernel_b, mse, row_blocks, sq_distances
 
 TINY = np.finfo(np.float64).tiny
 
@@ -60,16 +59,13 @@ class GRNN(KernelModel):
     Hyper-parameters: ``spread`` (default 0.2 as the thesis), ``spread_search`` /
     ``spread_grid`` / ``spread_metric``, ``input_scaling`` none | minmax. Learned state per group:
     ``centres (Q, n_in)`` (the training inputs), ``targets (Q, n_out)``, ``b``, ``spread``.
-    ``fallback_count`` counts the queries answered by the nearest-sample fallback
-    since the model was built or loaded (training-time counts are in ``fit_info_``).
+    The validation split's fallbacks are ``fit_info_[g]["val_fallbacks"]`` (the training
+    samples never fall back: each is a centre at distance 0); :meth:`count_fallbacks`
+    counts them for any queries.
     """
 
     family = "grnn"
     hyper_defaults = {**KernelModel.kernel_defaults, "spread": 0.2}
-
-    def __init__(self, **hyper):
-        super().__init__(**hyper)
-        self.fallback_count = 0
 
     def _fit_core(self, x, y, *, val, callback, seed, group):
         def fit(spread: float) -> dict:
@@ -91,6 +87,10 @@ class GRNN(KernelModel):
         return state, info
 
     def _predict_core(self, state, x):
-        out, fallbacks = grnn_predict(x, state["centres"], state["targets"], float(state["b"]))
-        self.fallback_count += fallbacks
-        return out
+        return grnn_predict(x, state["centres"], state["targets"], float(state["b"]))[0]
+
+    def count_fallbacks(self, q) -> int:
+        """How many (configuration, group) pairs of ``q (N, dof)`` :meth:`predict` answers by
+        the nearest-sample fallback."""
+        return sum(grnn_predict(x, sub["centres"], sub["targets"], float(sub["b"]))[1]
+                   for sub, x in self.normalised_inputs(q))

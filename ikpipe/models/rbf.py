@@ -6,8 +6,7 @@ gave 5,002 neurons and the largest planar error, 0.070 m; newrb gave nearly
 5,000 neurons with poor performance) and Appendix C.
 
 Hidden neuron j with centre c_j answers a_j(x) = exp(−(b·‖x − c_j‖)²) with
-b = √(ln 2)/spread = 0.8326/spread, so a_j = 0.5 at distance ``spread`` (MATLAB
-radbas/newrbe). The output is y(x) = Σ_j a_j(x)·W[j, :] + bias.
+b = 0.8326/spread (:mod:`.kernels`). The output is y(x) = Σ_j a_j(x)·W[j, :] + bias.
 
 Designs (hyper-parameter ``design``):
 
@@ -29,78 +28,27 @@ Designs (hyper-parameter ``design``):
   ``max_neurons``. Unlike newrb the bias column is part of the orthogonal basis
   from the start, so every tracked SSE is that of the least-squares fit with bias.
 
-Inputs are the raw features by default (``input_scaling: none``, as MATLAB's
-radial-basis networks have no input processing); outputs are not normalised
-(an affine map per output commutes with the linear layer). ``spread_search``
-picks the spread from ``spread_grid`` by the validation-split MSE, or with
-``spread_metric: median_abs`` by the median absolute error: the few near-singular
-labels (|J†| up to 1/(2λ)) dominate any mean of squares and pull the choice to
-spreads that are poor on every well-conditioned configuration (on planar3r the
-MSE picks 0.05, whose circle J† error is 300× that of the median's 0.12).
+Input scaling, unnormalised outputs and the spread search are shared with ``grnn``
+(:class:`.kernels.KernelModel`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
 from ..errors import IkpipeError
-from .base import Model, mapminmax, register_family
+from .base import register_family
+from .kernels import (B_FACTOR, IllConditionedError, KernelModel, check_positive, gaussian, kernel_b, mse,
+                      row_blocks)
 
-B_FACTOR = math.sqrt(math.log(2.0))
-"""b·spread: radbas(b·spread) = 0.5 (MATLAB writes 0.8326)."""
-
-CHUNK_ELEMENTS = 1 << 16
-"""Kernel entries evaluated per block (512 kB of float64): bounds prediction memory at any N, and
-blocks that stay in cache ran ~2x faster than 32 MB ones (planar3r grnn, 10,002 neurons)."""
-
-DEFAULT_SPREAD_GRID = (0.05, 0.07, 0.1, 0.14, 0.2, 0.28, 0.4, 0.56, 0.8, 1.0, 1.4, 2.0)
 DESIGNS = ("exact", "incremental")
-INPUT_SCALINGS = ("none", "minmax")
-
-
-class IllConditionedError(IkpipeError):
-    """The exact RBF system is numerically singular for this spread and data."""
 
 
 # -- kernel ----------------------------------------------------------------------------------------
-
-def kernel_b(spread: float) -> float:
-    """Hidden-layer bias b = √(ln 2)/spread (newrbe, newgrnn)."""
-    return B_FACTOR / spread
-
-
-def sq_distances(x: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """Squared Euclidean distances ``(M, Q)`` between ``x (M, d)`` and ``centres (Q, d)``.
-
-    Summed dimension by dimension as (x_k − c_k)², not as ‖x‖² + ‖c‖² − 2x·c, so a
-    sample's distance to itself is exactly 0 and the C export computes the same sums.
-    """
-    out = np.zeros((len(x), len(centres)))
-    tmp = np.empty_like(out)
-    for k in range(x.shape[1]):
-        np.subtract(x[:, k, None], centres[None, :, k], out=tmp)
-        np.square(tmp, out=tmp)
-        out += tmp
-    return out
-
-
-def gaussian(x: np.ndarray, centres: np.ndarray, b: float) -> np.ndarray:
-    """Hidden-layer outputs a = exp(−b²‖x − c‖²) ``(M, Q)`` for ``x (M, d)``, ``centres (Q, d)``."""
-    out = sq_distances(x, centres)
-    out *= -(b * b)
-    return np.exp(out, out=out)
-
-
-def row_blocks(n_rows: int, n_cols: int) -> Iterator[slice]:
-    """Row slices of at most ``CHUNK_ELEMENTS / n_cols`` rows covering ``range(n_rows)``."""
-    step = max(1, CHUNK_ELEMENTS // max(1, n_cols))
-    for start in range(0, n_rows, step):
-        yield slice(start, min(start + step, n_rows))
-
 
 def kernel_matrix(x: np.ndarray, b: float) -> np.ndarray:
     """Gaussian matrix A[i, j] = exp(−b²‖x_i − x_j‖²) ``(Q, Q)``, filled block by block (no Q² temporaries)."""
@@ -238,91 +186,7 @@ def ols_design(x: np.ndarray, y: np.ndarray, b: float, *, goal: float = 0.0, max
     return np.asarray(picks, dtype=np.int64), np.ascontiguousarray(theta[1:]), theta[0].copy(), history
 
 
-# -- spread search -------------------------------------------------------------------------------------
-
-def search_spread(grid, fit: Callable[[float], object], val_error: Callable[[object], float],
-                  key: str = "val_mse"):
-    """Pick the spread of ``grid`` whose fitted state has the smallest validation error.
-
-    ``fit(spread) -> state`` may raise :class:`IllConditionedError` (that spread is
-    skipped, its error recorded as inf). Returns (best spread, its state, table of
-    {"spread", key} for every candidate). IkpipeError if no spread worked.
-    """
-    best, table = None, []
-    for spread in grid:
-        try:
-            state = fit(float(spread))
-        except IllConditionedError:
-            table.append({"spread": float(spread), key: math.inf})
-            continue
-        err = float(val_error(state))
-        table.append({"spread": float(spread), key: err})
-        if best is None or err < best[1]:
-            best = (float(spread), err, state)
-    if best is None:
-        raise IkpipeError(f"spread search: every spread of {list(grid)} gave an ill-conditioned design; "
-                          "try smaller spreads or regularization > 0")
-    return best[0], best[2], table
-
-
-def mse(pred: np.ndarray, target: np.ndarray) -> float:
-    """Mean squared error over all samples and outputs."""
-    return float(np.mean((pred - target) ** 2))
-
-
-def median_abs(pred: np.ndarray, target: np.ndarray) -> float:
-    """Median absolute error over all samples and outputs."""
-    return float(np.median(np.abs(pred - target)))
-
-
-SPREAD_METRICS = {"mse": mse, "median_abs": median_abs}
-
-
-# -- model classes -------------------------------------------------------------------------------------
-
-class KernelModel(Model):
-    """Hyper-parameters and input scaling shared by the Gaussian-kernel families (rbf, grnn)."""
-
-    normalise_outputs = False    # affine output maps commute with both output layers
-    kernel_defaults = {"spread": 1.0, "spread_search": False, "spread_grid": list(DEFAULT_SPREAD_GRID),
-                       "spread_metric": "mse", "input_scaling": "none"}
-
-    @property
-    def normalise_inputs(self) -> bool:
-        return self.hyper["input_scaling"] == "minmax"
-
-    def _check_family_hyper(self) -> None:
-        h = self.hyper
-        if h["input_scaling"] not in INPUT_SCALINGS:
-            raise IkpipeError(f"{self.family}: input_scaling must be one of {', '.join(INPUT_SCALINGS)}, "
-                              f"got {h['input_scaling']!r}")
-        _positive(self.family, "spread", h["spread"])
-        if not isinstance(h["spread_search"], bool):
-            raise IkpipeError(f"{self.family}: spread_search must be true or false, got {h['spread_search']!r}")
-        if h["spread_metric"] not in SPREAD_METRICS:
-            raise IkpipeError(f"{self.family}: spread_metric must be one of {', '.join(SPREAD_METRICS)}, "
-                              f"got {h['spread_metric']!r}")
-        grid = h["spread_grid"]
-        if not isinstance(grid, (list, tuple)) or not grid:
-            raise IkpipeError(f"{self.family}: spread_grid must be a non-empty list of positive spreads")
-        for s in grid:
-            _positive(self.family, "spread_grid entry", s)
-
-    def _spreads(self, val) -> list[float]:
-        """The spreads to try: the grid when searching (needs a validation split), else the one spread."""
-        if not self.hyper["spread_search"]:
-            return [float(self.hyper["spread"])]
-        if val is None:
-            raise IkpipeError(f"{self.family}: spread_search needs a validation split; sample the dataset "
-                              "with a non-zero val fraction or set spread_search: false")
-        return [float(s) for s in self.hyper["spread_grid"]]
-
-    def _search(self, spreads, fit, predict, val):
-        """search_spread scoring ``predict(state, x_val)`` against ``val = (x_val, y_val)`` by ``spread_metric``."""
-        metric = self.hyper["spread_metric"]
-        error = SPREAD_METRICS[metric]
-        return search_spread(spreads, fit, lambda s: error(predict(s, val[0]), val[1]), f"val_{metric}")
-
+# -- the model family ----------------------------------------------------------------------------------
 
 @register_family
 class RBF(KernelModel):
@@ -345,9 +209,9 @@ class RBF(KernelModel):
         h = self.hyper
         if h["design"] not in DESIGNS:
             raise IkpipeError(f"rbf: design must be one of {', '.join(DESIGNS)}, got {h['design']!r}")
-        _positive(self.family, "max_condition", h["max_condition"])
+        check_positive(self.family, "max_condition", h["max_condition"])
         for key in ("regularization", "goal"):
-            _positive(self.family, key, h[key], allow_zero=True)
+            check_positive(self.family, key, h[key], allow_zero=True)
         m = h["max_neurons"]
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
             raise IkpipeError(f"rbf: max_neurons must be a positive integer, got {m!r}")
@@ -394,30 +258,3 @@ class RBF(KernelModel):
     def _predict_core(self, state, x):
         return rbf_predict(x, state["centres"], state["weights"], state["bias"], float(state["b"]))
 
-
-def c_model_source(model, name: str) -> str:
-    """Export hook (ikpipe.export.c): C kernel sum of an rbf or grnn model, see export/kernels_c.py."""
-    from ..export.kernels_c import kernel_c_source   # lazy: models must not need the export package
-    return kernel_c_source(model, name)
-
-
-def output_sum_scale(model, q: np.ndarray) -> np.ndarray:
-    """Export-verification hook (export/verify.py): per configuration ``q (N, dof)``, the
-    largest Σ_j |a_j·w_jk| + |bias_k| over the outputs, in J† units ``(N,)`` — the size of
-    the terms whose cancellation an exact design's large weights rely on."""
-    x = model.input_features(q)
-    scale = np.zeros(len(q))
-    for sub in model.submodels_:
-        u = mapminmax(x, sub["x_min"], sub["x_max"])
-        half = (np.asarray(sub["y_max"]) - np.asarray(sub["y_min"])) / 2.0
-        # a_j ≥ 0, so the network with |weights| and |bias| sums the magnitudes of the terms
-        terms = rbf_predict(u, sub["centres"], np.abs(sub["weights"]), np.abs(sub["bias"]), float(sub["b"]))
-        scale = np.maximum(scale, (terms * half).max(axis=1))
-    return scale
-
-
-def _positive(family: str, key: str, value, allow_zero: bool = False) -> None:
-    if (isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer))
-            or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero)):
-        kind = "a number >= 0" if allow_zero else "a positive number"
-        raise IkpipeError(f"{family}: {key} must be {kind}, got {value!r}")

@@ -1,0 +1,178 @@
+"""What a model does around its family's regressor (thesis §5.3, §6.3.1): input features,
+the joints they use, base-joint equivariance, output groups and ``mapminmax`` scaling.
+
+- input features: joint angles as in the thesis, or sin/cos of revolute angles, of the
+  joints J† depends on (q₁ is left out with base_rotation, and joints the Jacobian is
+  invariant to are detected and left out, such as the Titan II's roll); or the task-row
+  Jacobian (thesis Figure 5-4);
+- base-joint equivariance: J†(q) = J†(q with q₁=0)·R(q₁)ᵀ with R = blockdiag(Rz(q₁))
+  over the task rows, so the regressor sees q₂…qₙ only;
+- output groups: which J† elements each sub-model learns (thesis Figure 6-17: the
+  Titan II used four networks, columns 1–3, 4, 5 and 6);
+- MATLAB ``mapminmax`` normalisation of inputs and of each group's outputs to [−1, 1].
+
+J† is flattened row-major ``(N, dof*task)``, element ``r*task + c`` being J†[r, c].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import IkpipeError
+from ..kinematics import invariant_joints
+
+FEATURES = ("angles", "sincos", "jacobian")
+
+
+# -- normalisation (MATLAB mapminmax) --------------------------------------------------------------
+
+def minmax_range(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column (min, max) of ``x (N, d)`` for :func:`mapminmax`.
+
+    A constant column gets max = min + 2, so it maps to x − min − 1 (MATLAB's
+    mapminmax passes such rows with unit gain) and the plain formula stays valid
+    for exporters (no division by zero). Constant means a range within 1e-12 of the
+    column's magnitude: Jacobian elements that are zero analytically vary by ~1e-14
+    of round-off, which a full-range map would blow up into noise inputs.
+    """
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    scale = np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    hi = np.where(hi - lo > 1e-12 * scale, hi, lo + 2.0)
+    return lo.astype(np.float64), hi.astype(np.float64)
+
+
+def scaling_range(x: np.ndarray, normalise: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`minmax_range` of ``x (N, d)``, or with ``normalise`` False the range (−1, 1),
+    which makes :func:`mapminmax` the identity (up to its rounding)."""
+    if normalise:
+        return minmax_range(x)
+    return -np.ones(x.shape[1]), np.ones(x.shape[1])
+
+
+def mapminmax(x: np.ndarray, x_min: np.ndarray, x_max: np.ndarray) -> np.ndarray:
+    """x_n = 2(x − x_min)/(x_max − x_min) − 1, column-wise; ``x (N, d)``."""
+    return 2.0 * (x - x_min) / (x_max - x_min) - 1.0
+
+
+def mapminmax_reverse(y_n: np.ndarray, y_min: np.ndarray, y_max: np.ndarray) -> np.ndarray:
+    """y = (y_n + 1)(y_max − y_min)/2 + y_min, the inverse of :func:`mapminmax`."""
+    return (y_n + 1.0) * (y_max - y_min) / 2.0 + y_min
+
+
+# -- output groups ----------------------------------------------------------------------------------
+
+def output_groups(groups, group_columns, dof: int, task_dim: int) -> list[list[int]]:
+    """Element groups from ``groups`` (element indices) or ``group_columns`` (J† columns);
+    default one group of all ``dof*task_dim`` elements."""
+    if group_columns is not None:
+        return groups_from_columns(group_columns, dof, task_dim)
+    if groups is not None:
+        return check_groups(groups, dof * task_dim)
+    return [list(range(dof * task_dim))]
+
+
+def groups_from_columns(cols, dof: int, task: int) -> list[list[int]]:
+    """Element groups from lists of 1-based J† column numbers (thesis Figure 6-17).
+
+    ``cols`` e.g. ``[[1, 2, 3], [4], [5], [6]]`` for the Titan II; each group gets
+    every element ``r*task + (c-1)`` of its columns, sorted. The columns must cover
+    1..task exactly once.
+    """
+    cols = _check_partition(cols, 1, task, "group_columns", "J† column numbers")
+    return [sorted(r * task + (c - 1) for c in g for r in range(dof)) for g in cols]
+
+
+def check_groups(groups, n_out: int) -> list[list[int]]:
+    """Validate element groups: non-empty lists of integers covering 0..n_out−1 exactly once."""
+    return _check_partition(groups, 0, n_out - 1, "groups", "J† element indices")
+
+
+def _check_partition(groups, lo: int, hi: int, name: str, what: str) -> list[list[int]]:
+    """``groups`` as lists of ints that together hold every integer lo..hi exactly once."""
+    if not isinstance(groups, (list, tuple)) or not groups:
+        raise IkpipeError(f"{name} must be a non-empty list of lists of {what} {lo}..{hi}")
+    for g in groups:
+        if not isinstance(g, (list, tuple)) or not g:
+            raise IkpipeError(f"{name}: every group must be a non-empty list of {what}, got {g!r}")
+        for e in g:
+            if isinstance(e, bool) or not isinstance(e, (int, np.integer)) or not lo <= e <= hi:
+                raise IkpipeError(f"{name}: {e!r} is not an integer in {lo}..{hi}")
+    if sorted(int(e) for g in groups for e in g) != list(range(lo, hi + 1)):
+        raise IkpipeError(f"{name} {groups} must cover every one of the {what} {lo}..{hi} exactly once")
+    return [[int(e) for e in g] for g in groups]
+
+
+# -- base-joint equivariance -------------------------------------------------------------------------
+
+def task_rotation(task: tuple[str, ...], q1: np.ndarray) -> np.ndarray:
+    """blockdiag(Rz(q₁)) restricted to the task rows: ``(N, task, task)``.
+
+    Rows x, y (and wx, wy) rotate about the base z axis; z and wz are fixed.
+    """
+    m = len(task)
+    c, s = np.cos(q1), np.sin(q1)
+    rot = np.zeros((len(q1), m, m))
+    rot[:, range(m), range(m)] = 1.0
+    for a, b in (("x", "y"), ("wx", "wy")):
+        if a in task:
+            i, j = task.index(a), task.index(b)
+            rot[:, i, i], rot[:, i, j], rot[:, j, i], rot[:, j, j] = c, -s, s, c
+    return rot
+
+
+def check_base_rotation(task: tuple[str, ...], first_revolute: bool) -> None:
+    """Raise IkpipeError unless the base-rotation identity applies (DESIGN.md "Facts")."""
+    if not first_revolute:
+        raise IkpipeError("base_rotation needs a revolute first joint (rotating about the base z axis); "
+                          "set base_rotation: false")
+    for a, b in (("x", "y"), ("wx", "wy")):
+        if (a in task) != (b in task):
+            raise IkpipeError(f"base_rotation needs task rows {a} and {b} together (task is {list(task)}); "
+                              "set base_rotation: false")
+
+
+def remove_base_rotation(y: np.ndarray, q: np.ndarray, task: tuple[str, ...]) -> np.ndarray:
+    """J†(q₁=0) = J†(q)·R(q₁): the labels a base-rotation regressor learns, ``y (N, dof*task)``
+    flattened J†(q) at ``q (N, dof)`` → the same shape."""
+    pinv = y.reshape(len(q), q.shape[1], len(task))
+    return (pinv @ task_rotation(task, q[:, 0])).reshape(len(q), -1)
+
+
+def apply_base_rotation(y: np.ndarray, q: np.ndarray, task: tuple[str, ...]) -> np.ndarray:
+    """J†(q) = J†(q₁=0)·R(q₁)ᵀ from a regressor's flattened J†(q₁=0) ``y (N, dof*task)``."""
+    pinv = y.reshape(len(q), q.shape[1], len(task))
+    return (pinv @ task_rotation(task, q[:, 0]).transpose(0, 2, 1)).reshape(len(q), -1)
+
+
+# -- input features -------------------------------------------------------------------------------------
+
+def regressor_joints(robot, q: np.ndarray, *, features: str, base_rotation: bool, drop_invariant: bool,
+                     seed: int) -> tuple[list[int], list[int]]:
+    """(invariant joints, input joints), 0-based, for training data ``q (N, dof)``.
+
+    The invariant joints (:func:`ikpipe.kinematics.invariant_joints`, detected only with a
+    ``robot``, joint-value features and ``drop_invariant``) and, with ``base_rotation``,
+    q₁ are left out of the input joints.
+    """
+    detect = robot is not None and features != "jacobian" and drop_invariant
+    invariant = invariant_joints(robot, q, seed=seed) if detect else []
+    return invariant, [j for j in range(1 if base_rotation else 0, q.shape[1]) if j not in invariant]
+
+
+def input_features(q: np.ndarray, features: str, input_joints: list[int], revolute: list[bool],
+                   feature_robot=None) -> np.ndarray:
+    """Regressor input ``(N, n_in)`` from ``q (N, dof)``: the ``input_joints``' angles as they
+    are, or (sincos) sin and cos of each revolute angle (prismatic kept), or (jacobian,
+    thesis §5.2 Figure 5-4) the task-row Jacobian J(q) of ``feature_robot`` flattened
+    row-major ``[task row][joint]`` (n_in = task·dof; J in the robot's length unit per radian)."""
+    if features == "jacobian":
+        return feature_robot.jacobian(q).reshape(len(q), -1)
+    if features == "angles":
+        return q[:, input_joints].copy()
+    parts = []
+    for j in input_joints:
+        if revolute[j]:
+            parts += [np.sin(q[:, j]), np.cos(q[:, j])]
+        else:
+            parts.append(q[:, j])
+    return np.stack(parts, axis=1)
