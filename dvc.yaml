@@ -1,6 +1,8 @@
 # The study: sample → train → eval → export → report, for every robot × family.
-# Every cmd is an `ikpipe` command; deps name the modules each stage imports, so
-# editing one family's module reruns only that family's stages.
+# Every cmd is an `ikpipe` command (ikpipe/cli.py → ikpipe/stages/<stage>.py); deps name
+# every module and robot file the stage loads (the model families as one package: the
+# registry in ikpipe/models/__init__.py imports them all), and params the keys it reads,
+# so changing one family's parameters reruns only that family's stages.
 stages:
   sample:
     foreach: ${sample}
@@ -10,9 +12,16 @@ stages:
         --sampler ${item.sampler} --split ${item.split} --params params.yaml --out data/${key}/dataset.h5
       deps:
         - ikpipe/robots/${key}.yaml
+        - ikpipe/__init__.py
+        - ikpipe/cli.py
+        - ikpipe/errors.py
+        - ikpipe/fileio.py
+        - ikpipe/params.py
         - ikpipe/kinematics.py
         - ikpipe/region.py
         - ikpipe/dataset.py
+        - ikpipe/stages/__init__.py
+        - ikpipe/stages/sample.py
       params:
         - sample.${key}
       outs:
@@ -27,14 +36,28 @@ stages:
       --out data/${item.robot}/${item.family} --params params.yaml
     deps:
       - data/${item.robot}/dataset.h5
-      - ikpipe/models/base.py
+      - ikpipe/robots/${item.robot}.yaml
+      - ikpipe/__init__.py
+      - ikpipe/cli.py
+      - ikpipe/errors.py
+      - ikpipe/fileio.py
+      - ikpipe/params.py
+      - ikpipe/kinematics.py
       - ikpipe/region.py
-      - ikpipe/models/${item.family}.py
-      - ikpipe/tracking.py
+      - ikpipe/dataset.py
+      - ikpipe/stages/__init__.py
+      - ikpipe/stages/inputs.py
+      - ikpipe/stages/train.py
+      - ikpipe/mlflow_runs.py
+      - ikpipe/models
     params:
       - train.${item.family}
     outs:
       - data/${item.robot}/${item.family}/model
+      # the run id eval and export resume: beside the model (a new run never changes the
+      # model's hash) and not cached (every run has its own)
+      - data/${item.robot}/${item.family}/mlflow_run.json:
+          cache: false
     metrics:
       - data/${item.robot}/${item.family}/train_metrics.json:
           cache: false
@@ -49,11 +72,21 @@ stages:
     deps:
       - data/${item.robot}/${item.family}/model
       - data/${item.robot}/dataset.h5
-      - ikpipe/evaluation
-      - ikpipe/dataset.py
-      - ikpipe/models/base.py
+      - ikpipe/robots
+      - ikpipe/__init__.py
+      - ikpipe/cli.py
+      - ikpipe/errors.py
+      - ikpipe/fileio.py
+      - ikpipe/params.py
+      - ikpipe/kinematics.py
       - ikpipe/region.py
-      - ikpipe/models/${item.family}.py
+      - ikpipe/dataset.py
+      - ikpipe/stages/__init__.py
+      - ikpipe/stages/inputs.py
+      - ikpipe/stages/evaluate.py
+      - ikpipe/mlflow_runs.py
+      - ikpipe/models
+      - ikpipe/evaluation
     params:
       - eval
     outs:
@@ -77,10 +110,20 @@ stages:
         ikpipe eval ${key} dls --data data/${key}/dataset.h5 --out data/${key}/dls/eval --params params.yaml
       deps:
         - data/${key}/dataset.h5
-        - ikpipe/evaluation
-        - ikpipe/dataset.py
-        - ikpipe/region.py
+        - ikpipe/robots
+        - ikpipe/__init__.py
+        - ikpipe/cli.py
+        - ikpipe/errors.py
+        - ikpipe/fileio.py
+        - ikpipe/params.py
         - ikpipe/kinematics.py
+        - ikpipe/region.py
+        - ikpipe/dataset.py
+        - ikpipe/stages/__init__.py
+        - ikpipe/stages/inputs.py
+        - ikpipe/stages/evaluate.py
+        - ikpipe/mlflow_runs.py
+        - ikpipe/evaluation
       params:
         - eval
       outs:
@@ -106,10 +149,21 @@ stages:
       --params params.yaml --out data/${item.robot}/${item.family}/export
     deps:
       - data/${item.robot}/${item.family}/model
-      - ikpipe/export
-      - ikpipe/models/base.py
+      - ikpipe/robots/${item.robot}.yaml
+      - ikpipe/__init__.py
+      - ikpipe/cli.py
+      - ikpipe/errors.py
+      - ikpipe/fileio.py
+      - ikpipe/params.py
+      - ikpipe/kinematics.py
       - ikpipe/region.py
-      - ikpipe/models/${item.family}.py
+      - ikpipe/dataset.py
+      - ikpipe/stages/__init__.py
+      - ikpipe/stages/inputs.py
+      - ikpipe/stages/export.py
+      - ikpipe/mlflow_runs.py
+      - ikpipe/models
+      - ikpipe/export
     params:
       - export.${item.family}
     outs:
@@ -120,9 +174,20 @@ stages:
     do:
       cmd: ikpipe export ${key} dls --format c --damping ${item.damping} --out data/${key}/dls/export
       deps:
-        - ikpipe/export
-        - ikpipe/kinematics.py
         - ikpipe/robots/${key}.yaml
+        - ikpipe/__init__.py
+        - ikpipe/cli.py
+        - ikpipe/errors.py
+        - ikpipe/fileio.py
+        - ikpipe/params.py
+        - ikpipe/kinematics.py
+        - ikpipe/region.py
+        - ikpipe/dataset.py
+        - ikpipe/stages/__init__.py
+        - ikpipe/stages/inputs.py
+        - ikpipe/stages/export.py
+        - ikpipe/mlflow_runs.py
+        - ikpipe/export
       params:
         - sample.${key}.damping
       outs:
@@ -132,6 +197,14 @@ stages:
     cmd: ikpipe report --data-root data --out reports
     deps:
       - data
-      - ikpipe/report.py
+      - ikpipe/__init__.py
+      - ikpipe/cli.py
+      - ikpipe/errors.py
+      - ikpipe/fileio.py
+      - ikpipe/kinematics.py
+      - ikpipe/region.py
+      - ikpipe/stages/__init__.py
+      - ikpipe/stages/report.py
+      - ikpipe/evaluation
     outs:
       - reports

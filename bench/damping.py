@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from ikpipe.evaluation import evaluate
-from ikpipe.evaluation.trajectories import merged_params, trajectory_specs
+from ikpipe.evaluation.trajectories import trajectory_specs
 from ikpipe.kinematics import load_robot
-from ikpipe.params import read_params
+from ikpipe.params import eval_settings, read_params
 
 DEFAULT_PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 
@@ -52,12 +52,11 @@ def label_stats(robot, damping: float, n: int, seed: int) -> dict[str, float]:
     return {"label_absmax_p99": float(np.percentile(peak, 99)), "label_absmax_max": float(peak.max())}
 
 
-def tracking_stats(robot, eval_section: dict | None, damping: float) -> dict[str, dict[str, float]]:
+def tracking_stats(robot, settings: dict, damping: float) -> dict[str, dict[str, float]]:
     """Per named trajectory and mode: the exact DLS's drift, max-abs position error and clamp count."""
-    cfg = merged_params(eval_section)
-    names = list(trajectory_specs(robot, cfg))
-    modes = cfg.get("modes", ["open", "closed"])
-    metrics, _ = evaluate(robot, None, eval_section, damping, timing=False)
+    names = list(trajectory_specs(robot, settings))
+    modes = settings.get("modes", ["open", "closed"])
+    metrics, _ = evaluate(robot, None, settings, damping, timing=False)
     out = {}
     for name in names:
         for mode in modes:
@@ -99,14 +98,14 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="also write the figures as JSON here")
     args = parser.parse_args()
 
-    eval_section = read_params(args.params).get("eval")
+    settings = eval_settings(read_params(args.params))
     report: dict = {"params": str(args.params), "n_labels": args.n_labels, "seed": args.seed, "robots": {}}
     for name in [r for r in args.robots.split(",") if r.strip()]:
         robot = load_robot(name.strip())
         rows: dict[float, dict] = {}
         for damping in args.dampings:
             start = time.perf_counter()
-            rows[damping] = {"tracking": tracking_stats(robot, eval_section, damping),
+            rows[damping] = {"tracking": tracking_stats(robot, settings, damping),
                              "labels": label_stats(robot, damping, args.n_labels, args.seed)}
             print(f"# {robot.name} λ = {damping:g}: {time.perf_counter() - start:.1f} s", flush=True)
         print(f"\n{robot.name}: exact DLS, largest position-error 2-norm along the path and clamped joint-steps; "

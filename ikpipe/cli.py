@@ -1,4 +1,4 @@
-"""The ``ikpipe`` command line: parse options, call the library, write files.
+"""The ``ikpipe`` command line: parse options, show progress, call a stage (:mod:`ikpipe.stages`).
 
 Every command maps :class:`~ikpipe.errors.IkpipeError` to a one-line message on
 stderr and exit code 2; anything else is a bug and keeps its traceback.
@@ -45,6 +45,11 @@ def progress_bar(description: str) -> Progress:
                     console=err_console, transient=True, disable=not sys.stderr.isatty())
 
 
+def stage_lines(prefix: str):
+    """A stage's ``progress``: each line on stderr after ``prefix``."""
+    return lambda text: err_console.print(f"{prefix}: {text}", highlight=False)
+
+
 def parse_fractions(text: str, what: str) -> tuple[float, ...]:
     """``"0.7,0.15,0.15"`` → (0.7, 0.15, 0.15); IkpipeError on anything else."""
     try:
@@ -68,39 +73,17 @@ def sample(
     params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region (default: none, the whole joint box).")] = None,
 ):
     """Sample joint space (or a working region) and label it with DLS pseudo-inverses (HDF5)."""
-    import yaml
-
-    from .dataset import read_attrs, sample as sample_dataset
     from .kinematics import load_robot
-    from .params import read_params
-    from .region import describe, region_from_spec
+    from .stages import sample as stage
 
     arm = load_robot(robot)
     fractions = parse_fractions(split, "--split")
-    where = "--region"
-    if region is not None:
-        try:
-            spec = yaml.safe_load(region)
-        except yaml.YAMLError as exc:
-            raise IkpipeError(f"--region is not valid YAML ({exc}); e.g. --region '{{radius: 10, cone_deg: 20}}'") from None
-    elif params is not None:
-        section = read_params(params).get("sample") or {}
-        spec = (section.get(arm.name) or {}).get("region") if isinstance(section, dict) else None
-        where = f"{params}: sample.{arm.name}.region"
-    else:
-        spec = None
-    working = None if spec is None else region_from_spec(arm, spec, where)
     with progress_bar(f"sampling {arm.name}") as bar:
         task = bar.add_task("sample", total=n)
-        sample_dataset(arm, out, n=n, seed=seed, damping=damping, sampler=sampler, split=fractions,
-                       corners=corners, region=working, progress=lambda done, total: bar.update(task, completed=done))
-    attrs = read_attrs(out)
-    kept = ""
-    if working is not None:
-        kept = (f"; region: {describe(working, arm)}; kept {attrs['region_kept']:,} of {attrs['region_draws']:,} "
-                f"draws ({attrs['region_acceptance']:.2%}), {attrs['region_dropped_conditioning']:,} dropped by "
-                "the conditioning rule")
-    err_console.print(f"wrote {out} ({n} configurations of {arm.name}{kept})", highlight=False)
+        summary = stage.run(arm, out, n=n, seed=seed, damping=damping, sampler=sampler, split=fractions,
+                            corners=corners, region_text=region, params_path=params,
+                            progress=lambda done, total: bar.update(task, completed=done))
+    err_console.print(f"wrote {out} ({summary})", highlight=False)
 
 
 @app.command()
@@ -109,7 +92,7 @@ def train(
     robot: Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")],
     family: Annotated[str, typer.Argument(help="Model family (mlp, rbf, grnn, anfis, fuzzy_ga).")],
     data: Annotated[Path, typer.Option("--data", help="Dataset HDF5 file from `ikpipe sample`.")],
-    out: Annotated[Path, typer.Option("--out", help="Output folder: writes OUT/model/ and OUT/train_metrics.json.")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder: writes OUT/model/, OUT/train_metrics.json and OUT/mlflow_run.json.")],
     params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose train.<family> section gives the hyper-parameters (default: ./params.yaml if it exists).")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override a hyper-parameter: key=value (YAML value), repeatable.")] = None,
 ):
@@ -117,10 +100,11 @@ def train(
     import time
 
     from .kinematics import load_robot
-    from .models import parse_overrides, resolve_hyper, train_and_save
+    from .params import parse_overrides
+    from .stages import train as stage
 
     arm = load_robot(robot)
-    hyper = resolve_hyper(family, params, parse_overrides(set_ or []), robot=arm.name)
+    overrides = parse_overrides(set_ or [])
     last_line = [0.0]
 
     shown = ("train_mse", "val_mse", "mu", "gamma", "train_rmse", "val_rmse", "step_size", "best_fitness",
@@ -140,14 +124,13 @@ def train(
                    disable=not sys.stderr.isatty())
     with bar:
         task = bar.add_task(f"training {arm.name} {family}", total=None)
-        metrics = train_and_save(arm, family, data, out, hyper, callback=show)
+        metrics = stage.run(arm, family, data, out, params_path=params, overrides=overrides, callback=show)
     scores = "  ".join(f"{k} {metrics[k]:.4g}" for k in ("train_mse", "val_mse", "test_mse", "test_max_abs")
                        if metrics[k] is not None)
     err_console.print(f"wrote {out / 'model'}: epochs {metrics['epochs']} ({metrics['stop_reason']})  {scores}  "
                       f"{metrics['wall_time_s']:.1f} s", highlight=False)
 
 
-# --- begin: eval and report (evaluation helper) ------------------------------------------------------
 @app.command("eval")
 @user_errors_exit_2
 def eval_command(
@@ -161,12 +144,12 @@ def eval_command(
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Log metrics and outputs to MLflow.")] = True,
 ):
     """Track the eval trajectories with a model (or the DLS reference); write Table 6-3/6-4 metrics and plots."""
-    from .evaluation import run
     from .kinematics import load_robot
+    from .stages import evaluate as stage
 
     arm = load_robot(robot)
-    metrics = run(arm, family, out, model_dir=model, data=data, params_path=params, plot=plots, mlflow=mlflow,
-                  progress=lambda text: err_console.print(f"{arm.name} {family}: {text}", highlight=False))
+    metrics = stage.run(arm, family, out, model_dir=model, data=data, params_path=params, plot=plots,
+                        mlflow=mlflow, progress=stage_lines(f"{arm.name} {family}"))
     trajs = sorted({k.split(".")[0] for k in metrics if k.endswith(".open.pos_err_max")})
     summary = "  ".join(f"{t} {metrics[f'{t}.open.pos_err_max']:.3g}" for t in trajs)
     err_console.print(f"wrote {out / 'metrics.json'}; open-loop max position error ({arm.length_unit}): {summary}",
@@ -180,14 +163,12 @@ def report_command(
     data_root: Annotated[Path, typer.Option("--data-root", help="Folder holding <robot>/<family>/eval/metrics.json.")] = Path("data"),
 ):
     """Collect every robot × family evaluation into Table 6-3 / 6-4 style Markdown and a comparison figure."""
-    from .report import write_report
+    from .stages.report import write_report
 
     paths = write_report(data_root, out)
     err_console.print(f"wrote {', '.join(str(p) for p in paths)}", highlight=False)
-# --- end: eval and report -------------------------------------------------------------------------------
 
 
-# --- begin: export (export helper) ----------------------------------------------------------------------
 @app.command("export")
 @user_errors_exit_2
 def export_command(
@@ -206,34 +187,15 @@ def export_command(
 
     A verification failure prints where the export differs and exits 1.
     """
-    from .export import FORMATS, VerificationError, export_dls, export_model, parse_formats
+    from .export import VerificationError
     from .kinematics import load_robot
-
-    from .params import family_section, read_params
+    from .stages import export as stage
 
     arm = load_robot(robot)
-    defaults = family_section(read_params(params), "export", family, arm.name)
-    format_ = format_ or defaults.get("formats")
-    if isinstance(format_, list):
-        format_ = ",".join(format_)
-    onnx_dtype = onnx_dtype or defaults.get("onnx_dtype", "float32")
-    if n_verify < 1000:
-        raise IkpipeError(f"--n-verify must be at least 1000, got {n_verify}")
     try:
-        if family == "dls":
-            if parse_formats(format_ or "c") != ["c"]:
-                raise IkpipeError("the dls path exports C only; use --format c")
-            reports = {"c": export_dls(arm, damping, out, n_verify=n_verify, seed=seed)}
-        else:
-            from .models import load_model
-            if model is None:
-                raise IkpipeError(f"give the trained {family} model folder with --model (e.g. data/{arm.name}/"
-                                  f"{family}/model)")
-            loaded = load_model(model)
-            if loaded.family != family:
-                raise IkpipeError(f"{model} holds a {loaded.family!r} model, not {family!r}")
-            reports = export_model(loaded, arm, parse_formats(format_ or ",".join(FORMATS)), out, model_dir=model,
-                                   n_verify=n_verify, seed=seed, onnx_dtype=onnx_dtype)
+        reports = stage.run(arm, family, out, model_dir=model, formats=format_, damping=damping, n_verify=n_verify,
+                            seed=seed, onnx_dtype=onnx_dtype, params_path=params,
+                            progress=stage_lines(f"{arm.name} {family}"))
     except VerificationError as exc:
         err_console.print(f"[bold red]verification failed:[/] {exc}", highlight=False, soft_wrap=True)
         raise typer.Exit(code=1) from None
@@ -243,4 +205,3 @@ def export_command(
         err_console.print(f"wrote {out / fmt}: {', '.join(report['files'])} (verified on {n_verify} "
                           f"configurations: max relative error {worst:.3g}, {ratio:.2g} of the allowed)",
                           highlight=False)
-# --- end: export ----------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -55,6 +56,40 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def replace_path(src: Path, dst: Path) -> None:
+    """Move the finished file or folder ``src`` onto ``dst`` (same file system); an old ``dst`` is
+    removed only once ``src`` stands in its place."""
+    if dst.is_dir():
+        trash = Path(tempfile.mkdtemp(prefix=f".old-{dst.name}.", dir=dst.parent))
+        dst.rename(trash / dst.name)
+        src.rename(dst)
+        shutil.rmtree(trash, ignore_errors=True)
+    else:
+        os.replace(src, dst)
+
+
+@contextmanager
+def staged_outputs(out: str | os.PathLike) -> Iterator[Path]:
+    """Yield an empty staging folder beside ``out``; when the block succeeds, move each file and
+    folder written into it onto ``out/<name>`` (creating ``out``). On any exception the staging
+    folder is removed and nothing under ``out`` changes, so a failed stage leaves no artifacts.
+
+    ``out`` (if it exists) and its parent are checked for writability on entry, before any work.
+    """
+    out = Path(out)
+    ensure_writable_dir(out.parent)
+    if out.exists():
+        ensure_writable_dir(out)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        yield staging
+        ensure_writable_dir(out)
+        for entry in sorted(staging.iterdir()):
+            replace_path(entry, out / entry.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:

@@ -1,12 +1,53 @@
-"""Reading params.yaml (the study's parameters; layout in DESIGN.md) for the CLI stages."""
+"""params.yaml (the study's parameters) resolved for each stage: the one place where a section's
+``by_robot`` entries, command-line overrides and defaults are merged.
+
+Every stage reads its parameters through one function here: :func:`sample_region` (sample),
+:func:`train_hyper` (train), :func:`eval_settings` and :func:`eval_damping` (eval),
+:func:`export_options` (export).
+"""
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import yaml
 
 from .errors import IkpipeError
+
+EVAL_DEFAULTS: dict = {
+    "modes": ["open", "closed"],
+    "closed_loop_gain": 10.0,        # CLIK gain K (1/s) for position and orientation
+    "timing_repeats": 5,
+    "timing_steps": 500,             # configurations per timing repeat (taken along the path)
+    "trajectories": {
+        "planar3r": {
+            "circle": {"radius": 0.3, "duration": 10.0, "dt": 0.01, "center_angle_deg": 0.0},
+            "rectangle": {"width": 0.4, "height": 0.3, "duration": 10.0, "dt": 0.01},
+        },
+        "titan2": {
+            "path3d": {"amplitude": [6.0, 4.0, 5.0], "duration": 20.0, "dt": 0.005},
+            "circle": {"radius": 5.0, "duration": 10.0, "dt": 0.005, "center_angle_deg": 90.0},
+            "rectangle": {"width": 8.0, "height": 6.0, "duration": 10.0, "dt": 0.005,
+                          "yaw_deg": 90.0, "tilt_deg": 30.0},
+            "teleop": {"master": "wam7", "duration": 20.0, "dt": 0.005,
+                       "amplitude_deg": [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
+                       "harmonics": [1, 2, 1, 2, 1, 2, 1],
+                       "motion_scale": 1.0, "base_rotation_deg": [0.0, 0.0, 0.0]},
+        },
+    },
+    # generalisation suite (ikpipe/evaluation/suite.py): random smooth closed paths in the working region;
+    # dt, amplitude (largest offset, length unit) and speed (peak linear speed, unit/s) per robot
+    "suite": {
+        "count": 24, "seed": 0, "duration": 10.0, "harmonics": 3, "min_sigma": 0.2, "tries": 4,
+        "dt": 0.01, "amplitude": 0.3, "speed": 0.3,
+        "by_robot": {
+            "planar3r": {"dt": 0.01, "amplitude": 0.3, "speed": 0.3},
+            "titan2": {"dt": 0.005, "amplitude": 6.0, "speed": 6.0},
+        },
+    },
+}
+"""Defaults of params.yaml's ``eval`` section (lengths in the robot's unit, angles in degrees)."""
 
 
 def read_params(path: Path | None) -> dict:
@@ -46,3 +87,85 @@ def family_section(doc: dict, stage: str, family: str, robot: str | None = None)
     if not isinstance(by_robot, dict) or not all(isinstance(v, dict) for v in by_robot.values()):
         raise IkpipeError(f"params: {stage}.{family}.by_robot must map robot names to mappings")
     return {**section, **by_robot.get(robot, {})}
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["hidden=[30,30]", "trainer=br"]`` → ``{"hidden": [30, 30], "trainer": "br"}`` (values parsed as YAML)."""
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise IkpipeError(f"--set expects key=value (e.g. hidden=[30,30]), got {item!r}")
+        try:
+            out[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise IkpipeError(f"--set {item!r}: the value is not valid YAML ({exc})") from exc
+    return out
+
+
+def sample_region(params_path: Path | None, robot: str, region_text: str | None) -> tuple[object, str]:
+    """The working-region spec of ``robot``'s dataset and where it came from (for error messages):
+    ``region_text`` (the ``--region`` YAML) if given, else ``sample.<robot>.region`` of
+    ``params_path``; ``(None, ...)`` (the whole joint box) when neither is given. Unlike the other
+    stages, sampling never reads ./params.yaml implicitly."""
+    if region_text is not None:
+        try:
+            return yaml.safe_load(region_text), "--region"
+        except yaml.YAMLError as exc:
+            raise IkpipeError(f"--region is not valid YAML ({exc}); e.g. --region '{{radius: 10, cone_deg: 20}}'"
+                              ) from None
+    if params_path is None:
+        return None, "--region"
+    section = read_params(params_path).get("sample") or {}
+    spec = (section.get(robot) or {}).get("region") if isinstance(section, dict) else None
+    return spec, f"{params_path}: sample.{robot}.region"
+
+
+def train_hyper(doc: dict, family: str, robot: str, overrides: dict) -> dict:
+    """Hyper-parameters of ``family`` for ``robot``: ``train.<family>``, then its
+    ``by_robot.<robot>`` entries, then ``overrides`` (``--set``); the family fills in the rest."""
+    return {**family_section(doc, "train", family, robot), **overrides}
+
+
+def eval_settings(doc: dict) -> dict:
+    """The ``eval`` section merged over :data:`EVAL_DEFAULTS` (nested mappings merged key by key)."""
+    section = doc.get("eval")
+    out = copy.deepcopy(EVAL_DEFAULTS)
+    if section is None:
+        return out
+    if not isinstance(section, dict):
+        raise IkpipeError("params.yaml: 'eval' must be a mapping (see EVAL_DEFAULTS in ikpipe/params.py)")
+    _merge(out, section)
+    return out
+
+
+def _merge(base: dict, extra: dict) -> None:
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _merge(base[key], value)
+        else:
+            base[key] = copy.deepcopy(value)
+
+
+def eval_damping(doc: dict) -> float:
+    """The DLS damping λ (robot length unit) of the reference when no dataset gives it:
+    ``eval.damping``, else ``sample.damping``."""
+    for section in ("eval", "sample"):
+        value = doc[section].get("damping") if isinstance(doc.get(section), dict) else None
+        if value is not None:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise IkpipeError(f"params.yaml: {section}.damping must be a number >= 0, got {value!r}")
+            return float(value)
+    raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
+                      "or set eval.damping in params.yaml")
+
+
+def export_options(doc: dict, family: str, robot: str, formats: str | None, onnx_dtype: str | None) -> dict:
+    """``formats`` (comma-separated, or None for the family's default) and ``onnx_dtype`` of an
+    export: the command-line values, else ``export.<family>`` (with ``by_robot.<robot>``), else
+    float32 for ONNX."""
+    section = family_section(doc, "export", family, robot)
+    formats = formats or section.get("formats")
+    if isinstance(formats, list):
+        formats = ",".join(formats)
+    return {"formats": formats, "onnx_dtype": onnx_dtype or section.get("onnx_dtype", "float32")}

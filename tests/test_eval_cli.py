@@ -9,10 +9,11 @@ from typer.testing import CliRunner
 
 from ikpipe.cli import app
 from ikpipe.dataset import read_split, sample
-from ikpipe.evaluation.tracking import dls_predictor, track
-from ikpipe.evaluation.trajectories import DEFAULTS, build
+from ikpipe.evaluation.rollout import dls_predictor, track
+from ikpipe.evaluation.trajectories import build
 from ikpipe.kinematics import load_robot
 from ikpipe.models import get_family
+from ikpipe.params import EVAL_DEFAULTS
 from ikpipe.region import region_from_spec
 
 PLANAR = load_robot("planar3r")
@@ -103,7 +104,7 @@ def test_steps_outside_the_dataset_region_are_counted_for_the_dls_and_the_model(
                      workdir / f"region_{family}", "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots")
         assert res.exit_code == 0, res.output
         out[family] = json.loads((workdir / f"region_{family}" / "metrics.json").read_text())
-    circle = build(PLANAR, "circle", {**DEFAULTS["trajectories"]["planar3r"]["circle"], "duration": 1.0})
+    circle = build(PLANAR, "circle", {**EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"], "duration": 1.0})
     q = track(PLANAR, dls_predictor(PLANAR, 0.01), circle).q
     expected = int(sum(REGION.status(PLANAR, q) != 0))
     assert out["dls"]["circle.open.outside_steps"] == out["mlp"]["circle.open.dls_outside_steps"] == expected > 0
@@ -132,7 +133,7 @@ def test_bad_params_exit_2_with_a_message(workdir, section, message):
 def test_model_for_another_robot_and_misuse_exit_2(workdir):
     damped = params_file(workdir, "damped.yaml", {**SHORT, "damping": 0.01})
     cases = [
-        (["titan2", "mlp", "--model", workdir / "model", "--params", damped], "trained for robot planar3r"),
+        (["titan2", "mlp", "--model", workdir / "model", "--params", damped], "trained for robot 'planar3r'"),
         (["titan2", "dls", "--data", workdir / "ds.h5"], "sampled for robot 'planar3r', not 'titan2'"),
         (["planar3r", "dls", "--model", workdir / "model", "--data", workdir / "ds.h5"], "drop --model"),
         (["planar3r", "mlp", "--data", workdir / "ds.h5"], "give --model"),
@@ -164,3 +165,26 @@ def test_dls_reference_is_logged_to_one_mlflow_run(workdir, monkeypatch):
     assert runs[0].data.metrics["circle.open.pos_err_max"] == pytest.approx(metrics["circle.open.pos_err_max"])
     names = {a.path for a in client.list_artifacts(runs[0].info.run_id, "eval")}
     assert "eval/metrics.json" in names
+
+
+def test_eval_logs_to_the_run_kept_beside_the_model_and_needs_its_store(workdir, tmp_path, monkeypatch):
+    from mlflow.tracking import MlflowClient
+
+    from ikpipe.mlflow_runs import read_run_id
+    from ikpipe.stages.train import train_and_save
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    train_and_save(PLANAR, "grnn", workdir / "ds.h5", tmp_path / "run", {"spread": 0.2})
+    args = ["eval", "planar3r", "grnn", "--model", tmp_path / "run" / "model", "--data", workdir / "ds.h5",
+            "--params", workdir / "params.yaml", "--no-plots"]
+    res = invoke(*args, "--out", tmp_path / "eval")
+    assert res.exit_code == 0, res.output
+    run = MlflowClient(uri).get_run(read_run_id(tmp_path / "run" / "model"))
+    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
+    assert run.data.metrics["circle.open.pos_err_max"] == pytest.approx(metrics["circle.open.pos_err_max"])
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'elsewhere' / 'mlflow.db'}")
+    res = invoke(*args, "--out", tmp_path / "eval2")
+    assert res.exit_code == 2 and "does not exist" in " ".join(res.output.split())
+    assert not (tmp_path / "eval2").exists()           # checked before any tracking

@@ -1,6 +1,6 @@
 """C export of a learned model: compiles cleanly as C99, reproduces model.predict to
 1e-12 on >= 1,000 configurations, integrates θ̇ = J†·ẋ, and a corrupted export fails
-with exit 1."""
+with exit 1 and writes nothing."""
 
 from __future__ import annotations
 
@@ -69,8 +69,7 @@ def test_corrupted_c_fails_verification(tmp_path, monkeypatch):
                                       "--format", "text,c", "--out", str(tmp_path / "out")])
     assert result.exit_code == 1, result.output
     assert "J†[" in result.output and "configuration #" in result.output
-    assert not (tmp_path / "out" / "c").exists()           # nothing written for the failed format
-    assert (tmp_path / "out" / "text" / "weights.txt").exists()
+    assert not (tmp_path / "out").exists()           # nothing written, not even the format that passed
 
 
 def test_cli_exports_several_formats(tmp_path):

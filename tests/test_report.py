@@ -5,7 +5,7 @@ import json
 from typer.testing import CliRunner
 
 from ikpipe.cli import app
-from ikpipe.report import build_report, collect, write_report
+from ikpipe.stages.report import build_report, collect, write_report
 
 
 def write_eval(root, robot, family, metrics, timing=None, unit="m"):
@@ -113,7 +113,7 @@ def test_model_size_counts_stored_numbers_neurons_and_systems(tmp_path):
 
     import numpy as np
 
-    from ikpipe.report import model_size
+    from ikpipe.stages.report import model_size
 
     model = tmp_path / "rbf" / "model"
     model.mkdir(parents=True)

@@ -9,9 +9,10 @@ import pytest
 from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import evaluate
 from ikpipe.evaluation.suite import candidate, evaluate_suite, select_paths, suite_spec
-from ikpipe.evaluation.tracking import dls_predictor, track
-from ikpipe.evaluation.trajectories import DEFAULTS, merged_params, reach
+from ikpipe.evaluation.rollout import dls_predictor, track
+from ikpipe.evaluation.trajectories import reach
 from ikpipe.kinematics import load_robot, singular_values
+from ikpipe.params import EVAL_DEFAULTS, eval_settings
 from ikpipe.region import full_region, region_from_spec
 
 PLANAR = load_robot("planar3r")
@@ -21,7 +22,7 @@ SMALL = {"count": 6, "duration": 2.0}
 
 
 def spec_for(robot, **over):
-    return suite_spec(robot, merged_params({"suite": {**SMALL, **over}})["suite"])
+    return suite_spec(robot, eval_settings({"eval": {"suite": {**SMALL, **over}}})["suite"])
 
 
 def planar_fk(q):
@@ -35,15 +36,15 @@ def central_difference(x, dt):
 
 
 def test_defaults_per_robot_and_disabling():
-    planar, titan = (suite_spec(r, merged_params(None)["suite"]) for r in (PLANAR, TITAN))
+    planar, titan = (suite_spec(r, eval_settings({})["suite"]) for r in (PLANAR, TITAN))
     assert planar["count"] == titan["count"] == 24 and planar["seed"] == 0 and planar["duration"] == 10.0
     assert (planar["dt"], planar["amplitude"], planar["speed"]) == (0.01, 0.3, 0.3)
     assert (titan["dt"], titan["amplitude"], titan["speed"]) == (0.005, 6.0, 6.0)
     assert "by_robot" not in titan
-    over = suite_spec(TITAN, merged_params({"suite": {"amplitude": 1.0, "by_robot": {"titan2": {"speed": 2.0}}}})
-                      ["suite"])
+    section = {"suite": {"amplitude": 1.0, "by_robot": {"titan2": {"speed": 2.0}}}}
+    over = suite_spec(TITAN, eval_settings({"eval": section})["suite"])
     assert over["amplitude"] == 6.0 and over["speed"] == 2.0        # by_robot wins over the shared keys
-    assert merged_params({"suite": None})["suite"] is None and suite_spec(PLANAR, None) is None
+    assert eval_settings({"eval": {"suite": None}})["suite"] is None and suite_spec(PLANAR, None) is None
     assert spec_for(PLANAR, count=0) is None
 
 
@@ -165,11 +166,11 @@ def test_suite_metrics_equal_single_path_tracking_and_closed_form_fk():
 
 
 def test_every_family_and_the_dls_see_the_same_paths():
-    params = {"trajectories": {"planar3r": {"circle": {"duration": 0.5}, "rectangle": None}},
-              "suite": SMALL, "modes": ["open"]}
+    settings = eval_settings({"eval": {"trajectories": {"planar3r": {"circle": {"duration": 0.5}, "rectangle": None}},
+                                       "suite": SMALL, "modes": ["open"]}})
     exact = dls_predictor(PLANAR, 0.01)
-    ref, _ = evaluate(PLANAR, None, params, 0.01, timing=False, region=PLANAR_REGION)
-    bad, _ = evaluate(PLANAR, lambda q: exact(q) * 1.3, params, 0.01, timing=False, region=PLANAR_REGION)
+    ref, _ = evaluate(PLANAR, None, settings, 0.01, timing=False, region=PLANAR_REGION)
+    bad, _ = evaluate(PLANAR, lambda q: exact(q) * 1.3, settings, 0.01, timing=False, region=PLANAR_REGION)
     assert (ref["suite.paths"], ref["suite.dropped"]) == (bad["suite.paths"], bad["suite.dropped"])
     assert ref["suite.open.dls_pos_err_max_p95"] == bad["suite.open.dls_pos_err_max_p95"]
     assert ref["suite.open.pos_err_max_p95_ratio"] == 1.0 < bad["suite.open.pos_err_max_p95_ratio"]
@@ -182,6 +183,6 @@ def test_a_region_without_room_for_a_start_is_refused():
         select_paths(PLANAR, spec_for(PLANAR), tiny, 0.01)
 
 
-def test_the_defaults_live_beside_the_trajectory_defaults():
-    assert set(DEFAULTS["suite"]) >= {"count", "seed", "duration", "dt", "amplitude", "speed", "by_robot"}
-    assert math.isclose(DEFAULTS["suite"]["by_robot"]["titan2"]["amplitude"], 6.0)
+def test_the_suite_defaults_live_with_the_eval_defaults():
+    assert set(EVAL_DEFAULTS["suite"]) >= {"count", "seed", "duration", "dt", "amplitude", "speed", "by_robot"}
+    assert math.isclose(EVAL_DEFAULTS["suite"]["by_robot"]["titan2"]["amplitude"], 6.0)

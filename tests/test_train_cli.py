@@ -56,8 +56,8 @@ def test_train_from_an_empty_folder_writes_model_metrics_and_an_mlflow_run(datas
     data = datasets / "planar3r.h5"
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mlartifacts", "mlflow.db", "run"]
-    assert sorted(p.name for p in (tmp_path / "run" / "model").iterdir()) == [
-        "arrays.npz", "mlflow_run.json", "model.json"]
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["mlflow_run.json", "model", "train_metrics.json"]
+    assert sorted(p.name for p in (tmp_path / "run" / "model").iterdir()) == ["arrays.npz", "model.json"]
     metrics = json.loads((tmp_path / "run" / "train_metrics.json").read_text())
     assert metrics["epochs"] == 3 and metrics["stop_reason"] == "epochs" and metrics["wall_time_s"] > 0
     # test metrics recomputed from the saved model and the dataset's test split
@@ -66,7 +66,7 @@ def test_train_from_an_empty_folder_writes_model_metrics_and_an_mlflow_run(datas
     assert metrics["test_mse"] == pytest.approx(np.mean(err ** 2), rel=1e-12)
     assert metrics["test_max_abs"] == pytest.approx(np.abs(err).max(), rel=1e-12)
 
-    run_id = json.loads((tmp_path / "run" / "model" / "mlflow_run.json").read_text())["run_id"]
+    run_id = json.loads((tmp_path / "run" / "mlflow_run.json").read_text())["run_id"]
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     run = client.get_run(run_id)
     assert client.get_experiment(run.info.experiment_id).name == "planar3r"
@@ -97,7 +97,7 @@ def test_titan_groups_train_one_network_per_column_group(datasets, tmp_path, mon
     assert result.exit_code == 0, result.output
     model = load_model(tmp_path / "o" / "model")
     assert [len(net["outputs"]) for net in model.networks_] == [18, 6, 6, 6]
-    run_id = json.loads((tmp_path / "o" / "model" / "mlflow_run.json").read_text())["run_id"]
+    run_id = json.loads((tmp_path / "o" / "mlflow_run.json").read_text())["run_id"]
     history = MlflowClient(tracking_uri=shared_store).get_metric_history(run_id, "fit.g4.train_mse")
     assert [m.step for m in history] == [1, 2]
 
@@ -114,6 +114,24 @@ def test_every_registered_family_trains_and_receives_its_hyper_parameters(family
     model = load_model(tmp_path / "o" / "model")
     assert model.family == family and model.hyper["seed"] == 7
     assert np.isfinite(json.loads((tmp_path / "o" / "train_metrics.json").read_text())["test_mse"])
+
+
+@pytest.mark.parametrize("family, sets", [("grnn", []), ("fuzzy_ga", ["population=4", "parents=2", "generations=2"])])
+def test_a_retrain_with_identical_inputs_writes_a_byte_identical_model_folder(family, sets, datasets, tmp_path,
+                                                                            monkeypatch, shared_store):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", shared_store)
+    for out in ("first", "second"):
+        result = ikpipe("train", "planar3r", family, "--data", datasets / "planar3r.h5", "--out", tmp_path / out,
+                        *(a for s in sets for a in ("--set", s)))
+        assert result.exit_code == 0, result.output
+    first, second = (sorted((tmp_path / out / "model").iterdir()) for out in ("first", "second"))
+    assert [p.name for p in first] == [p.name for p in second] == ["arrays.npz", "model.json"]
+    assert all(a.read_bytes() == b.read_bytes() for a, b in zip(first, second))
+    runs = [json.loads((tmp_path / out / "mlflow_run.json").read_text())["run_id"] for out in ("first", "second")]
+    assert runs[0] != runs[1]                      # a new run each time, kept outside the model folder
+    if family == "fuzzy_ga":                       # the wall-clock figures stay in train_metrics.json
+        groups = json.loads((tmp_path / "first" / "train_metrics.json").read_text())["groups"]
+        assert all("seconds_per_generation" in s for s in groups[0]["systems"])
 
 
 def corrupt(path):

@@ -7,8 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ikpipe.errors import IkpipeError
-from ikpipe.evaluation.trajectories import DEFAULTS, build, merged_params
+from ikpipe.evaluation.trajectories import build
 from ikpipe.kinematics import load_robot
+from ikpipe.params import EVAL_DEFAULTS, eval_settings
 
 PLANAR = load_robot("planar3r")
 TITAN = load_robot("titan2")
@@ -16,7 +17,7 @@ WAM = load_robot("wam7")
 
 
 def spec(robot, name, **over):
-    return {**DEFAULTS["trajectories"][robot.name][name], **over}
+    return {**EVAL_DEFAULTS["trajectories"][robot.name][name], **over}
 
 
 def central_difference(x, dt):
@@ -120,9 +121,9 @@ def test_motion_outside_the_task_rows_is_refused():
 
 
 def test_params_merge_over_defaults_key_by_key():
-    cfg = merged_params({"closed_loop_gain": 5.0, "trajectories": {"planar3r": {"circle": {"radius": 0.2}}}})
+    cfg = eval_settings({"eval": {"closed_loop_gain": 5.0, "trajectories": {"planar3r": {"circle": {"radius": 0.2}}}}})
     assert cfg["closed_loop_gain"] == 5.0
-    assert cfg["trajectories"]["planar3r"]["circle"] == {**DEFAULTS["trajectories"]["planar3r"]["circle"],
+    assert cfg["trajectories"]["planar3r"]["circle"] == {**EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"],
                                                          "radius": 0.2}
     assert "rectangle" in cfg["trajectories"]["planar3r"]
-    assert DEFAULTS["trajectories"]["planar3r"]["circle"]["radius"] == 0.3    # defaults untouched
+    assert EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"]["radius"] == 0.3    # defaults untouched

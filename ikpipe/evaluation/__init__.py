@@ -20,13 +20,12 @@ import numpy as np
 from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
 from ..kinematics import Robot
-from ..params import read_params
 from ..region import Region
 from . import metrics as M
 from . import plots
 from .suite import evaluate_suite, suite_spec
-from .tracking import MODES, Predictor, Track, dls_predictor, track_batch
-from .trajectories import Trajectory, build_all, merged_params
+from .rollout import MODES, Predictor, Track, dls_predictor, track_batch
+from .trajectories import Trajectory, build_all
 
 
 @dataclass
@@ -41,29 +40,29 @@ class TrajectoryResult:
     ref_curves: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
-def evaluate(robot: Robot, predictor: Predictor | None, params: dict | None, damping: float, *,
+def evaluate(robot: Robot, predictor: Predictor | None, settings: dict, damping: float, *,
              timing: bool = True, progress: Callable[[str], None] | None = None,
              region_status: Callable[[np.ndarray], np.ndarray] | None = None, region: Region | None = None
              ) -> tuple[dict[str, float], list[TrajectoryResult]]:
-    """Track every trajectory params define for ``robot`` in every mode, then the generalisation suite.
-    Trajectories of equal dt and length are tracked in lockstep (:func:`.tracking.track_batch`).
+    """Track every trajectory ``settings`` define for ``robot`` in every mode, then the generalisation
+    suite. Trajectories of equal dt and length are tracked in lockstep (:func:`.rollout.track_batch`).
 
-    ``predictor`` None evaluates the DLS reference itself. ``params`` is params.yaml's ``eval`` section
-    (merged over the defaults). ``region_status`` (q ``(N, dof)`` → ``(N,)`` int, 0 inside) counts each
-    track's ``outside_steps`` (None: none counted); ``region`` (None: the whole joint box) is where the
-    suite draws and keeps its paths. Returns (flat metrics, per-trajectory results).
+    ``predictor`` None evaluates the DLS reference itself; ``damping`` is its λ (robot length unit).
+    ``settings`` is the complete eval configuration (:func:`ikpipe.params.eval_settings`).
+    ``region_status`` (q ``(N, dof)`` → ``(N,)`` int, 0 inside) counts each track's ``outside_steps``
+    (None: none counted); ``region`` (None: the whole joint box) is where the suite draws and keeps its
+    paths. Returns (flat metrics, per-trajectory results).
     """
-    cfg = merged_params(params)
-    modes = cfg.get("modes", list(MODES))
+    modes = settings.get("modes", list(MODES))
     if not isinstance(modes, list) or not modes or any(m not in MODES for m in modes):
         raise IkpipeError(f"params.yaml: eval.modes must be a non-empty list of {', '.join(MODES)}, got {modes!r}")
-    gain = float(cfg["closed_loop_gain"])
+    gain = float(settings["closed_loop_gain"])
     reference = dls_predictor(robot, damping)
     model = reference if predictor is None else predictor
-    trajs = build_all(robot, cfg)
+    trajs = build_all(robot, settings)
     if any(traj.name == "suite" for traj in trajs):
         raise IkpipeError("params.yaml: no trajectory may be named 'suite' (the generalisation suite's metrics)")
-    suite = suite_spec(robot, cfg.get("suite"))
+    suite = suite_spec(robot, settings.get("suite"))
     out: dict[str, float] = {}
     results = [TrajectoryResult(traj) for traj in trajs]
     batches: dict[tuple[float, int], list[TrajectoryResult]] = {}
@@ -91,9 +90,9 @@ def evaluate(robot: Robot, predictor: Predictor | None, params: dict | None, dam
         if progress:
             progress(f"{traj.name} timing")
         ref = res.ref_tracks[modes[0]]
-        pick = np.unique(np.linspace(0, traj.steps - 1, min(traj.steps, int(cfg["timing_steps"]))).astype(int))
+        pick = np.unique(np.linspace(0, traj.steps - 1, min(traj.steps, int(settings["timing_steps"]))).astype(int))
         per_step = M.time_ik(robot, model, ref.q[pick], traj.xdot_d[pick], damping,
-                             repeats=int(cfg["timing_repeats"]))
+                             repeats=int(settings["timing_repeats"]))
         out.update({f"{traj.name}.time.{k}": v for k, v in M.timing_metrics(per_step, traj.steps).items()})
     if suite is not None:
         out.update(evaluate_suite(robot, predictor, suite, damping, modes=modes, gain=gain, region=region,
@@ -159,88 +158,4 @@ def write_plots(plot_dir: Path, robot: Robot, family: str, results: list[Traject
     return paths
 
 
-def check_model_robot(model, robot: Robot) -> None:
-    """IkpipeError unless ``model`` (its ``robot_name_``, ``dof_``, ``task_dim_``) was trained for ``robot``."""
-    name = getattr(model, "robot_name_", None)
-    dof, task = getattr(model, "dof_", None), getattr(model, "task_dim_", None)
-    if (name and name != robot.name) or dof != robot.dof or task != robot.task_dim:
-        raise IkpipeError(f"the model was trained for robot {name or '?'} (dof {dof}, task {task}), not "
-                          f"{robot.name} (dof {robot.dof}, task {robot.task_dim}); evaluate it with its own robot")
-
-
-def reference_damping(robot: Robot, data: Path | None, params: dict) -> float:
-    """The DLS damping λ of the reference: the dataset's ``damping`` attribute (its robot must be ``robot``),
-    else params ``eval.damping``, else ``sample.damping``."""
-    if data is not None:
-        from ..dataset import read_attrs
-
-        attrs = read_attrs(data)
-        if attrs.get("robot") != robot.name:
-            raise IkpipeError(f"dataset {data} was sampled for robot {attrs.get('robot')!r}, not {robot.name!r}; "
-                              f"give a {robot.name} dataset")
-        return float(attrs["damping"])
-    for section in ("eval", "sample"):
-        value = params[section].get("damping") if isinstance(params.get(section), dict) else None
-        if value is not None:
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-                raise IkpipeError(f"params.yaml: {section}.damping must be a number >= 0, got {value!r}")
-            return float(value)
-    raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
-                      "or set eval.damping in params.yaml")
-
-
-def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = None, data: Path | None = None,
-        params_path: Path | None = None, plot: bool = True, mlflow: bool = True,
-        progress: Callable[[str], None] | None = None) -> dict[str, float]:
-    """``ikpipe eval``: evaluate the model in ``model_dir`` (or the DLS reference when ``family`` is
-    ``dls``) on ``robot``'s trajectories, write ``out_dir`` and log to MLflow; returns the metrics.
-
-    Every input is checked (model family and robot, dataset robot, params) before any tracking starts.
-    Steps outside the working region are counted with ``model.region_status`` (the DLS: the dataset's
-    region, none without one); the suite's paths come from the dataset's region (without ``data``: the
-    model's), the same for every family.
-    """
-    params = read_params(params_path)
-    damping = reference_damping(robot, data, params)
-    region = None
-    if data is not None:
-        from ..dataset import dataset_region
-
-        region = dataset_region(data)
-    if family == "dls":
-        if model_dir is not None:
-            raise IkpipeError("family dls is the exact DLS reference: drop --model (give --data for its damping)")
-        predictor = None
-        region_status = None if region is None else (lambda q: region.status(robot, q))
-    else:
-        if model_dir is None:
-            raise IkpipeError(f"give --model DIR, the {family} model folder written by ikpipe train")
-        from ..models import get_family, load_model
-
-        get_family(family)
-        model = load_model(model_dir)
-        if model.family != family:
-            raise IkpipeError(f"{model_dir} holds a {model.family!r} model, not {family!r}")
-        check_model_robot(model, robot)
-        predictor, region_status = model.predict, model.region_status
-        if data is None:
-            region = getattr(model, "region_", None)
-    metrics, results = evaluate(robot, predictor, params.get("eval"), damping, progress=progress,
-                                region_status=region_status, region=region)
-    written = write_outputs(out_dir, robot, family, damping, metrics, results, plot=plot)
-    if mlflow:
-        from .. import tracking
-
-        artifacts = [p for p in written if p.parent == Path(out_dir)] + [Path(out_dir) / "curves"]
-        if plot:
-            artifacts.append(Path(out_dir) / "plots")
-        if family == "dls":
-            tracking.log_dls_reference(robot.name, metrics, artifacts, artifact_path="eval",
-                                       tags={"damping": damping, "dataset": str(data)})
-        else:
-            tracking.log_to_model_run(model_dir, metrics, artifacts, artifact_path="eval")
-    return metrics
-
-
-__all__ = ["TrajectoryResult", "check_model_robot", "curves_csv", "evaluate", "reference_damping", "run",
-           "write_outputs", "write_plots"]
+__all__ = ["TrajectoryResult", "curves_csv", "evaluate", "write_outputs", "write_plots"]

@@ -27,7 +27,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..kinematics import Robot
-from .tracking import Predictor, Track, task_error
+from .rollout import Predictor, Track, task_error
 from .trajectories import Trajectory
 
 RATIO_KEYS = ("pos_err_max", "pos_err_rms", "pos_err_final", "vel_err_max", "ori_err_max")

@@ -17,14 +17,15 @@ open loop, clamps a joint or leaves the region at any step: a rule that does not
 predictor, so every family and the DLS see the same ``suite.paths``. Candidates are drawn until
 ``count`` are kept or ``tries × count`` were drawn; candidate i depends only on (seed, i).
 
-Every mode tracks all kept paths in lockstep (:func:`.tracking.track_batch`, one predictor call per
+Every mode tracks all kept paths in lockstep (:func:`.rollout.track_batch`, one predictor call per
 step). Metrics, over the per-path maximum position-error 2-norm (robot length unit):
 ``suite.<mode>.pos_err_max_{median,p95,max}`` (predictor), ``suite.<mode>.dls_pos_err_max_{…}`` (the
 DLS along its own path), ``suite.<mode>.pos_err_max_p95_ratio`` = predictor p95 / DLS p95, and
 ``suite.<mode>.outside_steps`` / ``suite.<mode>.clamps`` summed over the predictor's paths.
 
 Parameters: params.yaml ``eval.suite`` (null or ``count: 0`` disables it), merged over
-``DEFAULTS["suite"]`` of :mod:`.trajectories`; ``by_robot.<robot>`` overrides any key for one robot.
+``EVAL_DEFAULTS["suite"]`` by :func:`ikpipe.params.eval_settings`; ``by_robot.<robot>`` overrides any
+key for one robot.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from ..errors import IkpipeError
 from ..kinematics import Robot, singular_values
 from ..region import Region, full_region
 from .metrics import outside_steps
-from .tracking import Predictor, Track, dls_predictor, track_batch
+from .rollout import Predictor, Track, dls_predictor, track_batch
 from .trajectories import Trajectory, _assemble, _held, reach
 
 KEYS = ("count", "seed", "duration", "harmonics", "min_sigma", "tries", "dt", "amplitude", "speed", "by_robot")
@@ -58,7 +59,7 @@ def suite_spec(robot: Robot, section) -> dict | None:
         return None
     if not isinstance(section, dict):
         raise IkpipeError("params.yaml: eval.suite must be a mapping or null "
-                          "(see DEFAULTS in ikpipe/evaluation/trajectories.py)")
+                          "(see EVAL_DEFAULTS in ikpipe/params.py)")
     by_robot = section.get("by_robot") or {}
     if not isinstance(by_robot, dict) or not all(isinstance(v, dict) or v is None for v in by_robot.values()):
         raise IkpipeError("params.yaml: eval.suite.by_robot must map robot names to mappings")

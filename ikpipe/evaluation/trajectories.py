@@ -9,7 +9,7 @@ parameters say otherwise) and is closed (ends where it starts) unless it is a
 teleoperation recording.
 
 Builders (all parameters come from params.yaml's ``eval`` section, merged over
-:data:`DEFAULTS`):
+:data:`ikpipe.params.EVAL_DEFAULTS` by :func:`ikpipe.params.eval_settings`):
 
 - ``circle``: one turn of radius r at constant speed (thesis Figure 6-1: planar3r,
   home 18°/70°/70°, r = 0.3 m, 10 s, Δt = 0.01 s).
@@ -24,7 +24,6 @@ Builders (all parameters come from params.yaml's ``eval`` section, merged over
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 
@@ -36,41 +35,6 @@ from ..kinematics import Robot, load_robot
 
 LENGTH_TO_METRES = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "inch": 0.0254, "in": 0.0254}
 """Length units a robot file may use, in metres (teleop converts the WAM's metres)."""
-
-DEFAULTS: dict = {
-    "modes": ["open", "closed"],
-    "closed_loop_gain": 10.0,        # CLIK gain K (1/s) for position and orientation
-    "timing_repeats": 5,
-    "timing_steps": 500,             # configurations per timing repeat (taken along the path)
-    "trajectories": {
-        "planar3r": {
-            "circle": {"radius": 0.3, "duration": 10.0, "dt": 0.01, "center_angle_deg": 0.0},
-            "rectangle": {"width": 0.4, "height": 0.3, "duration": 10.0, "dt": 0.01},
-        },
-        "titan2": {
-            "path3d": {"amplitude": [6.0, 4.0, 5.0], "duration": 20.0, "dt": 0.005},
-            "circle": {"radius": 5.0, "duration": 10.0, "dt": 0.005, "center_angle_deg": 90.0},
-            "rectangle": {"width": 8.0, "height": 6.0, "duration": 10.0, "dt": 0.005,
-                          "yaw_deg": 90.0, "tilt_deg": 30.0},
-            "teleop": {"master": "wam7", "duration": 20.0, "dt": 0.005,
-                       "amplitude_deg": [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
-                       "harmonics": [1, 2, 1, 2, 1, 2, 1],
-                       "motion_scale": 1.0, "base_rotation_deg": [0.0, 0.0, 0.0]},
-        },
-    },
-    # generalisation suite (ikpipe/evaluation/suite.py): random smooth closed paths in the working region;
-    # dt, amplitude (largest offset, length unit) and speed (peak linear speed, unit/s) per robot
-    "suite": {
-        "count": 24, "seed": 0, "duration": 10.0, "harmonics": 3, "min_sigma": 0.2, "tries": 4,
-        "dt": 0.01, "amplitude": 0.3, "speed": 0.3,
-        "by_robot": {
-            "planar3r": {"dt": 0.01, "amplitude": 0.3, "speed": 0.3},
-            "titan2": {"dt": 0.005, "amplitude": 6.0, "speed": 6.0},
-        },
-    },
-}
-"""Defaults of params.yaml's ``eval`` section (lengths in the robot's unit, angles in degrees)."""
-
 
 @dataclass(frozen=True)
 class Trajectory:
@@ -97,27 +61,9 @@ class Trajectory:
         return len(self.t)
 
 
-def merged_params(section: dict | None) -> dict:
-    """params.yaml's ``eval`` section merged over :data:`DEFAULTS` (nested dicts merged key by key)."""
-    out = copy.deepcopy(DEFAULTS)
-    if section is None:
-        return out
-    if not isinstance(section, dict):
-        raise IkpipeError("params.yaml: 'eval' must be a mapping (see DEFAULTS in ikpipe/evaluation/trajectories.py)")
-    _merge(out, section)
-    return out
-
-
-def _merge(base: dict, extra: dict) -> None:
-    for key, value in extra.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            _merge(base[key], value)
-        else:
-            base[key] = copy.deepcopy(value)
-
-
 def trajectory_specs(robot: Robot, params: dict) -> dict[str, dict]:
-    """The trajectories params (merged) define for ``robot``: name → spec, in file order.
+    """The trajectories the eval settings (:func:`ikpipe.params.eval_settings`) define for ``robot``:
+    name → spec, in file order.
 
     A trajectory set to null (``rectangle: null``) is dropped, so a preset can run a
     subset of the defaults.

@@ -1,5 +1,5 @@
 """Export of a trained model (weight files, C, ONNX) and of the conventional DLS
-(C), each verified against Python before it is written (issue 5; thesis §6.4.3,
+(C), each verified against Python before it is written (thesis §6.4.3,
 Figure 6-24, Appendix E).
 
 Layout of an export folder ``OUT``::
@@ -51,34 +51,21 @@ def parse_formats(text: str, allowed=FORMATS) -> list[str]:
     return out
 
 
-def _finish(folder: Path, fmt: str, paths: list[Path], checks, extra: dict, model_dir: Path | None) -> dict:
-    """Write verification.json beside the artifacts, log to MLflow, return the report."""
+def _finish(folder: Path, fmt: str, paths: list[Path], checks, extra: dict) -> dict:
+    """Write verification.json beside the artifacts and return the report."""
     report = {"format": fmt, "files": [p.name for p in paths], "checks": [c.as_dict() for c in checks], **extra}
     write_json_atomic(folder / "verification.json", report)
-    from ..tracking import read_run_id
-    if model_dir is not None and read_run_id(model_dir) is not None:
-        from ..tracking import log_to_model_run
-        metrics = {f"export_{fmt}_{c.what.split()[-1]}_max_rel_err": c.max_error for c in checks
-                   if not c.what.endswith("status")}
-        log_to_model_run(model_dir, metrics=metrics, artifacts=[*paths, folder / "verification.json"],
-                         artifact_path=f"export/{fmt}")
     return report
 
 
-def export_model(model, robot, formats, out, *, model_dir=None, n_verify: int = N_VERIFY, seed: int = 0,
-                 prefix: str = "ikpipe", onnx_dtype: str = "float32") -> dict[str, dict]:
-    """Export ``model`` (trained for ``robot``) in ``formats`` under ``out/<format>/``.
+def export_model(model, robot, formats, out, *, n_verify: int = N_VERIFY, seed: int = 0, prefix: str = "ikpipe",
+                 onnx_dtype: str = "float32") -> dict[str, dict]:
+    """Export ``model`` (trained for ``robot``: the caller checks) in ``formats`` under ``out/<format>/``.
 
     Every artifact is built and verified in memory or a temporary folder first and
     written only once it reproduces ``model.predict`` (VerificationError otherwise,
-    nothing written for that format). Artifacts and errors are logged to the MLflow
-    run stored in ``model_dir`` if it has one. Returns ``{format: verification report}``.
+    nothing written for that format). Returns ``{format: verification report}``.
     """
-    if model.robot_name_ and model.robot_name_ != robot.name:
-        raise IkpipeError(f"the model was trained for robot {model.robot_name_!r}, not {robot.name!r}")
-    if (model.dof_, model.task_dim_) != (robot.dof, robot.task_dim):
-        raise IkpipeError(f"the model predicts a {model.dof_}x{model.task_dim_} J-dagger but {robot.name} "
-                          f"has {robot.dof} joints and {robot.task_dim} task rows")
     out = ensure_writable_dir(Path(out))
     reports = {}
     for fmt in formats:
@@ -105,14 +92,14 @@ def export_model(model, robot, formats, out, *, model_dir=None, n_verify: int = 
             paths, extra = [folder / onnx_export.FILE], {"opset": onnx_export.OPSET, "dtype": onnx_dtype}
         else:
             raise IkpipeError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
-        reports[fmt] = _finish(folder, fmt, paths, checks, {"seed": seed, **extra}, model_dir)
+        reports[fmt] = _finish(folder, fmt, paths, checks, {"seed": seed, **extra})
     return reports
 
 
 def export_dls(robot, damping: float, out, *, n_verify: int = N_VERIFY, seed: int = 0,
                prefix: str = "ikpipe") -> dict:
-    """Export the exact DLS J† of ``robot`` as C under ``out/c/`` after verifying it
-    against Robot.dls. Returns the verification report."""
+    """Export the exact DLS J† of ``robot`` at damping λ = ``damping`` (robot length unit) as C under
+    ``out/c/`` after verifying it against Robot.dls. Returns the verification report."""
     from . import dls_c
     from .cbuild import CFLAGS, compiler_version
 
@@ -121,7 +108,7 @@ def export_dls(robot, damping: float, out, *, n_verify: int = N_VERIFY, seed: in
     folder = ensure_writable_dir(Path(out) / "c")
     paths = export.write(folder)
     return _finish(folder, "c", paths, checks, {"seed": seed, "damping": damping, "cflags": " ".join(CFLAGS),
-                                                "compiler": compiler_version()}, None)
+                                                "compiler": compiler_version()})
 
 
 __all__ = ["FORMATS", "VerificationError", "export_dls", "export_model", "family_hook", "parse_formats"]

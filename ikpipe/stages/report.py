@@ -10,9 +10,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .errors import IkpipeError
-from .evaluation import plots
-from .fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
+from ..errors import IkpipeError
+from ..evaluation import plots
+from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
 
 THESIS_TABLE_6_3 = {
     "anfis": (0.04, 1.9e-4, 3.3e-4, 0.030),

@@ -1,4 +1,4 @@
-"""Tracking θ̇ = J†(θ)·ẋ along trajectories (thesis §5.1 eq. 5.4, §6.4.3), open and closed loop."""
+"""Rollout: tracking θ̇ = J†(θ)·ẋ along trajectories (thesis §5.1 eq. 5.4, §6.4.3), open and closed loop."""
 
 import math
 
@@ -7,11 +7,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ikpipe.errors import IkpipeError
-from ikpipe.evaluation import check_model_robot, evaluate
+from ikpipe.evaluation import evaluate
 from ikpipe.evaluation.metrics import error_curves
-from ikpipe.evaluation.tracking import dls_predictor, track, track_batch
-from ikpipe.evaluation.trajectories import DEFAULTS, Trajectory, build
+from ikpipe.evaluation.rollout import dls_predictor, track, track_batch
+from ikpipe.evaluation.trajectories import Trajectory, build
 from ikpipe.kinematics import load_robot
+from ikpipe.params import EVAL_DEFAULTS, eval_settings
 
 PLANAR = load_robot("planar3r")
 TITAN = load_robot("titan2")
@@ -27,7 +28,7 @@ joints:
 
 
 def circle(robot=PLANAR, **over):
-    return build(robot, "circle", {**DEFAULTS["trajectories"][robot.name]["circle"], **over})
+    return build(robot, "circle", {**EVAL_DEFAULTS["trajectories"][robot.name]["circle"], **over})
 
 
 def line(robot, velocity, duration, dt):
@@ -91,7 +92,7 @@ def test_closed_loop_tracks_better_than_open_loop():
 
 
 def test_closed_loop_corrects_orientation_on_a_6d_task():
-    traj = build(TITAN, "path3d", {**DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 4.0})
+    traj = build(TITAN, "path3d", {**EVAL_DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 4.0})
     pred = dls_predictor(TITAN, 0.01)
     ori = {mode: error_curves(TITAN, traj, track(TITAN, pred, traj, mode=mode), 0.01)["ori_err"].max()
            for mode in ("open", "closed")}
@@ -136,11 +137,6 @@ def test_predictor_for_another_robot_is_rejected():
     with pytest.raises(IkpipeError, match="another robot"):
         track(PLANAR, lambda q: wrong(np.zeros((1, 6))), circle(duration=1.0))
 
-    class Model:
-        robot_name_, dof_, task_dim_ = "titan2", 6, 6
-    with pytest.raises(IkpipeError, match="trained for robot titan2"):
-        check_model_robot(Model(), PLANAR)
-
 
 def test_bad_dt_gain_and_mode_are_rejected():
     traj = circle(duration=1.0)
@@ -161,11 +157,12 @@ def test_non_finite_prediction_is_reported_with_time():
 
 
 def test_evaluate_reports_the_same_metric_names_for_a_model_and_the_reference():
-    params = {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}},
-              "timing_repeats": 1, "timing_steps": 20, "suite": {"count": 2, "duration": 1.0}}
+    settings = eval_settings({"eval": {
+        "trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}},
+        "timing_repeats": 1, "timing_steps": 20, "suite": {"count": 2, "duration": 1.0}}})
     exact = dls_predictor(PLANAR, 0.01)
-    ref, _ = evaluate(PLANAR, None, params, 0.01)
-    model, results = evaluate(PLANAR, lambda q: exact(q) * 1.01, params, 0.01)
+    ref, _ = evaluate(PLANAR, None, settings, 0.01)
+    model, results = evaluate(PLANAR, lambda q: exact(q) * 1.01, settings, 0.01)
     assert set(ref) == set(model)
     assert ref["circle.open.pos_err_max_ratio"] == pytest.approx(1.0)
     assert model["circle.open.pinv_err_max"] > 0 and ref["circle.open.pinv_err_max"] < 1e-12
@@ -232,7 +229,7 @@ def test_track_batch_equals_step_by_step_euler_for_each_path(mode):
 
 
 def test_track_batch_closed_loop_with_orientation_and_clamps_matches_the_euler_reference():
-    base = build(TITAN, "path3d", {**DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 0.5})
+    base = build(TITAN, "path3d", {**EVAL_DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 0.5})
     near_limit = TITAN.home.copy()
     near_limit[4] = math.pi / 2 - 1e-3                        # yaw 0.06° from its limit: clamps
     trajs = [base, shifted(base, near_limit, "limit")]
@@ -258,17 +255,18 @@ def test_track_batch_refuses_paths_with_different_steps():
 
 
 def test_outside_steps_count_the_tracked_configurations_the_guard_rejects():
-    params = {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": None}}, "suite": None}
+    settings = eval_settings({"eval": {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": None}},
+                                       "suite": None}})
     threshold = PLANAR.home[0] + 0.05
     calls = []
 
     def status(q):
         calls.append(len(q))
         return (q[:, 0] > threshold).astype(np.int64)
-    out, results = evaluate(PLANAR, None, params, 0.01, timing=False, region_status=status)
+    out, results = evaluate(PLANAR, None, settings, 0.01, timing=False, region_status=status)
     trk = results[0].tracks["open"]
     assert out["circle.open.outside_steps"] == np.count_nonzero(trk.q[:, 0] > threshold) > 0
     assert out["circle.open.dls_outside_steps"] == out["circle.open.outside_steps"]
     assert all(n == trk.q.shape[0] for n in calls) and len(calls) == 4   # one vectorised call per track
-    plain, _ = evaluate(PLANAR, None, params, 0.01, timing=False)
+    plain, _ = evaluate(PLANAR, None, settings, 0.01, timing=False)
     assert plain["circle.open.outside_steps"] == 0 and "suite.paths" not in plain

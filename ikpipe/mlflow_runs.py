@@ -1,11 +1,13 @@
-"""MLflow tracking: one experiment per robot, one run per robot × family.
+"""MLflow runs: one experiment per robot, one run per robot × family.
 
-The only module that imports mlflow. The tracking URI is ``MLFLOW_TRACKING_URI``
-if set (e.g. a remote ``mlflow server``), else an embedded SQLite database
-``sqlite:///<cwd>/mlflow.db`` (MLflow's file store ``./mlruns`` is deprecated
-and never used; local artifacts go to ``<db folder>/mlartifacts``). ``train``
-creates the run and stores its id in the model folder (``mlflow_run.json``);
-``eval`` and ``export`` resume it with :func:`log_to_model_run`.
+The only module that imports mlflow, and only the stages (:mod:`ikpipe.stages`) use it.
+The tracking URI is ``MLFLOW_TRACKING_URI`` if set (e.g. a remote ``mlflow server``),
+else an embedded SQLite database ``sqlite:///<cwd>/mlflow.db`` (MLflow's file store
+``./mlruns`` is deprecated and never used; local artifacts go to ``<db folder>/mlartifacts``).
+``train`` creates the run and stores its id beside the model folder, in
+``OUT/mlflow_run.json`` next to ``OUT/model/``: outside the DVC-cached model, so a new
+run id never changes the model's hash. ``eval`` and ``export`` resume it with
+:func:`find_model_run`.
 """
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -41,6 +42,20 @@ def git_commit(cwd: Path | None = None) -> str:
     return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
 
 
+class RunUnavailable(IkpipeError):
+    """A model's MLflow run cannot be resumed: no run id is kept beside the model folder
+    (``no_run_id`` True), or the tracking store or the run in it is missing."""
+
+    def __init__(self, message: str, *, no_run_id: bool = False):
+        super().__init__(message)
+        self.no_run_id = no_run_id
+
+
+def _sqlite_path(uri: str) -> Path | None:
+    """The database file of a ``sqlite:///`` URI, else None."""
+    return Path(uri[len("sqlite:///"):]) if uri.startswith("sqlite:///") else None
+
+
 def _client(uri: str | None = None):
     from mlflow.tracking import MlflowClient
 
@@ -54,9 +69,10 @@ def _experiment_id(client, name: str, uri: str) -> str:
             client.restore_experiment(exp.experiment_id)
         return exp.experiment_id
     location = None
-    if uri.startswith("sqlite:///"):
+    database = _sqlite_path(uri)
+    if database is not None:
         # keep artifacts beside the database instead of MLflow's ./mlruns default
-        location = (Path(uri[len("sqlite:///"):]).parent / "mlartifacts" / name).resolve().as_uri()
+        location = (database.parent / "mlartifacts" / name).resolve().as_uri()
     return client.create_experiment(name, artifact_location=location)
 
 
@@ -74,10 +90,18 @@ def flatten_params(params: dict, prefix: str = "") -> dict[str, str]:
 
 
 class ModelRun:
-    """Handle on an MLflow run: ``run_id``, and logging that goes straight to the tracking store."""
+    """Handle on an MLflow run: ``run_id``, and logging that goes straight to the tracking store.
+    ``record`` is what :meth:`save_id` writes (the run id, its experiment and family)."""
 
-    def __init__(self, client, run_id: str):
+    def __init__(self, client, run_id: str, record: dict | None = None):
         self.client, self.run_id = client, run_id
+        self.record = record or {"run_id": run_id}
+
+    def save_id(self, folder) -> Path:
+        """Write ``folder/mlflow_run.json`` (give the folder that holds ``model/``); returns its path."""
+        path = Path(folder) / RUN_FILE
+        write_json_atomic(path, self.record)
+        return path
 
     def log_metrics(self, metrics: dict, step: int | None = None) -> None:
         """Log finite numeric ``metrics`` (others skipped) at ``step``."""
@@ -99,12 +123,11 @@ class ModelRun:
 
 
 @contextmanager
-def start_model_run(model_dir, robot: str, family: str, params: dict, tags: dict | None = None) -> Iterator[ModelRun]:
+def start_model_run(robot: str, family: str, params: dict, tags: dict | None = None) -> Iterator[ModelRun]:
     """Create the run for ``robot`` × ``family`` in experiment ``robot`` and yield a :class:`ModelRun`.
 
     Logs ``params`` (flattened) and tags (git commit, ikpipe version, plus ``tags``, e.g.
-    the dataset hash), writes ``model_dir/mlflow_run.json``. The run ends FINISHED, or
-    FAILED on an exception (then ``mlflow_run.json`` is removed again). Validate the
+    the dataset hash). The run ends FINISHED, or FAILED on an exception. Validate the
     user's input *before* entering, so bad input never leaves a run behind.
     """
     uri = tracking_uri()
@@ -112,9 +135,7 @@ def start_model_run(model_dir, robot: str, family: str, params: dict, tags: dict
     all_tags = {"git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family,
                 **{k: str(v) for k, v in (tags or {}).items()}}
     exp_id = _experiment_id(client, robot, uri)
-    run = client.create_run(exp_id, tags=all_tags, run_name=f"{robot}-{family}")
-    run_id = run.info.run_id
-    run_file = Path(model_dir) / RUN_FILE
+    run_id = client.create_run(exp_id, tags=all_tags, run_name=f"{robot}-{family}").info.run_id
     try:
         from mlflow.entities import Param
 
@@ -122,51 +143,52 @@ def start_model_run(model_dir, robot: str, family: str, params: dict, tags: dict
         items = [Param(k, v) for k, v in sorted(flat.items())]
         for lo in range(0, len(items), 100):   # MLflow accepts at most 100 params per batch
             client.log_batch(run_id, params=items[lo:lo + 100])
-        write_json_atomic(run_file, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
-                                     "family": family})
-        yield ModelRun(client, run_id)
+        yield ModelRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
+                                        "family": family})
     except BaseException:
         client.set_terminated(run_id, status="FAILED")
-        run_file.unlink(missing_ok=True)
         raise
     client.set_terminated(run_id, status="FINISHED")
 
 
+def run_file(model_dir) -> Path:
+    """Where the run id of the model in ``model_dir`` is kept: ``mlflow_run.json`` beside the folder."""
+    return Path(model_dir).parent / RUN_FILE
+
+
 def read_run_id(model_dir) -> str | None:
-    """The run id stored in ``model_dir/mlflow_run.json``, or None."""
-    path = Path(model_dir) / RUN_FILE
+    """The run id kept beside ``model_dir`` (:func:`run_file`), or None when there is none."""
+    path = run_file(model_dir)
     try:
         return json.loads(path.read_text(encoding="utf-8"))["run_id"]
     except FileNotFoundError:
         return None
     except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise IkpipeError(f"{path} is damaged ({exc}); retrain the model with ikpipe train") from exc
+        raise RunUnavailable(f"{path} is damaged ({exc}); retrain the model with ikpipe train") from exc
 
 
-def log_to_model_run(model_dir, metrics: dict | None = None, artifacts: list | None = None,
-                     artifact_path: str | None = None, step_metrics: Iterable | None = None) -> None:
-    """Add ``metrics``, ``step_metrics`` (iterable of ``(step, {name: value})``) and
-    ``artifacts`` (files or folders) to the run whose id ``model_dir`` stores.
+def find_model_run(model_dir) -> ModelRun:
+    """The MLflow run of the model in ``model_dir`` (its id kept beside the folder, :func:`run_file`).
 
-    No-op with a warning on stderr when the folder has no run id.
+    Raises :class:`RunUnavailable` saying why not: no run id, or the tracking store (an SQLite
+    file that does not exist is never created here) or the run in it does not exist.
     """
     run_id = read_run_id(model_dir)
     if run_id is None:
-        print(f"warning: {model_dir} has no {RUN_FILE}; nothing logged to MLflow", file=sys.stderr)
-        return
-    client = _client()
+        raise RunUnavailable(f"no {run_file(model_dir)} beside the model folder (`ikpipe train` writes it)",
+                             no_run_id=True)
+    uri = tracking_uri()
+    database = _sqlite_path(uri)
+    if database is not None and not database.is_file():
+        raise RunUnavailable(f"the MLflow store {uri} holding run {run_id} of {model_dir} does not exist; "
+                             "set MLFLOW_TRACKING_URI to the store the model was trained with")
+    client = _client(uri)
     try:
         client.get_run(run_id)
     except Exception as exc:  # mlflow raises MlflowException (or a REST error) for unknown runs
-        raise IkpipeError(f"MLflow run {run_id} of {model_dir} is not in {tracking_uri()} ({exc}); "
-                          "set MLFLOW_TRACKING_URI to the store the model was trained with") from exc
-    run = ModelRun(client, run_id)
-    if metrics:
-        run.log_metrics(metrics)
-    for step, values in step_metrics or ():
-        run.log_metrics(values, step=step)
-    if artifacts:
-        run.log_artifacts(artifacts, artifact_path)
+        raise RunUnavailable(f"MLflow run {run_id} of {model_dir} is not in {uri} ({exc}); "
+                             "set MLFLOW_TRACKING_URI to the store the model was trained with") from exc
+    return ModelRun(client, run_id)
 
 
 def _is_number(value) -> bool:
@@ -174,7 +196,6 @@ def _is_number(value) -> bool:
         and abs(value) != float("inf")
 
 
-# --- begin: DLS reference run (added by the evaluation helper) -------------------------------------
 def log_dls_reference(robot: str, metrics: dict, artifacts: list | None = None,
                       artifact_path: str | None = None, tags: dict | None = None) -> str:
     """Log the exact-DLS reference evaluation of ``robot`` to its one run (experiment ``robot``, tag
@@ -197,4 +218,3 @@ def log_dls_reference(robot: str, metrics: dict, artifacts: list | None = None,
     if artifacts:
         run.log_artifacts(artifacts, artifact_path)
     return run_id
-# --- end: DLS reference run ---------------------------------------------------------------------------

@@ -1,0 +1,74 @@
+"""``ikpipe eval``: the eval settings from params.yaml, the reference damping and working region from
+the dataset, the model checked against the robot; every trajectory and the suite tracked
+(:func:`ikpipe.evaluation.evaluate`), the outputs written and logged to the model's MLflow run (the
+DLS reference: to its own run per robot)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from .. import mlflow_runs
+from ..dataset import dataset_region, read_attrs
+from ..errors import IkpipeError
+from ..evaluation import evaluate, write_outputs
+from ..kinematics import Robot
+from ..params import eval_damping, eval_settings, read_params
+from . import to_stderr
+from .inputs import check_made_for, open_model
+
+
+def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = None, data: Path | None = None,
+        params_path: Path | None = None, plot: bool = True, mlflow: bool = True,
+        progress: Callable[[str], None] = to_stderr) -> dict[str, float]:
+    """Evaluate the model in ``model_dir`` (or the DLS reference when ``family`` is ``dls``) on
+    ``robot``'s trajectories, write ``out_dir`` and log to MLflow; returns the metrics.
+
+    The reference's damping λ is the dataset's (``data``), else params ``eval.damping``. Every input
+    (model family and robot, dataset robot, params, the model's MLflow run) is checked before any
+    tracking starts. Steps outside the working region are counted with ``model.region_status`` (the
+    DLS: the dataset's region, none without one); the suite's paths come from the dataset's region
+    (without ``data``: the model's), the same for every family.
+    """
+    doc = read_params(params_path)
+    settings = eval_settings(doc)
+    region = None
+    if data is not None:
+        attrs = read_attrs(data)
+        check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"))
+        damping = float(attrs["damping"])
+        region = dataset_region(data)
+    else:
+        damping = eval_damping(doc)
+    model_run = None
+    if family == "dls":
+        if model_dir is not None:
+            raise IkpipeError("family dls is the exact DLS reference: drop --model (give --data for its damping)")
+        predictor = None
+        region_status = None if region is None else (lambda q: region.status(robot, q))
+    else:
+        model = open_model(model_dir, family, robot)
+        predictor, region_status = model.predict, model.region_status
+        if data is None:
+            region = getattr(model, "region_", None)
+        if mlflow:
+            try:
+                model_run = mlflow_runs.find_model_run(model_dir)
+            except mlflow_runs.RunUnavailable as exc:
+                if not exc.no_run_id:   # the run id says the model is tracked: its store must be reachable
+                    raise
+                progress(f"not logged to MLflow: {exc}")
+    metrics, results = evaluate(robot, predictor, settings, damping, progress=progress,
+                                region_status=region_status, region=region)
+    written = write_outputs(out_dir, robot, family, damping, metrics, results, plot=plot)
+    if mlflow:
+        artifacts = [p for p in written if p.parent == Path(out_dir)] + [Path(out_dir) / "curves"]
+        if plot:
+            artifacts.append(Path(out_dir) / "plots")
+        if family == "dls":
+            mlflow_runs.log_dls_reference(robot.name, metrics, artifacts, artifact_path="eval",
+                                          tags={"damping": damping, "dataset": str(data)})
+        elif model_run is not None:
+            model_run.log_metrics(metrics)
+            model_run.log_artifacts(artifacts, artifact_path="eval")
+    return metrics

@@ -1,0 +1,60 @@
+"""``ikpipe export``: the formats from the options or params.yaml, the model checked against the
+robot; every format built, verified and written (:mod:`ikpipe.export`) into a staging folder that
+replaces ``OUT/<format>/`` only once all formats passed, then logged to the model's MLflow run
+when that run is reachable (the export never needs the training's store)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from .. import mlflow_runs
+from ..errors import IkpipeError
+from ..export import FORMATS, export_dls, export_model, parse_formats
+from ..fileio import staged_outputs
+from ..kinematics import Robot
+from ..params import export_options, read_params
+from . import to_stderr
+from .inputs import open_model
+
+MIN_VERIFY = 1000
+"""Fewest verification configurations an export may be checked on."""
+
+
+def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, formats: str | None = None,
+        damping: float = 0.01, n_verify: int = MIN_VERIFY, seed: int = 0, onnx_dtype: str | None = None,
+        params_path: Path | None = None, progress: Callable[[str], None] = to_stderr) -> dict[str, dict]:
+    """Export the model in ``model_dir`` (family ``dls``: the exact DLS at damping λ = ``damping``,
+    robot length unit, C only) in ``formats`` (comma-separated; None: ``export.<family>.formats``,
+    else every format) under ``out/<format>/``, each verified on ``n_verify`` seeded configurations.
+
+    Returns ``{format: verification report}``. On a VerificationError or any IkpipeError nothing
+    under ``out`` changes. ``progress`` gets one line when the export is not logged to MLflow.
+    """
+    options = export_options(read_params(params_path), family, robot.name, formats, onnx_dtype)
+    if n_verify < MIN_VERIFY:
+        raise IkpipeError(f"--n-verify must be at least {MIN_VERIFY}, got {n_verify}")
+    model_run = None
+    if family == "dls":
+        if parse_formats(options["formats"] or "c") != ["c"]:
+            raise IkpipeError("the dls path exports C only; use --format c")
+    else:
+        model = open_model(model_dir, family, robot)
+        chosen = parse_formats(options["formats"] or ",".join(FORMATS))
+        try:
+            model_run = mlflow_runs.find_model_run(model_dir)
+        except mlflow_runs.RunUnavailable as exc:
+            progress(f"not logged to MLflow: {exc}")
+    with staged_outputs(out) as staging:
+        if family == "dls":
+            reports = {"c": export_dls(robot, damping, staging, n_verify=n_verify, seed=seed)}
+        else:
+            reports = export_model(model, robot, chosen, staging, n_verify=n_verify, seed=seed,
+                                   onnx_dtype=options["onnx_dtype"])
+        if model_run is not None:   # before the move: a failed upload leaves no artifacts behind either
+            for fmt, report in reports.items():
+                model_run.log_metrics({f"export_{fmt}_{c['what'].split()[-1]}_max_rel_err": c["max_relative_error"]
+                                       for c in report["checks"] if not c["what"].endswith("status")})
+                model_run.log_artifacts([staging / fmt / name for name in [*report["files"], "verification.json"]],
+                                        artifact_path=f"export/{fmt}")
+    return reports

@@ -1,0 +1,111 @@
+"""``ikpipe train``: hyper-parameters from params.yaml (and ``--set``), the dataset checked against
+the robot, the model fitted, the run tracked in MLflow.
+
+Writes, all at once when training succeeded, under ``OUT``: ``model/`` (``model.json`` +
+``arrays.npz``; what DVC caches, the same bytes for the same inputs), ``train_metrics.json``
+(errors, epochs, wall times) and ``mlflow_run.json`` (the run id eval and export resume).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from .. import mlflow_runs
+from ..dataset import dataset_region, dataset_robot, read_split
+from ..errors import IkpipeError
+from ..fileio import file_sha256, staged_outputs, write_json_atomic
+from ..kinematics import Robot
+from ..models import Model, get_family
+from ..params import read_params, train_hyper
+from .inputs import check_made_for
+
+
+def run(robot: Robot, family: str, data: Path, out: Path, *, params_path: Path | None = None,
+        overrides: dict | None = None, callback: Callable[[int, dict], None] | None = None) -> dict:
+    """Train ``family`` for ``robot`` with the hyper-parameters of ``params_path`` (None: ./params.yaml
+    if it exists) and ``overrides``; see :func:`train_and_save`."""
+    hyper = train_hyper(read_params(params_path), family, robot.name, overrides or {})
+    return train_and_save(robot, family, data, out, hyper, callback=callback)
+
+
+def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict, *,
+                   callback: Callable[[int, dict], None] | None = None) -> dict:
+    """Train ``family`` with ``hyper`` on dataset ``data`` for ``robot``, write ``out/model/``,
+    ``out/train_metrics.json`` and ``out/mlflow_run.json``, track the run in MLflow. Returns the metrics.
+
+    Everything the user can get wrong (dataset of another robot, missing/corrupt file,
+    unknown family, bad hyper-parameters, unwritable ``out``) is checked before the
+    MLflow run is created; on any failure nothing under ``out`` changes.
+    ``callback(step, metrics)`` sees the family's progress (metrics["group"] = group).
+    """
+    model = get_family(family)(**hyper)
+    data = Path(data)
+    stored = dataset_robot(data)
+    check_made_for(robot, "dataset", data, robot_name=stored.name, robot_text=stored.source_text)
+    model.check_hyper(robot=robot)
+    splits = {s: read_split(data, s) for s in ("train", "val", "test")}
+    xy = {s: (d["q"], d["pinv"].reshape(len(d["q"]), -1)) for s, d in splits.items()}
+    if len(xy["train"][0]) == 0:
+        raise IkpipeError(f"dataset {data} has an empty train split; sample more configurations")
+    digest = file_sha256(data)
+    with staged_outputs(out) as staging, mlflow_runs.start_model_run(
+            robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
+    ) as run:
+        multi = len(model.resolve_groups(robot.dof, robot.task_dim)) > 1
+
+        def on_step(step, metrics):
+            prefix = f"fit.g{metrics['group'] + 1}." if multi else "fit."
+            run.log_metrics({f"{prefix}{k}": v for k, v in metrics.items() if k != "group"}, step=step)
+            if callback:
+                callback(step, metrics)
+
+        start = time.perf_counter()
+        val = xy["val"] if len(xy["val"][0]) else None
+        model.fit(*xy["train"], val=val, callback=on_step, robot=robot, dataset_hash=digest,
+                  region=dataset_region(data))
+        wall = time.perf_counter() - start
+        metrics = _split_metrics(model, xy)
+        infos = model.fit_info_
+        reasons = sorted({str(i.get("stop_reason", "done")) for i in infos})
+        metrics.update(family=family, robot=robot.name, wall_time_s=wall, dataset_hash=digest,
+                       epochs=max(int(i.get("epochs", 0) or 0) for i in infos), stop_reason=",".join(reasons),
+                       groups=infos, input_joints=[j + 1 for j in model.input_joints_],
+                       invariant_joints=[j + 1 for j in model.invariant_joints_])
+        model.fit_info_ = _without_wall_clock(infos)
+        model.save(staging / "model")
+        write_json_atomic(staging / "train_metrics.json", metrics)
+        run.save_id(staging)
+        run.log_metrics({k: v for k, v in metrics.items() if k.endswith(("_mse", "_max_abs", "wall_time_s",
+                                                                         "epochs"))})
+        run.log_artifacts([staging / "model", staging / "train_metrics.json"])
+    return metrics
+
+
+def _split_metrics(model: Model, xy: dict) -> dict:
+    """MSE of the J† elements (label units) per split, and the max-abs error on test."""
+    out = {}
+    for split, (q, y) in xy.items():
+        if len(q) == 0:
+            out[f"{split}_mse"] = None
+            out.setdefault("test_max_abs", None)
+            continue
+        err = model.predict(q) - y
+        out[f"{split}_mse"] = float(np.mean(err * err))
+        if split == "test":
+            out["test_max_abs"] = float(np.max(np.abs(err)))
+    return out
+
+
+def _without_wall_clock(info):
+    """``info`` (fit information: nested dicts and lists) without the keys that measure time
+    ("seconds…"). They differ from run to run, and the model folder must keep the same bytes for the
+    same inputs (DVC hashes it); train_metrics.json keeps them."""
+    if isinstance(info, dict):
+        return {k: _without_wall_clock(v) for k, v in info.items() if "seconds" not in k}
+    if isinstance(info, list):
+        return [_without_wall_clock(v) for v in info]
+    return info

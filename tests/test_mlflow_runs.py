@@ -1,0 +1,97 @@
+"""MLflow runs (ikpipe.mlflow_runs): embedded SQLite by default, run per robot × family,
+run id kept beside the model folder, resumed by later stages. Read back through MlflowClient."""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+
+from ikpipe import __version__, mlflow_runs
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    """One SQLite store for the module (creating its tables takes seconds)."""
+    return f"sqlite:///{tmp_path_factory.mktemp('mlflow') / 'mlflow.db'}"
+
+
+@pytest.fixture
+def uri(store, monkeypatch, tmp_path):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", store)
+    monkeypatch.chdir(tmp_path)
+    return store
+
+
+def test_default_uri_is_sqlite_in_the_working_folder(monkeypatch, tmp_path):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    monkeypatch.chdir(tmp_path)
+    assert mlflow_runs.tracking_uri() == f"sqlite:///{tmp_path.resolve() / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://example:5000")
+    assert mlflow_runs.tracking_uri() == "http://example:5000"
+
+
+def test_run_records_params_tags_metrics_and_artifacts_and_is_resumed(uri, tmp_path):
+    model_dir = tmp_path / "model"
+    model_dir.mkdir()
+    (model_dir / "model.json").write_text("{}")
+    with mlflow_runs.start_model_run("robotA", "mlp", {"hidden": [30, 30], "trainer": "lm", "nested": {"k": 1}},
+                                     {"dataset_hash": "abc123"}) as run:
+        for step in (1, 2, 3):
+            run.log_metrics({"train_mse": 1.0 / step, "note": "skipped"}, step=step)
+        assert run.save_id(tmp_path) == tmp_path / "mlflow_run.json"
+    record = json.loads((tmp_path / "mlflow_run.json").read_text())
+    assert record["run_id"] == run.run_id and record["experiment"] == "robotA" and record["family"] == "mlp"
+    assert mlflow_runs.read_run_id(model_dir) == run.run_id     # kept beside the model folder, not in it
+    resumed = mlflow_runs.find_model_run(model_dir)
+    resumed.log_metrics({"eval_rms": 0.5})
+    resumed.log_artifacts([model_dir])
+
+    client = MlflowClient(tracking_uri=uri)
+    got = client.get_run(run.run_id)
+    assert client.get_experiment(got.info.experiment_id).name == "robotA"
+    assert got.info.status == "FINISHED" and got.info.run_name == "robotA-mlp"
+    assert got.data.params["hidden"] == "[30, 30]" and got.data.params["nested.k"] == "1"
+    assert got.data.tags["dataset_hash"] == "abc123" and got.data.tags["ikpipe_version"] == __version__
+    assert "git_commit" in got.data.tags
+    assert [m.value for m in client.get_metric_history(run.run_id, "train_mse")] == [1.0, 0.5, 1.0 / 3]
+    assert got.data.metrics["eval_rms"] == 0.5 and "note" not in got.data.metrics
+    assert [a.path for a in client.list_artifacts(run.run_id, "model")] == ["model/model.json"]
+    assert not (tmp_path / "mlruns").exists()
+
+
+def test_a_failing_run_is_marked_failed(uri, tmp_path):
+    with pytest.raises(RuntimeError):
+        with mlflow_runs.start_model_run("robotB", "rbf", {"spread": 1.0}) as run:
+            raise RuntimeError("boom")
+    assert MlflowClient(tracking_uri=uri).get_run(run.run_id).info.status == "FAILED"
+
+
+def test_a_model_without_a_reachable_run_says_why(uri, tmp_path, monkeypatch):
+    with pytest.raises(mlflow_runs.RunUnavailable, match="no .*mlflow_run.json beside the model folder") as no_id:
+        mlflow_runs.find_model_run(tmp_path / "model")
+    assert no_id.value.no_run_id
+    (tmp_path / "mlflow_run.json").write_text(json.dumps({"run_id": "0123456789abcdef"}))
+    with pytest.raises(mlflow_runs.RunUnavailable, match="0123456789abcdef .* is not in") as missing_run:
+        mlflow_runs.find_model_run(tmp_path / "model")
+    assert not missing_run.value.no_run_id
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'gone' / 'mlflow.db'}")
+    with pytest.raises(mlflow_runs.RunUnavailable, match="store .* does not exist"):
+        mlflow_runs.find_model_run(tmp_path / "model")
+    assert not (tmp_path / "gone").exists()            # a missing store is never created
+
+
+def test_flatten_params_truncates_long_values():
+    flat = mlflow_runs.flatten_params({"a": {"b": "x" * 10000}, "c": None, "d": True})
+    assert len(flat["a.b"]) == mlflow_runs.MAX_PARAM_CHARS and flat["c"] == "null" and flat["d"] == "true"
+
+
+def test_mlflow_runs_is_the_only_module_importing_mlflow_and_only_stages_import_it():
+    root = Path(mlflow_runs.__file__).parent
+    sources = {str(p.relative_to(root)): p.read_text() for p in root.rglob("*.py")}
+    importers = sorted(name for name, text in sources.items()
+                       if re.search(r"^\s*(import|from) mlflow(\.|\s|$)", text, re.MULTILINE))
+    assert importers == ["mlflow_runs.py"]
+    users = sorted(name for name, text in sources.items() if "mlflow_runs" in text and name != "mlflow_runs.py")
+    assert users and all(name.startswith("stages/") for name in users), users

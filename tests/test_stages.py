@@ -1,0 +1,71 @@
+"""The stages' shared input check (ikpipe.stages.inputs) and the one-way layers: the library never
+imports a stage, the parameters module, MLflow or the CLI."""
+
+import ast
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+import ikpipe
+from ikpipe.errors import IkpipeError
+from ikpipe.kinematics import load_robot
+from ikpipe.stages.inputs import check_made_for
+
+PLANAR = load_robot("planar3r")
+ROOT = Path(ikpipe.__file__).parent
+LIBRARY = ["kinematics.py", "region.py", "dataset.py", "models", "evaluation", "export"]
+ABOVE_THE_LIBRARY = ("ikpipe.stages", "ikpipe.cli", "ikpipe.mlflow_runs", "ikpipe.params", "mlflow")
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Absolute names of every module ``path`` imports (relative imports resolved), at any depth."""
+    package = ".".join(("ikpipe", *path.relative_to(ROOT).with_suffix("").parts))
+    if path.name != "__init__.py":
+        package = package.rpartition(".")[0]
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
+            module = ".".join([*base, *([node.module] if node.module else [])])
+            names.add(module)
+            names.update(f"{module}.{alias.name}" for alias in node.names)
+    return names
+
+
+@pytest.mark.parametrize("part", LIBRARY)
+def test_the_library_imports_nothing_above_it(part):
+    files = [ROOT / part] if part.endswith(".py") else sorted((ROOT / part).rglob("*.py"))
+    for path in files:
+        bad = sorted(name for name in imported_modules(path)
+                     if any(name == up or name.startswith(f"{up}.") for up in ABOVE_THE_LIBRARY))
+        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def test_a_dataset_of_another_robot_or_robot_file_is_refused():
+    check_made_for(PLANAR, "dataset", "d.h5", robot_name="planar3r", robot_text=PLANAR.source_text)
+    with pytest.raises(IkpipeError, match=r"dataset d.h5 was sampled for robot 'titan2', not 'planar3r'; "
+                                          r"use it with robot titan2 or give one sampled for planar3r"):
+        check_made_for(PLANAR, "dataset", "d.h5", robot_name="titan2")
+    with pytest.raises(IkpipeError, match="different planar3r robot file .* `ikpipe sample`"):
+        check_made_for(PLANAR, "dataset", "d.h5", robot_name="planar3r", robot_text="name: planar3r\n")
+
+
+def test_a_model_of_another_family_robot_or_shape_is_refused():
+    model = SimpleNamespace(robot_name_="titan2", dof_=6, task_dim_=6, family="mlp")
+
+    def check(**over):
+        fields = {"robot_name": model.robot_name_, "dof": model.dof_, "task_dim": model.task_dim_,
+                  "family": model.family, "want_family": "mlp", **over}
+        check_made_for(PLANAR, "model", "m", **fields)
+
+    with pytest.raises(IkpipeError, match="model m holds a 'mlp' model, not 'rbf'"):
+        check(want_family="rbf")
+    with pytest.raises(IkpipeError, match=r"trained for robot 'titan2' \(dof 6, task 6\), not 'planar3r' "
+                                          r"\(dof 3, task 2\)"):
+        check()
+    with pytest.raises(IkpipeError, match=r"trained for another robot \(dof 6, task 6\)"):
+        check(robot_name=None)
+    check(robot_name=None, dof=3, task_dim=2)          # a model fitted without a robot: its shape fits
