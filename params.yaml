@@ -27,7 +27,7 @@ sample:
   # tool axis, so it holds every configuration whose whole orientation is within 25 deg. In it
   # sigma_min(J) >= 0.38 (the elbow singularity q3 = 0 lies far outside).
   titan2:
-    n: 15000
+    n: 20000
     seed: 0
     damping: 0.01
     sampler: uniform
@@ -89,7 +89,7 @@ eval:
   modes: [open, closed]
   closed_loop_gain: 10.0
   timing_repeats: 5
-  timing_steps: 500
+  timing_steps: 200      # per repeat, spread along the path: medians of 5 × 200 calls
   # The generalisation suite: seeded random smooth closed paths (3 harmonics, orientation held)
   # from random start configurations inside the dataset's working region, tracked open and
   # closed loop; amplitude bounds the offset, speed the peak linear speed (robot units). Paths

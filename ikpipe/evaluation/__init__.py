@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
@@ -53,6 +54,15 @@ def evaluate(robot: Robot, predictor: Predictor | None, settings: dict, damping:
     (None: none counted); ``region`` (None: the whole joint box) is where the suite draws and keeps its
     paths. Returns (flat metrics, per-trajectory results).
     """
+    # Rollouts call BLAS on a few rows per step, where OpenBLAS's thread hand-offs cost more than
+    # they save (a 6-row kernel product: 0.57 ms on one thread, 6.9 ms on two with a busy core);
+    # one thread is also what a controller's per-call J† gets, so Table 6-4 times it that way.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _evaluate(robot, predictor, settings, damping, timing=timing, progress=progress,
+                         region_status=region_status, region=region)
+
+
+def _evaluate(robot, predictor, settings, damping, *, timing, progress, region_status, region):
     modes = settings.get("modes", list(MODES))
     if not isinstance(modes, list) or not modes or any(m not in MODES for m in modes):
         raise IkpipeError(f"params.yaml: eval.modes must be a non-empty list of {', '.join(MODES)}, got {modes!r}")
