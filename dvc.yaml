@@ -69,9 +69,11 @@ stages:
     cmd: >-
       ikpipe eval ${item.robot} ${item.family} --model data/${item.robot}/${item.family}/model
       --data data/${item.robot}/dataset.h5 --out data/${item.robot}/${item.family}/eval --params params.yaml
+      --reference data/${item.robot}/dls/eval/reference.h5
     deps:
       - data/${item.robot}/${item.family}/model
       - data/${item.robot}/dataset.h5
+      - data/${item.robot}/dls/eval/reference.h5
       - ikpipe/robots
       - ikpipe/__init__.py
       - ikpipe/cli.py
@@ -128,6 +130,7 @@ stages:
         - eval
       outs:
         - data/${key}/dls/eval/plots
+        - data/${key}/dls/eval/reference.h5
         - data/${key}/dls/eval/eval.json:
             cache: false
         - data/${key}/dls/eval/timing.json:

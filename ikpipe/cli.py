@@ -142,6 +142,7 @@ def eval_command(
     params: Annotated[Path | None, typer.Option("--params", help="params.yaml; its eval section sets the trajectories (default: ./params.yaml if present).")] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG figures.")] = True,
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Log metrics and outputs to MLflow.")] = True,
+    reference: Annotated[Path | None, typer.Option("--reference", help="The DLS's tracks written by `ikpipe eval ROBOT dls` (OUT/reference.h5), used instead of tracking the DLS again when made for the same robot, damping, eval settings and region.")] = None,
 ):
     """Track the eval trajectories with a model (or the DLS reference); write Table 6-3/6-4 metrics and plots."""
     from .kinematics import load_robot
@@ -149,7 +150,7 @@ def eval_command(
 
     arm = load_robot(robot)
     metrics = stage.run(arm, family, out, model_dir=model, data=data, params_path=params, plot=plots,
-                        mlflow=mlflow, progress=stage_lines(f"{arm.name} {family}"))
+                        mlflow=mlflow, reference_path=reference, progress=stage_lines(f"{arm.name} {family}"))
     trajs = sorted({k.split(".")[0] for k in metrics if k.endswith(".open.pos_err_max")})
     summary = "  ".join(f"{t} {metrics[f'{t}.open.pos_err_max']:.3g}" for t in trajs)
     err_console.print(f"wrote {out / 'metrics.json'}; open-loop max position error ({arm.length_unit}): {summary}",

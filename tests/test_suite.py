@@ -99,7 +99,7 @@ def test_planar_candidates_move_in_the_plane_only():
 @pytest.mark.parametrize("region", [PLANAR_REGION, None])
 def test_paths_are_kept_by_the_dls_open_loop_rule_alone(region):
     spec = spec_for(PLANAR)
-    paths, tracks, dropped = select_paths(PLANAR, spec, region, 0.01)
+    paths, tracks, dropped, _ = select_paths(PLANAR, spec, region, 0.01)
     box = full_region(PLANAR) if region is None else region
     dls = dls_predictor(PLANAR, 0.01)
     kept, failed = [], 0
@@ -123,8 +123,8 @@ def test_paths_are_kept_by_the_dls_open_loop_rule_alone(region):
 
 def test_the_region_drops_paths_the_whole_box_keeps():
     spec = spec_for(PLANAR)
-    _, _, in_region = select_paths(PLANAR, spec, PLANAR_REGION, 0.01)
-    _, _, whole = select_paths(PLANAR, spec, None, 0.01)
+    _, _, in_region, _ = select_paths(PLANAR, spec, PLANAR_REGION, 0.01)
+    _, _, whole, _ = select_paths(PLANAR, spec, None, 0.01)
     assert in_region > whole
 
 
@@ -142,7 +142,7 @@ def test_suite_metrics_equal_single_path_tracking_and_closed_form_fk():
         return (q[:, 0] > threshold).astype(np.int64)
     out = evaluate_suite(PLANAR, model, spec, 0.01, modes=["open", "closed"], gain=10.0, region=PLANAR_REGION,
                          region_status=status)
-    paths, _, dropped = select_paths(PLANAR, spec, PLANAR_REGION, 0.01)
+    paths, _, dropped, _ = select_paths(PLANAR, spec, PLANAR_REGION, 0.01)
     assert out["suite.paths"] == len(paths) == 6 and out["suite.dropped"] == dropped
     steps = paths[0].steps
     assert calls == [(6, 3)] * (2 * steps)                  # lockstep: one call per step and mode

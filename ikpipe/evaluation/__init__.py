@@ -24,7 +24,8 @@ from ..kinematics import Robot
 from ..region import Region
 from . import metrics as M
 from . import plots
-from .suite import evaluate_suite, suite_spec
+from .reference import Reference, fingerprint
+from .suite import evaluate_suite, suite_reference, suite_spec
 from .rollout import MODES, Predictor, Track, dls_predictor, track_batch
 from .trajectories import Trajectory, build_all
 
@@ -43,8 +44,8 @@ class TrajectoryResult:
 
 def evaluate(robot: Robot, predictor: Predictor | None, settings: dict, damping: float, *,
              timing: bool = True, progress: Callable[[str], None] | None = None,
-             region_status: Callable[[np.ndarray], np.ndarray] | None = None, region: Region | None = None
-             ) -> tuple[dict[str, float], list[TrajectoryResult]]:
+             region_status: Callable[[np.ndarray], np.ndarray] | None = None, region: Region | None = None,
+             reference: Reference | None = None) -> tuple[dict[str, float], list[TrajectoryResult]]:
     """Track every trajectory ``settings`` define for ``robot`` in every mode, then the generalisation
     suite. Trajectories of equal dt and length are tracked in lockstep (:func:`.rollout.track_batch`).
 
@@ -52,41 +53,74 @@ def evaluate(robot: Robot, predictor: Predictor | None, settings: dict, damping:
     ``settings`` is the complete eval configuration (:func:`ikpipe.params.eval_settings`).
     ``region_status`` (q ``(N, dof)`` → ``(N,)`` int, 0 inside) counts each track's ``outside_steps``
     (None: none counted); ``region`` (None: the whole joint box) is where the suite draws and keeps its
-    paths. Returns (flat metrics, per-trajectory results).
+    paths. ``reference``: the DLS's tracks from :func:`dls_reference` for these inputs (None, or made
+    for other inputs: tracked here). Returns (flat metrics, per-trajectory results).
     """
     # Rollouts call BLAS on a few rows per step, where OpenBLAS's thread hand-offs cost more than
     # they save (a 6-row kernel product: 0.57 ms on one thread, 6.9 ms on two with a busy core);
     # one thread is also what a controller's per-call J† gets, so Table 6-4 times it that way.
     with threadpool_limits(limits=1, user_api="blas"):
+        if reference is None or reference.fingerprint != fingerprint(robot, settings, damping, region):
+            if progress:
+                progress("tracking the DLS reference")
+            reference = dls_reference(robot, settings, damping, region)
         return _evaluate(robot, predictor, settings, damping, timing=timing, progress=progress,
-                         region_status=region_status, region=region)
+                         region_status=region_status, region=region, reference=reference)
 
 
-def _evaluate(robot, predictor, settings, damping, *, timing, progress, region_status, region):
+def _modes(settings: dict) -> list[str]:
     modes = settings.get("modes", list(MODES))
     if not isinstance(modes, list) or not modes or any(m not in MODES for m in modes):
         raise IkpipeError(f"params.yaml: eval.modes must be a non-empty list of {', '.join(MODES)}, got {modes!r}")
-    gain = float(settings["closed_loop_gain"])
-    reference = dls_predictor(robot, damping)
-    model = reference if predictor is None else predictor
+    return modes
+
+
+def _trajectories(robot: Robot, settings: dict) -> list[Trajectory]:
     trajs = build_all(robot, settings)
     if any(traj.name == "suite" for traj in trajs):
         raise IkpipeError("params.yaml: no trajectory may be named 'suite' (the generalisation suite's metrics)")
-    suite = suite_spec(robot, settings.get("suite"))
+    return trajs
+
+
+def _lockstep_batches(trajs: list[Trajectory]) -> list[list[Trajectory]]:
+    """Trajectories grouped by (dt, steps): each group advances in lockstep, one call per step."""
+    batches: dict[tuple[float, int], list[Trajectory]] = {}
+    for traj in trajs:
+        batches.setdefault((traj.dt, traj.steps), []).append(traj)
+    return list(batches.values())
+
+
+def dls_reference(robot: Robot, settings: dict, damping: float, region: Region | None = None) -> Reference:
+    """The exact DLS's tracks of every trajectory in every mode and of the suite's kept paths
+    (:mod:`.reference`); arguments as :func:`evaluate`."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        modes, gain = _modes(settings), float(settings["closed_loop_gain"])
+        dls = dls_predictor(robot, damping)
+        named = {}
+        batches = _lockstep_batches(_trajectories(robot, settings))
+        for mode in modes:
+            for batch in batches:
+                for traj, trk in zip(batch, track_batch(robot, dls, batch, mode=mode, gain=gain)):
+                    named[(traj.name, mode)] = trk
+        kept, dropped, suite_tracks = suite_reference(robot, suite_spec(robot, settings.get("suite")), damping,
+                                                      modes=modes, gain=gain, region=region)
+        return Reference(fingerprint(robot, settings, damping, region), named, kept, dropped, suite_tracks)
+
+
+def _evaluate(robot, predictor, settings, damping, *, timing, progress, region_status, region, reference):
+    modes, gain = _modes(settings), float(settings["closed_loop_gain"])
+    model = dls_predictor(robot, damping) if predictor is None else predictor
+    trajs = _trajectories(robot, settings)
     out: dict[str, float] = {}
-    results = [TrajectoryResult(traj) for traj in trajs]
-    batches: dict[tuple[float, int], list[TrajectoryResult]] = {}
-    for res in results:   # trajectories sharing dt and length advance in lockstep, one call per step
-        batches.setdefault((res.traj.dt, res.traj.steps), []).append(res)
+    results = {traj.name: TrajectoryResult(traj) for traj in trajs}
     for mode in modes:
-        for batch in batches.values():
+        for batch in _lockstep_batches(trajs):
             if progress:
-                progress(f"{', '.join(res.traj.name for res in batch)} {mode} loop")
-            batch_trajs = [res.traj for res in batch]
-            refs = track_batch(robot, reference, batch_trajs, mode=mode, gain=gain)
-            trks = refs if predictor is None else track_batch(robot, model, batch_trajs, mode=mode, gain=gain)
-            for res, ref, trk in zip(batch, refs, trks):
-                traj = res.traj
+                progress(f"{', '.join(traj.name for traj in batch)} {mode} loop")
+            refs = [reference.named[(traj.name, mode)] for traj in batch]
+            trks = refs if predictor is None else track_batch(robot, model, batch, mode=mode, gain=gain)
+            for traj, ref, trk in zip(batch, refs, trks):
+                res = results[traj.name]
                 ref_curves = M.error_curves(robot, traj, ref, damping)
                 curves = ref_curves if predictor is None else M.error_curves(robot, traj, trk, damping)
                 res.tracks[mode], res.curves[mode] = trk, curves
@@ -95,7 +129,7 @@ def _evaluate(robot, predictor, settings, damping, *, timing, progress, region_s
                 stats = M.compare(M.summarise(curves, trk, path_length=length, region_status=region_status),
                                   M.summarise(ref_curves, ref, path_length=length, region_status=region_status))
                 out.update({f"{traj.name}.{mode}.{k}": v for k, v in stats.items()})
-    for res in results if timing else []:
+    for res in results.values() if timing else []:
         traj = res.traj
         if progress:
             progress(f"{traj.name} timing")
@@ -104,10 +138,11 @@ def _evaluate(robot, predictor, settings, damping, *, timing, progress, region_s
         per_step = M.time_ik(robot, model, ref.q[pick], traj.xdot_d[pick], damping,
                              repeats=int(settings["timing_repeats"]))
         out.update({f"{traj.name}.time.{k}": v for k, v in M.timing_metrics(per_step, traj.steps).items()})
+    suite = suite_spec(robot, settings.get("suite"))
     if suite is not None:
         out.update(evaluate_suite(robot, predictor, suite, damping, modes=modes, gain=gain, region=region,
-                                  region_status=region_status, progress=progress))
-    return out, results
+                                  region_status=region_status, progress=progress, reference=reference))
+    return out, list(results.values())
 
 
 def write_outputs(out_dir: Path, robot: Robot, family: str, damping: float, metrics: dict[str, float],

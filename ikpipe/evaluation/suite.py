@@ -126,8 +126,9 @@ def candidate(robot: Robot, spec: dict, region: Region, index: int) -> Trajector
 
 
 def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float
-                 ) -> tuple[list[Trajectory], list[Track], int]:
-    """The suite's kept paths, the exact DLS's open-loop tracks of them, and the number dropped.
+                 ) -> tuple[list[Trajectory], list[Track], int, list[int]]:
+    """The suite's kept paths, the exact DLS's open-loop tracks of them, the number dropped and the
+    kept candidates' indices.
 
     Candidates are drawn in rounds and filtered in lockstep; the kept set is the first ``count``
     candidates (in index order) that stay within reach and that the DLS follows without a clamp and
@@ -140,6 +141,7 @@ def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float
     dls = dls_predictor(robot, damping)
     paths: list[Trajectory] = []
     tracks: list[Track] = []
+    kept: list[int] = []
     dropped = drawn = 0
     while len(paths) < count and drawn < limit:
         # a round sized by the acceptance so far (half again as many as needed), so one round usually
@@ -154,7 +156,7 @@ def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float
         in_reach = [not lin or np.max(np.linalg.norm(c.x_d[:, :len(lin)], axis=1)) <= reach_limit for c in cands]
         reachable = [c for c, ok in zip(cands, in_reach) if ok]
         followed = iter(track_batch(robot, dls, reachable, mode="open") if reachable else [])
-        for cand, ok in zip(cands, in_reach):
+        for index, (cand, ok) in enumerate(zip(cands, in_reach), start=drawn - batch):
             if len(paths) == count:
                 break
             trk = next(followed) if ok else None
@@ -163,7 +165,8 @@ def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float
             else:
                 paths.append(cand)
                 tracks.append(trk)
-    return paths, tracks, dropped
+                kept.append(index)
+    return paths, tracks, dropped, kept
 
 
 def max_position_errors(robot: Robot, paths: list[Trajectory], tracks: list[Track]) -> np.ndarray:
@@ -181,26 +184,45 @@ def _spread(name: str, values: np.ndarray) -> dict[str, float]:
             f"{name}_max": float(np.max(values))}
 
 
+def suite_reference(robot: Robot, spec: dict | None, damping: float, *, modes, gain: float,
+                    region: Region | None = None) -> tuple[list[int], int, dict[str, list[Track]]]:
+    """The suite's DLS side: kept candidate indices, the number dropped and, per mode, the exact DLS's
+    tracks of the kept paths (spec None: the suite is disabled, nothing kept)."""
+    if spec is None:
+        return [], 0, {}
+    paths, open_tracks, dropped, kept = select_paths(robot, spec, region, damping)
+    dls = dls_predictor(robot, damping)
+    tracks = {mode: open_tracks if mode == "open" else track_batch(robot, dls, paths, mode=mode, gain=gain)
+              for mode in modes} if paths else {}
+    return kept, dropped, tracks
+
+
 def evaluate_suite(robot: Robot, predictor: Predictor | None, spec: dict, damping: float, *, modes, gain: float,
                    region: Region | None = None,
                    region_status: Callable[[np.ndarray], np.ndarray] | None = None,
-                   progress: Callable[[str], None] | None = None) -> dict[str, float]:
+                   progress: Callable[[str], None] | None = None, reference=None) -> dict[str, float]:
     """Run the suite (module docstring) and return its flat ``suite.*`` metrics.
 
     ``spec`` from :func:`suite_spec`; ``predictor`` None evaluates the exact DLS itself; ``region``
-    selects and filters the paths, ``region_status`` counts ``outside_steps``.
+    selects and filters the paths, ``region_status`` counts ``outside_steps``; ``reference`` (a
+    :class:`~.reference.Reference` for these inputs, or None: selected and tracked here) gives the
+    kept paths and the DLS's tracks of them.
     """
-    if progress:
-        progress(f"suite: selecting {spec['count']} paths")
-    paths, open_ref, dropped = select_paths(robot, spec, region, damping)
+    if reference is None:
+        if progress:
+            progress(f"suite: selecting {spec['count']} paths")
+        kept, dropped, ref_tracks = suite_reference(robot, spec, damping, modes=modes, gain=gain, region=region)
+    else:
+        kept, dropped, ref_tracks = reference.suite_kept, reference.suite_dropped, reference.suite
+    draw_region = full_region(robot) if region is None else region
+    paths = [candidate(robot, spec, draw_region, i) for i in kept]
     out: dict[str, float] = {"suite.paths": len(paths), "suite.dropped": dropped}
     if not paths:
         return out
-    dls = dls_predictor(robot, damping)
     for mode in modes:
         if progress:
             progress(f"suite {mode} loop ({len(paths)} paths)")
-        ref = open_ref if mode == "open" else track_batch(robot, dls, paths, mode=mode, gain=gain)
+        ref = ref_tracks[mode]
         trks = ref if predictor is None else track_batch(robot, predictor, paths, mode=mode, gain=gain)
         model_err = max_position_errors(robot, paths, trks)
         ref_err = model_err if predictor is None else max_position_errors(robot, paths, ref)

@@ -11,7 +11,8 @@ from pathlib import Path
 from .. import mlflow_runs
 from ..dataset import dataset_region, read_attrs
 from ..errors import IkpipeError
-from ..evaluation import evaluate, write_outputs
+from ..evaluation import dls_reference, evaluate, write_outputs
+from ..evaluation.reference import fingerprint, load as load_reference, save as save_reference
 from ..kinematics import Robot
 from ..params import eval_damping, eval_settings, read_params
 from . import to_stderr
@@ -20,7 +21,7 @@ from .inputs import check_made_for, open_model
 
 def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = None, data: Path | None = None,
         params_path: Path | None = None, plot: bool = True, mlflow: bool = True,
-        progress: Callable[[str], None] = to_stderr) -> dict[str, float]:
+        reference_path: Path | None = None, progress: Callable[[str], None] = to_stderr) -> dict[str, float]:
     """Evaluate the model in ``model_dir`` (or the DLS reference when ``family`` is ``dls``) on
     ``robot``'s trajectories, write ``out_dir`` and log to MLflow; returns the metrics.
 
@@ -28,7 +29,9 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
     (model family and robot, dataset robot, params, the model's MLflow run) is checked before any
     tracking starts. Steps outside the working region are counted with ``model.region_status`` (the
     DLS: the dataset's region, none without one); the suite's paths come from the dataset's region
-    (without ``data``: the model's), the same for every family.
+    (without ``data``: the model's), the same for every family. The DLS writes its tracks to
+    ``out_dir/reference.h5``; a family reads ``reference_path`` when it was made for the same inputs
+    (else it tracks the DLS itself and says so).
     """
     doc = read_params(params_path)
     settings = eval_settings(doc)
@@ -58,9 +61,24 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
                 if not exc.no_run_id:   # the run id says the model is tracked: its store must be reachable
                     raise
                 progress(f"not logged to MLflow: {exc}")
+    reference = None
+    if family == "dls":
+        if reference_path is not None:
+            raise IkpipeError("family dls writes the reference (OUT/reference.h5): drop --reference")
+        reference = dls_reference(robot, settings, damping, region)
+    elif reference_path is not None:
+        if not Path(reference_path).is_file():
+            raise IkpipeError(f"--reference {reference_path} does not exist; run `ikpipe eval {robot.name} dls` "
+                              "first or leave out --reference")
+        reference = load_reference(reference_path, fingerprint(robot, settings, damping, region))
+        if reference is None:
+            progress(f"{reference_path} was made for other inputs (robot file, damping, eval settings or "
+                     "region); tracking the DLS here")
     metrics, results = evaluate(robot, predictor, settings, damping, progress=progress,
-                                region_status=region_status, region=region)
+                                region_status=region_status, region=region, reference=reference)
     written = write_outputs(out_dir, robot, family, damping, metrics, results, plot=plot)
+    if family == "dls":
+        save_reference(Path(out_dir) / "reference.h5", reference)   # not an MLflow artifact: tens of MB
     if mlflow:
         artifacts = [p for p in written if p.parent == Path(out_dir)] + [Path(out_dir) / "curves"]
         if plot:

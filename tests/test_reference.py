@@ -1,0 +1,50 @@
+"""The DLS reference file: an evaluation that reads the DLS's tracks from ``reference.h5`` gives the
+same metrics as one that tracks the DLS itself, and a file made for other inputs is not used."""
+
+import pytest
+
+from ikpipe.errors import IkpipeError
+from ikpipe.evaluation import dls_reference, evaluate
+from ikpipe.evaluation.reference import fingerprint, load, save
+from ikpipe.evaluation.rollout import dls_predictor
+from ikpipe.kinematics import load_robot
+from ikpipe.params import eval_settings
+from ikpipe.region import region_from_spec
+
+PLANAR = load_robot("planar3r")
+REGION = region_from_spec(PLANAR, {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8})
+SETTINGS = eval_settings({"eval": {"trajectories": {"planar3r": {"circle": {"duration": 0.5},
+                                                                 "rectangle": {"duration": 0.8}}},
+                                   "suite": {"count": 3, "duration": 1.0}}})
+
+
+def test_a_stored_reference_gives_the_metrics_of_tracking_the_dls_again(tmp_path):
+    exact = dls_predictor(PLANAR, 0.01)
+    model = lambda q: exact(q) * 1.02   # noqa: E731  a predictor that is not the DLS
+    computed, _ = evaluate(PLANAR, model, SETTINGS, 0.01, timing=False, region=REGION)
+    save(tmp_path / "reference.h5", dls_reference(PLANAR, SETTINGS, 0.01, REGION))
+    stored = load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.01, REGION))
+    assert stored is not None and len(stored.suite_kept) == computed["suite.paths"] == 3
+    assert set(stored.named) == {(t, m) for t in ("circle", "rectangle") for m in ("open", "closed")}
+    reused, _ = evaluate(PLANAR, model, SETTINGS, 0.01, timing=False, region=REGION, reference=stored)
+    assert reused == computed
+    assert computed["circle.open.pos_err_max_ratio"] > 1.0   # the comparison itself is not trivial
+
+
+def test_a_reference_for_other_inputs_is_not_used(tmp_path):
+    save(tmp_path / "reference.h5", dls_reference(PLANAR, SETTINGS, 0.01, REGION))
+    assert load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.02, REGION)) is None
+    assert load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.01, None)) is None
+    stale = load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.01, REGION))
+    other = eval_settings({"eval": {**SETTINGS, "closed_loop_gain": 5.0}})
+    # evaluate() checks the fingerprint itself: the stale reference is recomputed, not trusted (its
+    # closed-loop tracks, at gain 10, would change the closed-loop metrics)
+    assert evaluate(PLANAR, None, other, 0.01, timing=False, region=REGION, reference=stale)[0] == \
+        evaluate(PLANAR, None, other, 0.01, timing=False, region=REGION)[0]
+
+
+def test_an_unreadable_reference_is_refused_with_advice(tmp_path):
+    bad = tmp_path / "reference.h5"
+    bad.write_text("not hdf5")
+    with pytest.raises(IkpipeError, match="cannot read the DLS reference .*rerun `ikpipe eval ROBOT dls`"):
+        load(bad, "x")
