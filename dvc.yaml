@@ -1,8 +1,10 @@
 # The study: sample → train → eval → export → report, for every robot × family.
 # Every cmd is an `ikpipe` command (ikpipe/cli.py → ikpipe/stages/<stage>.py); deps name
-# every module and robot file the stage loads (the model families as one package: the
-# registry in ikpipe/models/__init__.py imports them all), and params the keys it reads,
-# so changing one family's parameters reruns only that family's stages.
+# every module and robot file the stage loads and no other (the model families as one package:
+# the registry in ikpipe/models/__init__.py imports them all; the evaluation package's
+# __init__ imports all its modules too; export modules one by one, the DLS export loads
+# only its own), and params the keys it reads, so changing one family's parameters reruns
+# only that family's stages. tests/test_architecture.py checks the deps against the imports.
 stages:
   sample:
     foreach: ${sample}
@@ -72,7 +74,8 @@ stages:
     deps:
       - data/${item.robot}/${item.family}/model
       - data/${item.robot}/dataset.h5
-      - ikpipe/robots
+      - ikpipe/robots/${item.robot}.yaml
+      - ikpipe/robots/wam7.yaml   # the teleop master of the eval trajectories (titan2's)
       - ikpipe/__init__.py
       - ikpipe/cli.py
       - ikpipe/errors.py
@@ -110,7 +113,8 @@ stages:
         ikpipe eval ${key} dls --data data/${key}/dataset.h5 --out data/${key}/dls/eval --params params.yaml
       deps:
         - data/${key}/dataset.h5
-        - ikpipe/robots
+        - ikpipe/robots/${key}.yaml
+        - ikpipe/robots/wam7.yaml   # the teleop master of the eval trajectories (titan2's)
         - ikpipe/__init__.py
         - ikpipe/cli.py
         - ikpipe/errors.py
@@ -163,7 +167,15 @@ stages:
       - ikpipe/stages/export.py
       - ikpipe/mlflow_runs.py
       - ikpipe/models
-      - ikpipe/export
+      - ikpipe/export/__init__.py
+      - ikpipe/export/verify.py
+      - ikpipe/export/cbuild.py
+      - ikpipe/export/text.py
+      - ikpipe/export/c.py
+      - ikpipe/export/kernels_c.py
+      - ikpipe/export/fuzzy_c.py
+      - ikpipe/export/dls_c.py
+      - ikpipe/export/onnx.py
     params:
       - export.${item.family}
     outs:
@@ -187,7 +199,10 @@ stages:
         - ikpipe/stages/inputs.py
         - ikpipe/stages/export.py
         - ikpipe/mlflow_runs.py
-        - ikpipe/export
+        - ikpipe/export/__init__.py
+        - ikpipe/export/verify.py
+        - ikpipe/export/cbuild.py
+        - ikpipe/export/dls_c.py
       params:
         - sample.${key}.damping
       outs:

@@ -1,5 +1,8 @@
 """Sampling a robot's joint space and labelling it with DLS pseudo-inverses (thesis
-§5.2.1, §5.3, §6.4.2, Figure 6-16), stored as HDF5 (schema in DESIGN.md).
+§5.2.1, §5.3, §6.4.2, Figure 6-16), stored as HDF5: file attributes
+(``format``, ``format_version``, the robot file, damping, sampler, seed, split, region) and one
+group per split (``train``, ``val``, ``test``) of the datasets ``q``, ``pose``, ``jacobian``,
+``pinv`` and ``sigma``.
 
 The file for given arguments is byte-identical from run to run: samples come from
 one seeded stream consumed chunk by chunk, HDF5 object timestamps are off, and

@@ -113,7 +113,8 @@ class Robot:
     # -- construction ---------------------------------------------------------------
     @classmethod
     def from_yaml_text(cls, text: str, source: str = "<robot file>") -> "Robot":
-        """Parse and validate a robot file (schema in DESIGN.md); errors name the field and the fix."""
+        """Parse and validate a robot file (fields: see :func:`_robot_from_spec`; the format is described
+        in docs/architecture.md); errors name the field and the fix."""
         try:
             spec = yaml.safe_load(text)
         except yaml.YAMLError as exc:

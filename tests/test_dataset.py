@@ -78,7 +78,7 @@ def test_an_interrupted_write_leaves_no_file_and_no_temporary(tmp_path):
     def interrupt(done, total):
         raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt, match="^$"):     # the interrupt itself, not an error it caused
         ds.sample(robot, target, n=200_000, progress=interrupt)
     assert list(tmp_path.iterdir()) == []
 
@@ -91,7 +91,7 @@ def test_an_interrupted_rewrite_keeps_the_previous_file(tmp_path):
     def interrupt(done, total):
         raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt, match="^$"):     # the interrupt itself, not an error it caused
         ds.sample(robot, target, n=200_000, seed=9, progress=interrupt)
     assert target.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.h5"]

@@ -62,7 +62,8 @@ def test_cli_dls_export_and_corruption(tmp_path, monkeypatch):
     original = dls_c.generate
     monkeypatch.setattr(dls_c, "generate", lambda robot, damping, prefix="ikpipe": original(robot, damping * 1.5,
                                                                                             prefix))
-    with pytest.raises(VerificationError):
+    with pytest.raises(VerificationError, match=r"differs from Python at configuration #\d+ q = .*relative error .* > "
+                                                r"allowed"):
         dls_c.verify(dls_c.generate(load_robot("planar3r"), LAMBDA), load_robot("planar3r"), LAMBDA)
     bad = CliRunner().invoke(app, ["export", "planar3r", "dls", "--format", "c", "--out", str(tmp_path / "bad")])
     assert bad.exit_code == 1

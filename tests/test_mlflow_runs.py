@@ -62,7 +62,7 @@ def test_run_records_params_tags_metrics_and_artifacts_and_is_resumed(uri, tmp_p
 
 
 def test_a_failing_run_is_marked_failed(uri, tmp_path):
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match="^boom$"):      # the run's own error goes through unchanged
         with mlflow_runs.start_model_run("robotB", "rbf", {"spread": 1.0}) as run:
             raise RuntimeError("boom")
     assert MlflowClient(tracking_uri=uri).get_run(run.run_id).info.status == "FAILED"

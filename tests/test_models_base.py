@@ -59,16 +59,30 @@ def test_groups_from_columns_builds_the_titan_groups_of_figure_6_17():
     np.testing.assert_array_equal(pinv.ravel()[groups[3]], pinv[:, 5])
 
 
-@pytest.mark.parametrize("cols", [[[1, 2], [2, 3]], [[1, 2]], [[1, 2, 3, 4]], [[]], [], [[0, 1, 2]], "123"])
-def test_column_groups_must_cover_every_column_exactly_once(cols):
-    with pytest.raises(IkpipeError):
+COVER_COLUMNS = r"must cover every one of the J† column numbers 1\.\.3 exactly once"
+LIST_OF_COLUMNS = r"group_columns must be a non-empty list of lists of J† column numbers 1\.\.3"
+
+
+@pytest.mark.parametrize("cols, message", [
+    ([[1, 2], [2, 3]], COVER_COLUMNS), ([[1, 2]], COVER_COLUMNS),
+    ([[1, 2, 3, 4]], r"group_columns: 4 is not an integer in 1\.\.3"),
+    ([[]], r"group_columns: every group must be a non-empty list of J† column numbers, got \[\]"),
+    ([], LIST_OF_COLUMNS), ([[0, 1, 2]], r"group_columns: 0 is not an integer in 1\.\.3"), ("123", LIST_OF_COLUMNS)])
+def test_column_groups_must_cover_every_column_exactly_once(cols, message):
+    with pytest.raises(IkpipeError, match=message):
         groups_from_columns(cols, dof=3, task=3)
 
 
-@pytest.mark.parametrize("groups", [[[0, 1], [1, 2, 3, 4, 5]], [[0, 1, 2]], [[0, 1, 2, 3, 4, 5, 6]], [[]],
-                                    [[0.5, 1, 2, 3, 4, 5]]])
-def test_element_groups_must_cover_every_element_exactly_once(groups):
-    with pytest.raises(IkpipeError):
+COVER_ELEMENTS = r"must cover every one of the J† element indices 0\.\.5 exactly once"
+
+
+@pytest.mark.parametrize("groups, message", [
+    ([[0, 1], [1, 2, 3, 4, 5]], COVER_ELEMENTS), ([[0, 1, 2]], COVER_ELEMENTS),
+    ([[0, 1, 2, 3, 4, 5, 6]], r"groups: 6 is not an integer in 0\.\.5"),
+    ([[]], r"groups: every group must be a non-empty list of J† element indices, got \[\]"),
+    ([[0.5, 1, 2, 3, 4, 5]], r"groups: 0\.5 is not an integer in 0\.\.5")])
+def test_element_groups_must_cover_every_element_exactly_once(groups, message):
+    with pytest.raises(IkpipeError, match=message):
         check_groups(groups, 6)
 
 

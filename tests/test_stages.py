@@ -1,49 +1,15 @@
-"""The stages' shared input check (ikpipe.stages.inputs) and the one-way layers: the library never
-imports a stage, the parameters module, MLflow or the CLI."""
+"""The stages' shared input check (ikpipe.stages.inputs); the one-way layers are checked in
+test_architecture.py."""
 
-import ast
-from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
-import ikpipe
 from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import load_robot
 from ikpipe.stages.inputs import check_made_for
 
 PLANAR = load_robot("planar3r")
-ROOT = Path(ikpipe.__file__).parent
-LIBRARY = ["kinematics.py", "region.py", "dataset.py", "models", "evaluation", "export"]
-ABOVE_THE_LIBRARY = ("ikpipe.stages", "ikpipe.cli", "ikpipe.mlflow_runs", "ikpipe.params", "mlflow")
-
-
-def imported_modules(path: Path) -> set[str]:
-    """Absolute names of every module ``path`` imports (relative imports resolved), at any depth."""
-    package = ".".join(("ikpipe", *path.relative_to(ROOT).with_suffix("").parts))
-    if path.name != "__init__.py":
-        package = package.rpartition(".")[0]
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
-            module = ".".join([*base, *([node.module] if node.module else [])])
-            names.add(module)
-            names.update(f"{module}.{alias.name}" for alias in node.names)
-    return names
-
-
-@pytest.mark.parametrize("part", LIBRARY)
-def test_the_library_imports_nothing_above_it(part):
-    files = [ROOT / part] if part.endswith(".py") else sorted((ROOT / part).rglob("*.py"))
-    for path in files:
-        bad = sorted(name for name in imported_modules(path)
-                     if any(name == up or name.startswith(f"{up}.") for up in ABOVE_THE_LIBRARY))
-        assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
-
-
 def test_a_dataset_of_another_robot_or_robot_file_is_refused():
     check_made_for(PLANAR, "dataset", "d.h5", robot_name="planar3r", robot_text=PLANAR.source_text)
     with pytest.raises(IkpipeError, match=r"dataset d.h5 was sampled for robot 'titan2', not 'planar3r'; "

@@ -45,6 +45,8 @@ from .verify import (C_TOLERANCE, N_VERIFY, Check, check, model_allowed_error, m
                      pinv_element_name, status_check)
 
 FORMAT = "ikpipe-text-weights"
+FORMAT_VERSION = 4
+"""Version of ``layout.json``: raised whenever a reader of the three files has to change."""
 FILES = ("weights.txt", "biases.txt", "layout.json")
 DBL_MIN = 2.2250738585072014e-308
 
@@ -218,7 +220,7 @@ def build(model) -> dict[str, str]:
         raise IkpipeError(f"text export not supported for {model.family} yet; use the c or onnx format")
     parts = parts_of(model)
     layout = {
-        "format": FORMAT, "format_version": 4, "family": model.family, "robot": model.robot_name_,
+        "format": FORMAT, "format_version": FORMAT_VERSION, "family": model.family, "robot": model.robot_name_,
         "dof": model.dof_, "task": list(model.task_), "dataset_hash": model.dataset_hash_,
         "n_weights": int(sum(np.size(w) for w in parts.weights)),
         "n_biases": int(sum(np.size(b) for b in parts.biases)),

@@ -73,7 +73,8 @@ def register_family(cls: type) -> type:
 # -- the base class --------------------------------------------------------------------------------
 
 class Model:
-    """Base of every family (protocol in DESIGN.md "Model interface").
+    """Base of every family: ``fit``, ``predict`` (q ``(N, dof)`` → flattened J† ``(N, dof*task)``),
+    ``region_status``, ``save``/``load``; a family supplies only its regressor.
 
     ``__init__(**hyper)`` only stores; :meth:`check_hyper` validates (``fit`` calls
     it, and the CLI calls it before creating an MLflow run). Fitted attributes end

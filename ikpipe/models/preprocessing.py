@@ -121,7 +121,8 @@ def task_rotation(task: tuple[str, ...], q1: np.ndarray) -> np.ndarray:
 
 
 def check_base_rotation(task: tuple[str, ...], first_revolute: bool) -> None:
-    """Raise IkpipeError unless the base-rotation identity applies (DESIGN.md "Facts")."""
+    """Raise IkpipeError unless the base-rotation identity J†(q) = J†(q₁=0)·R(q₁)ᵀ applies: joint 1
+    is revolute about the base z axis and the task has x with y and wx with wy (rows R(q₁) mixes)."""
     if not first_revolute:
         raise IkpipeError("base_rotation needs a revolute first joint (rotating about the base z axis); "
                           "set base_rotation: false")

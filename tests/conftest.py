@@ -1,0 +1,73 @@
+"""Shared helpers of the architecture tests: the ikpipe modules, their files and the imports they state
+(read from the source, not executed)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import ikpipe
+
+ROOT = Path(ikpipe.__file__).parent
+"""The ikpipe package folder."""
+
+REPO = ROOT.parent
+"""The repository (dvc.yaml, params.yaml)."""
+
+
+def module_name(path: Path) -> str:
+    """``ikpipe/models/rbf.py`` → ``ikpipe.models.rbf``; a package's ``__init__.py`` → the package."""
+    parts = ("ikpipe", *Path(path).relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def module_files() -> dict[str, Path]:
+    """Every ikpipe module: name → file."""
+    return {module_name(p): p for p in sorted(ROOT.rglob("*.py"))}
+
+
+def _package(path: Path) -> str:
+    """The package relative imports in ``path`` start from."""
+    name = module_name(path)
+    return name if path.name == "__init__.py" else name.rpartition(".")[0]
+
+
+def resolve_from(path: Path, node: ast.ImportFrom) -> str:
+    """The absolute module name of ``from <node> import ...`` written in ``path``."""
+    if not node.level:
+        return node.module
+    base = _package(path).split(".")
+    base = base[: len(base) - node.level + 1]
+    return ".".join([*base, *([node.module] if node.module else [])])
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Absolute names of every module ``path`` imports (relative imports resolved), at any depth
+    (module level and inside functions); ``from X import a`` gives both X and X.a."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            module = resolve_from(path, node)
+            names.add(module)
+            names.update(f"{module}.{alias.name}" for alias in node.names)
+    return names
+
+
+def import_edges(path: Path, modules) -> set[str]:
+    """The ikpipe modules (names in ``modules``) that ``path`` imports, at any depth: ``import X`` and
+    ``from X import name`` give X, ``from X import sub`` gives the submodule X.sub when it is one
+    (so ``from . import x`` in a package is an import of its submodule x, not of the package)."""
+    edges = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            edges.update(alias.name for alias in node.names if alias.name in modules)
+        elif isinstance(node, ast.ImportFrom):
+            module = resolve_from(path, node)
+            for alias in node.names:
+                if f"{module}.{alias.name}" in modules:
+                    edges.add(f"{module}.{alias.name}")
+                elif module in modules:
+                    edges.add(module)
+    return edges
