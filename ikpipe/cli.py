@@ -17,6 +17,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from .errors import IkpipeError
 
+RobotArgument = Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")]
+ModelOption = Annotated[Path | None, typer.Option("--model", help="Model folder written by `ikpipe train` (OUT/model).")]
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Learned inverse kinematics: sample, train, eval, export, report.")
 err_console = Console(stderr=True)
@@ -89,7 +92,7 @@ def sample(
 @app.command()
 @user_errors_exit_2
 def train(
-    robot: Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")],
+    robot: RobotArgument,
     family: Annotated[str, typer.Argument(help="Model family (mlp, rbf, grnn, anfis, fuzzy_ga).")],
     data: Annotated[Path, typer.Option("--data", help="Dataset HDF5 file from `ikpipe sample`.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder: writes OUT/model/, OUT/train_metrics.json and OUT/mlflow_run.json.")],
@@ -134,10 +137,10 @@ def train(
 @app.command("eval")
 @user_errors_exit_2
 def eval_command(
-    robot: Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")],
+    robot: RobotArgument,
     family: Annotated[str, typer.Argument(help="Model family of --model, or 'dls' for the exact DLS reference.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder: metrics.json, eval.json, curves/*.csv, plots/*.png.")],
-    model: Annotated[Path | None, typer.Option("--model", help="Model folder written by `ikpipe train` (OUT/model).")] = None,
+    model: ModelOption = None,
     data: Annotated[Path | None, typer.Option("--data", help="Dataset HDF5: the reference DLS damping comes from its attributes.")] = None,
     params: Annotated[Path | None, typer.Option("--params", help="params.yaml; its eval section sets the trajectories (default: ./params.yaml if present).")] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG figures.")] = True,
@@ -173,10 +176,10 @@ def report_command(
 @app.command("export")
 @user_errors_exit_2
 def export_command(
-    robot: Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")],
+    robot: RobotArgument,
     family: Annotated[str, typer.Argument(help="Model family of --model, or 'dls' for the exact DLS in C.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder: writes OUT/<format>/ for each format.")],
-    model: Annotated[Path | None, typer.Option("--model", help="Model folder written by `ikpipe train` (OUT/model).")] = None,
+    model: ModelOption = None,
     format_: Annotated[str | None, typer.Option("--format", help="text, c, onnx, comma-separated (default: all; dls: c only).")] = None,
     damping: Annotated[float, typer.Option(help="DLS damping λ for family 'dls' (length unit of the robot).")] = 0.01,
     n_verify: Annotated[int, typer.Option("--n-verify", help="Random in-limit configurations each export is verified on.")] = 1000,
