@@ -104,18 +104,15 @@ def covers(dep: str, path: str) -> bool:
 
 @functools.cache
 def cli_commands() -> dict[str, tuple[str, list[str]]]:
-    """``ikpipe`` command → (its function in ikpipe/cli.py, the names of its positional arguments)."""
-    out = {}
-    for node in ast.parse((ROOT / "cli.py").read_text(encoding="utf-8")).body:
-        if not isinstance(node, ast.FunctionDef):
-            continue
-        for deco in node.decorator_list:
-            if isinstance(deco, ast.Call) and ast.unparse(deco.func) == "app.command":
-                name = deco.args[0].value if deco.args else node.name
-                positional = [a.arg for a in node.args.args
-                              if a.annotation is not None and "typer.Argument" in ast.unparse(a.annotation)]
-                out[name] = (node.name, positional)
-    return out
+    """``ikpipe`` command → (its function in ikpipe/cli.py, the names of its positional arguments),
+    read from the click command typer builds (so aliases of argument types count)."""
+    import typer.main
+
+    from ikpipe.cli import app
+
+    group = typer.main.get_command(app)
+    return {name: (cmd.callback.__name__, [p.name for p in cmd.params if p.param_type_name == "argument"])
+            for name, cmd in group.commands.items()}
 
 
 def parse_cmd(cmd: str) -> tuple[str, dict[str, str], dict[str, str]]:
