@@ -47,7 +47,10 @@ train:
     max_fail: 25
     seed: 0
     by_robot:
-      titan2: {features: sincos, hidden: [24, 24], epochs: 150}
+      # two networks, J† columns 1-3 (linear velocity, what moves the arm along a path) and 4-6: at
+      # 120 epochs the linear net's validation MSE (normalised) was 8.6e-7 against 2.0e-5 for one
+      # 2x24 net on all 36 elements at 150, and the pair costs less per LM epoch than that net
+      titan2: {features: sincos, group_columns: [[1, 2, 3], [4, 5, 6]], hidden: [[32, 32], [24, 24]], epochs: 120}
   rbf:          # newrbe; the thesis' spread 1.0 makes the 7,002² Gaussian matrix singular here
     design: exact
     base_rotation: true
