@@ -257,6 +257,8 @@ def test_kernel_text_export_read_back_by_an_independent_loader(tmp_path, family,
                "base_rotation": True}),
     ("fuzzy_ga", {"generations": 2, "population": 6, "parents": 3}),
     ("fuzzy_ga", {"generations": 2, "population": 6, "parents": 3, "consequents": "least_squares"}),
+    ("fuzzy_ga", {"generations": 2, "population": 6, "parents": 3, "consequents": "least_squares",
+                  "shared_partition": True, "smoothing": 1e-3}),
 ])
 def test_fuzzy_text_export_read_back_by_an_independent_loader(tmp_path, family, hyper):
     robot, q, y = _planar_data()

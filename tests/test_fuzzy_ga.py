@@ -182,7 +182,9 @@ def test_bad_hyper_parameters_raise_user_errors():
 
 
 @pytest.mark.parametrize("hyper", [{}, {"consequents": "least_squares", "base_rotation": True,
-                                        "group_columns": [[2], [1]]}])
+                                        "group_columns": [[2], [1]]},
+                                   {"consequents": "least_squares", "shared_partition": True, "smoothing": 1e-3,
+                                    "groups": [[0, 3, 4], [1, 2, 5]]}])
 def test_c_export_reproduces_predict(tmp_path, hyper):
     from ikpipe.export import export_model
     from ikpipe.kinematics import load_robot
@@ -193,3 +195,142 @@ def test_c_export_reproduces_predict(tmp_path, hyper):
     model.fit(q, robot.dls(q, 0.01).reshape(400, -1), robot=robot)
     report = export_model(model, robot, ["c"], tmp_path)["c"]
     assert all(ch["configurations"] >= 1000 and ch["max_relative_error"] <= 1e-12 for ch in report["checks"])
+
+
+# -- smoothing, shared partition, the banded solve ----------------------------------------------------
+
+def _design(x, centres):
+    """Dense interpolation design matrix ``(N, R)``: the output of each one-rule table."""
+    shape = tuple(len(c) for c in centres)
+    basis = np.eye(math.prod(shape)).reshape((-1,) + shape)
+    return np.stack([infer(x, centres, b) for b in basis], axis=1)
+
+
+def _second_derivative_rows(c):
+    """Second derivative of the parabola through each three consecutive (c_j, t_j) (Lagrange
+    form) times the squared mean spacing (2/(n-1))^2: ``(n-2, n)``."""
+    n = len(c)
+    rows = np.zeros((n - 2, n))
+    for j in range(n - 2):
+        a, b, e = c[j:j + 3]
+        rows[j, j:j + 3] = 2 * np.array([1 / ((a - b) * (a - e)), 1 / ((b - a) * (b - e)), 1 / ((e - a) * (e - b))])
+    return rows * (2 / (n - 1)) ** 2
+
+
+def test_zero_smoothing_is_the_plain_least_squares_table_with_zero_for_unfired_rules():
+    import scipy.sparse
+
+    from ikpipe.models.fuzzy_numerics import solve_normal_equations
+
+    rng = np.random.default_rng(10)
+    centres = [mf_centres(5, 0.7, 1), mf_centres(4, 0.6, -1)]
+    x = np.column_stack([rng.uniform(-1, 0.1, 300), rng.uniform(-1, 1, 300)])   # input 1 > 0.1 never fired
+    y = np.sin(2 * x[:, 0]) + x[:, 1] ** 2
+    a = scipy.sparse.csr_matrix(_design(x, centres))
+    want = solve_normal_equations(a.T @ a, a.T @ y, 1e-12).reshape(5, 4)
+    got = least_squares_table(x, y, centres, smoothing=0.0)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    assert np.all(got[4] == 0) and np.all(got[3] != 0)      # the unfired rules keep the ridge's zero
+
+
+def test_smoothing_minimises_the_penalised_objective():
+    rng = np.random.default_rng(11)
+    # sizes 3, 5, 4: the solve reorders the inputs (most MFs slowest); warped partitions
+    centres = [mf_centres(3, 0.5, -1), mf_centres(5, 0.6, 1), mf_centres(4, 0.8, -1)]
+    x = rng.uniform(-1, 1, (150, 3))
+    x = x[(x[:, 0] < 0.3) | (x[:, 1] < -0.2)]              # some rules without samples
+    y = np.column_stack([np.sin(3 * x[:, 0]) * x[:, 2] + x[:, 1] ** 2, np.cos(2 * x[:, 1]) - x[:, 0]])
+    a = _design(x, centres)
+    for mu in (1e-4, 1e-2, 1.0):
+        w = mu * np.mean(np.sum(a**2, axis=0))
+        blocks = [a]
+        for i, c in enumerate(centres):
+            eyes = [np.eye(len(cc)) for cc in centres]
+            eyes[i] = _second_derivative_rows(c)
+            blocks.append(np.sqrt(w) * np.kron(np.kron(eyes[0], eyes[1]), eyes[2]))
+        stacked = np.vstack(blocks)
+        rhs = np.vstack([y, np.zeros((len(stacked) - len(y), 2))])
+        want = np.linalg.lstsq(stacked, rhs, rcond=None)[0].reshape(3, 5, 4, 2)
+        got = least_squares_table(x, y, centres, ridge=0.0, smoothing=mu)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
+        np.testing.assert_allclose(least_squares_table(x, y[:, 1], centres, ridge=0.0, smoothing=mu),
+                                   want[..., 1], rtol=0, atol=1e-9 * np.abs(want).max())
+
+
+def test_smoothing_extends_a_linear_function_into_rules_without_samples():
+    rng = np.random.default_rng(12)
+    c = mf_centres(9, 0.6, -1)                              # uneven spacing: divided differences
+    x = rng.uniform(-1, -0.1, (200, 1))
+    table = least_squares_table(x, 2 * x[:, 0] + 0.5, [c], smoothing=1e-3)
+    assert np.sum(c > -0.1) >= 3                            # several rules with no sample at all
+    np.testing.assert_allclose(table, 2 * c + 0.5, atol=1e-8)
+    centres = [mf_centres(7, 0.8, 1), mf_centres(5, 1.0, 1)]
+    x = np.column_stack([rng.uniform(-1, 0, 300), rng.uniform(-1, 1, 300)])    # left half only
+    grid = np.meshgrid(*centres, indexing="ij")
+    table = least_squares_table(x, 1 + 2 * x[:, 0] - 3 * x[:, 1], centres, smoothing=1e-2)
+    np.testing.assert_allclose(table, 1 + 2 * grid[0] - 3 * grid[1], atol=1e-8)
+    unsmoothed = least_squares_table(x, 1 + 2 * x[:, 0] - 3 * x[:, 1], centres)
+    assert np.abs(unsmoothed - (1 + 2 * grid[0] - 3 * grid[1])).max() > 1    # without: zeros there
+
+
+def test_banded_solve_with_many_right_hand_sides_equals_a_dense_solve():
+    import scipy.sparse
+
+    from ikpipe.models.fuzzy_numerics import solve_banded_spd
+
+    rng = np.random.default_rng(13)
+    for k, band, width in [(300, 40, 128), (50, 3, 7), (10, 0, 4), (7, 6, 128)]:
+        low = sum(np.diag(rng.normal(size=k - o), -o) for o in range(band + 1))
+        gram = low @ low.T + 0.1 * np.eye(k)                 # half-bandwidth `band`
+        rhs = rng.normal(size=(k, 5))
+        shift = 1e-3 * np.mean(np.diag(gram))
+        want = np.linalg.solve(gram + shift * np.eye(k), rhs)
+        got = solve_banded_spd(scipy.sparse.csr_matrix(gram), rhs, 1e-3, width=width)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * np.abs(want).max())
+        np.testing.assert_allclose(solve_banded_spd(scipy.sparse.csr_matrix(gram), rhs[:, 0], 1e-3, width=width),
+                                   want[:, 0], rtol=0, atol=1e-10 * np.abs(want).max())
+
+
+def test_shared_partition_is_one_partition_with_per_element_least_squares_tables(tmp_path):
+    q, y = _data(500)
+    y = np.column_stack([y, q[:, 0] * q[:, 1], q[:, 1] ** 2])
+    hyper = {"consequents": "least_squares", "shared_partition": True, "smoothing": 1e-3, "generations": 3,
+             "population": 6, "parents": 3}
+    model = get_family("fuzzy_ga")(**hyper).fit(q, y, val=(q[:50], y[:50]))
+    (state, x), = model.normalised_inputs(q)
+    assert len(np.unique(state["chromosomes"], axis=0)) == 1
+    systems = model.systems(state, 2)
+    assert len(systems) == 4
+    for k, (centres, table) in enumerate(systems):
+        for c, c0 in zip(centres, systems[0][0]):
+            np.testing.assert_array_equal(c, c0)
+        want = least_squares_table(x, y[:, k], centres, smoothing=1e-3)
+        np.testing.assert_allclose(table, want, rtol=0, atol=1e-10 * np.abs(want).max())
+    info = model.fit_info_[0]
+    assert info["shared_partition"] and len(info["best_fitness"]) == 3 and len(info["systems"]) == 4
+    # the GA's fitness is eq. 5.5 over the errors of all of the group's elements
+    assert 1 / (1 + np.mean(np.abs(model.predict(q) - y))) == pytest.approx(info["best_fitness"][-1])
+    assert info["systems"][2]["val_mean_abs_error"] == pytest.approx(
+        np.mean(np.abs(model.predict(q[:50])[:, 2] - y[:50, 2])))
+    model.save(tmp_path)
+    np.testing.assert_array_equal(load_model(tmp_path).predict(q[:30]), model.predict(q[:30]))
+
+
+@pytest.mark.parametrize("hyper,message", [
+    ({"smoothing": -1.0}, "smoothing must be a finite number >= 0"),
+    ({"smoothing": float("nan")}, "smoothing must be a finite number >= 0"),
+    ({"smoothing": True}, "smoothing must be a finite number >= 0"),
+    ({"smoothing": "1e-3"}, "write 1.0e-3"),
+    ({"smoothing": 1e-3, "consequents": "characteristic"}, "smoothing applies to least-squares"),
+    ({"shared_partition": "yes"}, "shared_partition must be true or false"),
+    ({"shared_partition": True, "consequents": "characteristic"}, "shared_partition needs consequents: least_squares"),
+])
+def test_bad_smoothing_and_shared_partition_are_refused(hyper, message):
+    q, y = _data(20)
+    with pytest.raises(IkpipeError, match=message):
+        get_family("fuzzy_ga")(**{"consequents": "least_squares", **hyper}).fit(q, y)
+
+
+def test_smoothing_doubles_the_band_in_the_memory_check():
+    with pytest.raises(IkpipeError, match="for 6 inputs with up to 9 MFs need up to 468 GiB"):
+        get_family("fuzzy_ga")(consequents="least_squares", smoothing=1e-3).fit(np.zeros((10, 6)), np.zeros((10, 6)))

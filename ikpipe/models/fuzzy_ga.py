@@ -47,6 +47,26 @@ the thesis' two n_mf bits.
 - ``consequents="least_squares"`` (an option beside the thesis' design): the GA designs
   the input partition only and each rule's consequent is the least-squares value for
   that partition (the characteristic rule-base genes are then unused).
+- ``smoothing`` μ > 0 (ikpipe's extension, least-squares consequents only): the rule
+  table t minimises ‖A t − y‖² + μ·mean(diag AᵀA)·Σ_i ‖D_i t‖², A the interpolation
+  design matrix, D_i the second divided differences along input i of the rule grid
+  (times the squared mean MF spacing, so on even partitions t_{j−1} − 2t_j + t_{j+1}).
+  A working region that is not a box in joint space leaves many grid cells with few
+  or no samples; plain least squares (μ = 0) gives their rules whatever fits those few
+  samples (0 where none) and the system runs wild between the data, while the penalty,
+  which vanishes on tables linear along each input, makes them continue their
+  neighbours linearly.
+- ``shared_partition`` (ikpipe's extension, least-squares consequents only; the thesis
+  designs one system per element): one GA per output group evolves one input
+  partition for all of the group's J† elements. Per chromosome the normal matrix is
+  factorised once and solved for every element's right-hand side, and the fitness is
+  eq. 5.5 with the mean absolute error over all the group's elements. The model still
+  stores one system per element (its chromosome and centres repeated), which is what
+  predict and the text and C exports read.
+- The normal equations are banded (a rule meets only its grid neighbours): the band
+  is the stride of the slowest input, twice that with the penalty, and a banded
+  Cholesky costs ~ rules·band², so with ``smoothing`` the input with most MFs is
+  ordered slowest for the solve.
 - Fitness (eq. 5.5): 1 / (1 + mean |J†_desired − J†_fuzzy|) over the training samples.
 - GA (pygad; the thesis used GAOT): binary genes (gene_space [0, 1], int), roulette-wheel
   parent selection, single-point crossover, bit mutation with ``mutation_probability``
@@ -65,7 +85,7 @@ import numpy as np
 
 from ..errors import IkpipeError
 from .base import Model, register_family
-from .fuzzy_numerics import ordered_sum, solve_normal_equations
+from .fuzzy_numerics import ordered_sum, solve_banded_spd, solve_normal_equations
 
 MF_BITS = 2                        # thesis: two bits per variable for the number of MFs
 MF_COUNTS = (3, 5, 7, 9)
@@ -225,28 +245,95 @@ def memberships(x: np.ndarray, centres: np.ndarray) -> np.ndarray:
 
 
 def infer(x: np.ndarray, centres: list[np.ndarray], table: np.ndarray) -> np.ndarray:
-    """Fuzzy system output ``(N,)``: weighted average of the rule consequents ``table``."""
+    """Fuzzy system output ``(N,)``: weighted average of the rule consequents ``table
+    (n_1, …, n_d)``; or the outputs ``(N, m)`` of m systems on one partition, ``table
+    (n_1, …, n_d, m)`` (the firing strengths are computed once for all of them)."""
     idx, wts = interpolation_weights(x, centres)
-    return ordered_sum(wts * table.ravel()[idx], axis=1)
+    if table.ndim == len(centres):
+        return ordered_sum(wts * table.ravel()[idx], axis=1)
+    return ordered_sum(wts[:, :, None] * table.reshape(-1, table.shape[-1])[idx], axis=1)
 
 
-def least_squares_table(x: np.ndarray, y: np.ndarray, centres: list[np.ndarray], ridge: float = 1e-12) -> np.ndarray:
-    """Rule consequents minimising Σ (y − ŷ)² for the given partition: ``(n_1, …, n_d)``."""
+def normal_equations(x: np.ndarray, y: np.ndarray, centres: list[np.ndarray]):
+    """AᵀA (scipy.sparse ``(R, R)``) and Aᵀy (``(R,)`` or ``(R, m)``) of the interpolation design
+    matrix A ``(N, R)`` (R = ∏ n_i rules, first input slowest) for ``y (N,)`` or ``(N, m)``."""
     import scipy.sparse
 
     idx, wts = interpolation_weights(x, centres)
-    shape = tuple(len(c) for c in centres)
     a = scipy.sparse.csr_matrix((wts.ravel(), (np.repeat(np.arange(len(x)), idx.shape[1]), idx.ravel())),
-                                shape=(len(x), math.prod(shape)))
-    return solve_normal_equations(a.T @ a, a.T @ y, ridge).reshape(shape)
+                                shape=(len(x), math.prod(len(c) for c in centres)))
+    return a.T @ a, a.T @ y
 
 
-def build_system(params: dict, x: np.ndarray, y: np.ndarray, universe, consequents: str):
-    """Input MF centres (list of ``(n_i,)``) and rule table for decoded ``params``."""
+def second_difference(c: np.ndarray):
+    """Second divided differences over ascending centres ``c (n,)``, scipy.sparse ``(n − 2, n)``.
+
+    Row j is the second derivative of the parabola through the table values at c_j, c_{j+1},
+    c_{j+2}, times the squared mean spacing (2/(n − 1))²: on evenly spaced centres the
+    plain t_j − 2 t_{j+1} + t_{j+2}; zero on any table linear in the input, also on
+    warped partitions.
+    """
+    import scipy.sparse
+
+    n = len(c)
+    h = np.diff(c)
+    scale = (2.0 / (n - 1)) ** 2 * 2.0 / (h[:-1] + h[1:])
+    rows = np.repeat(np.arange(n - 2), 3)
+    cols = (np.arange(n - 2)[:, None] + np.arange(3)).ravel()
+    vals = np.column_stack([scale / h[:-1], -scale * (1.0 / h[:-1] + 1.0 / h[1:]), scale / h[1:]]).ravel()
+    return scipy.sparse.csr_matrix((vals, (rows, cols)), shape=(max(n - 2, 0), n))
+
+
+def smoothness_penalty(centres: list[np.ndarray]):
+    """Σ_i D_iᵀ D_i, scipy.sparse ``(R, R)``: D_i the :func:`second_difference` of input i
+    applied along axis i of the rule table (first input slowest, as the flat rule index)."""
+    import scipy.sparse
+
+    sizes = [len(c) for c in centres]
+    total = scipy.sparse.csr_matrix((math.prod(sizes),) * 2)
+    for i, c in enumerate(centres):
+        d = second_difference(c)
+        total = total + scipy.sparse.kron(scipy.sparse.kron(scipy.sparse.identity(math.prod(sizes[:i])), d.T @ d),
+                                          scipy.sparse.identity(math.prod(sizes[i + 1:])), format="csr")
+    return total
+
+
+def least_squares_table(x: np.ndarray, y: np.ndarray, centres: list[np.ndarray], ridge: float = 1e-12,
+                        smoothing: float = 0.0) -> np.ndarray:
+    """Rule consequents for the given partition: ``(n_1, …, n_d)`` for ``y (N,)``, or
+    ``(n_1, …, n_d, m)`` for ``y (N, m)`` (one table per column, one factorisation).
+
+    They minimise ‖A t − y‖² + w Σ_i ‖D_i t‖² with A the interpolation design matrix,
+    D_i the :func:`second_difference` along input i and w = ``smoothing``·mean(diag AᵀA).
+    With ``smoothing`` 0 a rule no sample fires gets 0 (by the tiny ``ridge``), one that
+    few samples fire whatever fits them; with ``smoothing`` > 0 such rules continue their
+    neighbours linearly along each input (the penalty vanishes on multilinear tables).
+    """
+    shape = tuple(len(c) for c in centres)
+    if smoothing == 0:
+        gram, rhs = normal_equations(x, y, centres)
+        return solve_normal_equations(gram, rhs, ridge).reshape(shape + y.shape[1:])
+    # the penalty along the slowest input couples rules two strides apart, so the band is
+    # twice that stride and the Cholesky costs ~ R·band²: the input with most MFs goes slowest
+    order = sorted(range(len(centres)), key=lambda i: -shape[i])
+    ordered = [centres[i] for i in order]
+    gram, rhs = normal_equations(x[:, order], y, ordered)
+    gram = gram + smoothing * float(np.mean(gram.diagonal())) * smoothness_penalty(ordered)
+    try:
+        t = solve_banded_spd(gram, rhs, ridge)
+    except np.linalg.LinAlgError:
+        t = solve_normal_equations(gram, rhs, ridge)
+    back = list(np.argsort(order)) + list(range(len(order), len(order) + y.ndim - 1))
+    return t.reshape(tuple(shape[i] for i in order) + y.shape[1:]).transpose(back)
+
+
+def build_system(params: dict, x: np.ndarray, y: np.ndarray, universe, consequents: str, smoothing: float = 0.0):
+    """Input MF centres (list of ``(n_i,)``) and rule table for decoded ``params``: ``(n_1, …, n_d)``,
+    or ``(n_1, …, n_d, m)`` for least-squares consequents of ``y (N, m)``."""
     n_in = len(params["rb_angle"])
     centres = [mf_centres(params["n_mf"][i], params["mf_spacing"][i], params["mf_exp"][i]) for i in range(n_in)]
     if consequents == "least_squares":
-        return centres, least_squares_table(x, y, centres)
+        return centres, least_squares_table(x, y, centres, smoothing=smoothing)
     return centres, rule_table(params, universe)
 
 
@@ -257,19 +344,24 @@ def fitness(y: np.ndarray, y_hat: np.ndarray) -> float:
 
 def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, parents: int,
            mutation_probability: float, elitism: int, consequents: str, seed: int, mf_bits: int = MF_BITS,
+           smoothing: float = 0.0,
            report: Callable[[int, dict], None] | None = None) -> tuple[np.ndarray, list[float], float]:
-    """Run the GA for one system on ``x (N, d)``, ``y (N,)``.
+    """Run the GA for one system on ``x (N, d)``, ``y (N,)``; or, with least-squares
+    consequents, for one partition shared by the systems of the m columns of ``y (N, m)``
+    (the fitness is then eq. 5.5 over all of their errors).
 
     Returns (best chromosome, best fitness after each generation, seconds per generation).
     """
     import pygad
 
-    universe = output_universe(y)
+    if y.ndim == 2 and consequents != "least_squares":
+        raise IkpipeError("fuzzy_ga: only least-squares consequents can share a partition between outputs")
+    universe = output_universe(y) if consequents == "characteristic" else None
     n_in = x.shape[1]
 
     def fitness_func(ga, solution, index):
         params = decode(solution, n_in, mf_bits)
-        return fitness(y, infer(x, *build_system(params, x, y, universe, consequents)))
+        return fitness(y, infer(x, *build_system(params, x, y, universe, consequents, smoothing)))
 
     history: list[float] = []
     clock = [time.perf_counter()]
@@ -304,7 +396,10 @@ class FuzzyGA(Model):
     Hyper-parameters: ``generations`` (thesis: 100), ``population``, ``parents``
     (mating pool size), ``mutation_probability`` (per bit), ``elitism`` (kept best
     individuals, ≥ 1), ``consequents`` "characteristic" (thesis) or "least_squares",
-    ``mf_bits`` (bits per MF count: 2 as the thesis gives 3…9 MFs, 4 gives 3…33).
+    ``mf_bits`` (bits per MF count: 2 as the thesis gives 3…9 MFs, 4 gives 3…33);
+    with least-squares consequents also ``smoothing`` (weight of the second-difference
+    penalty on the rule tables relative to mean(diag AᵀA); 0: none) and
+    ``shared_partition`` (one GA and one input partition per output group).
     """
 
     family = "fuzzy_ga"
@@ -317,6 +412,8 @@ class FuzzyGA(Model):
         "elitism": 2,
         "consequents": "characteristic",
         "mf_bits": MF_BITS,
+        "smoothing": 0.0,
+        "shared_partition": False,
     }
 
     def _check_family_hyper(self) -> None:
@@ -336,42 +433,77 @@ class FuzzyGA(Model):
         if h["consequents"] not in ("characteristic", "least_squares"):
             raise IkpipeError(f"fuzzy_ga: consequents must be characteristic or least_squares, "
                               f"got {h['consequents']!r}")
+        w = h["smoothing"]
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
+            hint = " (YAML reads 1e-3 as text: write 1.0e-3)" if isinstance(w, str) else ""
+            raise IkpipeError(f"fuzzy_ga: smoothing must be a finite number >= 0, got {w!r}{hint}")
+        if w > 0 and h["consequents"] != "least_squares":
+            raise IkpipeError("fuzzy_ga: smoothing applies to least-squares rule tables; with consequents: "
+                              "characteristic set smoothing: 0")
+        if not isinstance(h["shared_partition"], bool):
+            raise IkpipeError(f"fuzzy_ga: shared_partition must be true or false, got {h['shared_partition']!r}")
+        if h["shared_partition"] and h["consequents"] != "least_squares":
+            raise IkpipeError("fuzzy_ga: shared_partition needs consequents: least_squares (a characteristic "
+                              "rule base is designed for one J† element)")
 
     def _fit_core(self, x, y, *, val, callback, seed, group):
+        from threadpoolctl import threadpool_limits
+
         h = self.hyper
         most, d = mf_counts(h["mf_bits"])[-1], x.shape[1]
         if most ** d > MAX_RULES:
             raise IkpipeError(f"fuzzy_ga: {d} inputs with up to {most} MFs each would need up to "
                               f"{most}^{d} rules (limit {MAX_RULES:,}); lower mf_bits, or use "
                               "base_rotation or fewer inputs")
-        banded = (most ** (d - 1) + 1) * most ** d * 8   # band = stride of the first input
+        # band = stride of the first input, twice that with the second-difference penalty
+        banded = ((1 + (h["smoothing"] > 0)) * most ** (d - 1) + 1) * most ** d * 8
         if h["consequents"] == "least_squares" and banded > LEAST_SQUARES_MAX_BYTES:
             raise IkpipeError(f"fuzzy_ga: least-squares consequents for {d} inputs with up to {most} MFs "
                               f"need up to {banded / 2**30:,.0f} GiB; use consequents: characteristic, "
                               "lower mf_bits, or fewer inputs")
+        shared = h["shared_partition"]
+        # one design (GA run) per element, or one for the whole group sharing a partition
+        designs = [list(range(y.shape[1]))] if shared else [[k] for k in range(y.shape[1])]
         chromosomes, centres, tables, universes, info = [], [], [], [], []
-        for k in range(y.shape[1]):
-            # keys s<k>.best_fitness etc.: one curve per system in MLflow
-            report = None if callback is None else (
-                lambda g, m, k=k: callback(g, {"system": k, **{f"s{k}.{name}": v for name, v in m.items()}}))
-            bits, history, per_gen = evolve(
-                x, y[:, k], generations=h["generations"], population=h["population"], parents=h["parents"],
-                mutation_probability=float(h["mutation_probability"]), elitism=h["elitism"],
-                consequents=h["consequents"], seed=seed * 1000 + k, mf_bits=h["mf_bits"], report=report)
-            universe = output_universe(y[:, k])
-            c, table = build_system(decode(bits, x.shape[1], h["mf_bits"]), x, y[:, k], universe,
-                                    h["consequents"])
-            chromosomes.append(bits)
-            centres.append(np.concatenate(c))
-            tables.append(table.ravel())
-            universes.append(universe)
-            entry = {"best_fitness": history, "seconds_per_generation": per_gen}
-            if val is not None:
-                entry["val_mean_abs_error"] = float(np.mean(np.abs(infer(val[0], c, table) - val[1][:, k])))
-            info.append(entry)
+        group_info = {}
+        # one BLAS thread: the fitness is mostly banded Cholesky factorisations of a few thousand
+        # unknowns, and on a 2-core machine shared with other work OpenBLAS' threads made the
+        # titan2 GA 8x slower (935 s against 113 s)
+        with threadpool_limits(1):
+            for cols in designs:
+                k = cols[0]
+                pick = cols if shared else k      # y[:, pick]: (N, m) for a shared partition, else (N,)
+                target = y[:, pick]
+                # keys s<k>.best_fitness etc.: one curve per system in MLflow (one per group if shared)
+                report = callback if shared or callback is None else (
+                    lambda g, m, k=k: callback(g, {"system": k, **{f"s{k}.{name}": v for name, v in m.items()}}))
+                bits, history, per_gen = evolve(
+                    x, target, generations=h["generations"], population=h["population"], parents=h["parents"],
+                    mutation_probability=float(h["mutation_probability"]), elitism=h["elitism"],
+                    consequents=h["consequents"], seed=seed * 1000 + k, mf_bits=h["mf_bits"],
+                    smoothing=float(h["smoothing"]), report=report)
+                universe = None if shared else output_universe(target)
+                c, table = build_system(decode(bits, x.shape[1], h["mf_bits"]), x, target, universe,
+                                        h["consequents"], float(h["smoothing"]))
+                fit = {"best_fitness": history, "seconds_per_generation": per_gen}
+                if shared:
+                    group_info = {"shared_partition": True, **fit}
+                if val is not None:
+                    val_error = np.atleast_1d(np.mean(np.abs(infer(val[0], c, table) - val[1][:, pick]), axis=0))
+                element_tables = np.moveaxis(table, -1, 0) if shared else [table]
+                # the stored layout stays one system per element (what predict and the exporters read)
+                for j, (kk, t) in enumerate(zip(cols, element_tables)):
+                    chromosomes.append(bits)
+                    centres.append(np.concatenate(c))
+                    tables.append(t.ravel())
+                    universes.append(output_universe(y[:, kk]))
+                    entry = {} if shared else dict(fit)
+                    if val is not None:
+                        entry["val_mean_abs_error"] = float(val_error[j])
+                    info.append(entry)
         state = {"chromosomes": np.stack(chromosomes), "universes": np.array(universes),
                  "centres": centres, "tables": tables, "mf_bits": h["mf_bits"]}
-        return state, {"epochs": h["generations"], "systems": info}
+        return state, {"epochs": h["generations"], **group_info, "systems": info}
 
     @staticmethod
     def systems(state: dict, n_in: int) -> list[tuple[list[np.ndarray], np.ndarray]]:
@@ -385,9 +517,18 @@ class FuzzyGA(Model):
 
     def _prepare_group(self, state):
         # decoding the chromosomes costs more than inferring one configuration, and a
-        # tracking loop calls predict thousands of times: decode once per group
-        return self.systems(state, len(state["x_min"]))
+        # tracking loop calls predict thousands of times: decode once per group. Consecutive
+        # systems on one partition (shared_partition) are inferred together, (centres, tables
+        # (n_1, …, n_d, m)), since the firing strengths dominate the cost of a system
+        runs: list[tuple[list[np.ndarray], list[np.ndarray]]] = []
+        for centres, table in self.systems(state, len(state["x_min"])):
+            if runs and len(runs[-1][0]) == len(centres) and all(
+                    np.array_equal(a, b) for a, b in zip(runs[-1][0], centres)):
+                runs[-1][1].append(table)
+            else:
+                runs.append((centres, [table]))
+        return [(c, tables[0] if len(tables) == 1 else np.stack(tables, axis=-1)) for c, tables in runs]
 
-    def _predict_core(self, systems, x):
-        return np.stack([infer(x, c, t) for c, t in systems], axis=1)
+    def _predict_core(self, runs, x):
+        return np.column_stack([infer(x, c, t) for c, t in runs])
 
