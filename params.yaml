@@ -85,8 +85,11 @@ train:
     generations: 20
     seed: 0
     by_robot:
-      # least-squares consequents over a 5-input grid take ~8 s per generation and system here
-      titan2: {consequents: characteristic, mf_bits: 2, population: 10, parents: 5, generations: 10}
+      # one input partition for all 36 J† elements; second-difference smoothing continues the rule
+      # tables linearly into the grid cells the working region leaves empty (validation MSE 2.6e-6
+      # against 0.06 unsmoothed and 0.009 with the characteristic rule base; ~110 s)
+      titan2: {consequents: least_squares, shared_partition: true, smoothing: 1.0e-3, mf_bits: 2,
+               population: 16, parents: 8, generations: 16}
 
 eval:
   modes: [open, closed]
