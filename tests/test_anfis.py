@@ -204,3 +204,18 @@ def test_c_export_reproduces_predict(tmp_path, hyper):
                                                                   robot=robot)
     report = export_model(model, robot, ["c"], tmp_path)["c"]
     assert all(ch["configurations"] >= 1000 and ch["max_relative_error"] <= 1e-12 for ch in report["checks"])
+
+
+def test_clustered_systems_predict_together_as_the_sugeno_formula_per_system():
+    rng = np.random.default_rng(11)
+    q = rng.uniform(-2, 2, (400, 2))
+    y = np.stack([np.sin(q[:, 0]) * q[:, 1], np.cos(q[:, 1]), q[:, 0] - q[:, 1], q[:, 0] ** 2], axis=1)
+    model = get_family("anfis")(partition="cluster", n_rules=4, epochs=2, workers=1).fit(q, y)
+    state = model._prepared[0]
+    x = rng.uniform(-2, 2, (50, 2))
+    got = model._predict_core(state, x)
+    # first-order Sugeno per system, written out: w_r = Π_i exp(−(x_i − c_ri)²/(2σ_ri²)), output Σ w̄_r (p_r·x + b_r)
+    for s, (c, sig, cons) in enumerate(zip(state["centres"], state["sigmas"], state["consequents"])):
+        w = np.exp(-0.5 * (((x[:, None, :] - c[None]) / sig[None]) ** 2).sum(axis=2))
+        f = x @ cons[:, :-1].T + cons[:, -1]
+        np.testing.assert_allclose(got[:, s], (w * f).sum(axis=1) / w.sum(axis=1), rtol=1e-10, atol=1e-12)

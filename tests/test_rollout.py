@@ -247,9 +247,30 @@ def test_track_batch_closed_loop_with_orientation_and_clamps_matches_the_euler_r
         assert trk.clamps == clamps
 
 
-def test_track_batch_refuses_paths_with_different_steps():
-    with pytest.raises(IkpipeError, match="must share dt and steps"):
-        track_batch(PLANAR, dls_predictor(PLANAR, 0.01), [circle(duration=1.0), circle(duration=2.0)])
+def test_track_batch_mixes_lengths_time_steps_and_modes_each_as_tracked_alone():
+    rng = np.random.default_rng(5)
+    exact = dls_predictor(PLANAR, 0.01)
+    trajs = [circle(duration=1.0), circle(duration=0.4, dt=0.005),
+             shifted(circle(duration=0.7, dt=0.02), PLANAR.home + rng.normal(scale=0.2, size=3), "c2")]
+    modes = ["closed", "open", "closed"]
+    calls = []
+
+    def predictor(q):
+        calls.append(len(q))
+        return exact(q) * 1.02
+    tracks = track_batch(PLANAR, predictor, trajs, mode=modes, gain=10.0)
+    lengths = sorted((traj.steps for traj in trajs), reverse=True)
+    assert calls == [sum(n > k for n in lengths) for k in range(lengths[0])]   # a path leaves after its steps
+    for traj, mode, trk in zip(trajs, modes, tracks):
+        assert trk.mode == mode and trk.q.shape == (traj.steps, 3)
+        q, clamps = euler_reference(PLANAR, lambda q: exact(q) * 1.02, traj, mode, 10.0)
+        np.testing.assert_allclose(trk.q, q, rtol=0, atol=1e-12)
+        assert trk.clamps == clamps
+
+
+def test_track_batch_refuses_bad_batches():
+    with pytest.raises(IkpipeError, match="2 modes for 1 trajectories"):
+        track_batch(PLANAR, dls_predictor(PLANAR, 0.01), [circle(duration=1.0)], mode=["open", "closed"])
     with pytest.raises(IkpipeError, match="at least one trajectory"):
         track_batch(PLANAR, dls_predictor(PLANAR, 0.01), [])
 

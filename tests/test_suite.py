@@ -8,7 +8,7 @@ import pytest
 
 from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import evaluate
-from ikpipe.evaluation.suite import candidate, evaluate_suite, select_paths, suite_spec
+from ikpipe.evaluation.suite import candidate, select_paths, suite_spec
 from ikpipe.evaluation.rollout import dls_predictor, track
 from ikpipe.evaluation.trajectories import reach
 from ikpipe.kinematics import load_robot, singular_values
@@ -129,7 +129,9 @@ def test_the_region_drops_paths_the_whole_box_keeps():
 
 
 def test_suite_metrics_equal_single_path_tracking_and_closed_form_fk():
-    spec = spec_for(PLANAR)
+    settings = eval_settings({"eval": {"trajectories": {"planar3r": {"circle": {"duration": 0.5}, "rectangle": None}},
+                                       "suite": SMALL}})
+    spec = suite_spec(PLANAR, settings["suite"])
     exact = dls_predictor(PLANAR, 0.01)
     calls = []
 
@@ -140,12 +142,14 @@ def test_suite_metrics_equal_single_path_tracking_and_closed_form_fk():
 
     def status(q):
         return (q[:, 0] > threshold).astype(np.int64)
-    out = evaluate_suite(PLANAR, model, spec, 0.01, modes=["open", "closed"], gain=10.0, region=PLANAR_REGION,
-                         region_status=status)
+    out, results = evaluate(PLANAR, model, settings, 0.01, timing=False, region=PLANAR_REGION, region_status=status)
     paths, _, dropped, _ = select_paths(PLANAR, spec, PLANAR_REGION, 0.01)
     assert out["suite.paths"] == len(paths) == 6 and out["suite.dropped"] == dropped
-    steps = paths[0].steps
-    assert calls == [(6, 3)] * (2 * steps)                  # lockstep: one call per step and mode
+    # lockstep: the circle and the six paths in both modes advance together, one call per step; the
+    # circle (0.5 s) leaves the batch after its last step
+    circle_steps, steps = results[0].traj.steps, paths[0].steps
+    assert circle_steps < steps
+    assert calls == [(14, 3)] * circle_steps + [(12, 3)] * (steps - circle_steps)
     for mode in ("open", "closed"):
         errs, ref_errs, outside, clamps = [], [], 0, 0
         for path in paths:

@@ -25,7 +25,7 @@ from ..region import Region
 from . import metrics as M
 from . import plots
 from .reference import Reference, fingerprint
-from .suite import evaluate_suite, suite_reference, suite_spec
+from .suite import select_paths, suite_metrics, suite_paths, suite_spec
 from .rollout import MODES, Predictor, Track, dls_predictor, track_batch
 from .trajectories import Trajectory, build_all
 
@@ -47,7 +47,8 @@ def evaluate(robot: Robot, predictor: Predictor | None, settings: dict, damping:
              region_status: Callable[[np.ndarray], np.ndarray] | None = None, region: Region | None = None,
              reference: Reference | None = None) -> tuple[dict[str, float], list[TrajectoryResult]]:
     """Track every trajectory ``settings`` define for ``robot`` in every mode, then the generalisation
-    suite. Trajectories of equal dt and length are tracked in lockstep (:func:`.rollout.track_batch`).
+    suite. Every trajectory and suite path, in every mode, is tracked in one lockstep batch
+    (:func:`.rollout.track_batch`: one predictor call per step).
 
     ``predictor`` None evaluates the DLS reference itself; ``damping`` is its λ (robot length unit).
     ``settings`` is the complete eval configuration (:func:`ikpipe.params.eval_settings`).
@@ -77,58 +78,67 @@ def _modes(settings: dict) -> list[str]:
 
 def _trajectories(robot: Robot, settings: dict) -> list[Trajectory]:
     trajs = build_all(robot, settings)
-    if any(traj.name == "suite" for traj in trajs):
-        raise IkpipeError("params.yaml: no trajectory may be named 'suite' (the generalisation suite's metrics)")
+    if any(traj.name.startswith("suite") for traj in trajs):
+        raise IkpipeError("params.yaml: no trajectory name may start with 'suite' (the generalisation suite's "
+                          "paths and metrics)")
     return trajs
-
-
-def _lockstep_batches(trajs: list[Trajectory]) -> list[list[Trajectory]]:
-    """Trajectories grouped by (dt, steps): each group advances in lockstep, one call per step."""
-    batches: dict[tuple[float, int], list[Trajectory]] = {}
-    for traj in trajs:
-        batches.setdefault((traj.dt, traj.steps), []).append(traj)
-    return list(batches.values())
 
 
 def dls_reference(robot: Robot, settings: dict, damping: float, region: Region | None = None) -> Reference:
     """The exact DLS's tracks of every trajectory in every mode and of the suite's kept paths
-    (:mod:`.reference`); arguments as :func:`evaluate`."""
+    (:mod:`.reference`); arguments as :func:`evaluate`. The suite's open-loop tracks come from
+    selecting its paths (:func:`.suite.select_paths`); everything else is one lockstep batch."""
     with threadpool_limits(limits=1, user_api="blas"):
         modes, gain = _modes(settings), float(settings["closed_loop_gain"])
-        dls = dls_predictor(robot, damping)
-        named = {}
-        batches = _lockstep_batches(_trajectories(robot, settings))
-        for mode in modes:
-            for batch in batches:
-                for traj, trk in zip(batch, track_batch(robot, dls, batch, mode=mode, gain=gain)):
-                    named[(traj.name, mode)] = trk
-        kept, dropped, suite_tracks = suite_reference(robot, suite_spec(robot, settings.get("suite")), damping,
-                                                      modes=modes, gain=gain, region=region)
-        return Reference(fingerprint(robot, settings, damping, region), named, kept, dropped, suite_tracks)
+        trajs = _trajectories(robot, settings)
+        spec = suite_spec(robot, settings.get("suite"))
+        paths, open_tracks, dropped, kept = select_paths(robot, spec, region, damping) if spec else ([], [], 0, [])
+        jobs = [(traj, mode) for mode in modes for traj in trajs]
+        jobs += [(path, mode) for mode in modes if mode != "open" for path in paths]
+        tracks = _track_jobs(robot, dls_predictor(robot, damping), jobs, gain)
+        named = {(traj.name, mode): tracks[(traj.name, mode)] for mode in modes for traj in trajs}
+        suite = {mode: open_tracks if mode == "open" else [tracks[(path.name, mode)] for path in paths]
+                 for mode in modes} if paths else {}
+        return Reference(fingerprint(robot, settings, damping, region), named, kept, dropped, suite)
+
+
+def _track_jobs(robot: Robot, predictor: Predictor, jobs: list[tuple[Trajectory, str]], gain: float
+                ) -> dict[tuple[str, str], Track]:
+    """Track every (trajectory, mode) of ``jobs`` in one lockstep batch; keyed by (name, mode)."""
+    trks = track_batch(robot, predictor, [traj for traj, _ in jobs], mode=[mode for _, mode in jobs], gain=gain)
+    return {(traj.name, mode): trk for (traj, mode), trk in zip(jobs, trks)}
 
 
 def _evaluate(robot, predictor, settings, damping, *, timing, progress, region_status, region, reference):
     modes, gain = _modes(settings), float(settings["closed_loop_gain"])
     model = dls_predictor(robot, damping) if predictor is None else predictor
     trajs = _trajectories(robot, settings)
+    spec = suite_spec(robot, settings.get("suite"))
+    paths = suite_paths(robot, spec, region, reference.suite_kept) if spec else []
+    if predictor is None:
+        tracks = {**reference.named, **{(path.name, mode): trk for mode, trks in reference.suite.items()
+                                        for path, trk in zip(paths, trks)}}
+    else:
+        # every trajectory and suite path in every mode advances together: one predictor call per step
+        jobs = [(traj, mode) for mode in modes for traj in trajs + paths]
+        if progress:
+            progress(f"tracking {len(trajs)} trajectories and {len(paths)} suite paths, {' and '.join(modes)} "
+                     f"loop, in lockstep ({max(traj.steps for traj, _ in jobs)} steps)")
+        tracks = _track_jobs(robot, model, jobs, gain)
     out: dict[str, float] = {}
     results = {traj.name: TrajectoryResult(traj) for traj in trajs}
     for mode in modes:
-        for batch in _lockstep_batches(trajs):
-            if progress:
-                progress(f"{', '.join(traj.name for traj in batch)} {mode} loop")
-            refs = [reference.named[(traj.name, mode)] for traj in batch]
-            trks = refs if predictor is None else track_batch(robot, model, batch, mode=mode, gain=gain)
-            for traj, ref, trk in zip(batch, refs, trks):
-                res = results[traj.name]
-                ref_curves = M.error_curves(robot, traj, ref, damping)
-                curves = ref_curves if predictor is None else M.error_curves(robot, traj, trk, damping)
-                res.tracks[mode], res.curves[mode] = trk, curves
-                res.ref_tracks[mode], res.ref_curves[mode] = ref, ref_curves
-                length = M.path_length(robot, traj)
-                stats = M.compare(M.summarise(curves, trk, path_length=length, region_status=region_status),
-                                  M.summarise(ref_curves, ref, path_length=length, region_status=region_status))
-                out.update({f"{traj.name}.{mode}.{k}": v for k, v in stats.items()})
+        for traj in trajs:
+            trk, ref = tracks[(traj.name, mode)], reference.named[(traj.name, mode)]
+            res = results[traj.name]
+            ref_curves = M.error_curves(robot, traj, ref, damping)
+            curves = ref_curves if predictor is None else M.error_curves(robot, traj, trk, damping)
+            res.tracks[mode], res.curves[mode] = trk, curves
+            res.ref_tracks[mode], res.ref_curves[mode] = ref, ref_curves
+            length = M.path_length(robot, traj)
+            stats = M.compare(M.summarise(curves, trk, path_length=length, region_status=region_status),
+                              M.summarise(ref_curves, ref, path_length=length, region_status=region_status))
+            out.update({f"{traj.name}.{mode}.{k}": v for k, v in stats.items()})
     for res in results.values() if timing else []:
         traj = res.traj
         if progress:
@@ -138,10 +148,10 @@ def _evaluate(robot, predictor, settings, damping, *, timing, progress, region_s
         per_step = M.time_ik(robot, model, ref.q[pick], traj.xdot_d[pick], damping,
                              repeats=int(settings["timing_repeats"]))
         out.update({f"{traj.name}.time.{k}": v for k, v in M.timing_metrics(per_step, traj.steps).items()})
-    suite = suite_spec(robot, settings.get("suite"))
-    if suite is not None:
-        out.update(evaluate_suite(robot, predictor, suite, damping, modes=modes, gain=gain, region=region,
-                                  region_status=region_status, progress=progress, reference=reference))
+    if spec is not None:
+        model_tracks = {mode: [tracks[(path.name, mode)] for path in paths] for mode in modes}
+        out.update(suite_metrics(robot, paths, model_tracks, reference, region_status=region_status,
+                                 same=predictor is None))
     return out, list(results.values())
 
 

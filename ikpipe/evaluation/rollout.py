@@ -4,7 +4,8 @@ the HLC loop of §3.3 and Figure 6-24).
 A predictor maps joint values ``(N, dof)`` to J† flattened row-major ``(N, dof*task)`` — a trained
 model's ``predict`` or :func:`dls_predictor`, the conventional DLS computed exactly. :func:`track` calls it
 with one configuration per step, as a 200 Hz controller does; :func:`track_batch` advances P paths in
-lockstep with one call on ``(P, dof)`` per step (the same arithmetic per path).
+lockstep — of any lengths, time steps and modes — with one call on ``(P, dof)`` per step (the same arithmetic
+per path).
 
 - open loop (the thesis): θ_{k+1} = θ_k + J†(θ_k)·ẋ_d,k·Δt;
 - closed loop (CLIK): the command is ẋ_d,k + K·e_k, e_k = (x_d,k − x(θ_k), orientation error) where the
@@ -17,7 +18,7 @@ clamped joint-step is counted.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,64 +88,92 @@ def track(robot: Robot, predictor: Predictor, traj: Trajectory, *, mode: str = "
     return track_batch(robot, predictor, [traj], mode=mode, gain=gain)[0]
 
 
-def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *, mode: str = "open",
-                gain: float = 10.0) -> list[Track]:
-    """Integrate P trajectories in lockstep: per step one predictor call on the P configurations
-    ``(P, dof)`` → ``(P, dof*task)``, then per path exactly :func:`track`'s arithmetic (the same
-    command, clamping and CLIK error), so every path's :class:`Track` is the one tracking it alone gives.
+def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
+                mode: str | Sequence[str] = "open", gain: float = 10.0) -> list[Track]:
+    """Integrate P trajectories in lockstep: per step one predictor call on the configurations of the
+    paths still running ``(P_k, dof)`` → ``(P_k, dof*task)``, then per path exactly :func:`track`'s
+    arithmetic (the same command, clamping and CLIK error), so every path's :class:`Track` is the one
+    tracking it alone gives.
 
-    The trajectories must share dt and the number of steps (each has its own q0, x_d, ẋ_d, R_d).
-    Returns one Track per trajectory, in order.
+    Paths may differ in dt, length and mode: ``mode`` is one mode for all or one per trajectory
+    (the same trajectory may appear once per mode). A path of K_p steps takes part in the first K_p
+    calls. Returns one Track per trajectory, in order.
     """
-    if mode not in MODES:
-        raise IkpipeError(f"unknown tracking mode {mode!r}; use one of {', '.join(MODES)}")
     if not trajs:
         raise IkpipeError("track_batch needs at least one trajectory")
-    first = trajs[0]
-    dt, steps = first.dt, first.steps
+    modes = [mode] * len(trajs) if isinstance(mode, str) else list(mode)
+    if len(modes) != len(trajs):
+        raise IkpipeError(f"track_batch got {len(modes)} modes for {len(trajs)} trajectories")
+    for traj, path_mode in zip(trajs, modes):
+        _check_path(robot, traj, path_mode, gain)
+    # longest first, so the paths still running at step k are a prefix of the batch
+    order = sorted(range(len(trajs)), key=lambda p: -trajs[p].steps)
+    paths = [trajs[p] for p in order]
+    n, dof, task = len(paths), robot.dof, robot.task_dim
+    lengths = np.array([traj.steps for traj in paths])
+    horizon = int(lengths[0])
+    running = np.searchsorted(-lengths, -np.arange(horizon + 1), side="left")   # paths with K_p > k
+    dt = np.array([traj.dt for traj in paths])[:, None]
+    closed = np.array([modes[p] == "closed" for p in order])
+    lower = np.where(robot.continuous, -np.inf, robot.lower)
+    upper = np.where(robot.continuous, np.inf, robot.upper)
+    q = np.zeros((n, horizon, dof))
+    pinv = np.zeros((n, horizon, dof, task))
+    command = np.zeros((n, horizon, task))
+    qdot = np.zeros((n, horizon, dof))
+    clamped = np.zeros((n, horizon, dof), dtype=bool)
+    x_d = np.zeros((n, horizon, task))
+    R_d = None if paths[0].R_d is None else np.tile(np.eye(3), (n, horizon, 1, 1))
+    for p, traj in enumerate(paths):
+        command[p, : traj.steps] = traj.xdot_d
+        x_d[p, : traj.steps] = traj.x_d
+        if R_d is not None:
+            R_d[p, : traj.steps] = traj.R_d
+        q[p, 0] = traj.q0
+    for k in range(horizon):
+        live = int(running[k])
+        out = np.asarray(predictor(q[:live, k]), dtype=np.float64)
+        if out.shape != (live, dof * task):
+            raise IkpipeError(f"predictor returned shape {out.shape} for {live} configuration(s); {robot.name} "
+                              f"needs ({live}, {dof * task}) (dof {dof} × task {task}) — was it trained for "
+                              "another robot?")
+        if not np.all(np.isfinite(out)):
+            p = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
+            raise IkpipeError(f"predictor returned a non-finite J† at t = {paths[p].t[k]:.3f} s of trajectory "
+                              f"{paths[p].name} (q = {np.round(q[p, k], 4).tolist()}); the model is broken or "
+                              "far outside its data")
+        pinv[:live, k] = out.reshape(live, dof, task)
+        loop = np.flatnonzero(closed[:live])
+        if loop.size:
+            pose = robot.fk(q[loop, k])
+            command[loop, k] += gain * task_error(robot, pose, x_d[loop, k], None if R_d is None else R_d[loop, k])
+        qdot[:live, k] = (pinv[:live, k] @ command[:live, k, :, None])[:, :, 0]
+        going = int(running[k + 1])                                   # paths that take step k → k+1
+        if going:
+            nxt = q[:going, k] + qdot[:going, k] * dt[:going]
+            clamped[:going, k] = (nxt < lower) | (nxt > upper)
+            hit = np.flatnonzero(clamped[:going, k].any(axis=1))
+            if hit.size:
+                nxt[hit] = np.clip(nxt[hit], lower, upper)
+                qdot[hit, k] = (nxt[hit] - q[hit, k]) / dt[hit]
+            q[:going, k + 1] = nxt
+    tracks = [None] * n
+    for p, (traj, index) in enumerate(zip(paths, order)):
+        K = traj.steps
+        tracks[index] = Track(modes[index], float(gain), q[p, :K], pinv[p, :K], command[p, :K], qdot[p, :K],
+                              clamped[p, :K])
+    return tracks
+
+
+def _check_path(robot: Robot, traj: Trajectory, mode: str, gain: float) -> None:
+    """IkpipeError unless ``traj`` fits ``robot`` and ``mode``/``gain`` are valid for its dt."""
+    if mode not in MODES:
+        raise IkpipeError(f"unknown tracking mode {mode!r}; use one of {', '.join(MODES)}")
+    dt = traj.dt
     if not (math.isfinite(dt) and dt > 0):
-        raise IkpipeError(f"trajectory {first.name}: time step dt must be > 0, got {dt}")
+        raise IkpipeError(f"trajectory {traj.name}: time step dt must be > 0, got {dt}")
     if mode == "closed" and not (math.isfinite(gain) and 0 < gain * dt < 2):
         raise IkpipeError(f"closed-loop gain K = {gain} 1/s with dt = {dt} s is unstable or invalid; "
                           f"choose 0 < K < {2 / dt:g}")
-    for traj in trajs:
-        if traj.x_d.shape[1] != robot.task_dim or traj.q0.shape != (robot.dof,):
-            raise IkpipeError(f"trajectory {traj.name} does not fit robot {robot.name} (task {list(robot.task)})")
-        if traj.dt != dt or traj.steps != steps:
-            raise IkpipeError(f"trajectories tracked together must share dt and steps: {traj.name} has "
-                              f"dt {traj.dt} s and {traj.steps} steps, {first.name} {dt} s and {steps}")
-    n, dof, task = len(trajs), robot.dof, robot.task_dim
-    lower = np.where(robot.continuous, -np.inf, robot.lower)
-    upper = np.where(robot.continuous, np.inf, robot.upper)
-    q = np.empty((n, steps, dof))
-    pinv = np.empty((n, steps, dof, task))
-    command = np.stack([traj.xdot_d for traj in trajs])
-    qdot = np.empty((n, steps, dof))
-    clamped = np.zeros((n, steps, dof), dtype=bool)
-    x_d = np.stack([traj.x_d for traj in trajs])
-    R_d = None if first.R_d is None else np.stack([traj.R_d for traj in trajs])
-    q[:, 0] = np.stack([traj.q0 for traj in trajs])
-    for k in range(steps):
-        out = np.asarray(predictor(q[:, k]), dtype=np.float64)
-        if out.shape != (n, dof * task):
-            raise IkpipeError(f"predictor returned shape {out.shape} for {n} configuration(s); {robot.name} needs "
-                              f"({n}, {dof * task}) (dof {dof} × task {task}) — was it trained for another robot?")
-        if not np.all(np.isfinite(out)):
-            p = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
-            raise IkpipeError(f"predictor returned a non-finite J† at t = {first.t[k]:.3f} s of trajectory "
-                              f"{trajs[p].name} (q = {np.round(q[p, k], 4).tolist()}); the model is broken or "
-                              "far outside its data")
-        pinv[:, k] = out.reshape(n, dof, task)
-        if mode == "closed":
-            pose = robot.fk(q[:, k])
-            command[:, k] += gain * task_error(robot, pose, x_d[:, k], None if R_d is None else R_d[:, k])
-        qdot[:, k] = (pinv[:, k] @ command[:, k, :, None])[:, :, 0]
-        if k + 1 < steps:
-            nxt = q[:, k] + qdot[:, k] * dt
-            clamped[:, k] = (nxt < lower) | (nxt > upper)
-            hit = np.flatnonzero(clamped[:, k].any(axis=1))
-            if hit.size:
-                nxt[hit] = np.clip(nxt[hit], lower, upper)
-                qdot[hit, k] = (nxt[hit] - q[hit, k]) / dt
-            q[:, k + 1] = nxt
-    return [Track(mode, float(gain), q[p], pinv[p], command[p], qdot[p], clamped[p]) for p in range(n)]
+    if traj.x_d.shape[1] != robot.task_dim or traj.q0.shape != (robot.dof,):
+        raise IkpipeError(f"trajectory {traj.name} does not fit robot {robot.name} (task {list(robot.task)})")

@@ -17,8 +17,8 @@ open loop, clamps a joint or leaves the region at any step: a rule that does not
 predictor, so every family and the DLS see the same ``suite.paths``. Candidates are drawn until
 ``count`` are kept or ``tries × count`` were drawn; candidate i depends only on (seed, i).
 
-Every mode tracks all kept paths in lockstep (:func:`.rollout.track_batch`, one predictor call per
-step). Metrics, over the per-path maximum position-error 2-norm (robot length unit):
+The kept paths are tracked in every mode in lockstep with the named trajectories
+(:func:`ikpipe.evaluation.evaluate`, one predictor call per step). Metrics, over the per-path maximum position-error 2-norm (robot length unit):
 ``suite.<mode>.pos_err_max_{median,p95,max}`` (predictor), ``suite.<mode>.dls_pos_err_max_{…}`` (the
 DLS along its own path), ``suite.<mode>.pos_err_max_p95_ratio`` = predictor p95 / DLS p95, and
 ``suite.<mode>.outside_steps`` / ``suite.<mode>.clamps`` summed over the predictor's paths.
@@ -39,7 +39,7 @@ from ..errors import IkpipeError
 from ..kinematics import Robot, singular_values
 from ..region import Region, full_region
 from .metrics import outside_steps
-from .rollout import Predictor, Track, dls_predictor, track_batch
+from .rollout import Track, dls_predictor, track_batch
 from .trajectories import Trajectory, _assemble, _held, reach
 
 KEYS = ("count", "seed", "duration", "harmonics", "min_sigma", "tries", "dt", "amplitude", "speed", "by_robot")
@@ -184,48 +184,25 @@ def _spread(name: str, values: np.ndarray) -> dict[str, float]:
             f"{name}_max": float(np.max(values))}
 
 
-def suite_reference(robot: Robot, spec: dict | None, damping: float, *, modes, gain: float,
-                    region: Region | None = None) -> tuple[list[int], int, dict[str, list[Track]]]:
-    """The suite's DLS side: kept candidate indices, the number dropped and, per mode, the exact DLS's
-    tracks of the kept paths (spec None: the suite is disabled, nothing kept)."""
-    if spec is None:
-        return [], 0, {}
-    paths, open_tracks, dropped, kept = select_paths(robot, spec, region, damping)
-    dls = dls_predictor(robot, damping)
-    tracks = {mode: open_tracks if mode == "open" else track_batch(robot, dls, paths, mode=mode, gain=gain)
-              for mode in modes} if paths else {}
-    return kept, dropped, tracks
-
-
-def evaluate_suite(robot: Robot, predictor: Predictor | None, spec: dict, damping: float, *, modes, gain: float,
-                   region: Region | None = None,
-                   region_status: Callable[[np.ndarray], np.ndarray] | None = None,
-                   progress: Callable[[str], None] | None = None, reference=None) -> dict[str, float]:
-    """Run the suite (module docstring) and return its flat ``suite.*`` metrics.
-
-    ``spec`` from :func:`suite_spec`; ``predictor`` None evaluates the exact DLS itself; ``region``
-    selects and filters the paths, ``region_status`` counts ``outside_steps``; ``reference`` (a
-    :class:`~.reference.Reference` for these inputs, or None: selected and tracked here) gives the
-    kept paths and the DLS's tracks of them.
-    """
-    if reference is None:
-        if progress:
-            progress(f"suite: selecting {spec['count']} paths")
-        kept, dropped, ref_tracks = suite_reference(robot, spec, damping, modes=modes, gain=gain, region=region)
-    else:
-        kept, dropped, ref_tracks = reference.suite_kept, reference.suite_dropped, reference.suite
+def suite_paths(robot: Robot, spec: dict, region: Region | None, kept: list[int]) -> list[Trajectory]:
+    """The kept suite paths, regenerated from their candidate indices ``kept`` (from
+    :func:`select_paths`, stored in the DLS reference); ``region`` None: the whole joint box."""
     draw_region = full_region(robot) if region is None else region
-    paths = [candidate(robot, spec, draw_region, i) for i in kept]
-    out: dict[str, float] = {"suite.paths": len(paths), "suite.dropped": dropped}
+    return [candidate(robot, spec, draw_region, i) for i in kept]
+
+
+def suite_metrics(robot: Robot, paths: list[Trajectory], tracks: dict[str, list[Track]], reference, *,
+                  region_status: Callable[[np.ndarray], np.ndarray] | None = None,
+                  same: bool = False) -> dict[str, float]:
+    """The flat ``suite.*`` metrics (module docstring) of a predictor's ``tracks[mode]`` of ``paths``
+    against the exact DLS's in ``reference`` (a :class:`~.reference.Reference`: its ``suite`` tracks and
+    ``suite_dropped``). ``region_status`` counts ``outside_steps``; ``same``: the predictor is the DLS."""
+    out: dict[str, float] = {"suite.paths": len(paths), "suite.dropped": reference.suite_dropped}
     if not paths:
         return out
-    for mode in modes:
-        if progress:
-            progress(f"suite {mode} loop ({len(paths)} paths)")
-        ref = ref_tracks[mode]
-        trks = ref if predictor is None else track_batch(robot, predictor, paths, mode=mode, gain=gain)
+    for mode, trks in tracks.items():
         model_err = max_position_errors(robot, paths, trks)
-        ref_err = model_err if predictor is None else max_position_errors(robot, paths, ref)
+        ref_err = model_err if same else max_position_errors(robot, paths, reference.suite[mode])
         stats = {**_spread("pos_err_max", model_err), **_spread("dls_pos_err_max", ref_err)}
         if stats["dls_pos_err_max_p95"] > 0:
             stats["pos_err_max_p95_ratio"] = stats["pos_err_max_p95"] / stats["dls_pos_err_max_p95"]

@@ -132,16 +132,23 @@ def grid_weights(mus: list[np.ndarray]) -> np.ndarray:
     return w
 
 
+def _against_rules(x: np.ndarray, rule_params: np.ndarray) -> np.ndarray:
+    """``x (N, d)`` shaped to broadcast against per-rule parameters ``(..., R, d)``: ``(N, 1, …, 1, d)``."""
+    return x.reshape(len(x), *(1,) * (rule_params.ndim - 1), x.shape[1])
+
+
 def cluster_log_weights(x: np.ndarray, centres: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
-    """log of the Gaussian rule firing strengths (product AND) ``(N, R)``."""
-    z = (x[:, None, :] - centres[None]) / sigmas[None]
-    return -0.5 * ordered_sum(z * z, axis=2)
+    """log of the Gaussian rule firing strengths (product AND): centres, sigmas ``(R, d)`` → ``(N, R)``,
+    or ``(S, R, d)`` for S systems at once → ``(N, S, R)`` (the same arithmetic per system)."""
+    z = (_against_rules(x, centres) - centres) / sigmas
+    return -0.5 * ordered_sum(z * z, axis=-1)
 
 
 def softmax_rows(logw: np.ndarray) -> np.ndarray:
-    """w̄ from log weights, shifted by the row maximum so Gaussians far from every centre do not underflow."""
-    e = np.exp(logw - logw.max(axis=1, keepdims=True))
-    return e / e.sum(axis=1, keepdims=True)
+    """w̄ from log weights ``(..., R)``, shifted by the maximum over the rules so Gaussians far from every
+    centre do not underflow."""
+    e = np.exp(logw - logw.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
 
 
 def linear_terms(x: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -150,8 +157,9 @@ def linear_terms(x: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def rule_outputs(x: np.ndarray, consequents: np.ndarray) -> np.ndarray:
-    """Linear consequents f_r = p_r · [x, 1]: ``(N, R)`` from ``consequents (R, d+1)``."""
-    return ordered_sum(x[:, None, :] * consequents[None, :, :-1], axis=2) + consequents[:, -1][None, :]
+    """Linear consequents f_r = p_r · [x, 1]: ``(N, R)`` from ``consequents (R, d+1)``, or ``(N, S, R)``
+    from ``(S, R, d+1)``."""
+    return ordered_sum(_against_rules(x, consequents[..., :-1]) * consequents[..., :-1], axis=-1) + consequents[..., -1]
 
 
 # -- least squares for the consequents ------------------------------------------------------------------
@@ -267,7 +275,7 @@ class ClusterPremise:
         return gram, rhs
 
     def output(self, x, wbar, consequents) -> np.ndarray:
-        return ordered_sum(wbar * rule_outputs(x, consequents), axis=1)
+        return ordered_sum(wbar * rule_outputs(x, consequents), axis=-1)
 
     def grad(self, x, wbar, e, consequents) -> np.ndarray:
         f = rule_outputs(x, consequents)
@@ -506,6 +514,17 @@ class Anfis(Model):
         return [ClusterPremise(c, s) for c, s in zip(state["centres"], state["sigmas"])]
 
     def _predict_core(self, state, x):
-        return np.stack([system_predict(p, c, x) for p, c in zip(self.premises(state), state["consequents"])],
-                        axis=1)
+        if state["partition"] == "grid":
+            return np.stack([system_predict(p, c, x) for p, c in zip(self.premises(state), state["consequents"])],
+                            axis=1)
+        # every clustered system at once, ClusterPremise's arithmetic on (N, S, R) arrays, in row chunks
+        # of ~32 MB: one call per step on a trajectory instead of one per system
+        centres, sigmas, consequents = state["centres"], state["sigmas"], state["consequents"]
+        chunk = max(1, (1 << 22) // consequents.size)
+        parts = []
+        for start in range(0, len(x), chunk):
+            xc = x[start:start + chunk]
+            wbar = softmax_rows(cluster_log_weights(xc, centres, sigmas))
+            parts.append(ordered_sum(wbar * rule_outputs(xc, consequents), axis=-1))
+        return np.concatenate(parts) if parts else np.zeros((0, len(consequents)))
 
