@@ -5,6 +5,8 @@
 # __init__ imports all its modules too; export modules one by one, the DLS export loads
 # only its own), and params the keys it reads, so changing one family's parameters reruns
 # only that family's stages. tests/test_architecture.py checks the deps against the imports.
+# The robots are the keys of params.yaml's `sample` (one list): `foreach: ${sample}` and
+# `matrix: robot: ${sample}` (a matrix over a mapping iterates over its keys) both expand them.
 stages:
   sample:
     foreach: ${sample}
@@ -31,7 +33,7 @@ stages:
 
   train:
     matrix:
-      robot: ${robots}
+      robot: ${sample}   # the robots: the keys of `sample` (one entry per robot)
       family: ${families}
     cmd: >-
       ikpipe train ${item.robot} ${item.family} --data data/${item.robot}/dataset.h5
@@ -66,7 +68,7 @@ stages:
 
   eval:
     matrix:
-      robot: ${robots}
+      robot: ${sample}   # the robots: the keys of `sample` (one entry per robot)
       family: ${families}
     cmd: >-
       ikpipe eval ${item.robot} ${item.family} --model data/${item.robot}/${item.family}/model
@@ -149,7 +151,7 @@ stages:
 
   export:
     matrix:
-      robot: ${robots}
+      robot: ${sample}   # the robots: the keys of `sample` (one entry per robot)
       family: ${families}
     cmd: >-
       ikpipe export ${item.robot} ${item.family} --model data/${item.robot}/${item.family}/model

@@ -1,13 +1,16 @@
 # ikpipe study parameters (default preset: every family on planar3r and titan2 within
 # ~30 minutes on a 2-core machine). Presets: params/thesis.yaml (the thesis' sizes),
-# params/smoke.yaml (tiny, for CI). Degrees in robot files and here, radians in the code.
+# params/smoke.yaml (tiny, for CI), run as DVC experiments over this file without copying them:
+#   ikpipe preset params/thesis.yaml | xargs -d '\n' dvc exp run --temp
+# Degrees in robot files and here, radians in the code.
 
-robots: [planar3r, titan2]
 families: [mlp, rbf, grnn, anfis, fuzzy_ga]
 
-# one entry per robot in `robots` (the sample stage iterates over these keys). `region` is the
-# working region the dataset is drawn from and the models are trusted in (ikpipe/region.py;
-# degrees, the robot's length unit), defined from the task, not from any evaluation path:
+# The study's robots are the keys of `sample`: one entry per robot, which every dvc.yaml stage
+# iterates over (add a robot here and it is sampled, trained, evaluated and exported). `region`
+# is the working region the dataset is drawn from and the models are trusted in
+# (ikpipe/region.py; degrees, the robot's length unit), defined from the task, not from any
+# evaluation path:
 sample:
   # The planar arm's task: the thesis' circle (r = 0.3 m) and rectangle start at the home pose,
   # so they stay within 0.6 m of its TCP; the region is that reach plus a 0.2 m margin, on the
@@ -96,6 +99,21 @@ eval:
   closed_loop_gain: 10.0
   timing_repeats: 5
   timing_steps: 200      # per repeat, spread along the path: medians of 5 × 200 calls
+  # The named test paths (ikpipe/evaluation/trajectories.py: the keys of each kind), per robot;
+  # each starts at the robot's home unless q0_deg says otherwise. planar3r: the thesis' circle
+  # (Figure 6-1) and rectangle; titan2: the 3-D path of §6.4.3 at 200 Hz, a circle and a
+  # rectangle in tilted planes, and the WAM → Titan II teleoperation loop of §3.3.
+  trajectories:
+    planar3r:
+      circle: {radius: 0.3, center_angle_deg: 0.0, yaw_deg: 0.0, tilt_deg: 0.0, duration: 10.0, dt: 0.01}
+      rectangle: {width: 0.4, height: 0.3, yaw_deg: 0.0, tilt_deg: 0.0, duration: 10.0, dt: 0.01}
+    titan2:
+      path3d: {amplitude: [6.0, 4.0, 5.0], duration: 20.0, dt: 0.005}
+      circle: {radius: 5.0, center_angle_deg: 90.0, yaw_deg: 0.0, tilt_deg: 0.0, duration: 10.0, dt: 0.005}
+      rectangle: {width: 8.0, height: 6.0, yaw_deg: 90.0, tilt_deg: 30.0, duration: 10.0, dt: 0.005}
+      teleop: {master: wam7, amplitude_deg: [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
+               harmonics: [1, 2, 1, 2, 1, 2, 1], motion_scale: 1.0, base_rotation_deg: [0.0, 0.0, 0.0],
+               duration: 20.0, dt: 0.005}
   # The generalisation suite: seeded random smooth closed paths (3 harmonics, orientation held)
   # from random start configurations inside the dataset's working region, tracked open and
   # closed loop; amplitude bounds the offset, speed the peak linear speed (robot units). Paths

@@ -19,6 +19,11 @@ from .errors import IkpipeError
 
 RobotArgument = Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")]
 ModelOption = Annotated[Path | None, typer.Option("--model", help="Model folder written by `ikpipe train` (OUT/model).")]
+FamilyOrDlsArgument = Annotated[str, typer.Argument(
+    help="Model family of --model, or 'dls' for the exact DLS (eval: the reference; export: C).")]
+OutFolderOption = Annotated[Path, typer.Option("--out", help="Output folder (what it holds: see the command's help).")]
+ParamsOption = Annotated[Path | None, typer.Option(
+    "--params", help="params.yaml whose section for this command gives its settings (default: ./params.yaml if it exists).")]
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
                   help="Learned inverse kinematics: sample, train, eval, export, report.")
@@ -30,16 +35,19 @@ def main() -> None:
     """Learned inverse kinematics: sample, train, eval, export, report."""
 
 
-def user_errors_exit_2(command):
-    """Decorator: print an IkpipeError as one line on stderr and exit 2."""
-    @functools.wraps(command)
-    def wrapper(*args, **kwargs):
-        try:
-            return command(*args, **kwargs)
-        except IkpipeError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
-            raise typer.Exit(code=2) from None
-    return wrapper
+def command(name: str | None = None):
+    """Decorator: register an ``ikpipe`` command that prints an IkpipeError as one line on stderr
+    and exits 2."""
+    def register(function):
+        @functools.wraps(function)
+        def wrapper(*args, **kwargs):
+            try:
+                return function(*args, **kwargs)
+            except IkpipeError as exc:
+                err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+                raise typer.Exit(code=2) from None
+        return app.command(name)(wrapper)
+    return register
 
 
 def progress_bar(description: str) -> Progress:
@@ -61,8 +69,7 @@ def parse_fractions(text: str, what: str) -> tuple[float, ...]:
         raise IkpipeError(f"{what} must be comma-separated numbers such as 0.7,0.15,0.15, got {text!r}") from None
 
 
-@app.command()
-@user_errors_exit_2
+@command()
 def sample(
     robot: Annotated[str, typer.Argument(help="Bundled robot name (planar3r, titan2, wam7) or path to a robot YAML file.")],
     out: Annotated[Path, typer.Option("--out", help="Output HDF5 file.")],
@@ -89,17 +96,17 @@ def sample(
     err_console.print(f"wrote {out} ({summary})", highlight=False)
 
 
-@app.command()
-@user_errors_exit_2
+@command()
 def train(
     robot: RobotArgument,
     family: Annotated[str, typer.Argument(help="Model family (mlp, rbf, grnn, anfis, fuzzy_ga).")],
     data: Annotated[Path, typer.Option("--data", help="Dataset HDF5 file from `ikpipe sample`.")],
     out: Annotated[Path, typer.Option("--out", help="Output folder: writes OUT/model/, OUT/train_metrics.json and OUT/mlflow_run.json.")],
-    params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose train.<family> section gives the hyper-parameters (default: ./params.yaml if it exists).")] = None,
+    params: ParamsOption = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override a hyper-parameter: key=value (YAML value), repeatable.")] = None,
 ):
-    """Train a model family on a dataset, track it in MLflow, write the model folder and train metrics."""
+    """Train a model family on a dataset (hyper-parameters: params.yaml's train.<family>), track it in
+    MLflow, write the model folder and train metrics."""
     import time
 
     from .kinematics import load_robot
@@ -134,20 +141,20 @@ def train(
                       f"{metrics['wall_time_s']:.1f} s", highlight=False)
 
 
-@app.command("eval")
-@user_errors_exit_2
+@command("eval")
 def eval_command(
     robot: RobotArgument,
-    family: Annotated[str, typer.Argument(help="Model family of --model, or 'dls' for the exact DLS reference.")],
-    out: Annotated[Path, typer.Option("--out", help="Output folder: metrics.json, eval.json, curves/*.csv, plots/*.png.")],
+    family: FamilyOrDlsArgument,
+    out: OutFolderOption,
     model: ModelOption = None,
+    params: ParamsOption = None,
     data: Annotated[Path | None, typer.Option("--data", help="Dataset HDF5: the reference DLS damping comes from its attributes.")] = None,
-    params: Annotated[Path | None, typer.Option("--params", help="params.yaml; its eval section sets the trajectories (default: ./params.yaml if present).")] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG figures.")] = True,
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Log metrics and outputs to MLflow.")] = True,
     reference: Annotated[Path | None, typer.Option("--reference", help="The DLS's tracks written by `ikpipe eval ROBOT dls` (OUT/reference.h5), used instead of tracking the DLS again when made for the same robot, damping, eval settings and region.")] = None,
 ):
-    """Track the eval trajectories with a model (or the DLS reference); write Table 6-3/6-4 metrics and plots."""
+    """Track the eval trajectories (params.yaml's eval section) with a model or the DLS reference; write
+    OUT/metrics.json, eval.json, timing.json, curves/*.csv and plots/*.png (Table 6-3/6-4 metrics)."""
     from .kinematics import load_robot
     from .stages import evaluate as stage
 
@@ -160,8 +167,7 @@ def eval_command(
                       highlight=False)
 
 
-@app.command("report")
-@user_errors_exit_2
+@command("report")
 def report_command(
     out: Annotated[Path, typer.Option("--out", help="Output folder for report.md, summary.json, families.png.")] = Path("reports"),
     data_root: Annotated[Path, typer.Option("--data-root", help="Folder holding <robot>/<family>/eval/metrics.json.")] = Path("data"),
@@ -173,21 +179,22 @@ def report_command(
     err_console.print(f"wrote {', '.join(str(p) for p in paths)}", highlight=False)
 
 
-@app.command("export")
-@user_errors_exit_2
+@command("export")
 def export_command(
     robot: RobotArgument,
-    family: Annotated[str, typer.Argument(help="Model family of --model, or 'dls' for the exact DLS in C.")],
-    out: Annotated[Path, typer.Option("--out", help="Output folder: writes OUT/<format>/ for each format.")],
-    model: ModelOption = None,
+    family: FamilyOrDlsArgument,
+    out: OutFolderOption,
     format_: Annotated[str | None, typer.Option("--format", help="text, c, onnx, comma-separated (default: all; dls: c only).")] = None,
+    model: ModelOption = None,
+    params: ParamsOption = None,
     damping: Annotated[float, typer.Option(help="DLS damping λ for family 'dls' (length unit of the robot).")] = 0.01,
     n_verify: Annotated[int, typer.Option("--n-verify", help="Random in-limit configurations each export is verified on.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the verification configurations.")] = 0,
     onnx_dtype: Annotated[str | None, typer.Option("--onnx-dtype", help="float32 (verified to 1e-5) or float64 (1e-10); default float32.")] = None,
-    params: Annotated[Path | None, typer.Option("--params", help="params.yaml; its export.<family> section (formats, onnx_dtype, by_robot) gives defaults for the options above.")] = None,
 ):
-    """Export a trained model (weight files, C, ONNX) or the exact DLS (C), each verified against Python.
+    """Export a trained model (weight files, C, ONNX) or the exact DLS (C) to OUT/<format>/, each
+    verified against Python; params.yaml's export.<family> (formats, onnx_dtype, by_robot) gives
+    the defaults of --format and --onnx-dtype.
 
     A verification failure prints where the export differs and exits 1.
     """
@@ -209,3 +216,18 @@ def export_command(
         err_console.print(f"wrote {out / fmt}: {', '.join(report['files'])} (verified on {n_verify} "
                           f"configurations: max relative error {worst:.3g}, {ratio:.2g} of the allowed)",
                           highlight=False)
+
+
+@command("preset")
+def preset_command(
+    preset: Annotated[Path, typer.Argument(help="Preset parameter file, e.g. params/thesis.yaml.")],
+    params: Annotated[Path, typer.Option("--params", help="The parameter file the preset is applied over.")] = Path("params.yaml"),
+):
+    """Print, one a line, the `dvc exp run` arguments that run PRESET without copying it over params.yaml:
+
+    ikpipe preset params/thesis.yaml | xargs -d '\\n' dvc exp run --temp
+    """
+    from .params import preset_arguments
+
+    for argument in preset_arguments(params, preset):
+        typer.echo(argument)

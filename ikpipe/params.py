@@ -3,12 +3,15 @@
 
 Every stage reads its parameters through one function here: :func:`sample_region` (sample),
 :func:`train_hyper` (train), :func:`eval_settings` and :func:`eval_damping` (eval),
-:func:`export_options` (export).
+:func:`export_options` (export); :func:`preset_arguments` turns a preset file into `dvc exp run`
+arguments.
 """
 
 from __future__ import annotations
 
 import copy
+import json
+import re
 from pathlib import Path
 
 import yaml
@@ -20,22 +23,6 @@ EVAL_DEFAULTS: dict = {
     "closed_loop_gain": 10.0,        # CLIK gain K (1/s) for position and orientation
     "timing_repeats": 5,
     "timing_steps": 500,             # configurations per timing repeat (taken along the path)
-    "trajectories": {
-        "planar3r": {
-            "circle": {"radius": 0.3, "duration": 10.0, "dt": 0.01, "center_angle_deg": 0.0},
-            "rectangle": {"width": 0.4, "height": 0.3, "duration": 10.0, "dt": 0.01},
-        },
-        "titan2": {
-            "path3d": {"amplitude": [6.0, 4.0, 5.0], "duration": 20.0, "dt": 0.005},
-            "circle": {"radius": 5.0, "duration": 10.0, "dt": 0.005, "center_angle_deg": 90.0},
-            "rectangle": {"width": 8.0, "height": 6.0, "duration": 10.0, "dt": 0.005,
-                          "yaw_deg": 90.0, "tilt_deg": 30.0},
-            "teleop": {"master": "wam7", "duration": 20.0, "dt": 0.005,
-                       "amplitude_deg": [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
-                       "harmonics": [1, 2, 1, 2, 1, 2, 1],
-                       "motion_scale": 1.0, "base_rotation_deg": [0.0, 0.0, 0.0]},
-        },
-    },
     # generalisation suite (ikpipe/evaluation/suite.py): random smooth closed paths in the working region;
     # dt, amplitude (largest offset, length unit) and speed (peak linear speed, unit/s) per robot
     "suite": {
@@ -47,7 +34,23 @@ EVAL_DEFAULTS: dict = {
         },
     },
 }
-"""Defaults of params.yaml's ``eval`` section (lengths in the robot's unit, angles in degrees)."""
+"""Defaults of params.yaml's ``eval`` section (lengths in the robot's unit, angles in degrees). The
+trajectories have none: params.yaml's ``eval.trajectories`` defines every one
+(:mod:`ikpipe.evaluation.trajectories`), so that ``dvc params diff`` shows each of their numbers."""
+
+
+class _Loader(yaml.SafeLoader):
+    """YAML's safe loader that also reads exponent floats without a dot (``1e-06``) as numbers, as
+    YAML 1.2 and DVC do: ``dvc exp run --set-param`` writes small floats that way."""
+
+
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
+                              list("-+0123456789"))
+
+
+def load_yaml(text: str):
+    """``text`` parsed as YAML (safe), exponent floats without a dot included."""
+    return yaml.load(text, Loader=_Loader)
 
 
 def read_params(path: Path | None) -> dict:
@@ -61,7 +64,7 @@ def read_params(path: Path | None) -> dict:
         if not path.is_file():
             return {}
     try:
-        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+        doc = load_yaml(Path(path).read_text(encoding="utf-8")) or {}
     except FileNotFoundError:
         raise IkpipeError(f"params file {path} does not exist; give an existing --params file") from None
     except (OSError, yaml.YAMLError) as exc:
@@ -97,7 +100,7 @@ def parse_overrides(items: list[str]) -> dict:
         if not sep or not key.strip():
             raise IkpipeError(f"--set expects key=value (e.g. hidden=[30,30]), got {item!r}")
         try:
-            out[key.strip()] = yaml.safe_load(text)
+            out[key.strip()] = load_yaml(text)
         except yaml.YAMLError as exc:
             raise IkpipeError(f"--set {item!r}: the value is not valid YAML ({exc})") from exc
     return out
@@ -169,3 +172,52 @@ def export_options(doc: dict, family: str, robot: str, formats: str | None, onnx
     if isinstance(formats, list):
         formats = ",".join(formats)
     return {"formats": formats, "onnx_dtype": onnx_dtype or section.get("onnx_dtype", "float32")}
+
+
+def preset_overrides(current: dict, preset: dict, prefix: str = "") -> list[str]:
+    """The ``dvc exp run --set-param`` overrides (Hydra's override grammar) that turn the parameters
+    ``current`` (params.yaml) into ``preset`` (a preset file such as params/thesis.yaml), so that a
+    preset runs as a DVC experiment and params.yaml is never copied over: ``~key`` deletes what the
+    preset lacks, ``+key=value`` adds what params.yaml lacks, ``key=value`` sets what differs.
+    Mappings present in both are compared key by key; every other value is replaced whole. DVC
+    keeps params.yaml's key order, added keys last (the values are the preset's)."""
+    out = [f"~{prefix}{key}" for key in current if key not in preset]
+    for key, value in preset.items():
+        path, old = f"{prefix}{key}", current.get(key)
+        if key not in current:
+            out.append(f"+{path}={_hydra_value(value, path)}")
+        elif isinstance(value, dict) and isinstance(old, dict):
+            out.extend(preset_overrides(old, value, f"{path}."))
+        elif isinstance(value, dict) or isinstance(old, dict):
+            # Hydra merges a mapping into a mapping and cannot turn one into a value: replace it
+            out.extend([f"~{path}", f"+{path}={_hydra_value(value, path)}"])
+        elif json.dumps(value) != json.dumps(old):     # strict: 1 and 1.0, 0 and false differ
+            out.append(f"{path}={_hydra_value(value, path)}")
+    return out
+
+
+def _hydra_value(value, path: str) -> str:
+    """``value`` (a YAML scalar, list or mapping) written in Hydra's override grammar, without spaces."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return repr(value)
+    if isinstance(value, float):
+        text = repr(value)        # Hydra reads 1e-06 as text, 1.0e-06 as a number
+        return text.replace("e", ".0e") if "e" in text and "." not in text else text
+    if isinstance(value, str):
+        return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    if isinstance(value, list):
+        return "[" + ",".join(_hydra_value(v, path) for v in value) + "]"
+    if isinstance(value, dict) and all(isinstance(k, str) and k.isidentifier() for k in value):
+        return "{" + ",".join(f"{k}:{_hydra_value(v, f'{path}.{k}')}" for k, v in value.items()) + "}"
+    raise IkpipeError(f"preset: {path} holds {value!r}, which a --set-param override cannot write "
+                      f"(use numbers, strings, lists and mappings with identifier keys)")
+
+
+def preset_arguments(params_path: Path, preset_path: Path) -> list[str]:
+    """``dvc exp run`` arguments that run preset ``preset_path`` over ``params_path``: one
+    ``--set-param=<override>`` per override of :func:`preset_overrides`."""
+    return [f"--set-param={o}" for o in preset_overrides(read_params(params_path), read_params(preset_path))]

@@ -1,6 +1,5 @@
 # Tiny preset for CI: the whole pipeline end to end in a few minutes on 2 cores.
-#   cp params/smoke.yaml params.yaml && dvc repro
-robots: [planar3r, titan2]
+#   ikpipe preset params/smoke.yaml | xargs -d '\n' dvc exp run        (as .ci/smoke_pipeline does)
 families: [mlp, rbf, grnn, anfis, fuzzy_ga]
 
 sample:
@@ -50,15 +49,14 @@ eval:
   timing_repeats: 1
   timing_steps: 20
   suite: {count: 4, duration: 2.0}
-  trajectories:
+  trajectories:   # shortened: one path per robot, and the teleop loop
     planar3r:
-      circle: {duration: 2.0}
-      rectangle: null
+      circle: {radius: 0.3, center_angle_deg: 0.0, yaw_deg: 0.0, tilt_deg: 0.0, duration: 2.0, dt: 0.01}
     titan2:
-      path3d: {duration: 2.0}
-      circle: null
-      rectangle: null
-      teleop: {duration: 1.0}
+      path3d: {amplitude: [6.0, 4.0, 5.0], duration: 2.0, dt: 0.005}
+      teleop: {master: wam7, amplitude_deg: [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
+               harmonics: [1, 2, 1, 2, 1, 2, 1], motion_scale: 1.0, base_rotation_deg: [0.0, 0.0, 0.0],
+               duration: 1.0, dt: 0.005}
 
 # export.<family>: formats (text, c, onnx) and the ONNX float type. Every family has text and
 # C exporters, only mlp an ONNX one; the Titan's J† spans tens of units, beyond float32's 1e-5 check, so

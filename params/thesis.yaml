@@ -1,7 +1,6 @@
 # The thesis' sizes (chapters 5 and 6): run with
-#   cp params/thesis.yaml params.yaml && dvc repro        (or: dvc exp run with -S overrides)
+#   ikpipe preset params/thesis.yaml | xargs -d '\n' dvc exp run --temp
 # Hours on a 2-core machine, dominated by LM on the Titan's four networks (README).
-robots: [planar3r, titan2]
 families: [mlp, rbf, grnn, anfis, fuzzy_ga]
 
 sample:   # §5.2.1: 10,000 random + the 2 corner configurations; §6.4.2: 15,000 for the Titan
@@ -48,6 +47,17 @@ eval:
   closed_loop_gain: 10.0
   timing_repeats: 5
   timing_steps: 500
+  trajectories:   # Figure 6-1's circle and the rectangle (planar3r); §6.4.3's 3-D path at 200 Hz (titan2)
+    planar3r:
+      circle: {radius: 0.3, center_angle_deg: 0.0, yaw_deg: 0.0, tilt_deg: 0.0, duration: 10.0, dt: 0.01}
+      rectangle: {width: 0.4, height: 0.3, yaw_deg: 0.0, tilt_deg: 0.0, duration: 10.0, dt: 0.01}
+    titan2:
+      path3d: {amplitude: [6.0, 4.0, 5.0], duration: 20.0, dt: 0.005}
+      circle: {radius: 5.0, center_angle_deg: 90.0, yaw_deg: 0.0, tilt_deg: 0.0, duration: 10.0, dt: 0.005}
+      rectangle: {width: 8.0, height: 6.0, yaw_deg: 90.0, tilt_deg: 30.0, duration: 10.0, dt: 0.005}
+      teleop: {master: wam7, amplitude_deg: [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
+               harmonics: [1, 2, 1, 2, 1, 2, 1], motion_scale: 1.0, base_rotation_deg: [0.0, 0.0, 0.0],
+               duration: 20.0, dt: 0.005}
 
 export:    # float64 ONNX: trained nets' outputs span ~100 units, beyond float32's 1e-5 check
   mlp: {formats: "text,c,onnx", onnx_dtype: float64}

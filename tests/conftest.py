@@ -1,10 +1,14 @@
-"""Shared helpers of the architecture tests: the ikpipe modules, their files and the imports they state
-(read from the source, not executed)."""
+"""Shared helpers of the tests: the study's trajectory definitions (params.yaml), and for the
+architecture tests the ikpipe modules, their files and the imports they state (read from the source,
+not executed)."""
 
 from __future__ import annotations
 
 import ast
+import copy
 from pathlib import Path
+
+import yaml
 
 import ikpipe
 
@@ -13,6 +17,20 @@ ROOT = Path(ikpipe.__file__).parent
 
 REPO = ROOT.parent
 """The repository (dvc.yaml, params.yaml)."""
+
+STUDY_TRAJECTORIES: dict = yaml.safe_load((REPO / "params.yaml").read_text(encoding="utf-8"))["eval"]["trajectories"]
+"""params.yaml's ``eval.trajectories``: robot → trajectory name → definition (read, not to be modified)."""
+
+
+def trajectories(over: dict) -> dict:
+    """:data:`STUDY_TRAJECTORIES` with ``over`` merged in key by key, e.g.
+    ``{"planar3r": {"circle": {"duration": 1.0}, "rectangle": None}}`` shortens the circle and
+    drops the rectangle (a null trajectory is not built)."""
+    out = copy.deepcopy(STUDY_TRAJECTORIES)
+    for robot, per_name in over.items():
+        for name, spec in per_name.items():
+            out[robot][name] = None if spec is None else {**out[robot][name], **spec}
+    return out
 
 
 def module_name(path: Path) -> str:

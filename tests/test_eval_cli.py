@@ -7,17 +7,17 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from conftest import STUDY_TRAJECTORIES, trajectories
 from ikpipe.cli import app
 from ikpipe.dataset import read_split, sample
 from ikpipe.evaluation.rollout import dls_predictor, track
 from ikpipe.evaluation.trajectories import build
 from ikpipe.kinematics import load_robot
 from ikpipe.models import get_family
-from ikpipe.params import EVAL_DEFAULTS
 from ikpipe.region import region_from_spec
 
 PLANAR = load_robot("planar3r")
-SHORT = {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}},
+SHORT = {"trajectories": trajectories({"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}}),
          "timing_repeats": 1, "timing_steps": 10, "suite": {"count": 3, "duration": 1.0}}
 REGION = region_from_spec(PLANAR, {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.2})
 """Smaller than the circle (up to 0.6 m from the home TCP): the circle leaves it."""
@@ -104,7 +104,7 @@ def test_steps_outside_the_dataset_region_are_counted_for_the_dls_and_the_model(
                      workdir / f"region_{family}", "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots")
         assert res.exit_code == 0, res.output
         out[family] = json.loads((workdir / f"region_{family}" / "metrics.json").read_text())
-    circle = build(PLANAR, "circle", {**EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"], "duration": 1.0})
+    circle = build(PLANAR, "circle", {**STUDY_TRAJECTORIES["planar3r"]["circle"], "duration": 1.0})
     q = track(PLANAR, dls_predictor(PLANAR, 0.01), circle).q
     expected = int(sum(REGION.status(PLANAR, q) != 0))
     assert out["dls"]["circle.open.outside_steps"] == out["mlp"]["circle.open.dls_outside_steps"] == expected > 0
@@ -116,8 +116,8 @@ def test_steps_outside_the_dataset_region_are_counted_for_the_dls_and_the_model(
 
 @pytest.mark.parametrize("section, message", [
     ({"trajectories": {"planar3r": {"spiral": {"dt": 0.01, "duration": 1.0}}}}, "unknown trajectory 'spiral'"),
-    ({"trajectories": {"planar3r": {"circle": {"dt": 0.0}}}}, "'dt' must be a number > 0"),
-    ({"trajectories": {"planar3r": {"circle": {"radius": 1.0, "center_angle_deg": 90.0}}}},
+    ({"trajectories": trajectories({"planar3r": {"circle": {"dt": 0.0}}})}, "'dt' must be a number > 0"),
+    ({"trajectories": trajectories({"planar3r": {"circle": {"radius": 1.0, "center_angle_deg": 90.0}}})},
      "leaves the workspace of planar3r at t ="),
     ({"modes": ["sideways"]}, "eval.modes"),
 ])

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
+from conftest import STUDY_TRAJECTORIES
 from ikpipe.evaluation.metrics import (compare, dls_svd, error_curves, path_length, summarise, time_ik,
                                        timing_metrics)
 from ikpipe.evaluation.rollout import Track, dls_predictor, track
 from ikpipe.evaluation.trajectories import build
 from ikpipe.kinematics import load_robot
-from ikpipe.params import EVAL_DEFAULTS
 
 PLANAR = load_robot("planar3r")
 TITAN = load_robot("titan2")
@@ -31,7 +31,7 @@ def test_svd_dls_equals_the_normal_equations():
 
 
 def test_exact_inverse_path_has_zero_cartesian_velocity_error_and_direct_position_error():
-    traj = build(PLANAR, "circle", {**EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"], "duration": 2.0})
+    traj = build(PLANAR, "circle", {**STUDY_TRAJECTORIES["planar3r"]["circle"], "duration": 2.0})
     trk = track(PLANAR, dls_predictor(PLANAR, 0.0), traj)
     curves = error_curves(PLANAR, traj, trk, 0.0)
     assert np.max(np.abs(curves["vel_err"])) < 1e-10              # J J† = I away from singularities
@@ -42,7 +42,7 @@ def test_exact_inverse_path_has_zero_cartesian_velocity_error_and_direct_positio
 
 
 def test_orientation_error_is_the_rotation_angle_between_desired_and_reached():
-    traj = build(TITAN, "path3d", {**EVAL_DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 0.05})
+    traj = build(TITAN, "path3d", {**STUDY_TRAJECTORIES["titan2"]["path3d"], "duration": 0.05})
     q = np.repeat(TITAN.home[None], traj.steps, axis=0)
     q[:, 5] += 0.1                                                # roll the tool by 0.1 rad
     pinv = TITAN.dls(q, 0.01)
@@ -70,7 +70,7 @@ def test_compare_prefixes_the_reference_and_forms_ratios():
 
 
 def test_timing_measures_every_method_and_totals_are_per_step_times_steps():
-    traj = build(PLANAR, "circle", {**EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"], "duration": 0.2})
+    traj = build(PLANAR, "circle", {**STUDY_TRAJECTORIES["planar3r"]["circle"], "duration": 0.2})
     per = time_ik(PLANAR, dls_predictor(PLANAR, 0.01), np.repeat(PLANAR.home[None], 10, axis=0),
                   traj.xdot_d[:10], 0.01, repeats=2)
     assert set(per) == {"model_us", "svd_us", "chol_us"} and all(v > 0 for v in per.values())
@@ -83,7 +83,7 @@ def test_pinv_error_is_split_into_the_linear_and_the_angular_task_columns():
     rng = np.random.default_rng(4)
     delta = rng.normal(scale=1e-3, size=(6, 6))
     delta[:, :3] *= 0.1                                           # linear columns: 10× smaller
-    traj = build(TITAN, "path3d", {**EVAL_DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 0.2})
+    traj = build(TITAN, "path3d", {**STUDY_TRAJECTORIES["titan2"]["path3d"], "duration": 0.2})
     exact = dls_predictor(TITAN, 0.01)
     trk = track(TITAN, lambda q: exact(q) + delta.reshape(1, -1), traj)
     out = summarise(error_curves(TITAN, traj, trk, 0.01), trk)
@@ -96,7 +96,7 @@ def test_pinv_error_is_split_into_the_linear_and_the_angular_task_columns():
 
 
 def test_a_planar_task_has_only_linear_columns():
-    traj = build(PLANAR, "circle", {**EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"], "duration": 1.0})
+    traj = build(PLANAR, "circle", {**STUDY_TRAJECTORIES["planar3r"]["circle"], "duration": 1.0})
     exact = dls_predictor(PLANAR, 0.01)
     trk = track(PLANAR, lambda q: exact(q) * 1.01, traj)
     out = summarise(error_curves(PLANAR, traj, trk, 0.01), trk)
@@ -104,7 +104,7 @@ def test_a_planar_task_has_only_linear_columns():
 
 
 def test_relative_position_error_divides_by_the_commanded_path_length():
-    spec = EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"]
+    spec = STUDY_TRAJECTORIES["planar3r"]["circle"]
     traj = build(PLANAR, "circle", spec)
     segments = traj.steps - 1                                     # equal chords of one full turn
     chords = segments * 2 * spec["radius"] * math.sin(math.pi / segments)

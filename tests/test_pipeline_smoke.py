@@ -17,7 +17,7 @@ FIRST_TRAJECTORY = {"planar3r": "circle", "titan2": "path3d"}
 
 def study():
     params = yaml.safe_load((ROOT / "params.yaml").read_text())
-    return params["robots"], params["families"]
+    return list(params["sample"]), params["families"]   # the robots: the keys of `sample`
 
 
 def test_dvc_exp_show_lists_every_robot_family_metric():

@@ -3,6 +3,7 @@ same metrics as one that tracks the DLS itself, and a file made for other inputs
 
 import pytest
 
+from conftest import trajectories
 from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import dls_reference, evaluate
 from ikpipe.evaluation.reference import fingerprint, load, save
@@ -13,8 +14,8 @@ from ikpipe.region import region_from_spec
 
 PLANAR = load_robot("planar3r")
 REGION = region_from_spec(PLANAR, {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8})
-SETTINGS = eval_settings({"eval": {"trajectories": {"planar3r": {"circle": {"duration": 0.5},
-                                                                 "rectangle": {"duration": 0.8}}},
+SETTINGS = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"circle": {"duration": 0.5},
+                                                                              "rectangle": {"duration": 0.8}}}),
                                    "suite": {"count": 3, "duration": 1.0}}})
 
 

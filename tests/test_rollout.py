@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import STUDY_TRAJECTORIES, trajectories
 from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import evaluate
 from ikpipe.evaluation.metrics import error_curves
 from ikpipe.evaluation.rollout import dls_predictor, track, track_batch
 from ikpipe.evaluation.trajectories import Trajectory, build
 from ikpipe.kinematics import load_robot
-from ikpipe.params import EVAL_DEFAULTS, eval_settings
+from ikpipe.params import eval_settings
 
 PLANAR = load_robot("planar3r")
 TITAN = load_robot("titan2")
@@ -28,7 +29,7 @@ joints:
 
 
 def circle(robot=PLANAR, **over):
-    return build(robot, "circle", {**EVAL_DEFAULTS["trajectories"][robot.name]["circle"], **over})
+    return build(robot, "circle", {**STUDY_TRAJECTORIES[robot.name]["circle"], **over})
 
 
 def line(robot, velocity, duration, dt):
@@ -92,7 +93,7 @@ def test_closed_loop_tracks_better_than_open_loop():
 
 
 def test_closed_loop_corrects_orientation_on_a_6d_task():
-    traj = build(TITAN, "path3d", {**EVAL_DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 4.0})
+    traj = build(TITAN, "path3d", {**STUDY_TRAJECTORIES["titan2"]["path3d"], "duration": 4.0})
     pred = dls_predictor(TITAN, 0.01)
     ori = {mode: error_curves(TITAN, traj, track(TITAN, pred, traj, mode=mode), 0.01)["ori_err"].max()
            for mode in ("open", "closed")}
@@ -158,7 +159,7 @@ def test_non_finite_prediction_is_reported_with_time():
 
 def test_evaluate_reports_the_same_metric_names_for_a_model_and_the_reference():
     settings = eval_settings({"eval": {
-        "trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}},
+        "trajectories": trajectories({"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}}),
         "timing_repeats": 1, "timing_steps": 20, "suite": {"count": 2, "duration": 1.0}}})
     exact = dls_predictor(PLANAR, 0.01)
     ref, _ = evaluate(PLANAR, None, settings, 0.01)
@@ -229,7 +230,7 @@ def test_track_batch_equals_step_by_step_euler_for_each_path(mode):
 
 
 def test_track_batch_closed_loop_with_orientation_and_clamps_matches_the_euler_reference():
-    base = build(TITAN, "path3d", {**EVAL_DEFAULTS["trajectories"]["titan2"]["path3d"], "duration": 0.5})
+    base = build(TITAN, "path3d", {**STUDY_TRAJECTORIES["titan2"]["path3d"], "duration": 0.5})
     near_limit = TITAN.home.copy()
     near_limit[4] = math.pi / 2 - 1e-3                        # yaw 0.06° from its limit: clamps
     trajs = [base, shifted(base, near_limit, "limit")]
@@ -255,7 +256,7 @@ def test_track_batch_refuses_paths_with_different_steps():
 
 
 def test_outside_steps_count_the_tracked_configurations_the_guard_rejects():
-    settings = eval_settings({"eval": {"trajectories": {"planar3r": {"circle": {"duration": 1.0}, "rectangle": None}},
+    settings = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"circle": {"duration": 1.0}, "rectangle": None}}),
                                        "suite": None}})
     threshold = PLANAR.home[0] + 0.05
     calls = []

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from conftest import trajectories
 from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import evaluate
 from ikpipe.evaluation.suite import candidate, evaluate_suite, select_paths, suite_spec
@@ -166,7 +167,7 @@ def test_suite_metrics_equal_single_path_tracking_and_closed_form_fk():
 
 
 def test_every_family_and_the_dls_see_the_same_paths():
-    settings = eval_settings({"eval": {"trajectories": {"planar3r": {"circle": {"duration": 0.5}, "rectangle": None}},
+    settings = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"circle": {"duration": 0.5}, "rectangle": None}}),
                                        "suite": SMALL, "modes": ["open"]}})
     exact = dls_predictor(PLANAR, 0.01)
     ref, _ = evaluate(PLANAR, None, settings, 0.01, timing=False, region=PLANAR_REGION)

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import REPO, STUDY_TRAJECTORIES
 from ikpipe.errors import IkpipeError
-from ikpipe.evaluation.trajectories import build
+from ikpipe.evaluation.trajectories import build, build_all
 from ikpipe.kinematics import load_robot
-from ikpipe.params import EVAL_DEFAULTS, eval_settings
+from ikpipe.params import eval_settings, read_params
 
 PLANAR = load_robot("planar3r")
 TITAN = load_robot("titan2")
@@ -17,7 +18,7 @@ WAM = load_robot("wam7")
 
 
 def spec(robot, name, **over):
-    return {**EVAL_DEFAULTS["trajectories"][robot.name][name], **over}
+    return {**STUDY_TRAJECTORIES[robot.name][name], **over}
 
 
 def central_difference(x, dt):
@@ -120,10 +121,71 @@ def test_motion_outside_the_task_rows_is_refused():
         build(PLANAR, "rectangle", spec(PLANAR, "rectangle", tilt_deg=20.0))
 
 
-def test_params_merge_over_defaults_key_by_key():
-    cfg = eval_settings({"eval": {"closed_loop_gain": 5.0, "trajectories": {"planar3r": {"circle": {"radius": 0.2}}}}})
-    assert cfg["closed_loop_gain"] == 5.0
-    assert cfg["trajectories"]["planar3r"]["circle"] == {**EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"],
-                                                         "radius": 0.2}
-    assert "rectangle" in cfg["trajectories"]["planar3r"]
-    assert EVAL_DEFAULTS["trajectories"]["planar3r"]["circle"]["radius"] == 0.3    # defaults untouched
+def test_titan_circle_turns_once_about_a_centre_at_center_angle_deg():
+    s = spec(TITAN, "circle")
+    traj = build(TITAN, "circle", s)
+    # written out: the centre lies r along Rz(yaw)·(cos φ0, sin φ0, 0) from the start (tilt 0, yaw 0)
+    p0 = TITAN.fk(TITAN.home)[0, :3, 3]
+    phi0, r, w = math.radians(s["center_angle_deg"]), s["radius"], 2 * math.pi / s["duration"]
+    centre = p0 + r * np.array([math.cos(phi0), math.sin(phi0), 0.0])
+    ang = phi0 + math.pi + w * traj.t
+    expected = centre + r * np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], axis=1)
+    np.testing.assert_allclose(traj.x_d[:, :3], expected, atol=1e-12)
+    np.testing.assert_allclose(traj.xdot_d[:, :3], r * w * np.stack([-np.sin(ang), np.cos(ang), 0 * ang], axis=1),
+                               atol=1e-12)
+
+
+def test_every_robot_gets_the_trajectories_params_yaml_defines_in_its_order():
+    settings = eval_settings(read_params(REPO / "params.yaml"))
+    for robot in (PLANAR, TITAN):
+        built = build_all(robot, settings)
+        assert [t.name for t in built] == list(STUDY_TRAJECTORIES[robot.name])
+        for traj in built:
+            definition = STUDY_TRAJECTORIES[robot.name][traj.name]
+            assert traj.kind == definition.get("kind", traj.name) and traj.dt == definition["dt"]
+            assert traj.steps == round(definition["duration"] / definition["dt"]) + 1
+
+
+def test_a_null_trajectory_is_dropped_and_a_kind_may_differ_from_the_name():
+    section = {"planar3r": {"circle": None, "slow": {**spec(PLANAR, "rectangle"), "kind": "rectangle", "duration": 20.0}}}
+    (traj,) = build_all(PLANAR, {"trajectories": section})
+    assert (traj.name, traj.kind, traj.steps) == ("slow", "rectangle", 2001)
+
+
+@pytest.mark.parametrize("definition, message", [
+    ({"duration": 10.0, "dt": 0.01}, r"eval.trajectories.planar3r.circle: missing parameter 'center_angle_deg'"),
+    ({**spec(PLANAR, "circle"), "speed": 2.0}, r"eval.trajectories.planar3r.circle: unknown parameter 'speed' for a circle"),
+    ({**spec(PLANAR, "circle"), "kind": "spiral"}, r"unknown trajectory 'spiral' \(in eval.trajectories.planar3r.circle\)"),
+    ({**spec(PLANAR, "circle"), "duration": 0}, r"eval.trajectories.planar3r.circle: 'duration' must be a number > 0, got 0"),
+    ({**spec(PLANAR, "circle"), "dt": "fast"}, r"eval.trajectories.planar3r.circle: 'dt' must be a finite number, got 'fast'"),
+    ({**spec(PLANAR, "circle"), "radius": -0.1}, r"'radius' must be a number > 0, got -0.1"),
+    ({**spec(PLANAR, "circle"), "yaw_deg": None}, r"'yaw_deg' must be a finite number, got None"),
+    ({**spec(PLANAR, "circle"), "duration": 0.01}, r"duration 0.01 s holds fewer than 2 steps of dt = 0.01 s"),
+    ([0.3, 10.0], r"eval.trajectories.planar3r.circle must be a mapping"),
+])
+def test_a_bad_definition_names_the_key(definition, message):
+    with pytest.raises(IkpipeError, match=message):
+        build_all(PLANAR, {"trajectories": {"planar3r": {"circle": definition}}})
+
+
+@pytest.mark.parametrize("over, message", [
+    ({"amplitude": [6.0, 4.0]}, r"titan2.path3d: 'amplitude' must list three numbers \(x, y, z\), got \[6.0, 4.0\]"),
+    ({"amplitude": "big"}, r"'amplitude' must list three numbers"),
+])
+def test_a_bad_path3d_amplitude_is_refused(over, message):
+    with pytest.raises(IkpipeError, match=message):
+        build(TITAN, "path3d", spec(TITAN, "path3d", **over))
+
+
+def test_teleop_definitions_are_checked_against_the_master():
+    with pytest.raises(IkpipeError, match=r"titan2.teleop: 'harmonics' must list 7 values, one per wam7 joint"):
+        build(TITAN, "teleop", spec(TITAN, "teleop", harmonics=[1, 2]))
+    with pytest.raises(IkpipeError, match=r"titan2.teleop: 'motion_scale' must be a number > 0, got 0"):
+        build(TITAN, "teleop", spec(TITAN, "teleop", motion_scale=0))
+
+
+def test_a_robot_without_trajectories_is_refused_with_an_example():
+    with pytest.raises(IkpipeError, match=r"eval.trajectories has no trajectory for robot 'titan2'; add one"):
+        build_all(TITAN, {"trajectories": {"planar3r": STUDY_TRAJECTORIES["planar3r"]}})
+    with pytest.raises(IkpipeError, match=r"eval.trajectories must map robot names"):
+        build_all(TITAN, {"trajectories": ["circle"]})

@@ -8,18 +8,22 @@ the end-effector pose of its start configuration q0 (the robot's home unless the
 parameters say otherwise) and is closed (ends where it starts) unless it is a
 teleoperation recording.
 
-Builders (all parameters come from params.yaml's ``eval`` section, merged over
-:data:`ikpipe.params.EVAL_DEFAULTS` by :func:`ikpipe.params.eval_settings`):
+Every trajectory is defined in params.yaml's ``eval.trajectories.<robot>.<name>`` (which paths a
+robot gets and all their numbers; nothing is defaulted here but the start configuration). A
+definition names its ``kind`` (default: its name), ``dt`` and ``duration`` (s, > 0), optionally
+``q0_deg`` (the start configuration, degrees for revolute joints; default the robot's home), and
+exactly the keys of its kind (:data:`KIND_KEYS`):
 
-- ``circle``: one turn of radius r at constant speed (thesis Figure 6-1: planar3r,
-  home 18°/70°/70°, r = 0.3 m, 10 s, Δt = 0.01 s).
-- ``rectangle``: w × h at constant speed starting at a corner, in a plane that
-  may be tilted (Table 6-4's "Rectangular").
-- ``path3d``: a figure-eight with a vertical component, position commanded and
-  orientation held (ω_d = 0), the Titan II's 3-D test path (§6.4.3; 200 Hz, §3.2).
-- ``teleop``: a smooth WAM joint motion q_w(t) from the WAM home, mapped through
-  WAM FK and Jacobian to an end-effector twist, then to the Titan II base frame
-  (m → in, motion scale, fixed base rotation): the HLC loop of §3.3.
+- ``circle`` (``radius``, ``center_angle_deg``, ``yaw_deg``, ``tilt_deg``): one turn at constant
+  speed (thesis Figure 6-1: planar3r, home 18°/70°/70°, r = 0.3 m, 10 s, Δt = 0.01 s).
+- ``rectangle`` (``width``, ``height``, ``yaw_deg``, ``tilt_deg``): w × h at constant speed
+  starting at a corner, in a plane that may be tilted (Table 6-4's "Rectangular").
+- ``path3d`` (``amplitude``: x, y, z): a figure-eight with a vertical component, position
+  commanded and orientation held (ω_d = 0), the Titan II's 3-D test path (§6.4.3; 200 Hz, §3.2).
+- ``teleop`` (``master``, ``amplitude_deg``, ``harmonics``, ``motion_scale``,
+  ``base_rotation_deg``): a smooth master joint motion q_w(t) from the master's home, mapped
+  through its FK and Jacobian to an end-effector twist, then to the slave's base frame (m → in,
+  motion scale, fixed base rotation): the HLC loop of §3.3.
 """
 
 from __future__ import annotations
@@ -61,58 +65,79 @@ class Trajectory:
         return len(self.t)
 
 
-def trajectory_specs(robot: Robot, params: dict) -> dict[str, dict]:
+def trajectory_specs(robot: Robot, settings: dict) -> dict[str, dict]:
     """The trajectories the eval settings (:func:`ikpipe.params.eval_settings`) define for ``robot``:
-    name → spec, in file order.
+    name → definition, in file order.
 
-    A trajectory set to null (``rectangle: null``) is dropped, so a preset can run a
-    subset of the defaults.
+    A trajectory set to null (``rectangle: null``) is dropped, so that a preset or an override
+    (``dvc exp run -S eval.trajectories.titan2.teleop=null``) can run a subset.
     """
-    specs = {name: spec for name, spec in (params.get("trajectories", {}).get(robot.name) or {}).items()
-             if spec is not None}
+    section = settings.get("trajectories")
+    if section is not None and not isinstance(section, dict):
+        raise IkpipeError("params.yaml: eval.trajectories must map robot names to their trajectories")
+    per_robot = (section or {}).get(robot.name) or {}
+    if not isinstance(per_robot, dict):
+        raise IkpipeError(f"params.yaml: eval.trajectories.{robot.name} must map trajectory names to "
+                          f"definitions")
+    specs = {name: spec for name, spec in per_robot.items() if spec is not None}
     if not specs:
         raise IkpipeError(f"params.yaml: eval.trajectories has no trajectory for robot {robot.name!r}; "
-                          f"add one (e.g. circle: {{radius: ..., duration: ..., dt: ...}})")
-    return dict(specs)
+                          f"add one (e.g. circle: {{radius: ..., center_angle_deg: 0, yaw_deg: 0, tilt_deg: 0, "
+                          f"duration: ..., dt: ...}})")
+    return specs
 
 
 def build(robot: Robot, name: str, spec: dict) -> Trajectory:
-    """Build trajectory ``name`` for ``robot`` from its parameter mapping.
-
-    ``spec["kind"]`` (default: ``name``) selects the builder; ``q0_deg`` overrides
-    the start configuration (degrees for revolute joints).
-    """
-    kind = spec.get("kind", name)
-    if kind not in BUILDERS:
-        raise IkpipeError(f"unknown trajectory {kind!r} (in eval.trajectories.{robot.name}.{name}); "
-                          f"known kinds: {', '.join(sorted(BUILDERS))}")
-    dt = _positive(spec, "dt", name)
-    duration = _positive(spec, "duration", name)
+    """Build trajectory ``name`` for ``robot`` from its definition (see the module docstring);
+    IkpipeError naming the key of ``eval.trajectories.<robot>.<name>`` that is wrong."""
+    where = f"eval.trajectories.{robot.name}.{name}"
+    kind = _check_keys(spec, where, name)
+    dt = _positive(spec, "dt", where)
+    duration = _positive(spec, "duration", where)
     steps = int(round(duration / dt))
     if steps < 2:
-        raise IkpipeError(f"trajectory {name}: duration {duration} s holds fewer than 2 steps of dt = {dt} s")
+        raise IkpipeError(f"{where}: duration {duration} s holds fewer than 2 steps of dt = {dt} s")
     t = np.arange(steps + 1) * dt
-    q0 = _start(robot, spec, name)
+    q0 = _start(robot, spec, where)
     pose0 = robot.fk(q0)[0]
-    pos, vel, rot, omega = BUILDERS[kind](robot, spec, name, t, duration, pose0)
+    pos, vel, rot, omega = BUILDERS[kind](robot, spec, where, t, duration, pose0)
     traj = _assemble(robot, name, kind, t, dt, q0, pos, vel, rot, omega)
     check_reach(robot, traj)
     return traj
 
 
-def build_all(robot: Robot, params: dict) -> list[Trajectory]:
-    """Every trajectory params define for ``robot`` (see :func:`build`)."""
-    return [build(robot, name, spec) for name, spec in trajectory_specs(robot, params).items()]
+def build_all(robot: Robot, settings: dict) -> list[Trajectory]:
+    """Every trajectory the eval settings define for ``robot`` (see :func:`build`)."""
+    return [build(robot, name, spec) for name, spec in trajectory_specs(robot, settings).items()]
+
+
+def _check_keys(spec, where: str, name: str) -> str:
+    """The kind of definition ``spec``; IkpipeError on an unknown kind or a missing or extra key."""
+    if not isinstance(spec, dict):
+        raise IkpipeError(f"{where} must be a mapping (kind, dt, duration and the kind's keys), got {spec!r}")
+    kind = spec.get("kind", name)
+    if kind not in KIND_KEYS:
+        raise IkpipeError(f"unknown trajectory {kind!r} (in {where}); known kinds: {', '.join(sorted(KIND_KEYS))}")
+    required = {"dt", "duration", *KIND_KEYS[kind]}
+    missing = [key for key in sorted(required) if key not in spec]
+    if missing:
+        raise IkpipeError(f"{where}: missing parameter '{missing[0]}' (a {kind} needs "
+                          f"{', '.join(sorted(required))})")
+    extra = [key for key in spec if key not in required | OPTIONAL_KEYS]
+    if extra:
+        raise IkpipeError(f"{where}: unknown parameter '{extra[0]}' for a {kind} (it takes "
+                          f"{', '.join(sorted(required | OPTIONAL_KEYS))})")
+    return kind
 
 
 # -- builders: each returns position (K,3), velocity (K,3), orientation (K,3,3), ω (K,3) ----------
 
-def _circle(robot, spec, name, t, duration, pose0):
+def _circle(robot, spec, where, t, duration, pose0):
     """Constant-speed circle, one turn in ``duration``; the centre lies ``radius`` from the start
     in direction ``center_angle_deg`` within the plane (yaw_deg, tilt_deg)."""
-    radius = _positive(spec, "radius", name)
-    u, v = _plane(spec)
-    phi0 = math.radians(float(spec.get("center_angle_deg", 0.0)))
+    radius = _positive(spec, "radius", where)
+    u, v = _plane(spec, where)
+    phi0 = math.radians(_number(spec, "center_angle_deg", where))
     to_center = math.cos(phi0) * u + math.sin(phi0) * v
     center = pose0[:3, 3] + radius * to_center
     omega = 2 * math.pi / duration
@@ -123,10 +148,10 @@ def _circle(robot, spec, name, t, duration, pose0):
     return pos, vel, *_held(pose0, len(t))
 
 
-def _rectangle(robot, spec, name, t, duration, pose0):
+def _rectangle(robot, spec, where, t, duration, pose0):
     """w × h rectangle at constant speed from the start corner: +u, +v, −u, −v."""
-    width, height = _positive(spec, "width", name), _positive(spec, "height", name)
-    u, v = _plane(spec)
+    width, height = _positive(spec, "width", where), _positive(spec, "height", where)
+    u, v = _plane(spec, where)
     edges = [(width, u), (height, v), (width, -u), (height, -v)]
     speed = 2 * (width + height) / duration
     s = speed * t                                   # arc length travelled
@@ -142,13 +167,11 @@ def _rectangle(robot, spec, name, t, duration, pose0):
     return pos, vel, *_held(pose0, len(t))
 
 
-def _path3d(robot, spec, name, t, duration, pose0):
+def _path3d(robot, spec, where, t, duration, pose0):
     """Figure-eight with a vertical component (§6.4.3's Titan path), closed and smooth:
     offset = (a_x sin φ, a_y sin 2φ, a_z (1 − cos φ)/2) with φ = 2π·s(t/T) and the quintic
     s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, so the path starts and ends at rest."""
-    amp = np.asarray(spec.get("amplitude", [6.0, 4.0, 5.0]), dtype=np.float64)
-    if amp.shape != (3,) or not np.all(np.isfinite(amp)):
-        raise IkpipeError(f"trajectory {name}: 'amplitude' must list three numbers (x, y, z)")
+    amp = _vector3(spec, "amplitude", where)
     tau = t / duration
     s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
     sdot = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration
@@ -159,18 +182,18 @@ def _path3d(robot, spec, name, t, duration, pose0):
     return pose0[:3, 3] + offset, rate, *_held(pose0, len(t))
 
 
-def _teleop(robot, spec, name, t, duration, pose0):
+def _teleop(robot, spec, where, t, duration, pose0):
     """WAM master motion q_w(t) = q_w,home + a ⊙ (1 − cos(2π n t / T))/2 (smooth, closed), through WAM FK
     and Jacobian (§3.3) to the twist (v_w, ω_w), mapped to the slave: v = c·s·R v_w, ω = R ω_w with
     c the m → slave-unit factor, s the motion scale and R the master-to-slave base rotation."""
-    master = load_robot(spec.get("master", "wam7"))
+    master = load_robot(spec["master"])
     if tuple(master.task) != ("x", "y", "z", "wx", "wy", "wz"):
-        raise IkpipeError(f"teleop master {master.name} must have the 6-D task x..wz")
-    amp = _per_joint(spec, "amplitude_deg", master, name)
-    harm = _per_joint(spec, "harmonics", master, name)
+        raise IkpipeError(f"{where}.master: teleop master {master.name} must have the 6-D task x..wz")
+    amp = _per_joint(spec, "amplitude_deg", master, where)
+    harm = _per_joint(spec, "harmonics", master, where)
     qm, qm_dot = master_motion(master, amp, harm, t, duration)
-    scale = float(spec.get("motion_scale", 1.0)) * _unit_factor(master, robot)
-    rot = Rotation.from_euler("xyz", _vector3(spec, "base_rotation_deg", name), degrees=True).as_matrix()
+    scale = _positive(spec, "motion_scale", where) * _unit_factor(master, robot)
+    rot = Rotation.from_euler("xyz", _vector3(spec, "base_rotation_deg", where), degrees=True).as_matrix()
     pose_m = master.fk(qm)
     twist = np.einsum("kij,kj->ki", master.jacobian(qm, full=True), qm_dot)
     pos = pose0[:3, 3] + scale * (pose_m[:, :3, 3] - pose_m[0, :3, 3]) @ rot.T
@@ -192,6 +215,19 @@ def master_motion(master: Robot, amplitude: np.ndarray, harmonics: np.ndarray, t
 
 
 BUILDERS = {"circle": _circle, "rectangle": _rectangle, "path3d": _path3d, "teleop": _teleop}
+"""The generator of each kind: (robot, definition, where, t, duration, start pose) → position (K, 3),
+velocity (K, 3), orientation (K, 3, 3), ω (K, 3)."""
+
+KIND_KEYS = {
+    "circle": ("radius", "center_angle_deg", "yaw_deg", "tilt_deg"),
+    "rectangle": ("width", "height", "yaw_deg", "tilt_deg"),
+    "path3d": ("amplitude",),
+    "teleop": ("master", "amplitude_deg", "harmonics", "motion_scale", "base_rotation_deg"),
+}
+"""The keys each kind's definition must give, besides ``dt`` and ``duration``."""
+
+OPTIONAL_KEYS = frozenset({"kind", "q0_deg"})
+"""Keys any definition may give: ``kind`` (default: the trajectory's name) and ``q0_deg`` (default: the home)."""
 
 
 # -- helpers ------------------------------------------------------------------------------------
@@ -244,43 +280,49 @@ def _held(pose0, k):
     return np.repeat(pose0[None, :3, :3], k, axis=0), np.zeros((k, 3))
 
 
-def _plane(spec) -> tuple[np.ndarray, np.ndarray]:
+def _plane(spec, where) -> tuple[np.ndarray, np.ndarray]:
     """In-plane unit axes u = Rz(yaw)·x̂, v = Rz(yaw)·Rx(tilt)·ŷ (tilt 0: horizontal plane)."""
-    frame = Rotation.from_euler("zx", [float(spec.get("yaw_deg", 0.0)), float(spec.get("tilt_deg", 0.0))],
+    frame = Rotation.from_euler("zx", [_number(spec, "yaw_deg", where), _number(spec, "tilt_deg", where)],
                                 degrees=True).as_matrix()
     return frame[:, 0], frame[:, 1]
 
 
-def _positive(spec, key, name) -> float:
-    if key not in spec:
-        raise IkpipeError(f"trajectory {name}: missing parameter '{key}'")
+def _number(spec, key, where) -> float:
     value = spec[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise IkpipeError(f"trajectory {name}: '{key}' must be a number > 0, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise IkpipeError(f"{where}: '{key}' must be a finite number, got {value!r}")
     return float(value)
 
 
-def _vector3(spec, key, name) -> np.ndarray:
-    vec = np.asarray(spec.get(key, [0.0, 0.0, 0.0]), dtype=np.float64)
-    if vec.shape != (3,) or not np.all(np.isfinite(vec)):
-        raise IkpipeError(f"trajectory {name}: '{key}' must list three numbers")
-    return vec
+def _positive(spec, key, where) -> float:
+    value = _number(spec, key, where)
+    if value <= 0:
+        raise IkpipeError(f"{where}: '{key}' must be a number > 0, got {spec[key]!r}")
+    return value
 
 
-def _per_joint(spec, key, robot, name) -> np.ndarray:
-    vals = spec.get(key)
+def _vector3(spec, key, where) -> np.ndarray:
+    vals = spec[key]
+    if not isinstance(vals, list) or len(vals) != 3 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in vals):
+        raise IkpipeError(f"{where}: '{key}' must list three numbers (x, y, z), got {vals!r}")
+    return np.asarray(vals, dtype=np.float64)
+
+
+def _per_joint(spec, key, robot, where) -> np.ndarray:
+    vals = spec[key]
     if not isinstance(vals, list) or len(vals) != robot.dof:
-        raise IkpipeError(f"trajectory {name}: '{key}' must list {robot.dof} values, one per {robot.name} joint")
+        raise IkpipeError(f"{where}: '{key}' must list {robot.dof} values, one per {robot.name} joint")
     arr = np.asarray(vals, dtype=np.float64)
     return np.radians(arr) if key.endswith("_deg") else arr
 
 
-def _start(robot: Robot, spec, name) -> np.ndarray:
+def _start(robot: Robot, spec, where) -> np.ndarray:
     if "q0_deg" not in spec:
         return robot.home.copy()
     vals = spec["q0_deg"]
     if not isinstance(vals, list) or len(vals) != robot.dof:
-        raise IkpipeError(f"trajectory {name}: 'q0_deg' must list {robot.dof} values")
+        raise IkpipeError(f"{where}: 'q0_deg' must list {robot.dof} values")
     return np.array([math.radians(v) if j.revolute else float(v) for v, j in zip(vals, robot.joints)])
 
 

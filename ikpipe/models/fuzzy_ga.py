@@ -400,6 +400,10 @@ class FuzzyGA(Model):
     with least-squares consequents also ``smoothing`` (weight of the second-difference
     penalty on the rule tables relative to mean(diag AᵀA); 0: none) and
     ``shared_partition`` (one GA and one input partition per output group).
+
+    After a fit, ``fit_timing_`` holds the GA's wall-clock figures, one mapping per group shaped like
+    ``fit_info_`` (``seconds_per_generation``, per system or for the shared partition); they differ
+    from run to run, so they stay out of ``fit_info_`` and hence out of the saved model.
     """
 
     family = "fuzzy_ga"
@@ -464,8 +468,10 @@ class FuzzyGA(Model):
         shared = h["shared_partition"]
         # one design (GA run) per element, or one for the whole group sharing a partition
         designs = [list(range(y.shape[1]))] if shared else [[k] for k in range(y.shape[1])]
-        chromosomes, centres, tables, universes, info = [], [], [], [], []
-        group_info = {}
+        chromosomes, centres, tables, universes, info, timing = [], [], [], [], [], []
+        group_info, group_timing = {}, {}
+        if group == 0:
+            self.fit_timing_ = []
         # one BLAS thread: the fitness is mostly banded Cholesky factorisations of a few thousand
         # unknowns, and on a 2-core machine shared with other work OpenBLAS' threads made the
         # titan2 GA 8x slower (935 s against 113 s)
@@ -485,9 +491,9 @@ class FuzzyGA(Model):
                 universe = None if shared else output_universe(target)
                 c, table = build_system(decode(bits, x.shape[1], h["mf_bits"]), x, target, universe,
                                         h["consequents"], float(h["smoothing"]))
-                fit = {"best_fitness": history, "seconds_per_generation": per_gen}
+                fit, clock = {"best_fitness": history}, {"seconds_per_generation": per_gen}
                 if shared:
-                    group_info = {"shared_partition": True, **fit}
+                    group_info, group_timing = {"shared_partition": True, **fit}, clock
                 if val is not None:
                     val_error = np.atleast_1d(np.mean(np.abs(infer(val[0], c, table) - val[1][:, pick]), axis=0))
                 element_tables = np.moveaxis(table, -1, 0) if shared else [table]
@@ -501,8 +507,10 @@ class FuzzyGA(Model):
                     if val is not None:
                         entry["val_mean_abs_error"] = float(val_error[j])
                     info.append(entry)
+                    timing.append({} if shared else clock)
         state = {"chromosomes": np.stack(chromosomes), "universes": np.array(universes),
                  "centres": centres, "tables": tables, "mf_bits": h["mf_bits"]}
+        self.fit_timing_.append({**group_timing, "systems": timing})
         return state, {"epochs": h["generations"], **group_info, "systems": info}
 
     @staticmethod

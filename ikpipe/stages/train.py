@@ -71,11 +71,13 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
         metrics = _split_metrics(model, xy)
         infos = model.fit_info_
         reasons = sorted({str(i.get("stop_reason", "done")) for i in infos})
+        # a family's wall-clock figures (fuzzy_ga: seconds per GA generation) are no part of the
+        # model, whose folder keeps the same bytes for the same inputs: they go to the metrics only
+        timing = getattr(model, "fit_timing_", None) or [{} for _ in infos]
         metrics.update(family=family, robot=robot.name, wall_time_s=wall, dataset_hash=digest,
                        epochs=max(int(i.get("epochs", 0) or 0) for i in infos), stop_reason=",".join(reasons),
-                       groups=infos, input_joints=[j + 1 for j in model.input_joints_],
+                       groups=_merged(infos, timing), input_joints=[j + 1 for j in model.input_joints_],
                        invariant_joints=[j + 1 for j in model.invariant_joints_])
-        model.fit_info_ = _without_wall_clock(infos)
         model.save(staging / "model")
         write_json_atomic(staging / "train_metrics.json", metrics)
         run.save_id(staging)
@@ -100,12 +102,10 @@ def _split_metrics(model: Model, xy: dict) -> dict:
     return out
 
 
-def _without_wall_clock(info):
-    """``info`` (fit information: nested dicts and lists) without the keys that measure time
-    ("seconds…"). They differ from run to run, and the model folder must keep the same bytes for the
-    same inputs (DVC hashes it); train_metrics.json keeps them."""
-    if isinstance(info, dict):
-        return {k: _without_wall_clock(v) for k, v in info.items() if "seconds" not in k}
-    if isinstance(info, list):
-        return [_without_wall_clock(v) for v in info]
-    return info
+def _merged(info, extra):
+    """``info`` (nested dicts and lists) with ``extra``'s entries added at the same places."""
+    if isinstance(info, dict) and isinstance(extra, dict):
+        return {**info, **{k: _merged(info.get(k), v) for k, v in extra.items()}}
+    if isinstance(info, list) and isinstance(extra, list):
+        return [_merged(a, b) for a, b in zip(info, extra)]
+    return extra

@@ -1,0 +1,71 @@
+"""Presets run as DVC experiments: `ikpipe preset` prints the `dvc exp run --set-param` arguments
+that turn params.yaml into a preset file, checked by applying them with DVC's own override code."""
+
+import json
+import shutil
+
+import pytest
+import yaml
+from dvc.utils.hydra import apply_overrides
+from typer.testing import CliRunner
+
+from conftest import REPO
+from ikpipe.cli import app
+from ikpipe.errors import IkpipeError
+from ikpipe.params import preset_overrides, read_params
+
+
+def applied(tmp_path, current: dict, overrides: list[str]) -> dict:
+    """``current`` written to a params.yaml, ``overrides`` applied as `dvc exp run -S` applies them."""
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(current, sort_keys=False))
+    apply_overrides(path, overrides)
+    return read_params(path)
+
+
+def strict(doc) -> str:
+    """Comparable text in which 1 and 1.0, or 0 and false, differ (key order ignored: DVC keeps
+    params.yaml's)."""
+    return json.dumps(doc, sort_keys=True)
+
+
+@pytest.mark.parametrize("preset", ["params/smoke.yaml", "params/thesis.yaml"])
+def test_the_printed_arguments_turn_params_yaml_into_the_preset(preset, tmp_path):
+    result = CliRunner().invoke(app, ["preset", str(REPO / preset), "--params", str(REPO / "params.yaml")])
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert lines and all(line.startswith("--set-param=") and " " not in line for line in lines)
+    current = yaml.safe_load((REPO / "params.yaml").read_text())
+    got = applied(tmp_path, current, [line.removeprefix("--set-param=") for line in lines])
+    assert strict(got) == strict(yaml.safe_load((REPO / preset).read_text()))
+
+
+def test_params_yaml_as_its_own_preset_needs_no_override():
+    current = yaml.safe_load((REPO / "params.yaml").read_text())
+    assert preset_overrides(current, current) == []
+
+
+def test_values_keep_their_types_and_mappings_are_replaced_where_needed(tmp_path):
+    current = {"a": {"x": 1, "y": [1, 2], "gone": True}, "b": 1.0, "c": {"deep": 1}, "d": 3, "s": "x"}
+    preset = {"a": {"x": 1.0, "y": [1, 2, 3], "new": None}, "b": 1.0e-6, "c": [1], "d": {"e": "it's, y"},
+              "s": "0.7,0.15", "t": False, "u": float("inf")}
+    overrides = preset_overrides(current, preset)
+    assert "a.x=1.0" in overrides and "b=1.0e-06" in overrides and "+t=false" in overrides
+    assert strict(applied(tmp_path, current, overrides)) == strict(preset)
+
+
+def test_exponent_floats_as_dvc_writes_them_are_read_as_numbers(tmp_path):
+    path = tmp_path / "params.yaml"
+    path.write_text("a: 1e-06\nb: -2E+3\nc: 1.0e-3\nd: '1e-06'\ne: 1e6x\n")
+    assert read_params(path) == {"a": 1e-06, "b": -2000.0, "c": 1.0e-3, "d": "1e-06", "e": "1e6x"}
+
+
+def test_a_value_the_override_grammar_cannot_hold_is_refused():
+    with pytest.raises(IkpipeError, match=r"preset: a holds \{1: 'x'\}, which a --set-param override cannot"):
+        preset_overrides({}, {"a": {1: "x"}})
+
+
+def test_a_missing_preset_file_exits_2_naming_it(tmp_path):
+    result = CliRunner().invoke(app, ["preset", str(tmp_path / "nope.yaml"), "--params", str(REPO / "params.yaml")])
+    assert result.exit_code == 2
+    assert "nope.yaml does not exist" in " ".join(result.output.split())
