@@ -1,18 +1,25 @@
 """The ``ikpipe`` command line: parse options, show progress, call a stage (:mod:`ikpipe.stages`).
 
-Every command maps :class:`~ikpipe.errors.IkpipeError` to a one-line message on
-stderr and exit code 2; anything else is a bug and keeps its traceback.
+Every command has one error path (:func:`user_errors_exit_2`), each case one line on stderr: an
+:class:`~ikpipe.errors.IkpipeError` (bad input: the line says what to do) exits 2; Ctrl-C exits 130;
+any other exception is a bug: exit 1, and its traceback is written to a file
+``ikpipe-traceback-*.txt`` in the system's temporary folder (``tempfile.gettempdir()``, e.g. /tmp)
+whose path the line gives, or shown in full with ``ikpipe --debug <command>``.
 """
 
 from __future__ import annotations
 
 import functools
 import sys
+import tempfile
+import traceback
 from pathlib import Path
 from typing import Annotated
 
+import click
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .errors import IkpipeError
@@ -25,21 +32,61 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 err_console = Console(stderr=True)
 
 
+_debug = {"traceback": False}
+"""Set by ``--debug``: an internal error shows its traceback instead of writing it to a file."""
+
+
 @app.callback()
-def main() -> None:
+def main(debug: Annotated[bool, typer.Option("--debug", help="On an internal error (a bug) show the full "
+                                             "traceback instead of writing it to a file.")] = False) -> None:
     """Learned inverse kinematics: sample, train, eval, export, report."""
+    _debug["traceback"] = debug
+
+
+def _one_line(text: str) -> str:
+    return escape(" ".join(str(text).split()))
 
 
 def user_errors_exit_2(command):
-    """Decorator: print an IkpipeError as one line on stderr and exit 2."""
+    """Decorator, the one error path of every command: an IkpipeError → its message as one line on
+    stderr, exit 2; KeyboardInterrupt → one line, exit 130; any other exception (a bug) → one line
+    naming its type, message and the file its traceback was written to, exit 1 (with ``--debug``
+    the traceback on stderr instead)."""
     @functools.wraps(command)
     def wrapper(*args, **kwargs):
         try:
             return command(*args, **kwargs)
         except IkpipeError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            err_console.print(f"[bold red]error:[/] {_one_line(exc)}", highlight=False, soft_wrap=True)
             raise typer.Exit(code=2) from None
+        except KeyboardInterrupt:
+            err_console.print("[bold red]interrupted[/] (Ctrl-C)", highlight=False, soft_wrap=True)
+            raise typer.Exit(code=130) from None
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+            raise   # typer's own exits and usage errors
+        except Exception as exc:
+            _report_internal_error(exc)
+            raise typer.Exit(code=1) from None
     return wrapper
+
+
+def _report_internal_error(exc: Exception) -> None:
+    """The line (and the traceback file, or with --debug the traceback) of a bug."""
+    text = "".join(traceback.format_exception(exc))
+    what = f"internal error (a bug): {type(exc).__name__}: {exc}"
+    if _debug["traceback"]:
+        sys.stderr.write(text)
+        err_console.print(f"[bold red]{_one_line(what)}[/]", highlight=False, soft_wrap=True)
+        return
+    try:
+        with tempfile.NamedTemporaryFile("w", encoding="utf-8", prefix="ikpipe-traceback-", suffix=".txt",
+                                         delete=False) as file:
+            file.write(text)
+        where = f"traceback written to {file.name} (or rerun with ikpipe --debug)"
+    except OSError as write_error:   # nowhere to write it: show it
+        sys.stderr.write(text)
+        where = f"traceback above (it could not be written to a file: {write_error})"
+    err_console.print(f"[bold red]{_one_line(what)}[/]; {escape(where)}", highlight=False, soft_wrap=True)
 
 
 def progress_bar(description: str) -> Progress:

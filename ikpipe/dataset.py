@@ -35,6 +35,9 @@ FIELDS = ("q", "pose", "jacobian", "pinv", "sigma")
 SAMPLERS = ("uniform", "sobol")
 WRITE_CHUNK = 65_536
 """Configurations generated, labelled and written per step (bounds memory at any N)."""
+MAX_MAGNITUDE = 1e12
+"""Largest |value| a dataset field may hold: far above any joint value, pose, Jacobian or DLS label
+of a plausible robot, far below where squared errors overflow."""
 
 
 def split_sizes(n: int, split: tuple[float, float, float]) -> tuple[int, int, int]:
@@ -192,7 +195,7 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
         with h5py.File(tmp, "w", track_order=False) as h5:
             attrs = {
                 "format": FORMAT, "format_version": FORMAT_VERSION, "robot": robot.name,
-                "robot_yaml": robot.source_text, "damping": float(damping), "inverse": "dls",
+                "robot_yaml": robot.source_text, "kinematics_hash": robot.kinematics_hash, "damping": float(damping), "inverse": "dls",
                 "sampler": sampler, "seed": int(seed), "n": int(n), "corners": bool(corners),
                 "split": np.array(split, dtype=np.float64), "ikpipe_version": __version__,
                 "region": json.dumps(None if region is None else region.to_dict(), sort_keys=True),
@@ -218,11 +221,14 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
     return out
 
 
+def _field_shapes(robot: Robot) -> dict[str, tuple[int, ...]]:
+    """The shape of one configuration's entry of each field."""
+    return {"q": (robot.dof,), "pose": (4, 4), "jacobian": (robot.task_dim, robot.dof),
+            "pinv": (robot.dof, robot.task_dim), "sigma": (min(robot.task_dim, robot.dof),)}
+
+
 def _create_fields(group: h5py.Group, robot: Robot, size: int) -> dict[str, h5py.Dataset]:
-    shapes = {
-        "q": (robot.dof,), "pose": (4, 4), "jacobian": (robot.task_dim, robot.dof),
-        "pinv": (robot.dof, robot.task_dim), "sigma": (min(robot.task_dim, robot.dof),),
-    }
+    shapes = _field_shapes(robot)
     return {key: group.create_dataset(key, shape=(size, *shapes[key]), dtype="f8", track_times=False)
             for key in FIELDS}
 
@@ -253,18 +259,44 @@ def read_attrs(path: str | Path) -> dict:
 
 
 def read_split(path: str | Path, split: str, fields=("q", "pinv")) -> dict[str, np.ndarray]:
-    """Arrays of one split (``train``, ``val`` or ``test``), e.g. q ``(n, dof)``, pinv ``(n, dof, task)``."""
+    """Arrays of one split (``train``, ``val`` or ``test``), e.g. q ``(n, dof)``, pinv ``(n, dof, task)``,
+    each checked: float64, the shape of the dataset's robot with one n for all fields (n may be 0),
+    every value finite and at most MAX_MAGNITUDE in size; IkpipeError naming the split and field."""
     if split not in SPLITS:
         raise IkpipeError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
+    unknown = [key for key in fields if key not in FIELDS]
+    if unknown:
+        raise IkpipeError(f"unknown dataset field {unknown[0]!r}; choose from {', '.join(FIELDS)}")
+    redo = "resample it with `ikpipe sample`"
     with _open(path) as h5:
+        shapes = _field_shapes(_stored_robot(h5, path))
         try:
             group = h5[split]
-            return {key: group[key][()] for key in fields}
+            n = group["q"].shape[0] if group["q"].ndim else None
+            out = {}
+            for key in fields:
+                dset = group[key]
+                where = f"dataset {path}: {split}/{key}"
+                if dset.dtype != np.float64:
+                    raise IkpipeError(f"{where} holds {dset.dtype}, not float64; it is damaged or from another "
+                                      f"tool: {redo}")
+                if dset.shape != (n, *shapes[key]):
+                    raise IkpipeError(f"{where} has shape {dset.shape}, not ({n}, {', '.join(map(str, shapes[key]))})"
+                                      f" of its robot; it is damaged or from another tool: {redo}")
+                values = dset[()]
+                bad = ~(np.abs(values) <= MAX_MAGNITUDE)   # NaN compares False: counted too
+                if bad.any():
+                    first = float(values[bad].flat[0])
+                    raise IkpipeError(f"{where} holds {int(np.count_nonzero(bad))} value(s) that are not finite "
+                                      f"or larger than {MAX_MAGNITUDE:g} in size (e.g. {first!r}); the dataset is "
+                                      f"corrupt: {redo}")
+                out[key] = values
+            return out
         except KeyError as exc:
             raise IkpipeError(f"dataset {path} lacks {split}/{exc.args[0] if exc.args else ''}; "
-                              "it is incomplete or from another tool: recreate it with `ikpipe sample`") from exc
+                              f"it is incomplete or from another tool: {redo}") from exc
         except OSError as exc:
-            raise IkpipeError(f"dataset {path} is corrupt ({exc}); recreate it with `ikpipe sample`") from exc
+            raise IkpipeError(f"dataset {path} is corrupt ({exc}); {redo}") from exc
 
 
 def dataset_region(path: str | Path):
@@ -279,5 +311,13 @@ def dataset_region(path: str | Path):
 
 def dataset_robot(path: str | Path) -> Robot:
     """The robot a dataset was sampled for, rebuilt from its stored robot file text."""
-    attrs = read_attrs(path)
-    return Robot.from_yaml_text(attrs["robot_yaml"], f"{path}:robot_yaml")
+    with _open(path) as h5:
+        return _stored_robot(h5, path)
+
+
+def _stored_robot(h5: h5py.File, path) -> Robot:
+    text = h5.attrs.get("robot_yaml")
+    if not isinstance(text, str):
+        raise IkpipeError(f"dataset {path} has no robot_yaml attribute (the robot file it was sampled with); "
+                          "it is damaged or from another tool: resample it with `ikpipe sample`")
+    return Robot.from_yaml_text(text, f"{path}:robot_yaml")

@@ -16,17 +16,20 @@ second.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
+import re
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from .errors import IkpipeError
+from .yamlio import load_yaml, read_yaml_text
 
 TASK_ROWS = ("x", "y", "z", "wx", "wy", "wz")
 """Rows of the 6-D geometric Jacobian: linear velocity, then angular velocity (eq. 2.10)."""
@@ -115,11 +118,7 @@ class Robot:
     def from_yaml_text(cls, text: str, source: str = "<robot file>") -> "Robot":
         """Parse and validate a robot file (fields: see :func:`_robot_from_spec`; the format is described
         in docs/architecture.md); errors name the field and the fix."""
-        try:
-            spec = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise IkpipeError(f"{source}: not valid YAML ({exc}); fix the syntax") from exc
-        return _robot_from_spec(spec, source, text)
+        return _robot_from_spec(load_yaml(text, source), source, text)
 
     # -- sizes ----------------------------------------------------------------------
     @property
@@ -134,6 +133,20 @@ class Robot:
     def label_dim(self) -> int:
         """Number of J† elements a model predicts: dof · task."""
         return self.dof * self.task_dim
+
+    @property
+    def kinematics_hash(self) -> str:
+        """SHA-256 (hex) of the kinematic model: every joint's kind, DH numbers, limits and
+        continuity, the task rows, the length unit and the home configuration. The name, the
+        description, comments and layout of the robot file do not enter it, so it identifies
+        what a dataset or model was made for."""
+        def exact(x) -> str:
+            return float(x + 0.0).hex()   # exact, and -0.0 counts as 0.0
+        doc = {"length_unit": self.length_unit, "task": list(self.task), "home": [exact(v) for v in self.home],
+               "joints": [[j.kind, *(exact(getattr(j, k)) for k in ("a", "alpha", "d", "theta", "offset",
+                                                                    "lower", "upper")), bool(j.continuous)]
+                          for j in self.joints]}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode("utf-8")).hexdigest()
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, dof={self.dof}, task={list(self.task)}, unit={self.length_unit})"
@@ -428,14 +441,10 @@ def load_robot(name_or_path: str | Path) -> Robot:
     text = str(name_or_path)
     path = Path(text)
     if path.suffix in (".yaml", ".yml") or path.exists() or "/" in text:
+        missing = f"give a bundled name ({', '.join(bundled_robots())}) or a path to a YAML robot file"
         if not path.is_file():
-            raise IkpipeError(f"robot file {path} does not exist; give a bundled name "
-                              f"({', '.join(bundled_robots())}) or a path to a YAML robot file")
-        try:
-            source = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise IkpipeError(f"cannot read robot file {path}: {exc}") from exc
-        return Robot.from_yaml_text(source, str(path))
+            raise IkpipeError(f"robot file {path} does not exist; {missing}")
+        return Robot.from_yaml_text(read_yaml_text(path, "robot file", missing=missing), str(path))
     known = bundled_robots()
     if text not in known:
         raise IkpipeError(f"unknown robot {text!r}; known robots: {', '.join(known)} "
@@ -444,18 +453,40 @@ def load_robot(name_or_path: str | Path) -> Robot:
     return Robot.from_yaml_text(source, f"{text}.yaml")
 
 
-def _number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+LENGTH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "ft": 0.3048}
+"""Length units a robot file may use, with their size in metres (for the magnitude check)."""
+
+MAX_LENGTH_M = 100.0
+"""Largest DH length (a, d, a prismatic offset or limit) a robot file may give, in metres."""
+
+MAX_ANGLE_DEG = 720.0
+"""Largest DH angle, joint limit or home angle a robot file may give, in degrees."""
+
+NAME_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
+"""A robot name: it names folders, MLflow experiments and artifact paths, so never a path."""
+
+_TOP_KEYS = ("name", "description", "convention", "length_unit", "task", "home_deg", "joints")
+_JOINT_KEYS = {"revolute": ("type", "a", "alpha_deg", "d", "offset_deg", "min_deg", "max_deg", "continuous"),
+               "prismatic": ("type", "a", "alpha_deg", "theta_deg", "offset", "min", "max", "continuous")}
+
+
+def _number(value, where: str, bound: float = math.inf, unit: str = "") -> float:
+    """``value`` as a finite float with |value| <= ``bound`` (in ``unit``); IkpipeError naming ``where``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise IkpipeError(f"{where} must be a finite number, got {value!r}")
-    return float(value)
+    number = float(value) if abs(value) < 1e308 else math.inf   # a huge int would overflow float()
+    if not math.isfinite(number):
+        raise IkpipeError(f"{where} must be a finite number, got {value!r}")
+    if abs(number) > bound:
+        raise IkpipeError(f"{where} = {value!r} is implausible (at most {bound:g} {unit} in size); "
+                          "check the value and its unit")
+    return number
 
 
-def _field(entry: dict, key: str, where: str, default=None) -> float:
-    if key not in entry:
-        if default is None:
-            raise IkpipeError(f"{where}: missing field '{key}'")
-        return default
-    return _number(entry[key], f"{where}: '{key}'")
+def _unknown_keys(entry: dict, known, where: str) -> None:
+    unknown = [k for k in entry if k not in known]
+    if unknown:
+        raise IkpipeError(f"{where}: unknown field {unknown[0]!r}; the fields are {', '.join(known)}")
 
 
 def _robot_from_spec(spec, source: str, text: str) -> Robot:
@@ -464,6 +495,18 @@ def _robot_from_spec(spec, source: str, text: str) -> Robot:
     for key in ("name", "task", "joints"):
         if key not in spec:
             raise IkpipeError(f"{source}: missing field '{key}'")
+    _unknown_keys(spec, _TOP_KEYS, source)
+    name = spec["name"]
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
+        raise IkpipeError(f"{source}: 'name' must be a name such as planar3r (letters, digits, _ and -, starting "
+                          f"with a letter, at most 64 characters), got {name!r}")
+    description = spec.get("description", "")
+    if not isinstance(description, str):
+        raise IkpipeError(f"{source}: 'description' must be text, got a {type(description).__name__}")
+    unit = spec.get("length_unit", "m")
+    if not isinstance(unit, str) or unit not in LENGTH_UNITS:
+        raise IkpipeError(f"{source}: 'length_unit' must be one of {', '.join(LENGTH_UNITS)}, got {unit!r}")
+    max_length = MAX_LENGTH_M / LENGTH_UNITS[unit]
     convention = spec.get("convention", "standard-dh")
     if convention != "standard-dh":
         raise IkpipeError(f"{source}: convention {convention!r} is not supported; use 'standard-dh'")
@@ -471,7 +514,7 @@ def _robot_from_spec(spec, source: str, text: str) -> Robot:
     if not isinstance(task, list) or not task:
         raise IkpipeError(f"{source}: 'task' must be a non-empty list of rows from {list(TASK_ROWS)}")
     for row in task:
-        if row not in TASK_ROWS:
+        if not isinstance(row, str) or row not in TASK_ROWS:
             raise IkpipeError(f"{source}: task row {row!r} is not one of {list(TASK_ROWS)}")
     if len(set(task)) != len(task):
         raise IkpipeError(f"{source}: task rows must not repeat, got {task}")
@@ -479,43 +522,57 @@ def _robot_from_spec(spec, source: str, text: str) -> Robot:
     entries = spec["joints"]
     if not isinstance(entries, list) or not entries:
         raise IkpipeError(f"{source}: 'joints' must list at least one joint")
-    joints = [_joint_from_entry(entry, f"{source}: joint {i + 1}") for i, entry in enumerate(entries)]
+    joints = [_joint_from_entry(entry, f"{source}: joint {i + 1}", unit, max_length)
+              for i, entry in enumerate(entries)]
     home = spec.get("home_deg")
     if home is not None:
         if not isinstance(home, list) or len(home) != len(joints):
             raise IkpipeError(f"{source}: 'home_deg' must list {len(joints)} values, one per joint")
-        home = [_number(v, f"{source}: home_deg[{i}]") for i, v in enumerate(home)]
+        home = [_number(v, f"{source}: home_deg[{i}]", *((MAX_ANGLE_DEG, "degrees") if j.revolute else
+                                                          (max_length, unit)))
+                for i, (v, j) in enumerate(zip(home, joints))]
         home = [math.radians(v) if j.revolute else v for v, j in zip(home, joints)]
         for i, (v, j) in enumerate(zip(home, joints)):
             if not j.continuous and not (j.lower <= v <= j.upper):
                 raise IkpipeError(f"{source}: home_deg[{i}] lies outside joint {i + 1}'s limits")
-    return Robot(str(spec["name"]), joints, task, home=home, length_unit=str(spec.get("length_unit", "m")),
-                 description=str(spec.get("description", "")), source_text=text)
+    return Robot(name, joints, task, home=home, length_unit=unit, description=description, source_text=text)
 
 
-def _joint_from_entry(entry, where: str) -> Joint:
+def _joint_from_entry(entry, where: str, unit: str, max_length: float) -> Joint:
     if not isinstance(entry, dict):
         raise IkpipeError(f"{where}: each joint is a mapping such as {{type: revolute, a: 1, alpha_deg: 0, ...}}")
     kind = entry.get("type", "revolute")
-    continuous = bool(entry.get("continuous", False))
-    a = _field(entry, "a", where)
-    alpha = math.radians(_field(entry, "alpha_deg", where))
+    if not isinstance(kind, str) or kind not in _JOINT_KEYS:
+        raise IkpipeError(f"{where}: unknown joint type {kind!r}; use 'revolute' or 'prismatic'")
+    _unknown_keys(entry, _JOINT_KEYS[kind], where)
+    continuous = entry.get("continuous", False)
+    if not isinstance(continuous, bool):
+        raise IkpipeError(f"{where}: 'continuous' must be true or false (unquoted), got {continuous!r}")
+
+    def field(key: str, default=None) -> float:
+        if key not in entry:
+            if default is None:
+                raise IkpipeError(f"{where}: missing field '{key}'")
+            return default
+        bound = (MAX_ANGLE_DEG, "degrees") if key.endswith("_deg") else (max_length, unit)
+        return _number(entry[key], f"{where}: '{key}'", *bound)
+
+    a = field("a")
+    alpha = math.radians(field("alpha_deg"))
     if kind == "revolute":
-        d = _field(entry, "d", where)
-        offset = math.radians(_field(entry, "offset_deg", where, 0.0))
+        d = field("d")
+        offset = math.radians(field("offset_deg", 0.0))
         theta = 0.0
         default_limit = 180.0 if continuous else None
-        lower = math.radians(_field(entry, "min_deg", where, None if default_limit is None else -default_limit))
-        upper = math.radians(_field(entry, "max_deg", where, default_limit))
-    elif kind == "prismatic":
-        theta = math.radians(_field(entry, "theta_deg", where))
-        offset = _field(entry, "offset", where, 0.0)
+        lower = math.radians(field("min_deg", None if default_limit is None else -default_limit))
+        upper = math.radians(field("max_deg", default_limit))
+    else:
+        theta = math.radians(field("theta_deg"))
+        offset = field("offset", 0.0)
         d = 0.0
         if continuous:
             raise IkpipeError(f"{where}: a prismatic joint cannot be continuous")
-        lower, upper = _field(entry, "min", where), _field(entry, "max", where)
-    else:
-        raise IkpipeError(f"{where}: unknown joint type {kind!r}; use 'revolute' or 'prismatic'")
+        lower, upper = field("min"), field("max")
     if not lower < upper:
         raise IkpipeError(f"{where}: the minimum must be below the maximum")
     return Joint(kind, a, alpha, d, theta, offset, lower, upper, continuous)

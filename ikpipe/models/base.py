@@ -80,7 +80,8 @@ class Model:
     it, and the CLI calls it before creating an MLflow run). Fitted attributes end
     in ``_``: ``robot_name_ dof_ task_dim_ task_ revolute_ features_ base_rotation_
     invariant_joints_ input_joints_ groups_ dataset_hash_ submodels_ fit_info_ robot_``
-    (the training Robot, None when fitted without one) ``feature_robot_`` (the Robot whose
+    (the training Robot, None when fitted without one) ``kinematics_hash_`` (its
+    :attr:`~ikpipe.kinematics.Robot.kinematics_hash`, None without a robot) ``feature_robot_`` (the Robot whose
     Jacobian is the input with features "jacobian", else None) and ``region_`` (the
     training data's :class:`ikpipe.region.Region`, None without a robot).
     """
@@ -187,6 +188,7 @@ class Model:
             raise IkpipeError("features: jacobian needs the robot (its kinematics); pass robot=")
         self.feature_robot_ = robot if self.hyper["features"] == "jacobian" else None
         self.robot_ = robot
+        self.kinematics_hash_ = None if robot is None else robot.kinematics_hash
         self.region_ = None if robot is None else (region if region is not None else full_region(robot))
         self.robot_name_, self.dof_, self.task_dim_, self.task_ = name, dof, len(task), list(task)
         self.revolute_ = revolute
@@ -289,6 +291,7 @@ class Model:
         }
         if self.robot_ is not None:   # the kinematics of the region guard and of jacobian features
             doc["robot_yaml"] = self.robot_.source_text
+            doc["kinematics_hash"] = self.kinematics_hash_
         write_model_folder(folder, self.family, doc, arrays)
 
     @classmethod
@@ -312,6 +315,10 @@ class Model:
             robot_yaml = doc.get("robot_yaml", doc.get("feature_robot_yaml"))   # the latter: format 1
             if robot_yaml is not None:
                 model.robot_ = Robot.from_yaml_text(robot_yaml, f"{path}/model.json")
+            model.kinematics_hash_ = doc.get("kinematics_hash")
+            if model.kinematics_hash_ is not None and (
+                    model.robot_ is None or model.kinematics_hash_ != model.robot_.kinematics_hash):
+                raise ValueError("its kinematics_hash does not match its robot_yaml")
             model.feature_robot_ = model.robot_ if model.features_ == "jacobian" else None
             model.region_ = None
             if model.robot_ is not None:

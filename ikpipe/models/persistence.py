@@ -1,5 +1,5 @@
-"""The model folder: ``model.json`` (format, family, hyper-parameters, metadata, the JSON
-parts of each group's state) and ``arrays.npz`` (its arrays), written without pickle and
+"""The model folder: ``model.json`` (format, family, hyper-parameters, metadata such as the
+robot's ``kinematics_hash``, the JSON parts of each group's state) and ``arrays.npz`` (its arrays), written without pickle and
 byte-stable, so that DVC sees an unchanged model as unchanged.
 """
 
@@ -39,8 +39,12 @@ def read_model_json(path) -> dict:
         raise IkpipeError(f"{file} is not readable JSON ({exc}); retrain with ikpipe train") from exc
     if not isinstance(doc, dict) or doc.get("format") != MODEL_FORMAT or "family" not in doc:
         raise IkpipeError(f"{file} is not an ikpipe model file")
-    if doc.get("format_version", 0) > MODEL_FORMAT_VERSION:
-        raise IkpipeError(f"{file} has format version {doc['format_version']}; upgrade ikpipe to read it")
+    version = doc.get("format_version", 0)
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise IkpipeError(f"{file} has format_version {version!r}, not a whole number; it is damaged: retrain "
+                          "with ikpipe train")
+    if version > MODEL_FORMAT_VERSION:
+        raise IkpipeError(f"{file} has format version {version}; upgrade ikpipe to read it")
     return doc
 
 

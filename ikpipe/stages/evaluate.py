@@ -5,6 +5,7 @@ DLS reference: to its own run per robot)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -38,8 +39,13 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
     region = None
     if data is not None:
         attrs = read_attrs(data)
-        check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"))
-        damping = float(attrs["damping"])
+        check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"),
+                       kinematics_hash=attrs.get("kinematics_hash"))
+        damping = attrs.get("damping")
+        if isinstance(damping, bool) or not isinstance(damping, (int, float)) or not 0 <= damping < math.inf:
+            raise IkpipeError(f"dataset {data}: its damping attribute is {damping!r}, not a number >= 0; it is "
+                              "damaged: resample it with `ikpipe sample`")
+        damping = float(damping)
         region = dataset_region(data)
     else:
         damping = eval_damping(doc)

@@ -8,21 +8,25 @@ from pathlib import Path
 from ..errors import IkpipeError
 from ..kinematics import Robot
 
-_MADE = {"dataset": ("sampled", "ikpipe sample"), "model": ("trained", "ikpipe train")}
-"""Per kind of input: how it was made and the command that makes it."""
+_MADE = {"dataset": ("sampled", "ikpipe sample", "resample"), "model": ("trained", "ikpipe train", "retrain")}
+"""Per kind of input: how it was made, the command that makes it, and making it again."""
+
+SHOWN_HASH = 12
+"""Hex digits of a kinematics hash shown in messages."""
 
 
-def check_made_for(robot: Robot, kind: str, path, *, robot_name: str | None, dof: int | None = None,
-                   task_dim: int | None = None, robot_text: str | None = None, family: str | None = None,
+def check_made_for(robot: Robot, kind: str, path, *, robot_name: str | None, kinematics_hash: str | None,
+                   dof: int | None = None, task_dim: int | None = None, family: str | None = None,
                    want_family: str | None = None) -> None:
     """IkpipeError unless the ``kind`` ("dataset" or "model") at ``path`` was made for ``robot`` and,
     when ``want_family`` is given, holds a ``want_family`` model.
 
     Checks what the caller passes from the input's record: ``robot_name`` (None: unknown, not
-    checked), ``dof`` and ``task_dim`` (the J† shape), ``robot_text`` (the robot file it was made
-    with) and ``family``.
+    checked), ``dof`` and ``task_dim`` (the J† shape), ``kinematics_hash`` (the
+    :attr:`~ikpipe.kinematics.Robot.kinematics_hash` of the robot it was made for; None, as in files
+    written before ikpipe recorded it, is refused) and ``family``.
     """
-    made, command = _MADE[kind]
+    made, command, again = _MADE[kind]
     source = f"{kind} {path}"
     if want_family is not None and family != want_family:
         raise IkpipeError(f"{source} holds a {family!r} model, not {want_family!r}; give a {want_family} "
@@ -38,9 +42,13 @@ def check_made_for(robot: Robot, kind: str, path, *, robot_name: str | None, dof
         instead = f"use it with robot {robot_name} or " if robot_name else ""
         raise IkpipeError(f"{source} was {made} for {theirs}, not {ours}; {instead}give one {made} for "
                           f"{robot.name} (`{command} {robot.name} ...`)")
-    if robot_text is not None and robot_text != robot.source_text:
-        raise IkpipeError(f"{source} was {made} with a different {robot.name} robot file than the one given; "
-                          f"make it again from this robot file with `{command}`")
+    if kinematics_hash is None:
+        raise IkpipeError(f"{source} records no kinematics hash (it was {made} by an older ikpipe or without a "
+                          f"robot), so it cannot be checked against {robot.name}; {again} it with `{command}`")
+    if kinematics_hash != robot.kinematics_hash:
+        raise IkpipeError(f"{source} was {made} for a different {robot.name} (kinematics hash "
+                          f"{str(kinematics_hash)[:SHOWN_HASH]}…, this robot {robot.kinematics_hash[:SHOWN_HASH]}…); "
+                          f"{again} it or pass the robot file it was {made} for")
 
 
 def open_model(model_dir: Path | None, family: str, robot: Robot):
@@ -54,5 +62,6 @@ def open_model(model_dir: Path | None, family: str, robot: Robot):
                           f"{family}/model)")
     model = load_model(model_dir)
     check_made_for(robot, "model", model_dir, robot_name=model.robot_name_, dof=model.dof_,
-                   task_dim=model.task_dim_, family=model.family, want_family=family)
+                   task_dim=model.task_dim_, kinematics_hash=model.kinematics_hash_, family=model.family,
+                   want_family=family)
     return model

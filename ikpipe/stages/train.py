@@ -15,12 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from .. import mlflow_runs
-from ..dataset import dataset_region, dataset_robot, read_split
+from ..dataset import dataset_region, read_attrs, read_split
 from ..errors import IkpipeError
 from ..fileio import file_sha256, staged_outputs, write_json_atomic
 from ..kinematics import Robot
 from ..models import Model, get_family
 from ..params import read_params, train_hyper
+from . import to_stderr
 from .inputs import check_made_for
 
 
@@ -33,24 +34,37 @@ def run(robot: Robot, family: str, data: Path, out: Path, *, params_path: Path |
 
 
 def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict, *,
-                   callback: Callable[[int, dict], None] | None = None) -> dict:
+                   callback: Callable[[int, dict], None] | None = None,
+                   progress: Callable[[str], None] = to_stderr) -> dict:
     """Train ``family`` with ``hyper`` on dataset ``data`` for ``robot``, write ``out/model/``,
     ``out/train_metrics.json`` and ``out/mlflow_run.json``, track the run in MLflow. Returns the metrics.
 
     Everything the user can get wrong (dataset of another robot, missing/corrupt file,
     unknown family, bad hyper-parameters, unwritable ``out``) is checked before the
     MLflow run is created; on any failure nothing under ``out`` changes.
-    ``callback(step, metrics)`` sees the family's progress (metrics["group"] = group).
+    ``callback(step, metrics)`` sees the family's progress (metrics["group"] = group); ``progress``
+    gets one line for an empty val split (no early stopping, no spread search) and one for an empty
+    test split (no test metrics: null in train_metrics.json, not logged).
     """
     model = get_family(family)(**hyper)
     data = Path(data)
-    stored = dataset_robot(data)
-    check_made_for(robot, "dataset", data, robot_name=stored.name, robot_text=stored.source_text)
+    attrs = read_attrs(data)
+    check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"),
+                   kinematics_hash=attrs.get("kinematics_hash"))
     model.check_hyper(robot=robot)
     splits = {s: read_split(data, s) for s in ("train", "val", "test")}
-    xy = {s: (d["q"], d["pinv"].reshape(len(d["q"]), -1)) for s, d in splits.items()}
+    xy = {s: (d["q"], d["pinv"].reshape(len(d["q"]), robot.label_dim)) for s, d in splits.items()}
     if len(xy["train"][0]) == 0:
         raise IkpipeError(f"dataset {data} has an empty train split; sample more configurations")
+    if len(xy["val"][0]) == 0:
+        searched = model.hyper.get("spread_search") is True
+        if searched:   # the search scores spreads on the val split; the given spread is used instead
+            model.hyper["spread_search"] = False
+        note = f", no spread search (spread {model.hyper['spread']})" if searched else ""
+        progress(f"dataset {data} has an empty val split: no early stopping{note}; sample with a val "
+                 "fraction > 0 for them")
+    if len(xy["test"][0]) == 0:
+        progress(f"dataset {data} has an empty test split: no test metrics")
     digest = file_sha256(data)
     with staged_outputs(out) as staging, mlflow_runs.start_model_run(
             robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
