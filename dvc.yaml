@@ -22,6 +22,7 @@ stages:
         - ikpipe/fileio.py
         - ikpipe/params.py
         - ikpipe/kinematics.py
+        - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
         - ikpipe/stages/__init__.py
@@ -47,6 +48,7 @@ stages:
       - ikpipe/fileio.py
       - ikpipe/params.py
       - ikpipe/kinematics.py
+      - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
       - ikpipe/stages/__init__.py
@@ -86,6 +88,7 @@ stages:
       - ikpipe/fileio.py
       - ikpipe/params.py
       - ikpipe/kinematics.py
+      - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
       - ikpipe/stages/__init__.py
@@ -125,6 +128,7 @@ stages:
         - ikpipe/fileio.py
         - ikpipe/params.py
         - ikpipe/kinematics.py
+        - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
         - ikpipe/stages/__init__.py
@@ -165,6 +169,7 @@ stages:
       - ikpipe/fileio.py
       - ikpipe/params.py
       - ikpipe/kinematics.py
+      - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
       - ikpipe/stages/__init__.py
@@ -198,6 +203,7 @@ stages:
         - ikpipe/fileio.py
         - ikpipe/params.py
         - ikpipe/kinematics.py
+        - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
         - ikpipe/stages/__init__.py
@@ -222,6 +228,7 @@ stages:
       - ikpipe/errors.py
       - ikpipe/fileio.py
       - ikpipe/kinematics.py
+      - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/report.py

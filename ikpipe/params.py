@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import copy
 import json
-import re
 from pathlib import Path
 
-import yaml
-
 from .errors import IkpipeError
+from .yamlio import load_yaml, load_yaml_file
 
 EVAL_DEFAULTS: dict = {
     "modes": ["open", "closed"],
@@ -39,20 +37,6 @@ trajectories have none: params.yaml's ``eval.trajectories`` defines every one
 (:mod:`ikpipe.evaluation.trajectories`), so that ``dvc params diff`` shows each of their numbers."""
 
 
-class _Loader(yaml.SafeLoader):
-    """YAML's safe loader that also reads exponent floats without a dot (``1e-06``) as numbers, as
-    YAML 1.2 and DVC do: ``dvc exp run --set-param`` writes small floats that way."""
-
-
-_Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
-                              list("-+0123456789"))
-
-
-def load_yaml(text: str):
-    """``text`` parsed as YAML (safe), exponent floats without a dot included."""
-    return yaml.load(text, Loader=_Loader)
-
-
 def read_params(path: Path | None) -> dict:
     """The whole params file as a mapping.
 
@@ -63,12 +47,7 @@ def read_params(path: Path | None) -> dict:
         path = Path("params.yaml")
         if not path.is_file():
             return {}
-    try:
-        doc = load_yaml(Path(path).read_text(encoding="utf-8")) or {}
-    except FileNotFoundError:
-        raise IkpipeError(f"params file {path} does not exist; give an existing --params file") from None
-    except (OSError, yaml.YAMLError) as exc:
-        raise IkpipeError(f"cannot read params file {path}: {exc}") from exc
+    doc = load_yaml_file(path, "params file", missing="give an existing --params file") or {}
     if not isinstance(doc, dict):
         raise IkpipeError(f"params file {path} must be a YAML mapping")
     return doc
@@ -99,10 +78,7 @@ def parse_overrides(items: list[str]) -> dict:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
             raise IkpipeError(f"--set expects key=value (e.g. hidden=[30,30]), got {item!r}")
-        try:
-            out[key.strip()] = load_yaml(text)
-        except yaml.YAMLError as exc:
-            raise IkpipeError(f"--set {item!r}: the value is not valid YAML ({exc})") from exc
+        out[key.strip()] = load_yaml(text, f"--set {item!r}")
     return out
 
 
@@ -113,10 +89,9 @@ def sample_region(params_path: Path | None, robot: str, region_text: str | None)
     stages, sampling never reads ./params.yaml implicitly."""
     if region_text is not None:
         try:
-            return yaml.safe_load(region_text), "--region"
-        except yaml.YAMLError as exc:
-            raise IkpipeError(f"--region is not valid YAML ({exc}); e.g. --region '{{radius: 10, cone_deg: 20}}'"
-                              ) from None
+            return load_yaml(region_text, "--region"), "--region"
+        except IkpipeError as exc:
+            raise IkpipeError(f"{exc}; e.g. --region '{{radius: 10, cone_deg: 20}}'") from None
     if params_path is None:
         return None, "--region"
     section = read_params(params_path).get("sample") or {}
