@@ -189,3 +189,9 @@ def test_a_robot_without_trajectories_is_refused_with_an_example():
         build_all(TITAN, {"trajectories": {"planar3r": STUDY_TRAJECTORIES["planar3r"]}})
     with pytest.raises(IkpipeError, match=r"eval.trajectories must map robot names"):
         build_all(TITAN, {"trajectories": ["circle"]})
+
+
+@pytest.mark.parametrize("name", ["../escape", "a/b", "", "9lives", "x" * 65])
+def test_a_trajectory_name_that_is_no_identifier_is_refused(name):
+    with pytest.raises(IkpipeError, match="must be an identifier"):
+        build_all(PLANAR, {"trajectories": {"planar3r": {name: {**spec(PLANAR, "circle"), "kind": "circle"}}}})

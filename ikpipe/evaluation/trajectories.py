@@ -35,7 +35,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import IkpipeError
-from ..kinematics import Robot, load_robot
+from ..kinematics import NAME_PATTERN, Robot, load_robot
 
 LENGTH_TO_METRES = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "inch": 0.0254, "in": 0.0254}
 """Length units a robot file may use, in metres (teleop converts the WAM's metres)."""
@@ -80,6 +80,11 @@ def trajectory_specs(robot: Robot, settings: dict) -> dict[str, dict]:
         raise IkpipeError(f"params.yaml: eval.trajectories.{robot.name} must map trajectory names to "
                           f"definitions")
     specs = {name: spec for name, spec in per_robot.items() if spec is not None}
+    for name in specs:
+        # names become file names (curves/<name>_<mode>.csv, plots) and metric keys
+        if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
+            raise IkpipeError(f"params.yaml: eval.trajectories.{robot.name}: trajectory name {name!r} must be an "
+                              "identifier (a letter, then letters, digits, _ or -; at most 64)")
     if not specs:
         raise IkpipeError(f"params.yaml: eval.trajectories has no trajectory for robot {robot.name!r}; "
                           f"add one (e.g. circle: {{radius: ..., center_angle_deg: 0, yaw_deg: 0, tilt_deg: 0, "
