@@ -28,6 +28,9 @@ err_console = Console(stderr=True)
 @app.callback()
 def main() -> None:
     """Learned inverse kinematics: sample, train, eval, export, report."""
+    from .interrupts import install
+
+    install()   # SIGTERM/SIGHUP end every command through its cleanup, exit 128 + signal
 
 
 def user_errors_exit_2(command):

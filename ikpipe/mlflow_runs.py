@@ -8,6 +8,12 @@ else an embedded SQLite database ``sqlite:///<cwd>/mlflow.db`` (MLflow's file st
 ``OUT/mlflow_run.json`` next to ``OUT/model/``: outside the DVC-cached model, so a new
 run id never changes the model's hash. ``eval`` and ``export`` resume it with
 :func:`find_model_run`.
+
+Every stage that logs calls :func:`check_store` (or :func:`find_model_run`) before any work, so a
+malformed ``MLFLOW_TRACKING_URI`` or an unreachable server is reported in seconds. A run ends
+FINISHED, FAILED on an error, KILLED on an interrupt (Ctrl-C, SIGTERM, SIGHUP); a run left
+RUNNING by a process that was killed outright is marked FAILED by the next run of the same robot
+and family on the same host.
 """
 
 from __future__ import annotations
@@ -15,17 +21,26 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from urllib.parse import urlparse
 
 from . import __version__
 from .errors import IkpipeError
-from .fileio import write_json_atomic
+from .fileio import host_name, process_alive, write_json_atomic
 
 RUN_FILE = "mlflow_run.json"
 MAX_PARAM_CHARS = 6000
+SCHEMES = ("sqlite", "http", "https", "postgresql", "mysql", "mssql", "databricks")
+"""URI schemes of the tracking stores ikpipe accepts (a ``+driver`` suffix allowed: postgresql+psycopg2)."""
+
+ACCEPTED = ("sqlite:///ABSOLUTE/PATH/mlflow.db, http(s)://HOST:PORT of an `mlflow server`, a database URL "
+            "(postgresql://, mysql://, mssql://) or databricks; unset it for sqlite:///<working folder>/mlflow.db")
+PREFLIGHT_TIMEOUT_S = 5
+"""How long :func:`check_store` waits for a tracking server (one attempt, no retries)."""
 
 
 def tracking_uri() -> str:
@@ -49,6 +64,66 @@ class RunUnavailable(IkpipeError):
     def __init__(self, message: str, *, no_run_id: bool = False):
         super().__init__(message)
         self.no_run_id = no_run_id
+
+
+def _check_form(uri: str) -> None:
+    """IkpipeError unless ``uri`` has the form of a store ikpipe accepts (:data:`SCHEMES`)."""
+    scheme = "databricks" if uri == "databricks" else urlparse(uri).scheme.split("+")[0].lower()
+    if scheme not in SCHEMES or (scheme in ("http", "https") and not urlparse(uri).hostname) or \
+            (scheme == "sqlite" and not uri.startswith("sqlite:///")):
+        raise IkpipeError(f"MLFLOW_TRACKING_URI={uri!r} is not a tracking store ikpipe can use; give {ACCEPTED}")
+
+
+@contextmanager
+def _one_quick_attempt():
+    # MLflow's documented defaults (5 retries, 120 s each) keep an unreachable server silent for
+    # minutes; the check makes one attempt with a short timeout and restores the user's values.
+    names = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0", "MLFLOW_HTTP_REQUEST_TIMEOUT": str(PREFLIGHT_TIMEOUT_S)}
+    saved = {name: os.environ.get(name) for name in names}
+    os.environ.update(names)
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def _check_reachable(uri: str) -> None:
+    """IkpipeError unless the tracking server of an http(s) ``uri`` answers within a few seconds."""
+    if urlparse(uri).scheme not in ("http", "https"):
+        return
+    try:
+        with _one_quick_attempt():
+            _client(uri).search_experiments(max_results=1)
+    except Exception as exc:  # MlflowException wrapping the connection error or the HTTP status
+        reason = " ".join(str(exc).split())
+        reason = "connection refused or no answer" if "NewConnectionError" in reason or "timed out" in reason \
+            else reason[:200]
+        raise IkpipeError(f"the MLflow tracking server {uri} (MLFLOW_TRACKING_URI) did not answer within "
+                          f"{PREFLIGHT_TIMEOUT_S} s ({reason}); start it, or set MLFLOW_TRACKING_URI to a "
+                          f"reachable server, or unset it to log to sqlite:///<working folder>/mlflow.db") from exc
+
+
+def check_store(create: bool = False) -> str:
+    """Check the tracking store before any work; returns its URI.
+
+    IkpipeError naming ``MLFLOW_TRACKING_URI`` when it is malformed, when a tracking server does
+    not answer within :data:`PREFLIGHT_TIMEOUT_S`, or (``create``: the stage may create the store)
+    when an SQLite database's folder does not exist or is not writable.
+    """
+    uri = tracking_uri()
+    _check_form(uri)
+    database = _sqlite_path(uri)
+    if create and database is not None and not database.is_file():
+        folder = database.parent
+        if not folder.is_dir() or not os.access(folder, os.W_OK):
+            raise IkpipeError(f"the folder {folder} of the MLflow store {uri} (MLFLOW_TRACKING_URI) does not exist "
+                              "or is not writable; create it or set MLFLOW_TRACKING_URI to another store")
+    _check_reachable(uri)
+    return uri
 
 
 def _sqlite_path(uri: str) -> Path | None:
@@ -135,6 +210,8 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
     all_tags = {"git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family,
                 **{k: str(v) for k, v in (tags or {}).items()}}
     exp_id = _experiment_id(client, robot, uri)
+    _fail_orphans(client, exp_id, robot, family)
+    all_tags.update({"ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name()})
     run_id = client.create_run(exp_id, tags=all_tags, run_name=f"{robot}-{family}").info.run_id
     try:
         from mlflow.entities import Param
@@ -145,10 +222,31 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
             client.log_batch(run_id, params=items[lo:lo + 100])
         yield ModelRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
                                         "family": family})
-    except BaseException:
-        client.set_terminated(run_id, status="FAILED")
+    except BaseException as exc:
+        # an interrupt (Ctrl-C, or SIGTERM/SIGHUP raised as SystemExit by ikpipe.interrupts): KILLED
+        status = "KILLED" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "FAILED"
+        try:
+            client.set_terminated(run_id, status=status)
+        except Exception:  # the store went away: the run's own error matters more (the next run fails it)
+            pass
         raise
     client.set_terminated(run_id, status="FINISHED")
+
+
+def _fail_orphans(client, exp_id: str, robot: str, family: str) -> None:
+    """Mark FAILED the RUNNING runs of ``robot`` × ``family`` whose ikpipe process (on this host) is
+    gone, e.g. killed with SIGKILL or by the OOM killer; one line on stderr names them."""
+    found = client.search_runs([exp_id], filter_string=f"tags.family = '{family}' and attributes.status = 'RUNNING'",
+                               max_results=100)
+    orphans = [r.info.run_id for r in found
+               if r.data.tags.get("ikpipe.host") == host_name() and r.data.tags.get("ikpipe.pid", "").isdigit()
+               and not process_alive(int(r.data.tags["ikpipe.pid"]))]
+    for run_id in orphans:
+        client.set_terminated(run_id, status="FAILED")
+        client.set_tag(run_id, "ikpipe.ended", "its process was gone; marked FAILED by a later run")
+    if orphans:
+        sys.stderr.write(f"marked FAILED {len(orphans)} MLflow run(s) of {robot}-{family} left RUNNING by a "
+                         f"process that no longer runs: {', '.join(orphans)}\n")
 
 
 def run_file(model_dir) -> Path:
@@ -170,14 +268,20 @@ def read_run_id(model_dir) -> str | None:
 def find_model_run(model_dir) -> ModelRun:
     """The MLflow run of the model in ``model_dir`` (its id kept beside the folder, :func:`run_file`).
 
-    Raises :class:`RunUnavailable` saying why not: no run id, or the tracking store (an SQLite
-    file that does not exist is never created here) or the run in it does not exist.
+    Raises :class:`RunUnavailable` saying why not: no run id, the tracking server does not answer
+    (within seconds), or the tracking store (an SQLite file that does not exist is never created
+    here) or the run in it does not exist; an IkpipeError when ``MLFLOW_TRACKING_URI`` is malformed.
     """
     run_id = read_run_id(model_dir)
     if run_id is None:
         raise RunUnavailable(f"no {run_file(model_dir)} beside the model folder (`ikpipe train` writes it)",
                              no_run_id=True)
     uri = tracking_uri()
+    _check_form(uri)
+    try:
+        _check_reachable(uri)
+    except IkpipeError as exc:
+        raise RunUnavailable(str(exc)) from exc
     database = _sqlite_path(uri)
     if database is not None and not database.is_file():
         raise RunUnavailable(f"the MLflow store {uri} holding run {run_id} of {model_dir} does not exist; "

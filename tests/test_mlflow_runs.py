@@ -2,6 +2,7 @@
 run id kept beside the model folder, resumed by later stages. Read back through MlflowClient."""
 
 import json
+import os
 import re
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from ikpipe import __version__, mlflow_runs
+from ikpipe.errors import IkpipeError
 
 
 @pytest.fixture(scope="module")
@@ -80,6 +82,37 @@ def test_a_model_without_a_reachable_run_says_why(uri, tmp_path, monkeypatch):
     with pytest.raises(mlflow_runs.RunUnavailable, match="store .* does not exist"):
         mlflow_runs.find_model_run(tmp_path / "model")
     assert not (tmp_path / "gone").exists()            # a missing store is never created
+
+
+def test_an_interrupted_run_is_marked_killed_and_records_its_process(uri, tmp_path):
+    with pytest.raises(KeyboardInterrupt, match="^$"):
+        with mlflow_runs.start_model_run("robotB", "grnn", {"spread": 1.0}) as run:
+            raise KeyboardInterrupt
+    got = MlflowClient(tracking_uri=uri).get_run(run.run_id)
+    assert got.info.status == "KILLED" and got.data.tags["ikpipe.pid"] == str(os.getpid())
+
+
+@pytest.mark.parametrize("good", ["sqlite:////abs/mlflow.db", "http://localhost:5000", "https://mlflow.example.org",
+                                  "postgresql+psycopg2://u:p@db/mlflow", "mysql://db/m", "databricks"])
+def test_the_accepted_tracking_uris_pass_the_form_check(good, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", good)
+    mlflow_runs._check_form(good)
+
+
+@pytest.mark.parametrize("bad", ["nonsense://x", "mlflow.db", "sqlite://relative.db", "http://", "file:///tmp/mlruns"])
+def test_other_tracking_uris_are_refused_naming_the_variable_and_the_accepted_forms(bad, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", bad)
+    with pytest.raises(IkpipeError, match=r"^MLFLOW_TRACKING_URI=.* is not a tracking store ikpipe can use; "
+                                          r"give sqlite:///ABSOLUTE/PATH/mlflow.db, http\(s\)://HOST:PORT"):
+        mlflow_runs.check_store()
+
+
+def test_a_store_in_a_missing_folder_is_refused_before_any_work(tmp_path, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'no' / 'mlflow.db'}")
+    with pytest.raises(IkpipeError, match=r"the folder .*no of the MLflow store .* does not exist"):
+        mlflow_runs.check_store(create=True)
+    assert mlflow_runs.check_store() == f"sqlite:///{tmp_path / 'no' / 'mlflow.db'}"   # read-only use: checked later
+    assert not (tmp_path / "no").exists()
 
 
 def test_flatten_params_truncates_long_values():

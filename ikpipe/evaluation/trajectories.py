@@ -32,6 +32,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import IkpipeError
 from ..kinematics import Robot, load_robot
+from ..resources import check_memory
 
 LENGTH_TO_METRES = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "inch": 0.0254, "in": 0.0254}
 """Length units a robot file may use, in metres (teleop converts the WAM's metres)."""
@@ -89,6 +90,7 @@ def build(robot: Robot, name: str, spec: dict) -> Trajectory:
     dt = _positive(spec, "dt", name)
     duration = _positive(spec, "duration", name)
     steps = int(round(duration / dt))
+    check_memory(800 * steps, f"trajectory {name} ({steps:,} steps)", "shorten its duration or raise dt")  # 100 f8/step
     if steps < 2:
         raise IkpipeError(f"trajectory {name}: duration {duration} s holds fewer than 2 steps of dt = {dt} s")
     t = np.arange(steps + 1) * dt

@@ -32,6 +32,10 @@ from ..region import OUTSIDE_JOINT_BOX, OUTSIDE_TASK_REGION
 N_VERIFY = 1000
 """Configurations every export is checked on (at least 1,000)."""
 
+MAX_VERIFY = 1_000_000
+"""Most configurations an export may be checked on: the configurations, the outputs compared and
+the C harness's text files stay within about 2 GB for a 6 x 6 J†."""
+
 C_TOLERANCE = 1e-12
 """Largest accepted error of float64 C against Python."""
 

@@ -33,6 +33,8 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
     ``out_dir/reference.h5``; a family reads ``reference_path`` when it was made for the same inputs
     (else it tracks the DLS itself and says so).
     """
+    if mlflow:
+        mlflow_runs.check_store(create=family == "dls")   # the DLS's run may create the store
     doc = read_params(params_path)
     settings = eval_settings(doc)
     region = None

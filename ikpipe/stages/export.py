@@ -11,6 +11,7 @@ from pathlib import Path
 from .. import mlflow_runs
 from ..errors import IkpipeError
 from ..export import FORMATS, export_dls, export_model, parse_formats
+from ..export.verify import MAX_VERIFY
 from ..fileio import staged_outputs
 from ..kinematics import Robot
 from ..params import export_options, read_params
@@ -32,8 +33,8 @@ def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, 
     under ``out`` changes. ``progress`` gets one line when the export is not logged to MLflow.
     """
     options = export_options(read_params(params_path), family, robot.name, formats, onnx_dtype)
-    if n_verify < MIN_VERIFY:
-        raise IkpipeError(f"--n-verify must be at least {MIN_VERIFY}, got {n_verify}")
+    if not MIN_VERIFY <= n_verify <= MAX_VERIFY:
+        raise IkpipeError(f"--n-verify must be between {MIN_VERIFY:,} and {MAX_VERIFY:,}, got {n_verify:,}")
     model_run = None
     if family == "dls":
         if parse_formats(options["formats"] or "c") != ["c"]:

@@ -6,10 +6,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from ..dataset import read_attrs, sample
+from ..dataset import read_attrs, sample, split_sizes
 from ..kinematics import Robot
 from ..params import sample_region
 from ..region import describe, region_from_spec
+from ..resources import check_disk
+
+HDF5_OVERHEAD = 1 << 20
+"""Bytes a dataset file holds besides its arrays (attributes, robot file text, object headers), at most."""
 
 
 def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: str,
@@ -18,10 +22,15 @@ def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: 
     """Sample ``n`` configurations of ``robot`` (in its working region, if one is given) labelled with
     DLS at damping λ = ``damping`` (robot length unit) and write the dataset at ``out``.
 
-    ``progress(done, n)`` follows the sampling. Returns a one-line summary: the count, and the region
-    with how many draws it kept.
+    A dataset larger than the free space beside ``out`` (:func:`dataset_bytes`) is refused before
+    any work. ``progress(done, n)`` follows the sampling. Returns a one-line summary: the count, and
+    the region with how many draws it kept.
     """
     spec, where = sample_region(params_path, robot.name, region_text)
+    if isinstance(n, int) and n > 0:   # sample() refuses other values with its own message
+        split_sizes(n, split)   # a bad split is named before the size
+        check_disk(Path(out).parent, dataset_bytes(robot, n), f"a dataset of {n:,} configurations of {robot.name}",
+                   "sample fewer configurations (--n) or write it to a larger file system (--out)")
     working = None if spec is None else region_from_spec(robot, spec, where)
     sample(robot, out, n=n, seed=seed, damping=damping, sampler=sampler, split=split, corners=corners,
            region=working, progress=progress)
@@ -32,3 +41,10 @@ def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: 
                     f"{attrs['region_draws']:,} draws ({attrs['region_acceptance']:.2%}), "
                     f"{attrs['region_dropped_conditioning']:,} dropped by the conditioning rule")
     return summary
+
+
+def dataset_bytes(robot: Robot, n: int) -> int:
+    """Bytes of the dataset file for ``n`` configurations: every field of :mod:`ikpipe.dataset`
+    (q, pose, jacobian, pinv, sigma) in float64, plus :data:`HDF5_OVERHEAD`."""
+    per_sample = robot.dof + 16 + 2 * robot.task_dim * robot.dof + min(robot.task_dim, robot.dof)
+    return 8 * n * per_sample + HDF5_OVERHEAD

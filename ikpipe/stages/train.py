@@ -20,7 +20,9 @@ from ..errors import IkpipeError
 from ..fileio import file_sha256, staged_outputs, write_json_atomic
 from ..kinematics import Robot
 from ..models import Model, get_family
+from ..models.train_lm import layer_sizes, n_params
 from ..params import read_params, train_hyper
+from ..resources import check_memory
 from .inputs import check_made_for
 
 
@@ -38,11 +40,13 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     ``out/train_metrics.json`` and ``out/mlflow_run.json``, track the run in MLflow. Returns the metrics.
 
     Everything the user can get wrong (dataset of another robot, missing/corrupt file,
-    unknown family, bad hyper-parameters, unwritable ``out``) is checked before the
-    MLflow run is created; on any failure nothing under ``out`` changes.
+    unknown family, bad hyper-parameters, unwritable ``out``, an MLflow store that is malformed
+    or unreachable, a fit that would not fit in memory) is checked before the MLflow run is
+    created; on any failure or interrupt nothing under ``out`` changes.
     ``callback(step, metrics)`` sees the family's progress (metrics["group"] = group).
     """
     model = get_family(family)(**hyper)
+    mlflow_runs.check_store(create=True)
     data = Path(data)
     stored = dataset_robot(data)
     check_made_for(robot, "dataset", data, robot_name=stored.name, robot_text=stored.source_text)
@@ -51,6 +55,11 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     xy = {s: (d["q"], d["pinv"].reshape(len(d["q"]), -1)) for s, d in splits.items()}
     if len(xy["train"][0]) == 0:
         raise IkpipeError(f"dataset {data} has an empty train split; sample more configurations")
+    need = fit_memory_bytes(model, robot, len(xy["train"][0]))
+    if need:
+        check_memory(need, f"training {family} on {len(xy['train'][0]):,} samples",
+                     "sample fewer configurations (both rbf designs hold the n x n Gaussian matrix)"
+                     if family == "rbf" else "use smaller hidden layers, or trainer adam (no P x P matrix)")
     digest = file_sha256(data)
     with staged_outputs(out) as staging, mlflow_runs.start_model_run(
             robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
@@ -83,6 +92,28 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
                                                                          "epochs"))})
         run.log_artifacts([staging / "model", staging / "train_metrics.json"])
     return metrics
+
+
+def fit_memory_bytes(model: Model, robot: Robot, n_train: int) -> int:
+    """A lower bound of the bytes fitting ``model`` on ``n_train`` samples allocates at once, for the
+    families whose memory grows beyond the data: the MLP's P x P Gauss-Newton matrix (lm, br; three
+    copies while it is permuted and factored) or its parameters and batch activations (adam), P
+    parameters of the largest network; the RBF's n_train x n_train Gaussian matrix (incremental: plus
+    its basis). 0 for the others."""
+    h = model.hyper
+    if model.family == "rbf":
+        q = n_train
+        s = min(int(h["max_neurons"]), q) + 1
+        return 8 * (q * q if h["design"] == "exact" else q * q + s * q + s * s)
+    if model.family != "mlp":
+        return 0
+    n_in = {"angles": robot.dof, "sincos": 2 * robot.dof}.get(h["features"], robot.task_dim * robot.dof)
+    lists = h["hidden"] if isinstance(h["hidden"][0], (list, tuple)) else [h["hidden"]]
+    widest = max(lists, key=lambda layers: n_params(layer_sizes(n_in, list(layers), robot.dof * robot.task_dim)))
+    p = n_params(layer_sizes(n_in, list(widest), robot.dof * robot.task_dim))
+    if h["trainer"] == "adam":
+        return 8 * (4 * p + 2 * int(h["batch_size"]) * max(widest))
+    return 3 * 8 * p * p
 
 
 def _split_metrics(model: Model, xy: dict) -> dict:

@@ -1,0 +1,310 @@
+"""Faults survived with nothing lost or left behind: SIGTERM/SIGHUP and kill -9 during sample and
+train, a misconfigured or unreachable MLflow, a full disk during sample, requests larger than the
+disk or the memory. Each case checks the exit code, the message and what is on disk afterwards
+(the old output intact, no temporary file or staging folder, no MLflow run left RUNNING)."""
+
+import errno
+import os
+import resource
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mlflow.tracking import MlflowClient
+from typer.testing import CliRunner
+
+import ikpipe
+from ikpipe import resources
+from ikpipe.cli import app
+from ikpipe.errors import IkpipeError
+from ikpipe.fileio import atomic_output
+from ikpipe.kinematics import load_robot
+
+runner = CliRunner()
+ENV = {**os.environ, "PYTHONPATH": str(Path(ikpipe.__file__).parent.parent)}
+LONG_TRAIN = ["--set", "hidden=[40,40]", "--set", "epochs=100000", "--set", "max_fail=100000",
+              "--set", "min_grad=0"]
+
+
+def ikpipe_cli(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def start(*args, cwd, env=None, **kwargs) -> subprocess.Popen:
+    """`python -m ikpipe ARGS` in a subprocess, stderr captured."""
+    return subprocess.Popen([sys.executable, "-m", "ikpipe", *map(str, args)], cwd=cwd, env=env or ENV,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def wait_for(condition, proc: subprocess.Popen, timeout: float = 60.0):
+    """Poll ``condition()`` until it is truthy (returned), failing if ``proc`` ends first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = condition()
+        if found:
+            return found
+        assert proc.poll() is None, proc.communicate()[1]
+        time.sleep(0.05)
+    proc.kill()
+    raise AssertionError("the command never reached the state to interrupt")
+
+
+def hidden_entries(folder: Path, name: str) -> list[str]:
+    """Temporary files and staging folders of ``folder/name`` (``.name.*``, ``.old.name.*``)."""
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith((f".{name}.", f".old.{name}.")))
+
+
+def tree_bytes(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def runs(uri: str) -> dict[str, str]:
+    """run id → status of every run in the SQLite store ``uri`` (read with sqlite3: fast to poll)."""
+    with sqlite3.connect(uri[len("sqlite:///"):]) as db:
+        return dict(db.execute("SELECT run_uuid, status FROM runs"))
+
+
+def new_running(uri: str, before) -> list[str]:
+    return [run_id for run_id, status in runs(uri).items() if status == "RUNNING" and run_id not in before]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    """A folder with a planar3r dataset, an SQLite store and a model trained into ``old/``."""
+    folder = tmp_path_factory.mktemp("faults")
+    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MLFLOW_TRACKING_URI", uri)
+        mp.chdir(folder)
+        assert ikpipe_cli("sample", "planar3r", "--n", 2000, "--out", folder / "d.h5").exit_code == 0
+        result = ikpipe_cli("train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "old",
+                            "--set", "hidden=[4]", "--set", "epochs=2")
+        assert result.exit_code == 0, result.output
+    return folder, uri
+
+
+# -- signals -----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_a_signal_during_sample_removes_the_temporary_file_and_keeps_the_old_dataset(tmp_path, sig):
+    out = tmp_path / "d.h5"
+    assert ikpipe_cli("sample", "titan2", "--n", 100, "--out", out).exit_code == 0
+    old = out.read_bytes()
+    proc = start("sample", "titan2", "--n", 1_000_000, "--out", out, cwd=tmp_path)
+    wait_for(lambda: hidden_entries(tmp_path, "d.h5"), proc)
+    time.sleep(0.5)                                    # inside the HDF5 writing
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig
+    assert err.splitlines() == [f"interrupted by {signal.Signals(sig).name}: removing partial outputs, "
+                                f"exit code {128 + sig}"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"] and out.read_bytes() == old
+
+
+def test_sigterm_during_train_ends_the_run_killed_and_removes_the_staging_folder(work):
+    folder, uri = work
+    old = tree_bytes(folder / "old")
+    before = runs(uri)
+    proc = start("train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "old", *LONG_TRAIN,
+                 cwd=folder, env={**ENV, "MLFLOW_TRACKING_URI": uri})
+    wait_for(lambda: new_running(uri, before), proc)
+    time.sleep(0.5)                                    # inside the fit
+    assert hidden_entries(folder, "old")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143
+    lines = err.splitlines()
+    assert lines[-1] == "interrupted by SIGTERM: removing partial outputs, exit code 143"
+    assert sum("interrupted" in line for line in lines) == 1 and "Traceback" not in err
+    assert hidden_entries(folder, "old") == [] and tree_bytes(folder / "old") == old
+    assert [status for run_id, status in runs(uri).items() if run_id not in before] == ["KILLED"]
+
+
+def test_kill_9_leftovers_are_removed_by_the_next_run_at_that_path(tmp_path):
+    out = tmp_path / "d.h5"
+    proc = start("sample", "titan2", "--n", 1_000_000, "--out", out, cwd=tmp_path)
+    left = wait_for(lambda: hidden_entries(tmp_path, "d.h5"), proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=30)
+    assert hidden_entries(tmp_path, "d.h5") == left and f".ikpipe-{proc.pid}@" in left[0]
+    result = runner.invoke(app, ["sample", "planar3r", "--n", "50", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert f"removed 1 leftover(s) of interrupted ikpipe runs (process {proc.pid} gone)" in result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"]
+
+
+def test_what_kill_9_leaves_of_a_train_is_cleaned_by_the_next_train(work, monkeypatch):
+    # the state a SIGKILLed train leaves (sample's test above kills one for real): its staging folder,
+    # named after its pid, and its run RUNNING with that pid
+    folder, uri = work
+    ended = subprocess.Popen(["true"])
+    ended.wait()
+    gone = ended.pid                      # a pid whose process has ended
+    owner = f"ikpipe-{gone}@{os.uname().nodename.split('.')[0]}"
+    staging = folder / f".k9.{owner}.abc123"
+    (staging / "model").mkdir(parents=True)
+    trash = folder / "k9" / f".old.model.{owner}.def456"     # a killed move of the old model aside
+    (trash / "model").mkdir(parents=True)
+    client = MlflowClient(tracking_uri=uri)
+    orphan = client.create_run(client.get_experiment_by_name("planar3r").experiment_id, tags={
+        "family": "mlp", "ikpipe.pid": str(gone), "ikpipe.host": os.uname().nodename.split(".")[0]}).info.run_id
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    result = ikpipe_cli("train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "k9",
+                        "--set", "hidden=[4]", "--set", "epochs=2")
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert f"marked FAILED 1 MLflow run(s) of planar3r-mlp left RUNNING by a process that no longer runs: " \
+           f"{orphan}" in text
+    assert f"removed 1 leftover(s) of interrupted ikpipe runs (process {gone} gone): {staging}" in text
+    assert f"removed 1 leftover(s) of interrupted ikpipe runs (process {gone} gone): {trash}" in text
+    assert hidden_entries(folder, "k9") == [] and runs(uri)[orphan] == "FAILED"
+    assert sorted(p.name for p in (folder / "k9").iterdir()) == ["mlflow_run.json", "model", "train_metrics.json"]
+    assert "RUNNING" not in runs(uri).values()
+
+
+# -- MLflow misconfigured ----------------------------------------------------------------------------
+
+def stage_args(folder: Path, stage: str) -> list:
+    model = folder / "old" / "model"
+    return {"train": ["train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "new",
+                      "--set", "hidden=[4]"],
+            "eval": ["eval", "planar3r", "mlp", "--model", model, "--out", folder / "new"],
+            "eval-dls": ["eval", "planar3r", "dls", "--data", folder / "d.h5", "--out", folder / "new"],
+            "export": ["export", "planar3r", "mlp", "--model", model, "--out", folder / "new"]}[stage]
+
+
+@pytest.mark.parametrize("stage", ["train", "eval", "eval-dls", "export"])
+def test_a_malformed_tracking_uri_is_refused_before_any_work(work, monkeypatch, stage):
+    folder, _ = work
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "nonsense://x")
+    result = ikpipe_cli(*stage_args(folder, stage))
+    assert result.exit_code == 2
+    text = " ".join(result.output.split())
+    assert "MLFLOW_TRACKING_URI='nonsense://x' is not a tracking store" in text
+    assert "sqlite:///ABSOLUTE/PATH/mlflow.db, http(s)://HOST:PORT" in text and "Traceback" not in text
+    assert not (folder / "new").exists() and hidden_entries(folder, "new") == []
+
+
+@pytest.mark.parametrize("stage", ["train", "eval", "eval-dls"])
+def test_an_unreachable_tracking_server_is_reported_within_seconds(work, monkeypatch, stage):
+    folder, uri = work
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://127.0.0.1:9")
+    before = runs(uri)
+    start_time = time.monotonic()
+    result = ikpipe_cli(*stage_args(folder, stage))
+    assert time.monotonic() - start_time < 15
+    assert result.exit_code == 2
+    assert "the MLflow tracking server http://127.0.0.1:9 (MLFLOW_TRACKING_URI) did not answer within 5 s" \
+           in " ".join(result.output.split())
+    assert not (folder / "new").exists() and runs(uri) == before
+
+
+def test_export_without_its_tracking_server_is_written_and_says_it_was_not_logged(work, monkeypatch):
+    folder, _ = work
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", "http://127.0.0.1:9")
+    start_time = time.monotonic()
+    result = ikpipe_cli("export", "planar3r", "mlp", "--model", folder / "old" / "model", "--out",
+                        folder / "exp", "--format", "text")
+    assert time.monotonic() - start_time < 15
+    assert result.exit_code == 0, result.output
+    assert "not logged to MLflow: the MLflow tracking server http://127.0.0.1:9" in " ".join(result.output.split())
+    assert (folder / "exp" / "text" / "verification.json").is_file()
+
+
+# -- disk full -----------------------------------------------------------------------------------------
+
+def _file_size_limit():
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)       # writes past the limit then fail with EFBIG
+    resource.setrlimit(resource.RLIMIT_FSIZE, (2_000_000, 2_000_000))
+
+
+def test_a_full_disk_during_sample_exits_2_and_keeps_the_old_dataset(tmp_path):
+    out = tmp_path / "d.h5"
+    assert ikpipe_cli("sample", "planar3r", "--n", 100, "--out", out).exit_code == 0
+    old = out.read_bytes()
+    proc = start("sample", "planar3r", "--n", 200_000, "--out", out, cwd=tmp_path, preexec_fn=_file_size_limit)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: not enough space to write {out} (File too large")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"] and out.read_bytes() == old
+
+
+@pytest.mark.parametrize("exc", [OSError(errno.ENOSPC, "No space left on device"),
+                                 OSError("Can't write data (file write failed: errno = 28, error message = ...)"),
+                                 OSError(errno.EDQUOT, "Disk quota exceeded")])
+def test_every_lack_of_space_becomes_one_user_error_and_removes_the_temporary_file(tmp_path, exc):
+    target = tmp_path / "out.bin"
+    target.write_bytes(b"old")
+    with pytest.raises(IkpipeError, match=rf"not enough space to write .*out.bin \({os.strerror(exc.errno or 28)}"):
+        with atomic_output(target) as tmp:
+            tmp.write_bytes(b"partial")
+            raise exc
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.bin"] and target.read_bytes() == b"old"
+
+
+# -- resource bounds -------------------------------------------------------------------------------------
+
+def test_a_dataset_larger_than_the_free_disk_is_refused_with_both_sizes(tmp_path):
+    arm = load_robot("planar3r")
+    n = 10**12
+    floats = arm.dof + 16 + 2 * arm.task_dim * arm.dof + min(arm.task_dim, arm.dof)   # q, pose, J, J†, σ
+    result = ikpipe_cli("sample", "planar3r", "--n", n, "--out", tmp_path / "d.h5")
+    assert result.exit_code == 2
+    text = " ".join(result.output.split())
+    assert f"a dataset of {n:,} configurations of planar3r needs about {8 * n * floats / 1e12:.3g} TB of disk" in text
+    assert "GB free" in text and "IKPIPE_IGNORE_RESOURCE_LIMITS=1" in text
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_override_skips_the_bounds(tmp_path, monkeypatch):
+    with pytest.raises(IkpipeError, match="^x needs about 1e\\+03 PB of disk, but .* free; y \\(or set"):
+        resources.check_disk(tmp_path, 1e18, "x", "y")
+    monkeypatch.setattr(resources, "available_memory", lambda: 2_500_000)
+    with pytest.raises(IkpipeError, match="^x needs about 3.5 MB of memory, but 2.5 MB is available; y"):
+        resources.check_memory(3.5e6, "x", "y")
+    monkeypatch.setenv(resources.OVERRIDE, "1")
+    resources.check_disk(tmp_path, 1e18, "x", "y")
+    resources.check_memory(1e18, "x", "y")
+
+
+def test_a_network_that_would_not_fit_in_memory_is_refused_before_any_run(work, monkeypatch):
+    folder, uri = work
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    before = runs(uri)
+    result = ikpipe_cli("train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "huge",
+                        "--set", "hidden=[1000000000]")
+    assert result.exit_code == 2
+    assert "training mlp on 1,400 samples needs about" in result.output and "of memory, but" in result.output
+    assert not (folder / "huge").exists() and hidden_entries(folder, "huge") == [] and runs(uri) == before
+
+
+def test_a_gaussian_matrix_that_would_not_fit_in_memory_is_refused_before_any_run(work, monkeypatch):
+    folder, uri = work
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    monkeypatch.setattr(resources, "available_memory", lambda: 10**6)
+    before = runs(uri)
+    result = ikpipe_cli("train", "planar3r", "rbf", "--data", folder / "d.h5", "--out", folder / "gram")
+    assert result.exit_code == 2
+    n_train = 1400                                      # 70 % of 2,000
+    assert f"needs about {8 * n_train**2 / 1e6:.3g} MB of memory, but 1 MB is available" in result.output
+    assert not (folder / "gram").exists() and runs(uri) == before
+
+
+def test_export_verification_and_eval_trajectories_have_bounds(work, monkeypatch, tmp_path):
+    folder, _ = work
+    result = ikpipe_cli("export", "planar3r", "mlp", "--model", folder / "old" / "model", "--out", tmp_path / "e",
+                        "--n-verify", 100_000_000_000)
+    assert result.exit_code == 2
+    assert "--n-verify must be between 1,000 and 1,000,000, got 100,000,000,000" in result.output
+    params = tmp_path / "params.yaml"
+    params.write_text("eval:\n  trajectories:\n    planar3r:\n      rectangle: null\n"
+                      "      circle: {radius: 0.3, duration: 1.0e+9, dt: 0.01}\n")
+    result = ikpipe_cli("eval", "planar3r", "dls", "--data", folder / "d.h5", "--out", tmp_path / "ev",
+                        "--params", params, "--no-mlflow")
+    assert result.exit_code == 2
+    assert "trajectory circle (100,000,000,000 steps) needs about 80 TB of memory" in result.output
+    assert not (tmp_path / "e").exists() and not (tmp_path / "ev").exists()
