@@ -18,6 +18,8 @@ stages:
         - ikpipe/robots/${key}.yaml
         - ikpipe/__init__.py
         - ikpipe/cli.py
+        - ikpipe/interrupts.py
+        - ikpipe/resources.py
         - ikpipe/errors.py
         - ikpipe/fileio.py
         - ikpipe/params.py
@@ -44,6 +46,8 @@ stages:
       - ikpipe/robots/${item.robot}.yaml
       - ikpipe/__init__.py
       - ikpipe/cli.py
+      - ikpipe/interrupts.py
+      - ikpipe/resources.py
       - ikpipe/errors.py
       - ikpipe/fileio.py
       - ikpipe/params.py
@@ -84,6 +88,8 @@ stages:
       - ikpipe/robots/wam7.yaml   # the teleop master of the eval trajectories (titan2's)
       - ikpipe/__init__.py
       - ikpipe/cli.py
+      - ikpipe/interrupts.py
+      - ikpipe/resources.py
       - ikpipe/errors.py
       - ikpipe/fileio.py
       - ikpipe/params.py
@@ -124,6 +130,8 @@ stages:
         - ikpipe/robots/wam7.yaml   # the teleop master of the eval trajectories (titan2's)
         - ikpipe/__init__.py
         - ikpipe/cli.py
+        - ikpipe/interrupts.py
+        - ikpipe/resources.py
         - ikpipe/errors.py
         - ikpipe/fileio.py
         - ikpipe/params.py
@@ -165,6 +173,7 @@ stages:
       - ikpipe/robots/${item.robot}.yaml
       - ikpipe/__init__.py
       - ikpipe/cli.py
+      - ikpipe/interrupts.py
       - ikpipe/errors.py
       - ikpipe/fileio.py
       - ikpipe/params.py
@@ -199,6 +208,7 @@ stages:
         - ikpipe/robots/${key}.yaml
         - ikpipe/__init__.py
         - ikpipe/cli.py
+        - ikpipe/interrupts.py
         - ikpipe/errors.py
         - ikpipe/fileio.py
         - ikpipe/params.py
@@ -225,6 +235,8 @@ stages:
       - data
       - ikpipe/__init__.py
       - ikpipe/cli.py
+      - ikpipe/interrupts.py
+      - ikpipe/resources.py
       - ikpipe/errors.py
       - ikpipe/fileio.py
       - ikpipe/kinematics.py

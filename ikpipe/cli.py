@@ -23,6 +23,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .errors import IkpipeError
+from .interrupts import install as install_signal_handlers
 
 RobotArgument = Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")]
 ModelOption = Annotated[Path | None, typer.Option("--model", help="Model folder written by `ikpipe train` (OUT/model).")]
@@ -46,6 +47,7 @@ def main(debug: Annotated[bool, typer.Option("--debug", help="On an internal err
                                              "traceback instead of writing it to a file.")] = False) -> None:
     """Learned inverse kinematics: sample, train, eval, export, report."""
     _debug["traceback"] = debug
+    install_signal_handlers()   # SIGTERM/SIGHUP end every command through its cleanup, exit 128 + signal
 
 
 def _one_line(text: str) -> str:

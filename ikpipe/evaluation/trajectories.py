@@ -36,6 +36,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import IkpipeError
 from ..kinematics import NAME_PATTERN, Robot, load_robot
+from ..resources import check_memory
 
 LENGTH_TO_METRES = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "inch": 0.0254, "in": 0.0254}
 """Length units a robot file may use, in metres (teleop converts the WAM's metres)."""
@@ -100,6 +101,8 @@ def build(robot: Robot, name: str, spec: dict) -> Trajectory:
     dt = _positive(spec, "dt", where)
     duration = _positive(spec, "duration", where)
     steps = int(round(duration / dt))
+    # a track holds ~100 float64 per step (q, J†, command, curves): refuse what memory cannot hold
+    check_memory(800 * steps, f"trajectory {name} ({steps:,} steps)", "shorten its duration or raise dt")
     if steps < 2:
         raise IkpipeError(f"{where}: duration {duration} s holds fewer than 2 steps of dt = {dt} s")
     t = np.arange(steps + 1) * dt
