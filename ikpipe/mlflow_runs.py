@@ -202,8 +202,10 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
     """Create the run for ``robot`` × ``family`` in experiment ``robot`` and yield a :class:`ModelRun`.
 
     Logs ``params`` (flattened) and tags (git commit, ikpipe version, plus ``tags``, e.g.
-    the dataset hash). The run ends FINISHED, or FAILED on an exception. Validate the
-    user's input *before* entering, so bad input never leaves a run behind.
+    the dataset hash). The run ends FINISHED, KILLED on an interrupt, FAILED on a bug. Validate the
+    user's input *before* entering where possible; bad input found only during the fit (an
+    IkpipeError, e.g. a rule grid too large for the inputs the data gives) deletes the run, so
+    bad input never leaves a run behind.
     """
     uri = tracking_uri()
     client = _client(uri)
@@ -227,6 +229,8 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
         status = "KILLED" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "FAILED"
         try:
             client.set_terminated(run_id, status=status)
+            if isinstance(exc, IkpipeError):
+                client.delete_run(run_id)
         except Exception:  # the store went away: the run's own error matters more (the next run fails it)
             pass
         raise

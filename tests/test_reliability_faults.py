@@ -309,3 +309,17 @@ def test_export_verification_and_eval_trajectories_have_bounds(work, monkeypatch
     assert result.exit_code == 2
     assert "trajectory circle (100,000,000,000 steps) needs about 80 TB of memory" in result.output
     assert not (tmp_path / "e").exists() and not (tmp_path / "ev").exists()
+
+
+def test_bad_input_found_during_the_fit_leaves_no_run_and_no_model(work, monkeypatch):
+    folder, uri = work
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    before = runs(uri)
+    result = ikpipe_cli("train", "planar3r", "anfis", "--data", folder / "d.h5", "--out", folder / "grid",
+                        "--set", "n_mfs=1000")
+    assert result.exit_code == 2
+    assert "rules exceeds max_rules 20000" in result.output and len(result.output.strip().splitlines()) == 1
+    assert not (folder / "grid").exists() and hidden_entries(folder, "grid") == []
+    with sqlite3.connect(uri[len("sqlite:///"):]) as db:
+        active = dict(db.execute("SELECT run_uuid, status FROM runs WHERE lifecycle_stage = 'active'"))
+    assert active == {k: v for k, v in before.items() if k in active} and set(before) >= set(active)
