@@ -271,15 +271,23 @@ def test_the_override_skips_the_bounds(tmp_path, monkeypatch):
     resources.check_memory(1e18, "x", "y")
 
 
-def test_a_network_that_would_not_fit_in_memory_is_refused_before_any_run(work, monkeypatch):
+def refused_train(work, monkeypatch, family: str, out: str, setting: str):
+    """``ikpipe train planar3r FAMILY --set SETTING`` into ``work``'s folder / ``out``: the result
+    (exit 2 asserted, nothing at ``out``, no hidden leftovers) and the store's runs before it."""
     folder, uri = work
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     before = runs(uri)
-    result = ikpipe_cli("train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "huge",
-                        "--set", "hidden=[1000000000]")
-    assert result.exit_code == 2
+    result = ikpipe_cli("train", "planar3r", family, "--data", folder / "d.h5", "--out", folder / out,
+                        "--set", setting)
+    assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1
+    assert not (folder / out).exists() and hidden_entries(folder, out) == []
+    return result, before
+
+
+def test_a_network_that_would_not_fit_in_memory_is_refused_before_any_run(work, monkeypatch):
+    result, before = refused_train(work, monkeypatch, "mlp", "huge", "hidden=[1000000000]")
     assert "training mlp on 1,400 samples needs about" in result.output and "of memory, but" in result.output
-    assert not (folder / "huge").exists() and hidden_entries(folder, "huge") == [] and runs(uri) == before
+    assert runs(work[1]) == before
 
 
 def test_a_gaussian_matrix_that_would_not_fit_in_memory_is_refused_before_any_run(work, monkeypatch):
@@ -312,14 +320,8 @@ def test_export_verification_and_eval_trajectories_have_bounds(work, monkeypatch
 
 
 def test_bad_input_found_during_the_fit_leaves_no_run_and_no_model(work, monkeypatch):
-    folder, uri = work
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
-    before = runs(uri)
-    result = ikpipe_cli("train", "planar3r", "anfis", "--data", folder / "d.h5", "--out", folder / "grid",
-                        "--set", "n_mfs=1000")
-    assert result.exit_code == 2
-    assert "rules exceeds max_rules 20000" in result.output and len(result.output.strip().splitlines()) == 1
-    assert not (folder / "grid").exists() and hidden_entries(folder, "grid") == []
-    with sqlite3.connect(uri[len("sqlite:///"):]) as db:
+    result, before = refused_train(work, monkeypatch, "anfis", "grid", "n_mfs=1000")
+    assert "rules exceeds max_rules 20000" in result.output
+    with sqlite3.connect(work[1][len("sqlite:///"):]) as db:
         active = dict(db.execute("SELECT run_uuid, status FROM runs WHERE lifecycle_stage = 'active'"))
     assert active == {k: v for k, v in before.items() if k in active} and set(before) >= set(active)
