@@ -28,6 +28,7 @@ stages:
         - ikpipe/region.py
         - ikpipe/dataset.py
         - ikpipe/stages/__init__.py
+        - ikpipe/stages/inputs.py
         - ikpipe/stages/sample.py
       params:
         - sample.${key}

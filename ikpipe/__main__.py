@@ -1,5 +1,5 @@
 """``python -m ikpipe`` runs the command line."""
 
-from .cli import app
+from .cli import run
 
-app(prog_name="ikpipe")
+run()

@@ -16,7 +16,6 @@ import traceback
 from pathlib import Path
 from typing import Annotated
 
-import click
 import typer
 from rich.console import Console
 from rich.markup import escape
@@ -70,7 +69,7 @@ def command(name: str | None = None):
             except KeyboardInterrupt:
                 err_console.print("[bold red]interrupted[/] (Ctrl-C)", highlight=False, soft_wrap=True)
                 raise typer.Exit(code=130) from None
-            except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+            except (typer.Exit, typer.Abort, typer.TyperException):
                 raise   # typer's own exits and usage errors
             except Exception as exc:
                 _report_internal_error(exc)
@@ -126,7 +125,7 @@ def sample(
     damping: Annotated[float, typer.Option(help="DLS damping λ (length unit of the robot).")] = 0.01,
     sampler: Annotated[str, typer.Option(help="uniform or sobol.")] = "uniform",
     split: Annotated[str, typer.Option(help="train,val,test fractions summing to 1.")] = "0.7,0.15,0.15",
-    corners: Annotated[bool, typer.Option(help="Include the all-minimum and all-maximum configurations (thesis §5.2.1; never with a region).")] = True,
+    corners: Annotated[bool | None, typer.Option(help="Include the all-minimum and all-maximum configurations (thesis §5.2.1; default: yes without a region, never with one).")] = None,
     region: Annotated[str | None, typer.Option("--region", help="Working region as a YAML mapping (joints_deg, reference_deg, radius or box, cone_deg, min_sigma); overrides --params.")] = None,
     params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region (default: none, the whole joint box).")] = None,
 ):
@@ -235,7 +234,7 @@ def export_command(
     format_: Annotated[str | None, typer.Option("--format", help="text, c, onnx, comma-separated (default: all; dls: c only).")] = None,
     model: ModelOption = None,
     params: ParamsOption = None,
-    damping: Annotated[float, typer.Option(help="DLS damping λ for family 'dls' (length unit of the robot).")] = 0.01,
+    damping: Annotated[float | None, typer.Option(help="DLS damping λ for family 'dls' only (length unit of the robot; default 0.01).")] = None,
     n_verify: Annotated[int, typer.Option("--n-verify", help="Random in-limit configurations each export is verified on.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the verification configurations.")] = 0,
     onnx_dtype: Annotated[str | None, typer.Option("--onnx-dtype", help="float32 (verified to 1e-5) or float64 (1e-10); default float32.")] = None,
@@ -279,3 +278,22 @@ def preset_command(
 
     for argument in preset_arguments(params, preset):
         typer.echo(argument)
+
+
+def run() -> None:
+    """The ``ikpipe`` program (console script and ``python -m ikpipe``): :data:`app`, with a usage
+    error (a bad option value, a missing argument) as one line on stderr and exit 2, like every
+    other bad input."""
+    try:
+        code = app(prog_name="ikpipe", standalone_mode=False)
+    except typer.TyperException as exc:
+        message = (exc.format_message() if hasattr(exc, "format_message") else str(exc)).strip().rstrip(".")
+        context = getattr(exc, "ctx", None)
+        hint = f"; see `{context.command_path} --help`" if context is not None else ""
+        if message:   # (no arguments at all: the help was shown instead)
+            err_console.print(f"[bold red]error:[/] {_one_line(message)}{escape(hint)}", highlight=False, soft_wrap=True)
+        sys.exit(getattr(exc, "exit_code", 2))
+    except typer.Abort:
+        err_console.print("[bold red]aborted[/]", highlight=False)
+        sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)

@@ -26,7 +26,7 @@ import numpy as np
 from . import __version__
 from .errors import IkpipeError
 from .fileio import atomic_output
-from .kinematics import Robot, singular_values
+from .kinematics import Robot, check_damping, singular_values
 
 FORMAT = "ikpipe-dataset"
 FORMAT_VERSION = 1
@@ -55,6 +55,12 @@ def split_sizes(n: int, split: tuple[float, float, float]) -> tuple[int, int, in
     return n - n_val - n_test, n_val, n_test
 
 
+def check_seed(seed, what: str = "seed") -> None:
+    """IkpipeError unless ``seed`` is a whole number numpy and an HDF5 attribute both take (0 … 2⁶³ − 1)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+        raise IkpipeError(f"{what} must be a whole number from 0 to 2**63 - 1, got {seed!r}")
+
+
 class JointSampler:
     """Seeded stream of joint configurations within the robot's limits.
 
@@ -68,6 +74,7 @@ class JointSampler:
     def __init__(self, robot: Robot, sampler: str, seed: int, corners: bool = True, box=None):
         if sampler not in SAMPLERS:
             raise IkpipeError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
+        check_seed(seed)
         self.robot = robot
         self.lower, self.upper = (robot.lower, robot.upper) if box is None else (np.asarray(b, np.float64)
                                                                                  for b in box)
@@ -185,8 +192,7 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
     corners = bool(corners) and region is None
     if corners and n < 2:
         raise IkpipeError("n must be >= 2 when the two corner configurations are included (or pass --no-corners)")
-    if not (isinstance(damping, (int, float)) and math.isfinite(damping) and damping >= 0):
-        raise IkpipeError(f"damping λ must be a finite number >= 0, got {damping!r}")
+    check_damping(damping)
     sizes = split_sizes(int(n), tuple(float(f) for f in split))
     box = None if region is None else (region.joint_lower, region.joint_upper)
     stream = RegionStream(robot, JointSampler(robot, sampler, seed, corners, box), damping, region)
@@ -237,6 +243,8 @@ def _create_fields(group: h5py.Group, robot: Robot, size: int) -> dict[str, h5py
 
 def _open(path: str | Path) -> h5py.File:
     path = Path(path)
+    if path.is_dir():
+        raise IkpipeError(f"dataset {path} is a folder; give the HDF5 file `ikpipe sample` wrote")
     if not path.is_file():
         raise IkpipeError(f"dataset {path} does not exist; create it with `ikpipe sample`")
     try:

@@ -179,7 +179,10 @@ def staged_outputs(out: str | os.PathLike) -> Iterator[Path]:
         ensure_writable_dir(out)
         remove_stale(out)   # the old folders a killed move left inside
     remove_stale(out.parent, out.name)
-    staging = Path(tempfile.mkdtemp(prefix=_owned_prefix(out.name), dir=out.parent))
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=_owned_prefix(out.name), dir=out.parent))
+    except OSError as exc:   # e.g. a pseudo file system that allows no new entries
+        raise IkpipeError(f"cannot create files in {out.parent}: {exc.strerror}; choose a writable path") from None
     try:
         yield staging
         ensure_writable_dir(out)

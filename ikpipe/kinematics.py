@@ -107,6 +107,7 @@ class Robot:
         self.length_unit = length_unit
         self.description = description
         self.source_text = source_text
+        self.source_path: Path | None = None   # the robot file read, when not a bundled robot
         self.task_index = np.array([TASK_ROWS.index(row) for row in self.task])
         self.lower = np.array([j.lower for j in joints], dtype=np.float64)
         self.upper = np.array([j.upper for j in joints], dtype=np.float64)
@@ -209,7 +210,7 @@ class Robot:
         pinv ``(N, dof, task)`` = Jᵀ(JJᵀ + λ²I)⁻¹ (eq. 2.24).
         """
         q = self.as_batch(q)
-        _check_damping(damping)
+        check_damping(damping)
         n = len(q)
         pose = np.empty((n, 4, 4))
         jac_out = np.empty((n, self.task_dim, self.dof))
@@ -308,7 +309,7 @@ def dls(jacobian: np.ndarray, damping: float) -> np.ndarray:
     jacobian = np.asarray(jacobian, dtype=np.float64)
     if jacobian.ndim != 3:
         raise IkpipeError(f"jacobian must have shape (N, m, n), got {jacobian.shape}")
-    _check_damping(damping)
+    check_damping(damping)
     n_conf, m, n = jacobian.shape
     out = np.empty((n_conf, n, m))
 
@@ -354,9 +355,16 @@ def _folded_cos_sin(angle: float) -> tuple[float, float]:
     return (0.0 if abs(c) < 1e-15 else c), (0.0 if abs(s) < 1e-15 else s)
 
 
-def _check_damping(damping: float) -> None:
-    if not (isinstance(damping, (int, float)) and math.isfinite(damping) and damping >= 0):
-        raise IkpipeError(f"damping λ must be a finite number >= 0, got {damping!r}")
+MAX_DAMPING = 1e6
+"""Largest damping λ accepted (robot length unit): far beyond any useful value (J† ≈ Jᵀ/λ² there),
+and small enough that λ² and the C export's constants stay finite."""
+
+
+def check_damping(damping: float) -> None:
+    """IkpipeError unless ``damping`` is a number in [0, :data:`MAX_DAMPING`]."""
+    if isinstance(damping, bool) or not (isinstance(damping, (int, float)) and math.isfinite(damping)
+                                         and 0 <= damping <= MAX_DAMPING):
+        raise IkpipeError(f"damping λ must be a number from 0 to {MAX_DAMPING:g} (robot length unit), got {damping!r}")
 
 
 def _dls_soa(jac: np.ndarray, damping: float) -> np.ndarray:
@@ -442,9 +450,13 @@ def load_robot(name_or_path: str | Path) -> Robot:
     path = Path(text)
     if path.suffix in (".yaml", ".yml") or path.exists() or "/" in text:
         missing = f"give a bundled name ({', '.join(bundled_robots())}) or a path to a YAML robot file"
+        if path.is_dir():
+            raise IkpipeError(f"robot file {path} is a folder; {missing}")
         if not path.is_file():
             raise IkpipeError(f"robot file {path} does not exist; {missing}")
-        return Robot.from_yaml_text(read_yaml_text(path, "robot file", missing=missing), str(path))
+        robot = Robot.from_yaml_text(read_yaml_text(path, "robot file", missing=missing), str(path))
+        robot.source_path = path
+        return robot
     known = bundled_robots()
     if text not in known:
         raise IkpipeError(f"unknown robot {text!r}; known robots: {', '.join(known)} "
@@ -535,7 +547,25 @@ def _robot_from_spec(spec, source: str, text: str) -> Robot:
         for i, (v, j) in enumerate(zip(home, joints)):
             if not j.continuous and not (j.lower <= v <= j.upper):
                 raise IkpipeError(f"{source}: home_deg[{i}] lies outside joint {i + 1}'s limits")
-    return Robot(name, joints, task, home=home, length_unit=unit, description=description, source_text=text)
+    robot = Robot(name, joints, task, home=home, length_unit=unit, description=description, source_text=text)
+    _check_task_reachable(robot, source)
+    return robot
+
+
+RANK_PROBES = 16
+"""Seeded configurations at which a robot's Jacobian must reach full task rank at least once."""
+
+
+def _check_task_reachable(robot: Robot, source: str) -> None:
+    """IkpipeError when J has rank < min(task, dof) at every one of :data:`RANK_PROBES` seeded
+    configurations in the limits: zero links, or a task row no joint moves (z of a planar arm).
+    Such a robot's labels would be all zero or its DLS ill-posed everywhere."""
+    q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (RANK_PROBES, robot.dof))
+    sigma = singular_values(robot.jacobian(q))
+    if np.all(sigma[:, -1] <= 1e-9 * np.maximum(sigma[:, 0], np.finfo(float).tiny)):
+        raise IkpipeError(f"{source}: the joints cannot move the tool along every task row {list(robot.task)} "
+                          f"anywhere (the Jacobian is rank-deficient at all {RANK_PROBES} probed configurations); "
+                          "check the link lengths and drop the task rows no joint moves")
 
 
 def _joint_from_entry(entry, where: str, unit: str, max_length: float) -> Joint:

@@ -117,6 +117,16 @@ def check_store(create: bool = False) -> str:
     uri = tracking_uri()
     _check_form(uri)
     database = _sqlite_path(uri)
+    if database is not None and database.exists():
+        try:
+            with open(database, "rb") as file:
+                header = file.read(16)
+        except OSError as exc:
+            raise IkpipeError(f"cannot read the MLflow store {database} (MLFLOW_TRACKING_URI): {exc.strerror}; "
+                              "set MLFLOW_TRACKING_URI to a readable SQLite file") from None
+        if header and header != b"SQLite format 3\x00":   # an empty file: SQLite starts a database in it
+            raise IkpipeError(f"the MLflow store {database} (MLFLOW_TRACKING_URI) is not an SQLite database; "
+                              "point MLFLOW_TRACKING_URI at a new or existing mlflow.db")
     if create and database is not None and not database.is_file():
         folder = database.parent
         if not folder.is_dir() or not os.access(folder, os.W_OK):

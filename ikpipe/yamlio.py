@@ -163,8 +163,12 @@ def read_yaml_text(path: str | Path, what: str, *, missing: str = "give an exist
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise IkpipeError(f"{what} {path} does not exist; {missing}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise IkpipeError(f"cannot read {what} {path}: {exc}") from None
+    except IsADirectoryError:
+        raise IkpipeError(f"{what} {path} is a folder; give a YAML file") from None
+    except UnicodeDecodeError:
+        raise IkpipeError(f"{what} {path} is not a text (UTF-8) file; give a YAML file") from None
+    except OSError as exc:
+        raise IkpipeError(f"cannot read {what} {path}: {exc.strerror}; give a readable YAML file") from None
 
 
 def load_yaml_file(path: str | Path, what: str, *, missing: str = "give an existing file"):

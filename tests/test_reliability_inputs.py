@@ -359,3 +359,98 @@ def test_the_bundled_robots_pass_the_strict_schema():
     for name in ("planar3r", "titan2", "wam7"):
         robot = load_robot(name)
         assert robot.name == name and robot.length_unit in ("m", "inch")
+
+
+# -- options and paths a probe of the CLI found accepted or crashing ---------------------------------
+
+@pytest.mark.parametrize("args, needles", [
+    (["sample", "planar3r", "--n", 60, "--seed", -1], ["seed must be a whole number from 0 to 2**63 - 1, got -1"]),
+    (["sample", "planar3r", "--n", 60, "--seed", 2**70], ["seed must be a whole number"]),
+    (["sample", "planar3r", "--n", 60, "--damping", 1e300], ["damping λ must be a number from 0 to 1e+06"]),
+    (["sample", "planar3r", "--n", 60, "--region", "{radius: 0.8}", "--corners"], ["--corners cannot be used"]),
+    (["export", "planar3r", "dls", "--damping", 1e300], ["damping λ must be a number from 0 to 1e+06"]),
+    (["export", "planar3r", "dls", "--format", ""], ["--format is empty"]),
+    (["export", "planar3r", "mlp", "--model", "{made}/planar/model", "--damping", 0.1],
+     ["--damping applies to the dls family only"]),
+    (["export", "planar3r", "mlp", "--model", "{made}/planar/model", "--format", "text", "--onnx-dtype", "float16"],
+     ["--onnx-dtype must be float32 or float64, got 'float16'"]),
+    (["export", "planar3r", "mlp", "--model", "{made}/planar/model", "--seed", -1], ["--seed must be a whole number"]),
+    (["export", "planar3r", "mlp", "--model", "{made}/planar/model", "--out-is-model"],
+     ["overlaps the model folder"]),
+])
+def test_bad_options_are_refused_before_any_work(made, tmp_path, args, needles):
+    args = [str(a).replace("{made}", str(made)) for a in args]
+    out = made / "planar" / "model" if "--out-is-model" in args else tmp_path / "out"
+    args = [a for a in args if a != "--out-is-model"] + ["--out", out]
+    before = snapshot(made)
+    assert_refused(ikpipe(*args), 2, *needles)
+    assert snapshot(made) == before and not (tmp_path / "out").exists()
+
+
+def test_sample_refuses_to_write_over_its_robot_file(tmp_path):
+    robot = tmp_path / "arm.yaml"
+    robot.write_text(PLANAR_TEXT)
+    assert_refused(ikpipe("sample", robot, "--n", 60, "--out", robot), 2, "overlaps the robot file")
+    assert robot.read_text() == PLANAR_TEXT
+
+
+def test_an_output_folder_that_allows_no_new_files_is_a_user_error(made):
+    result = ikpipe("train", "planar3r", "grnn", "--data", made / "planar.h5", "--out", "/proc/ikpipe-out")
+    assert_refused(result, 2, "cannot create files in /proc", "choose a writable path")
+
+
+def test_a_tracking_uri_at_a_file_that_is_no_database_is_refused(made, monkeypatch, tmp_path):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{made / 'planar.h5'}")
+    before = (made / "planar.h5").read_bytes()
+    result = ikpipe("train", "planar3r", "grnn", "--data", made / "planar.h5", "--out", tmp_path / "g")
+    assert_refused(result, 2, "is not an SQLite database")
+    assert (made / "planar.h5").read_bytes() == before and not (tmp_path / "g").exists()
+
+
+def test_a_dataset_given_as_the_dls_reference_is_refused(made, tmp_path):
+    result = ikpipe("eval", "planar3r", "mlp", "--model", made / "planar" / "model", "--data", made / "planar.h5",
+                    "--reference", made / "planar.h5", "--out", tmp_path / "ev", "--no-mlflow", "--no-plots")
+    assert_refused(result, 2, "is not a DLS reference")
+    assert not (tmp_path / "ev").exists()
+
+
+@pytest.mark.parametrize("metrics, needle", [([1, 2], "is not a JSON object of metrics"),
+                                             ({"circle.open.pos_err_max": float("nan")}, "not a finite number")])
+def test_report_refuses_malformed_metrics_and_writes_nothing(tmp_path, metrics, needle):
+    folder = tmp_path / "data" / "planar3r" / "grnn" / "eval"
+    folder.mkdir(parents=True)
+    (folder / "metrics.json").write_text(json.dumps(metrics))
+    assert_refused(ikpipe("report", "--data-root", tmp_path / "data", "--out", tmp_path / "r"), 2, needle)
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
+
+
+@pytest.mark.parametrize("args, needle", [(["sample", "planar3r", "--n", "abc"], "Invalid value for '--n'"),
+                                          (["sample"], "Missing argument 'robot'"),
+                                          (["train", "planar3r", "mlp", "--bogus", "1"], "No such option: --bogus")])
+def test_a_usage_error_of_the_program_is_one_line_and_exit_2(args, needle):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "ikpipe", *args], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and done.stdout == ""
+    lines = [line for line in done.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and needle in lines[0] and "--help" in lines[0], done.stderr
+
+
+def test_a_folder_or_a_binary_file_where_a_file_is_expected_is_named_as_such(made, tmp_path):
+    assert_refused(ikpipe("sample", tmp_path, "--n", 60, "--out", tmp_path / "d.h5"), 2, "is a folder")
+    assert_refused(ikpipe("sample", made / "planar.h5", "--n", 60, "--out", tmp_path / "d.h5"), 2,
+                   "is not a text (UTF-8) file")
+    assert_refused(ikpipe("train", "planar3r", "grnn", "--data", tmp_path, "--out", tmp_path / "g"), 2, "is a folder")
+    assert_refused(ikpipe("train", "planar3r", "grnn", "--data", made / "planar.h5", "--params", made / "planar.h5",
+                          "--out", tmp_path / "g"), 2, "is not a text (UTF-8) file")
+
+
+@pytest.mark.parametrize("old, new", [("a: 1.0,", "a: 0,"), ("task: [x, y]", "task: [x, y, z]")])
+def test_a_robot_whose_joints_cannot_move_every_task_row_is_refused(tmp_path, old, new):
+    assert old in PLANAR_TEXT
+    robot = tmp_path / "flat.yaml"
+    robot.write_text(PLANAR_TEXT.replace(old, new))
+    assert_refused(ikpipe("sample", robot, "--n", 60, "--out", tmp_path / "d.h5"), 2, "rank-deficient",
+                   "check the link lengths")
+    assert not (tmp_path / "d.h5").exists()

@@ -77,7 +77,7 @@ def test_malformed_robot_files_are_rejected(tmp_path, case):
 @pytest.mark.parametrize("args, message", [
     (["--n", "0"], "n must be a whole number > 0"),
     (["--n", "-3"], "n must be a whole number > 0"),
-    (["--damping", "-0.5"], "damping λ must be a finite number >= 0"),
+    (["--damping", "-0.5"], "damping λ must be a number from 0 to 1e+06"),
     (["--split", "0.6,0.3,0.3"], "split fractions must sum to 1"),
     (["--split", "a,b,c"], "comma-separated numbers"),
     (["--sampler", "halton"], "unknown sampler 'halton'"),

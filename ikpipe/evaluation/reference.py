@@ -86,7 +86,10 @@ def load(path: Path, expected: str) -> Reference | None:
     IkpipeError when the file cannot be read as a reference."""
     try:
         with h5py.File(path, "r") as f:
-            if f.attrs.get("fingerprint") != expected:
+            if "fingerprint" not in f.attrs or "named" not in f:
+                raise IkpipeError(f"{path} is not a DLS reference (the reference.h5 that `ikpipe eval ROBOT dls` "
+                                  "writes); give that file as --reference, or leave it out")
+            if f.attrs["fingerprint"] != expected:
                 return None
             named = {(name, mode): _read_track(f[f"named/{name}/{mode}"], mode)
                      for name in f.get("named", {}) for mode in f[f"named/{name}"]}

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kinematics import Robot, _check_damping, _folded_cos_sin, singular_values
+from ..kinematics import Robot, _folded_cos_sin, check_damping, singular_values
 from ..region import Region
 from .cbuild import EXACT_STATUS, CExport, c_double, check_prefix, header, run_harness, step_source
 from .verify import (C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_element_name, status_check,
@@ -289,7 +289,7 @@ def _cholesky_solve(prog: Program, gram, rhs) -> list[list[Sym]]:
 
 def generate(robot: Robot, damping: float, prefix: str = "ikpipe") -> CExport:
     """C module computing the exact DLS J† of ``robot`` with damping λ (length unit of the robot)."""
-    _check_damping(damping)
+    check_damping(damping)
     check_prefix(prefix)
     prog = Program()
     rot, pos = _chain(robot, prog)

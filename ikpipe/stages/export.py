@@ -9,32 +9,51 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .. import mlflow_runs
+from ..dataset import check_seed
 from ..errors import IkpipeError
 from ..export import FORMATS, export_dls, export_model, parse_formats
 from ..export.verify import MAX_VERIFY
 from ..fileio import staged_outputs
-from ..kinematics import Robot
+from ..kinematics import Robot, check_damping
 from ..params import export_options, read_params
 from . import to_stderr
-from .inputs import open_model
+from .inputs import check_output_apart, open_model
 
 MIN_VERIFY = 1000
 """Fewest verification configurations an export may be checked on."""
 
 
+ONNX_DTYPES = ("float32", "float64")
+"""Float types an ONNX graph is exported in (:mod:`ikpipe.export.onnx`)."""
+
+DEFAULT_DAMPING = 0.01
+"""The dls family's damping λ when none is given (robot length unit)."""
+
+
 def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, formats: str | None = None,
-        damping: float = 0.01, n_verify: int = MIN_VERIFY, seed: int = 0, onnx_dtype: str | None = None,
+        damping: float | None = None, n_verify: int = MIN_VERIFY, seed: int = 0, onnx_dtype: str | None = None,
         params_path: Path | None = None, progress: Callable[[str], None] = to_stderr) -> dict[str, dict]:
     """Export the model in ``model_dir`` (family ``dls``: the exact DLS at damping λ = ``damping``,
     robot length unit, C only) in ``formats`` (comma-separated; None: ``export.<family>.formats``,
     else every format) under ``out/<format>/``, each verified on ``n_verify`` seeded configurations.
 
     Returns ``{format: verification report}``. On a VerificationError or any IkpipeError nothing
-    under ``out`` changes. ``progress`` gets one line when the export is not logged to MLflow.
+    under ``out`` changes; every option is checked before any work. ``progress`` gets one line when
+    the export is not logged to MLflow.
     """
+    if formats is not None and not formats.strip():
+        raise IkpipeError("--format is empty; give text, c or onnx (comma-separated), or leave it out for all")
+    if damping is not None and family != "dls":
+        raise IkpipeError(f"--damping applies to the dls family only; {family} has its own J† (leave it out)")
+    damping = DEFAULT_DAMPING if damping is None else damping
+    check_damping(damping)
     options = export_options(read_params(params_path), family, robot.name, formats, onnx_dtype)
+    if options["onnx_dtype"] not in ONNX_DTYPES:
+        raise IkpipeError(f"--onnx-dtype must be {' or '.join(ONNX_DTYPES)}, got {options['onnx_dtype']!r}")
     if not MIN_VERIFY <= n_verify <= MAX_VERIFY:
         raise IkpipeError(f"--n-verify must be between {MIN_VERIFY:,} and {MAX_VERIFY:,}, got {n_verify:,}")
+    check_seed(seed, "--seed")
+    check_output_apart(out, {"model folder": model_dir, "params file": params_path})
     model_run = None
     if family == "dls":
         if parse_formats(options["formats"] or "c") != ["c"]:

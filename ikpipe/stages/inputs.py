@@ -65,3 +65,16 @@ def open_model(model_dir: Path | None, family: str, robot: Robot):
                    task_dim=model.task_dim_, kinematics_hash=model.kinematics_hash_, family=model.family,
                    want_family=family)
     return model
+
+
+def check_output_apart(out, inputs: dict[str, Path | None]) -> None:
+    """IkpipeError when the output path ``out`` is one of ``inputs`` (what → path; None skipped), lies
+    inside an input folder, or holds an input: a stage must never write over what it reads."""
+    target = Path(out).resolve()
+    for what, path in inputs.items():
+        if path is None:
+            continue
+        source = Path(path).resolve()
+        if target == source or source in target.parents or target in source.parents:
+            raise IkpipeError(f"--out {out} overlaps the {what} {path} this command reads; "
+                              "choose an output path outside it")

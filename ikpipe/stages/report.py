@@ -8,11 +8,12 @@ comparing the families.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 from ..errors import IkpipeError
 from ..evaluation import plots
-from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
+from ..fileio import staged_outputs, write_json_atomic, write_text_atomic
 
 THESIS_TABLE_6_3 = {
     "anfis": (0.04, 1.9e-4, 3.3e-4, 0.030),
@@ -88,12 +89,24 @@ def collect(data_root: Path) -> list[dict]:
             info = json.loads(info_path.read_text(encoding="utf-8")) if info_path.exists() else {}
         except (OSError, ValueError) as exc:
             raise IkpipeError(f"cannot read {path} ({exc}); rerun ikpipe eval for {robot} {family}") from exc
+        _check_metrics(path, metrics, info, f"rerun ikpipe eval for {robot} {family}")
         found.append({"robot": robot, "family": family, "metrics": metrics, "info": info,
                       "model_dir": path.parent.parent / "model"})
     if not found:
         raise IkpipeError(f"no evaluations found: {data_root}/<robot>/<family>/eval/metrics.json does not exist; "
                           "run `ikpipe eval` first (or give --data-root)")
     return sorted(found, key=lambda e: (e["robot"], e["family"] != "dls", e["family"]))
+
+
+def _check_metrics(path: Path, metrics, info, advice: str) -> None:
+    """IkpipeError unless ``metrics`` maps names to finite numbers (or null) and ``info`` is a mapping:
+    what ``ikpipe eval`` writes."""
+    if not isinstance(metrics, dict) or not isinstance(info, dict):
+        raise IkpipeError(f"{path} (or its timing.json / eval.json) is not a JSON object of metrics; {advice}")
+    for key, value in metrics.items():
+        number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if not (number or value is None):
+            raise IkpipeError(f"{path}: metric {key!r} is {value!r}, not a finite number; {advice}")
 
 
 def _fmt(value) -> str:
@@ -291,7 +304,13 @@ def build_report(entries: list[dict]) -> str:
 def write_report(data_root: Path, out_dir: Path) -> list[Path]:
     """Write ``report.md``, ``summary.json`` (every collected metric) and ``families.png`` into ``out_dir``."""
     entries = collect(data_root)
-    out_dir = ensure_writable_dir(Path(out_dir))
+    out_dir = Path(out_dir)
+    with staged_outputs(out_dir) as staging:   # all three files or none
+        _write_report_files(entries, staging)
+    return [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]
+
+
+def _write_report_files(entries: list[dict], out_dir: Path) -> None:
     write_text_atomic(out_dir / "report.md", build_report(entries))
     write_json_atomic(out_dir / "summary.json",
                       {f"{e['robot']}/{e['family']}": e["metrics"] for e in entries})
@@ -303,4 +322,3 @@ def write_report(data_root: Path, out_dir: Path) -> list[Path]:
             rows.append({"label": f"{e['robot']} {traj}", "family": e["family"], "unit": unit,
                          "open": m.get(f"{traj}.open.pos_err_max"), "closed": m.get(f"{traj}.closed.pos_err_max")})
     plots.family_comparison(rows, out_dir / "families.png")
-    return [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]

@@ -7,26 +7,34 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..dataset import read_attrs, sample, split_sizes
+from ..errors import IkpipeError
 from ..kinematics import Robot
 from ..params import sample_region
 from ..region import describe, region_from_spec
 from ..resources import check_disk
+from .inputs import check_output_apart
 
 HDF5_OVERHEAD = 1 << 20
 """Bytes a dataset file holds besides its arrays (attributes, robot file text, object headers), at most."""
 
 
 def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: str,
-        split: tuple[float, float, float], corners: bool, region_text: str | None = None,
+        split: tuple[float, float, float], corners: bool | None, region_text: str | None = None,
         params_path: Path | None = None, progress: Callable[[int, int], None] | None = None) -> str:
     """Sample ``n`` configurations of ``robot`` (in its working region, if one is given) labelled with
     DLS at damping λ = ``damping`` (robot length unit) and write the dataset at ``out``.
 
     A dataset larger than the free space beside ``out`` (:func:`dataset_bytes`) is refused before
-    any work. ``progress(done, n)`` follows the sampling. Returns a one-line summary: the count, and
-    the region with how many draws it kept.
+    any work. ``corners`` None: the two corner configurations without a region, none with one (they
+    lie outside any task region: True with a region is refused). ``progress(done, n)`` follows the
+    sampling. Returns a one-line summary: the count, and the region with how many draws it kept.
     """
     spec, where = sample_region(params_path, robot.name, region_text)
+    if corners and spec is not None:
+        raise IkpipeError(f"--corners cannot be used with a working region ({where}): the corner "
+                          "configurations lie outside it; leave out --corners")
+    corners = spec is None if corners is None else corners
+    check_output_apart(out, {"robot file": robot.source_path, "params file": params_path})
     if isinstance(n, int) and n > 0:   # sample() refuses other values with its own message
         split_sizes(n, split)   # a bad split is named before the size
         check_disk(Path(out).parent, dataset_bytes(robot, n), f"a dataset of {n:,} configurations of {robot.name}",
