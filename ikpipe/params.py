@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from pathlib import Path
 
 from .errors import IkpipeError
@@ -105,16 +106,59 @@ def train_hyper(doc: dict, family: str, robot: str, overrides: dict) -> dict:
     return {**family_section(doc, "train", family, robot), **overrides}
 
 
-def eval_settings(doc: dict) -> dict:
-    """The ``eval`` section merged over :data:`EVAL_DEFAULTS` (nested mappings merged key by key)."""
+MAX_TIMING_REPEATS = 100
+"""Most ``eval.timing_repeats`` (each times ``timing_steps`` calls of every IK method)."""
+
+MAX_SUITE_PATHS = 10_000
+"""Most ``eval.suite.count`` paths (each tracked step by step in every mode)."""
+
+MAX_SUITE_TRIES = 100
+"""Most ``eval.suite.tries`` (candidates drawn per kept path at worst)."""
+
+
+def eval_settings(doc: dict, source: str = "params.yaml") -> dict:
+    """The ``eval`` section merged over :data:`EVAL_DEFAULTS` (nested mappings merged key by key),
+    its modes, gain, timing and suite size checked (IkpipeError naming ``source``, the params file);
+    the trajectories and the rest of the suite are checked where they are built
+    (:func:`ikpipe.evaluation.trajectories.build_all`, :func:`ikpipe.evaluation.suite.suite_spec`)."""
     section = doc.get("eval")
     out = copy.deepcopy(EVAL_DEFAULTS)
     if section is None:
         return out
     if not isinstance(section, dict):
-        raise IkpipeError("params.yaml: 'eval' must be a mapping (see EVAL_DEFAULTS in ikpipe/params.py)")
+        raise IkpipeError(f"{source}: 'eval' must be a mapping (see EVAL_DEFAULTS in ikpipe/params.py)")
     _merge(out, section)
+    modes, allowed = out["modes"], EVAL_DEFAULTS["modes"]
+    if (not isinstance(modes, list) or not modes or any(not isinstance(m, str) or m not in allowed for m in modes)
+            or len(set(modes)) != len(modes)):
+        raise IkpipeError(f"{source}: eval.modes must be a non-empty list of distinct modes among "
+                          f"{', '.join(allowed)}, got {modes!r}")
+    gain = out["closed_loop_gain"]
+    if not _number(gain) or not 0 < gain < math.inf:
+        raise IkpipeError(f"{source}: eval.closed_loop_gain must be a number > 0 (1/s), got {gain!r}")
+    _check_int(out, "timing_repeats", 1, MAX_TIMING_REPEATS, source)
+    _check_int(out, "timing_steps", 1, None, source)
+    # the suite's size only: suite_spec checks the rest of it (its keys, types, by_robot's form)
+    suite = out["suite"] if isinstance(out["suite"], dict) else {}
+    by_robot = suite.get("by_robot") if isinstance(suite.get("by_robot"), dict) else {}
+    parts = {"eval.suite.": suite, **{f"eval.suite.by_robot.{name}.": part for name, part in by_robot.items()}}
+    for where, part in parts.items():
+        for key, low, high in (("count", 0, MAX_SUITE_PATHS), ("tries", 1, MAX_SUITE_TRIES)):
+            if isinstance(part, dict) and key in part:
+                _check_int(part, key, low, high, source, where)
     return out
+
+
+def _number(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float))
+
+
+def _check_int(section: dict, key: str, low: int, high: int | None, source: str, where: str = "eval.") -> None:
+    """IkpipeError naming ``source`` and ``<where><key>`` unless ``section[key]`` is an integer in [low, high]."""
+    value = section[key]
+    if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
+        bound = f">= {low}" if high is None else f">= {low} and <= {high:,}"
+        raise IkpipeError(f"{source}: {where}{key} must be an integer {bound}, got {value!r}")
 
 
 def _merge(base: dict, extra: dict) -> None:
@@ -125,17 +169,17 @@ def _merge(base: dict, extra: dict) -> None:
             base[key] = copy.deepcopy(value)
 
 
-def eval_damping(doc: dict) -> float:
+def eval_damping(doc: dict, source: str = "params.yaml") -> float:
     """The DLS damping λ (robot length unit) of the reference when no dataset gives it:
-    ``eval.damping``, else ``sample.damping``."""
+    ``eval.damping``, else ``sample.damping`` (IkpipeError naming ``source``, the params file)."""
     for section in ("eval", "sample"):
         value = doc[section].get("damping") if isinstance(doc.get(section), dict) else None
         if value is not None:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-                raise IkpipeError(f"params.yaml: {section}.damping must be a number >= 0, got {value!r}")
+                raise IkpipeError(f"{source}: {section}.damping must be a number >= 0, got {value!r}")
             return float(value)
     raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
-                      "or set eval.damping in params.yaml")
+                      f"or set eval.damping in {source}")
 
 
 def export_options(doc: dict, family: str, robot: str, formats: str | None, onnx_dtype: str | None) -> dict:
@@ -192,7 +236,73 @@ def _hydra_value(value, path: str) -> str:
                       f"(use numbers, strings, lists and mappings with identifier keys)")
 
 
+PRESET_SECTIONS = ("families", "sample", "train", "eval", "export")
+"""The top-level sections of params.yaml, and so of a preset."""
+
+
+def check_preset(current: dict, preset, source: str, known_families, params_name: str = "params.yaml") -> None:
+    """IkpipeError naming ``source`` (the preset) unless ``preset`` can stand for ``current`` (the
+    params file ``params_name``): a mapping of every section of :data:`PRESET_SECTIONS` and no
+    other, ``families`` a list of ``known_families``, ``train`` and ``export`` mappings of known
+    families, and every value of the same kind (number, string, boolean, list, mapping) as
+    ``current``'s at the same key (null stands for any). What it catches would otherwise become
+    `dvc exp run` overrides deleting or retyping parameters."""
+    example = "e.g. params/thesis.yaml"
+    if not isinstance(preset, dict) or not preset:
+        raise IkpipeError(f"{source} is {'empty' if not preset else 'not a YAML mapping'}: a preset is a params "
+                          f"file with the sections {', '.join(PRESET_SECTIONS)} ({example})")
+    unknown = [str(key) for key in preset if key not in PRESET_SECTIONS]
+    missing = [key for key in PRESET_SECTIONS if key not in preset]
+    if unknown or missing:
+        problem = f"unknown section(s) {', '.join(unknown)}" if unknown else f"no section {', '.join(missing)}"
+        raise IkpipeError(f"{source} has {problem}: a preset is a params file with the sections "
+                          f"{', '.join(PRESET_SECTIONS)} ({example})")
+    known = sorted(known_families)
+    families = preset["families"]
+    if not isinstance(families, list) or not families or any(f not in known for f in families):
+        raise IkpipeError(f"{source}: families must be a non-empty list of model families among "
+                          f"{', '.join(known)}, got {families!r}")
+    for section in ("train", "export"):
+        if not isinstance(preset[section], dict):
+            raise IkpipeError(f"{source}: {section} must map model families to their settings")
+        strange = [str(f) for f in preset[section] if f not in known]
+        if strange:
+            raise IkpipeError(f"{source}: {section} has unknown model family {', '.join(strange)}; "
+                              f"known: {', '.join(known)}")
+    _check_kinds(current, preset, "", source, params_name)
+
+
+def _kind(value) -> str | None:
+    """What a value is, in messages; None for null (which stands for any)."""
+    if value is None:
+        return None
+    for kinds, name in ((bool, "a boolean"), ((int, float), "a number"), (str, "a string"), (list, "a list"),
+                        (dict, "a mapping")):
+        if isinstance(value, kinds):
+            return name
+    return type(value).__name__
+
+
+def _check_kinds(current: dict, preset: dict, prefix: str, source: str, params_name: str) -> None:
+    for key, value in preset.items():
+        if key not in current:
+            continue
+        path, old = f"{prefix}{key}", current[key]
+        kind, old_kind = _kind(value), _kind(old)
+        if kind is not None and old_kind is not None and kind != old_kind:
+            raise IkpipeError(f"{source}: {path} is {kind} ({value!r}) where {params_name} has {old_kind} "
+                              f"({old!r}); give {old_kind}")
+        if isinstance(value, dict) and isinstance(old, dict):
+            _check_kinds(old, value, f"{path}.", source, params_name)
+
+
 def preset_arguments(params_path: Path, preset_path: Path) -> list[str]:
     """``dvc exp run`` arguments that run preset ``preset_path`` over ``params_path``: one
-    ``--set-param=<override>`` per override of :func:`preset_overrides`."""
-    return [f"--set-param={o}" for o in preset_overrides(read_params(params_path), read_params(preset_path))]
+    ``--set-param=<override>`` per override of :func:`preset_overrides`, once the preset passed
+    :func:`check_preset`."""
+    from .models import FAMILIES   # the registry: not loaded by the stages that read params
+
+    current = read_params(params_path)
+    preset = load_yaml_file(preset_path, "PRESET", missing="give an existing preset file, e.g. params/thesis.yaml")
+    check_preset(current, preset, f"PRESET {preset_path}", FAMILIES, str(params_path))
+    return [f"--set-param={o}" for o in preset_overrides(current, preset)]

@@ -115,9 +115,11 @@ def _expanded_nodes(root) -> int:
     return sizes[id(root)]
 
 
-# exponent floats without a dot (``1e-06``) are numbers, as in YAML 1.2 and DVC: ``dvc exp run
-# --set-param`` writes small floats that way, and YAML 1.1's resolver would read them as strings
-_LimitedLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
+# exponent floats without a dot or without an exponent sign (``1e-06``, ``1.0e9``, ``2.5E10``) are
+# numbers, as in YAML 1.2 and DVC: ``dvc exp run --set-param`` writes small floats that way, and YAML
+# 1.1's resolver would read them as strings; the exponent is required, so integers stay integers
+_LimitedLoader.add_implicit_resolver("tag:yaml.org,2002:float",
+                                     re.compile(r"^[-+]?[0-9][0-9_]*(\.[0-9_]*)?[eE][-+]?[0-9]+$"),
                                      list("-+0123456789"))
 
 

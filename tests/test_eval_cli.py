@@ -130,6 +130,32 @@ def test_bad_params_exit_2_with_a_message(workdir, section, message):
     assert not (workdir / "bad" / "metrics.json").exists()
 
 
+@pytest.mark.parametrize("family", ["dls", "mlp"])
+@pytest.mark.parametrize("section, message", [
+    ({"closed_loop_gain": "ten"}, "{path}: eval.closed_loop_gain must be a number > 0 (1/s), got 'ten'"),
+    ({"timing_repeats": -3}, "{path}: eval.timing_repeats must be an integer >= 1 and <= 100, got -3"),
+    ({"timing_steps": -3}, "{path}: eval.timing_steps must be an integer >= 1, got -3"),
+    ({"modes": ["open", "sideways"]}, "{path}: eval.modes must be a non-empty list of distinct modes"),
+    ({"suite": {"count": 10**9}}, "{path}: eval.suite.count must be an integer >= 0 and <= 10,000"),
+    ({"suite": {"count": 3, "duration": 1.0, "by_robot": {"planar3r": {"speed": -1}}}},
+     "{path}: eval.suite.speed must be a number > 0"),
+    ({"trajectories": trajectories({"planar3r": {"circle": {"dt": 0.0}}})},
+     "{path}: eval.trajectories.planar3r.circle: 'dt' must be a number > 0"),
+])
+def test_bad_eval_settings_exit_2_naming_the_given_params_file_before_any_tracking(workdir, family, section,
+                                                                                   message):
+    path = params_file(workdir, "given.yaml", {**SHORT, **section})
+    out = workdir / f"given_{family}"
+    model = ["--model", workdir / "model"] if family == "mlp" else []
+    res = invoke("eval", "planar3r", family, *model, "--data", workdir / "ds.h5", "--out", out,
+                 "--params", path, "--no-mlflow", "--no-plots")
+    assert res.exit_code == 2, res.output
+    output = " ".join(res.output.split())
+    assert message.format(path=path) in output and "params.yaml" not in output
+    assert "tracking" not in output and len(res.output.strip().splitlines()) == 1
+    assert not out.exists()
+
+
 def test_model_for_another_robot_and_misuse_exit_2(workdir):
     damped = params_file(workdir, "damped.yaml", {**SHORT, "damping": 0.01})
     cases = [

@@ -69,3 +69,58 @@ def test_a_missing_preset_file_exits_2_naming_it(tmp_path):
     result = CliRunner().invoke(app, ["preset", str(tmp_path / "nope.yaml"), "--params", str(REPO / "params.yaml")])
     assert result.exit_code == 2
     assert "nope.yaml does not exist" in " ".join(result.output.split())
+
+
+def preset_run(tmp_path, text: str):
+    """`ikpipe preset` of a preset file holding ``text`` over the repository's params.yaml."""
+    path = tmp_path / "preset.yaml"
+    path.write_text(text)
+    return CliRunner().invoke(app, ["preset", str(path), "--params", str(REPO / "params.yaml")])
+
+
+def thesis_with(change) -> str:
+    """params/thesis.yaml with ``change`` (a function editing the parsed document) applied, as YAML."""
+    doc = yaml.safe_load((REPO / "params/thesis.yaml").read_text())
+    change(doc)
+    return yaml.safe_dump(doc, sort_keys=False)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", "PRESET {path} is empty: a preset is a params file with the sections families, sample, train, eval, export"),
+    ("# nothing\n", "is empty: a preset is a params file"),
+    ("[1, 2]\n", "is not a YAML mapping: a preset is a params file"),
+    ((REPO / "ikpipe/robots/planar3r.yaml").read_text(), "has unknown section(s) name"),
+    (thesis_with(lambda d: d.update(extra={"a": 1})), "has unknown section(s) extra"),
+    (thesis_with(lambda d: d.pop("export")), "has no section export"),
+    (thesis_with(lambda d: d.update(families=["mlp", "svm"])), "families must be a non-empty list of model families"),
+    (thesis_with(lambda d: d["train"].update(svm={"c": 1})), "train has unknown model family svm; known: anfis,"),
+    (thesis_with(lambda d: d["export"].update(svm={"formats": "c"})), "export has unknown model family svm"),
+    (thesis_with(lambda d: d.update(train=[1])), "train must map model families to their settings"),
+    (thesis_with(lambda d: d["sample"]["planar3r"].update(n="a lot")),
+     "sample.planar3r.n is a string ('a lot') where {params} has a number (10002); give a number"),
+    (thesis_with(lambda d: d["eval"].update(modes={"open": 1})), "eval.modes is a mapping"),
+    (thesis_with(lambda d: d["train"]["mlp"].update(hidden=30)), "train.mlp.hidden is a number (30) where"),
+    (thesis_with(lambda d: d["train"]["rbf"].update(design=True)), "train.rbf.design is a boolean (True)"),
+])
+def test_a_preset_that_is_not_a_params_file_exits_2_and_prints_no_override(tmp_path, text, message):
+    result = preset_run(tmp_path, text)
+    assert result.exit_code == 2, result.output
+    output = " ".join(result.output.split())
+    assert message.format(path=tmp_path / "preset.yaml", params=REPO / "params.yaml") in output
+    assert "--set-param" not in output and len(result.output.strip().splitlines()) == 1
+
+
+def test_null_and_int_for_float_are_accepted_in_a_preset(tmp_path):
+    def change(doc):
+        doc["eval"]["closed_loop_gain"] = 10     # params.yaml: 10.0, the same kind
+        doc["eval"]["suite"] = None              # null disables the suite
+    result = preset_run(tmp_path, thesis_with(change))
+    assert result.exit_code == 0, result.output
+    assert "--set-param=eval.closed_loop_gain=10" in result.output.splitlines()
+
+
+def test_a_missing_preset_file_is_named_as_the_preset_argument(tmp_path):
+    result = CliRunner().invoke(app, ["preset", str(tmp_path / "nope.yaml"), "--params", str(REPO / "params.yaml")])
+    assert result.exit_code == 2
+    output = " ".join(result.output.split())
+    assert "PRESET" in output and "give an existing preset file" in output and "--params" not in output
