@@ -123,6 +123,18 @@ def ensure_writable_dir(directory: Path) -> Path:
     return directory
 
 
+def check_can_create(directory: Path) -> None:
+    """IkpipeError unless ``directory`` is, or could be created as, a writable folder; creates
+    nothing (for a check before any work)."""
+    directory = Path(directory)
+    if directory.exists() and not directory.is_dir():
+        raise IkpipeError(f"output folder {directory} is a file; give a folder")
+    existing = next(p for p in (directory, *directory.absolute().parents) if p.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise IkpipeError(f"cannot create output folder {directory}: {existing} is not a writable folder; "
+                          "choose a writable path")
+
+
 @contextmanager
 def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success.

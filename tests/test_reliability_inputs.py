@@ -454,3 +454,17 @@ def test_a_robot_whose_joints_cannot_move_every_task_row_is_refused(tmp_path, ol
     assert_refused(ikpipe("sample", robot, "--n", 60, "--out", tmp_path / "d.h5"), 2, "rank-deficient",
                    "check the link lengths")
     assert not (tmp_path / "d.h5").exists()
+
+
+def test_eval_refuses_an_output_over_its_inputs_before_tracking(made, tmp_path):
+    model = made / "planar" / "model"
+    before = snapshot(made)
+    for out, needle in ((model, "overlaps the model folder"), (made / "planar.h5", "overlaps the dataset")):
+        result = ikpipe("eval", "planar3r", "mlp", "--model", model, "--data", made / "planar.h5", "--out", out,
+                        "--no-mlflow", "--no-plots")
+        assert_refused(result, 2, needle)
+    (tmp_path / "file").write_text("x")
+    result = ikpipe("eval", "planar3r", "mlp", "--model", model, "--data", made / "planar.h5", "--out",
+                    tmp_path / "file", "--no-mlflow", "--no-plots")
+    assert_refused(result, 2, "output folder", "is a file")
+    assert snapshot(made) == before

@@ -130,7 +130,8 @@ def test_the_region_drops_paths_the_whole_box_keeps():
 
 
 def test_suite_metrics_equal_single_path_tracking_and_closed_form_fk():
-    settings = eval_settings({"eval": {"trajectories": {"planar3r": {"circle": {"duration": 0.5}, "rectangle": None}},
+    settings = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"circle": {"duration": 0.5},
+                                                                                  "rectangle": None}}),
                                        "suite": SMALL}})
     spec = suite_spec(PLANAR, settings["suite"])
     exact = dls_predictor(PLANAR, 0.01)

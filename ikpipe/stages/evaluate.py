@@ -13,6 +13,7 @@ from pathlib import Path
 from .. import mlflow_runs
 from ..dataset import dataset_region, read_attrs
 from ..errors import IkpipeError
+from ..fileio import check_can_create
 from ..evaluation import dls_reference, evaluate, write_outputs
 from ..evaluation.reference import fingerprint, load as load_reference, save as save_reference
 from ..evaluation.suite import suite_spec
@@ -20,7 +21,7 @@ from ..evaluation.trajectories import build_all
 from ..kinematics import Robot
 from ..params import eval_damping, eval_settings, read_params
 from . import to_stderr
-from .inputs import check_made_for, open_model
+from .inputs import check_made_for, check_output_apart, open_model
 
 
 def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = None, data: Path | None = None,
@@ -37,6 +38,9 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
     ``out_dir/reference.h5``; a family reads ``reference_path`` when it was made for the same inputs
     (else it tracks the DLS itself and says so).
     """
+    check_output_apart(out_dir, {"model folder": model_dir, "dataset": data, "DLS reference": reference_path,
+                                 "params file": params_path})
+    check_can_create(Path(out_dir))
     if mlflow:
         mlflow_runs.check_store(create=family == "dls")   # the DLS's run may create the store
     source = "params.yaml" if params_path is None else str(params_path)
