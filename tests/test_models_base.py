@@ -125,7 +125,9 @@ def test_base_rotation_model_learns_on_q2_to_qn_and_is_equivariant():
 def test_base_rotation_is_refused_when_the_task_breaks_the_symmetry(tmp_path):
     joint = "{type: revolute, a: 1.0, alpha_deg: 0, d: 0, min_deg: -90, max_deg: 90}"
     path = tmp_path / "xonly.yaml"
-    path.write_text(f"name: xonly\ntask: [x, z]\njoints:\n  - {joint}\n  - {joint}\n")
+    # the first joint's twist tips the second's axis horizontal, so the arm moves along z too
+    path.write_text(f"name: xonly\ntask: [x, z]\njoints:\n  - {joint.replace('alpha_deg: 0', 'alpha_deg: 90')}\n"
+                    f"  - {joint}\n")
     robot = load_robot(path)
     q, y = labels(robot, 20)
     with pytest.raises(IkpipeError, match="base_rotation"):

@@ -165,7 +165,8 @@ def test_bad_input_exits_2_and_writes_nothing(case, datasets, tmp_path, monkeypa
         args += ["--params", tmp_path / "params.yaml"]
     if case == "base_rotation_on_xz_task":
         joint = "{type: revolute, a: 1.0, alpha_deg: 0, d: 0, min_deg: -90, max_deg: 90}"
-        (tmp_path / "xz.yaml").write_text(f"name: xz\ntask: [x, z]\njoints:\n  - {joint}\n  - {joint}\n")
+        tipped = joint.replace("alpha_deg: 0", "alpha_deg: 90")   # the second axis horizontal: z moves
+        (tmp_path / "xz.yaml").write_text(f"name: xz\ntask: [x, z]\njoints:\n  - {tipped}\n  - {joint}\n")
         assert ikpipe("sample", tmp_path / "xz.yaml", "--n", 20, "--out", tmp_path / "xz.h5").exit_code == 0
         args[1], args[4] = tmp_path / "xz.yaml", tmp_path / "xz.h5"
     for s in sets:
