@@ -22,7 +22,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .errors import IkpipeError
-from .interrupts import install as install_signal_handlers
+from .interrupts import install as install_signal_handlers, raise_if_interrupted
 
 RobotArgument = Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")]
 ModelOption = Annotated[Path | None, typer.Option("--model", help="Model folder written by `ikpipe train` (OUT/model).")]
@@ -62,7 +62,9 @@ def command(name: str | None = None):
         @functools.wraps(function)
         def wrapper(*args, **kwargs):
             try:
-                return function(*args, **kwargs)
+                result = function(*args, **kwargs)
+                raise_if_interrupted()   # a signal whose exception Python discarded still ends the command
+                return result
             except IkpipeError as exc:
                 err_console.print(f"[bold red]error:[/] {_one_line(exc)}", highlight=False, soft_wrap=True)
                 raise typer.Exit(code=2) from None

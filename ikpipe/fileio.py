@@ -27,6 +27,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import IkpipeError
+from .interrupts import raise_if_interrupted
 
 NO_SPACE = (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
 """errno values of a write that failed for lack of space (disk full, file size limit, quota)."""
@@ -156,6 +157,7 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
+        raise_if_interrupted()   # an interrupt whose exception was discarded must not commit the file
         os.chmod(tmp, 0o644)
         os.replace(tmp, target)
     except BaseException as exc:
@@ -197,6 +199,7 @@ def staged_outputs(out: str | os.PathLike) -> Iterator[Path]:
         raise IkpipeError(f"cannot create files in {out.parent}: {exc.strerror}; choose a writable path") from None
     try:
         yield staging
+        raise_if_interrupted()
         ensure_writable_dir(out)
         with _signals_held():
             for entry in sorted(staging.iterdir()):

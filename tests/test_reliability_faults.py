@@ -325,3 +325,20 @@ def test_bad_input_found_during_the_fit_leaves_no_run_and_no_model(work, monkeyp
     with sqlite3.connect(work[1][len("sqlite:///"):]) as db:
         active = dict(db.execute("SELECT run_uuid, status FROM runs WHERE lifecycle_stage = 'active'"))
     assert active == {k: v for k, v in before.items() if k in active} and set(before) >= set(active)
+
+
+def test_a_signal_whose_exception_python_discarded_still_commits_nothing(tmp_path, monkeypatch):
+    # e.g. a SIGTERM handled inside a weakref callback during h5py's garbage collection: Python
+    # prints "Exception ignored" and goes on, so the recorded signal must stop the commit
+    from ikpipe import interrupts
+    from ikpipe.fileio import atomic_output, staged_outputs
+
+    monkeypatch.setattr(interrupts, "_received", [signal.SIGTERM])
+    with pytest.raises(interrupts.Interrupted) as caught:
+        with atomic_output(tmp_path / "f.txt") as tmp:
+            tmp.write_text("partial")
+    assert caught.value.code == 128 + signal.SIGTERM
+    with pytest.raises(interrupts.Interrupted):
+        with staged_outputs(tmp_path / "out") as staging:
+            (staging / "model.json").write_text("{}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
