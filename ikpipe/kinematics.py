@@ -355,6 +355,9 @@ def _folded_cos_sin(angle: float) -> tuple[float, float]:
     return (0.0 if abs(c) < 1e-15 else c), (0.0 if abs(s) < 1e-15 else s)
 
 
+DEFAULT_DAMPING = 0.01
+"""DLS damping λ (robot length unit) where none is given: the labels' and the DLS export's default."""
+
 MAX_DAMPING = 1e6
 """Largest damping λ accepted (robot length unit): far beyond any useful value (J† ≈ Jᵀ/λ² there),
 and small enough that λ² and the C export's constants stay finite."""

@@ -115,7 +115,7 @@ def test_steps_outside_the_dataset_region_are_counted_for_the_dls_and_the_model(
 
 
 @pytest.mark.parametrize("section, message", [
-    ({"trajectories": {"planar3r": {"spiral": {"dt": 0.01, "duration": 1.0}}}}, "unknown trajectory 'spiral'"),
+    ({"trajectories": {"planar3r": {"spiral": {"dt": 0.01, "duration": 1.0}}}}, "bad.yaml: eval.trajectories.planar3r.spiral: unknown trajectory kind 'spiral'"),
     ({"trajectories": trajectories({"planar3r": {"circle": {"dt": 0.0}}})}, "'dt' must be a number > 0"),
     ({"trajectories": trajectories({"planar3r": {"circle": {"radius": 1.0, "center_angle_deg": 90.0}}})},
      "leaves the workspace of planar3r at t ="),

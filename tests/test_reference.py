@@ -5,7 +5,7 @@ import pytest
 
 from conftest import trajectories
 from ikpipe.errors import IkpipeError
-from ikpipe.evaluation import dls_reference, evaluate
+from ikpipe.evaluation import dls_reference, evaluate, plan
 from ikpipe.evaluation.reference import fingerprint, load, save
 from ikpipe.evaluation.rollout import dls_predictor
 from ikpipe.kinematics import load_robot
@@ -22,26 +22,26 @@ SETTINGS = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"c
 def test_a_stored_reference_gives_the_metrics_of_tracking_the_dls_again(tmp_path):
     exact = dls_predictor(PLANAR, 0.01)
     model = lambda q: exact(q) * 1.02   # noqa: E731  a predictor that is not the DLS
-    computed, _ = evaluate(PLANAR, model, SETTINGS, 0.01, timing=False, region=REGION)
-    save(tmp_path / "reference.h5", dls_reference(PLANAR, SETTINGS, 0.01, REGION))
+    computed, _ = evaluate(PLANAR, model, plan(PLANAR, SETTINGS), 0.01, timing=False, region=REGION)
+    save(tmp_path / "reference.h5", dls_reference(PLANAR, plan(PLANAR, SETTINGS), 0.01, REGION))
     stored = load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.01, REGION))
     assert stored is not None and len(stored.suite_kept) == computed["suite.paths"] == 3
     assert set(stored.named) == {(t, m) for t in ("circle", "rectangle") for m in ("open", "closed")}
-    reused, _ = evaluate(PLANAR, model, SETTINGS, 0.01, timing=False, region=REGION, reference=stored)
+    reused, _ = evaluate(PLANAR, model, plan(PLANAR, SETTINGS), 0.01, timing=False, region=REGION, reference=stored)
     assert reused == computed
     assert computed["circle.open.pos_err_max_ratio"] > 1.0   # the comparison itself is not trivial
 
 
 def test_a_reference_for_other_inputs_is_not_used(tmp_path):
-    save(tmp_path / "reference.h5", dls_reference(PLANAR, SETTINGS, 0.01, REGION))
+    save(tmp_path / "reference.h5", dls_reference(PLANAR, plan(PLANAR, SETTINGS), 0.01, REGION))
     assert load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.02, REGION)) is None
     assert load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.01, None)) is None
     stale = load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.01, REGION))
     other = eval_settings({"eval": {**SETTINGS, "closed_loop_gain": 5.0}})
     # evaluate() checks the fingerprint itself: the stale reference is recomputed, not trusted (its
     # closed-loop tracks, at gain 10, would change the closed-loop metrics)
-    assert evaluate(PLANAR, None, other, 0.01, timing=False, region=REGION, reference=stale)[0] == \
-        evaluate(PLANAR, None, other, 0.01, timing=False, region=REGION)[0]
+    assert evaluate(PLANAR, None, plan(PLANAR, other), 0.01, timing=False, region=REGION, reference=stale)[0] == \
+        evaluate(PLANAR, None, plan(PLANAR, other), 0.01, timing=False, region=REGION)[0]
 
 
 def test_an_unreadable_reference_is_refused_with_advice(tmp_path):

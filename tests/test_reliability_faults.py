@@ -317,6 +317,16 @@ def test_export_verification_and_eval_trajectories_have_bounds(work, monkeypatch
     assert result.exit_code == 2
     assert "trajectory circle (100,000,000,000 steps) needs about 80 TB of memory" in result.output
     assert not (tmp_path / "e").exists() and not (tmp_path / "ev").exists()
+    params.write_text("eval:\n  suite: {count: 24, duration: 1.0e+7, by_robot: {planar3r: {dt: 0.01}}}\n"
+                      "  trajectories:\n    planar3r:\n      circle: {radius: 0.3, center_angle_deg: 0, yaw_deg: 0,\n"
+                      "               tilt_deg: 0, duration: 1.0, dt: 0.01}\n")
+    result = ikpipe_cli("eval", "planar3r", "dls", "--data", folder / "d.h5", "--out", tmp_path / "ev",
+                        "--params", params, "--no-mlflow")
+    assert result.exit_code == 2
+    suite_steps = 24 * 1_000_000_001 + 101                # the suite's paths and the circle, with t = 0
+    assert (f"tracking 1 named and 24 suite path(s) in 2 mode(s) ({suite_steps:,} steps per mode) needs about "
+            f"{800 * 2 * suite_steps / 1e12:.3g} TB of memory") in " ".join(result.output.split())
+    assert not (tmp_path / "ev").exists()
 
 
 def test_bad_input_found_during_the_fit_leaves_no_run_and_no_model(work, monkeypatch):

@@ -15,6 +15,7 @@ from mlflow.tracking import MlflowClient
 from typer.testing import CliRunner
 
 from ikpipe.cli import app
+from ikpipe.export import text as text_export
 from ikpipe.kinematics import load_robot
 from ikpipe.models import FAMILIES
 
@@ -405,6 +406,23 @@ def test_a_tracking_uri_at_a_file_that_is_no_database_is_refused(made, monkeypat
     result = ikpipe("train", "planar3r", "grnn", "--data", made / "planar.h5", "--out", tmp_path / "g")
     assert_refused(result, 2, "is not an SQLite database")
     assert (made / "planar.h5").read_bytes() == before and not (tmp_path / "g").exists()
+
+
+def test_a_folder_given_as_the_dls_reference_is_called_a_folder(made, tmp_path):
+    result = ikpipe("eval", "planar3r", "mlp", "--model", made / "planar" / "model", "--data", made / "planar.h5",
+                    "--reference", made, "--out", tmp_path / "ev", "--no-mlflow", "--no-plots")
+    assert_refused(result, 2, f"--reference {made} is a folder; give the reference.h5")
+    assert not (tmp_path / "ev").exists()
+
+
+def test_onnx_for_a_family_without_a_graph_is_refused_before_any_other_format_is_built(made, tmp_path, monkeypatch):
+    result = ikpipe("train", "planar3r", "grnn", "--data", made / "planar.h5", "--out", tmp_path / "grnn")
+    assert result.exit_code == 0, result.output
+    monkeypatch.setattr(text_export, "build", lambda model: pytest.fail("the text export was built first"))
+    result = ikpipe("export", "planar3r", "grnn", "--model", tmp_path / "grnn" / "model", "--format", "text,onnx",
+                    "--out", tmp_path / "e")
+    assert_refused(result, 2, "ONNX export not supported for grnn yet")
+    assert not (tmp_path / "e").exists()
 
 
 def test_a_dataset_given_as_the_dls_reference_is_refused(made, tmp_path):

@@ -155,7 +155,7 @@ def test_a_null_trajectory_is_dropped_and_a_kind_may_differ_from_the_name():
 @pytest.mark.parametrize("definition, message", [
     ({"duration": 10.0, "dt": 0.01}, r"eval.trajectories.planar3r.circle: missing parameter 'center_angle_deg'"),
     ({**spec(PLANAR, "circle"), "speed": 2.0}, r"eval.trajectories.planar3r.circle: unknown parameter 'speed' for a circle"),
-    ({**spec(PLANAR, "circle"), "kind": "spiral"}, r"unknown trajectory 'spiral' \(in eval.trajectories.planar3r.circle\)"),
+    ({**spec(PLANAR, "circle"), "kind": "spiral"}, r"params.yaml: eval.trajectories.planar3r.circle: unknown trajectory kind 'spiral'"),
     ({**spec(PLANAR, "circle"), "duration": 0}, r"eval.trajectories.planar3r.circle: 'duration' must be a number > 0, got 0"),
     ({**spec(PLANAR, "circle"), "dt": "fast"}, r"eval.trajectories.planar3r.circle: 'dt' must be a finite number, got 'fast'"),
     ({**spec(PLANAR, "circle"), "radius": -0.1}, r"'radius' must be a number > 0, got -0.1"),

@@ -22,12 +22,13 @@ from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
 from ..kinematics import Robot
 from ..region import Region
+from ..resources import check_memory
 from . import metrics as M
 from . import plots
 from .reference import Reference, fingerprint
 from .suite import select_paths, suite_metrics, suite_paths, suite_spec
 from .rollout import MODES, Predictor, Track, dls_predictor, track_batch
-from .trajectories import Trajectory, build_all
+from .trajectories import TRACK_BYTES_PER_STEP, Trajectory, build_all
 
 
 @dataclass
@@ -42,16 +43,48 @@ class TrajectoryResult:
     ref_curves: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
-def evaluate(robot: Robot, predictor: Predictor | None, settings: dict, damping: float, *,
+@dataclass(frozen=True)
+class EvalPlan:
+    """What an evaluation of one robot tracks, built and checked once (:func:`plan`): the complete eval
+    settings, the modes, the closed-loop gain, the named trajectories and the suite's parameters (None:
+    no suite)."""
+
+    settings: dict
+    modes: list[str]
+    gain: float
+    trajectories: list[Trajectory]
+    suite: dict | None
+
+
+def plan(robot: Robot, settings: dict, source: str = "params.yaml") -> EvalPlan:
+    """The :class:`EvalPlan` of ``settings`` (:func:`ikpipe.params.eval_settings`) for ``robot``;
+    IkpipeError naming ``source``, the params file, for a bad definition."""
+    modes = settings.get("modes", list(MODES))
+    if not isinstance(modes, list) or not modes or any(m not in MODES for m in modes):
+        raise IkpipeError(f"{source}: eval.modes must be a non-empty list of {', '.join(MODES)}, got {modes!r}")
+    trajs = build_all(robot, settings, source)
+    if any(traj.name.startswith("suite") for traj in trajs):
+        raise IkpipeError(f"{source}: no trajectory name may start with 'suite' (the generalisation suite's "
+                          "paths and metrics)")
+    spec = suite_spec(robot, settings.get("suite"), source)
+    # the lockstep batch holds every path in every mode at once: refuse what memory cannot hold
+    steps = sum(traj.steps for traj in trajs) + (spec["count"] * (round(spec["duration"] / spec["dt"]) + 1) if spec else 0)
+    check_memory(TRACK_BYTES_PER_STEP * len(modes) * steps,
+                 f"tracking {len(trajs)} named and {spec['count'] if spec else 0} suite path(s) in "
+                 f"{len(modes)} mode(s) ({steps:,} steps per mode)",
+                 "shorten the trajectories or eval.suite.duration, raise their dt or lower eval.suite.count")
+    return EvalPlan(settings, modes, float(settings["closed_loop_gain"]), trajs, spec)
+
+
+def evaluate(robot: Robot, predictor: Predictor | None, eval_plan: EvalPlan, damping: float, *,
              timing: bool = True, progress: Callable[[str], None] | None = None,
              region_status: Callable[[np.ndarray], np.ndarray] | None = None, region: Region | None = None,
              reference: Reference | None = None) -> tuple[dict[str, float], list[TrajectoryResult]]:
-    """Track every trajectory ``settings`` define for ``robot`` in every mode, then the generalisation
+    """Track every trajectory of ``eval_plan`` (:func:`plan`) in every mode, then the generalisation
     suite. Every trajectory and suite path, in every mode, is tracked in one lockstep batch
     (:func:`.rollout.track_batch`: one predictor call per step).
 
     ``predictor`` None evaluates the DLS reference itself; ``damping`` is its λ (robot length unit).
-    ``settings`` is the complete eval configuration (:func:`ikpipe.params.eval_settings`).
     ``region_status`` (q ``(N, dof)`` → ``(N,)`` int, 0 inside) counts each track's ``outside_steps``
     (None: none counted); ``region`` (None: the whole joint box) is where the suite draws and keeps its
     paths. ``reference``: the DLS's tracks from :func:`dls_reference` for these inputs (None, or made
@@ -61,45 +94,28 @@ def evaluate(robot: Robot, predictor: Predictor | None, settings: dict, damping:
     # they save (a 6-row kernel product: 0.57 ms on one thread, 6.9 ms on two with a busy core);
     # one thread is also what a controller's per-call J† gets, so Table 6-4 times it that way.
     with threadpool_limits(limits=1, user_api="blas"):
-        if reference is None or reference.fingerprint != fingerprint(robot, settings, damping, region):
+        if reference is None or reference.fingerprint != fingerprint(robot, eval_plan.settings, damping, region):
             if progress:
                 progress("tracking the DLS reference")
-            reference = dls_reference(robot, settings, damping, region)
-        return _evaluate(robot, predictor, settings, damping, timing=timing, progress=progress,
+            reference = dls_reference(robot, eval_plan, damping, region)
+        return _evaluate(robot, predictor, eval_plan, damping, timing=timing, progress=progress,
                          region_status=region_status, region=region, reference=reference)
 
 
-def _modes(settings: dict) -> list[str]:
-    modes = settings.get("modes", list(MODES))
-    if not isinstance(modes, list) or not modes or any(m not in MODES for m in modes):
-        raise IkpipeError(f"params.yaml: eval.modes must be a non-empty list of {', '.join(MODES)}, got {modes!r}")
-    return modes
-
-
-def _trajectories(robot: Robot, settings: dict) -> list[Trajectory]:
-    trajs = build_all(robot, settings)
-    if any(traj.name.startswith("suite") for traj in trajs):
-        raise IkpipeError("params.yaml: no trajectory name may start with 'suite' (the generalisation suite's "
-                          "paths and metrics)")
-    return trajs
-
-
-def dls_reference(robot: Robot, settings: dict, damping: float, region: Region | None = None) -> Reference:
+def dls_reference(robot: Robot, eval_plan: EvalPlan, damping: float, region: Region | None = None) -> Reference:
     """The exact DLS's tracks of every trajectory in every mode and of the suite's kept paths
     (:mod:`.reference`); arguments as :func:`evaluate`. The suite's open-loop tracks come from
     selecting its paths (:func:`.suite.select_paths`); everything else is one lockstep batch."""
     with threadpool_limits(limits=1, user_api="blas"):
-        modes, gain = _modes(settings), float(settings["closed_loop_gain"])
-        trajs = _trajectories(robot, settings)
-        spec = suite_spec(robot, settings.get("suite"))
+        modes, trajs, spec = eval_plan.modes, eval_plan.trajectories, eval_plan.suite
         paths, open_tracks, dropped, kept = select_paths(robot, spec, region, damping) if spec else ([], [], 0, [])
         jobs = [(traj, mode) for mode in modes for traj in trajs]
         jobs += [(path, mode) for mode in modes if mode != "open" for path in paths]
-        tracks = _track_jobs(robot, dls_predictor(robot, damping), jobs, gain)
+        tracks = _track_jobs(robot, dls_predictor(robot, damping), jobs, eval_plan.gain)
         named = {(traj.name, mode): tracks[(traj.name, mode)] for mode in modes for traj in trajs}
         suite = {mode: open_tracks if mode == "open" else [tracks[(path.name, mode)] for path in paths]
                  for mode in modes} if paths else {}
-        return Reference(fingerprint(robot, settings, damping, region), named, kept, dropped, suite)
+        return Reference(fingerprint(robot, eval_plan.settings, damping, region), named, kept, dropped, suite)
 
 
 def _track_jobs(robot: Robot, predictor: Predictor, jobs: list[tuple[Trajectory, str]], gain: float
@@ -109,11 +125,10 @@ def _track_jobs(robot: Robot, predictor: Predictor, jobs: list[tuple[Trajectory,
     return {(traj.name, mode): trk for (traj, mode), trk in zip(jobs, trks)}
 
 
-def _evaluate(robot, predictor, settings, damping, *, timing, progress, region_status, region, reference):
-    modes, gain = _modes(settings), float(settings["closed_loop_gain"])
+def _evaluate(robot, predictor, eval_plan, damping, *, timing, progress, region_status, region, reference):
+    modes, gain, trajs, spec, settings = (eval_plan.modes, eval_plan.gain, eval_plan.trajectories, eval_plan.suite,
+                                          eval_plan.settings)
     model = dls_predictor(robot, damping) if predictor is None else predictor
-    trajs = _trajectories(robot, settings)
-    spec = suite_spec(robot, settings.get("suite"))
     paths = suite_paths(robot, spec, region, reference.suite_kept) if spec else []
     if predictor is None:
         tracks = {**reference.named, **{(path.name, mode): trk for mode, trks in reference.suite.items()
@@ -213,4 +228,4 @@ def write_plots(plot_dir: Path, robot: Robot, family: str, results: list[Traject
     return paths
 
 
-__all__ = ["TrajectoryResult", "curves_csv", "evaluate", "write_outputs", "write_plots"]
+__all__ = ["EvalPlan", "TrajectoryResult", "curves_csv", "dls_reference", "evaluate", "plan", "write_outputs", "write_plots"]

@@ -52,37 +52,37 @@ START_ATTEMPTS = 200
 """Attempts (of :data:`START_DRAWS` each) before a region is declared too small for the suite."""
 
 
-def suite_spec(robot: Robot, section) -> dict | None:
+def suite_spec(robot: Robot, section, source: str = "params.yaml") -> dict | None:
     """The validated suite parameters for ``robot`` (``by_robot.<robot>`` over the rest), or None when
-    the suite is disabled (section None or count 0)."""
+    the suite is disabled (section None or count 0); errors name ``source``, the params file."""
     if section is None:
         return None
     if not isinstance(section, dict):
-        raise IkpipeError("params.yaml: eval.suite must be a mapping or null "
+        raise IkpipeError(f"{source}: eval.suite must be a mapping or null "
                           "(see EVAL_DEFAULTS in ikpipe/params.py)")
     by_robot = section.get("by_robot") or {}
     if not isinstance(by_robot, dict) or not all(isinstance(v, dict) or v is None for v in by_robot.values()):
-        raise IkpipeError("params.yaml: eval.suite.by_robot must map robot names to mappings")
+        raise IkpipeError(f"{source}: eval.suite.by_robot must map robot names to mappings")
     spec = {k: v for k, v in section.items() if k != "by_robot"}
     spec.update(by_robot.get(robot.name) or {})
     unknown = sorted(set(spec) - set(KEYS))
     if unknown:
-        raise IkpipeError(f"params.yaml: eval.suite has unknown key(s) {', '.join(unknown)}; "
+        raise IkpipeError(f"{source}: eval.suite has unknown key(s) {', '.join(unknown)}; "
                           f"known: {', '.join(KEYS)}")
     for key, low in (("count", 0), ("seed", 0), ("harmonics", 1), ("tries", 1)):
         value = spec.get(key)
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise IkpipeError(f"params.yaml: eval.suite.{key} must be an integer >= {low}, got {value!r}")
+            raise IkpipeError(f"{source}: eval.suite.{key} must be an integer >= {low}, got {value!r}")
     for key in ("duration", "dt", "amplitude", "speed", "min_sigma"):
         value = spec.get(key)
         number = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
         if not number or not (value >= 0 if key == "min_sigma" else value > 0):
-            raise IkpipeError(f"params.yaml: eval.suite.{key} must be a number "
+            raise IkpipeError(f"{source}: eval.suite.{key} must be a number "
                               f"{'>= 0' if key == 'min_sigma' else '> 0'}, got {value!r}")
     if spec["count"] == 0:
         return None
     if int(round(spec["duration"] / spec["dt"])) < 2:
-        raise IkpipeError(f"params.yaml: eval.suite.duration {spec['duration']} s holds fewer than 2 steps "
+        raise IkpipeError(f"{source}: eval.suite.duration {spec['duration']} s holds fewer than 2 steps "
                           f"of dt = {spec['dt']} s")
     return spec
 

@@ -66,43 +66,46 @@ class Trajectory:
         return len(self.t)
 
 
-def trajectory_specs(robot: Robot, settings: dict) -> dict[str, dict]:
+TRACK_BYTES_PER_STEP = 800
+"""Memory a track holds per step: ~100 float64 (q, J†, command, error curves)."""
+
+
+def trajectory_specs(robot: Robot, settings: dict, source: str = "params.yaml") -> dict[str, dict]:
     """The trajectories the eval settings (:func:`ikpipe.params.eval_settings`) define for ``robot``:
-    name → definition, in file order.
+    name → definition, in file order; errors name ``source``, the params file they came from.
 
     A trajectory set to null (``rectangle: null``) is dropped, so that a preset or an override
     (``dvc exp run -S eval.trajectories.titan2.teleop=null``) can run a subset.
     """
     section = settings.get("trajectories")
     if section is not None and not isinstance(section, dict):
-        raise IkpipeError("params.yaml: eval.trajectories must map robot names to their trajectories")
+        raise IkpipeError(f"{source}: eval.trajectories must map robot names to their trajectories")
     per_robot = (section or {}).get(robot.name) or {}
     if not isinstance(per_robot, dict):
-        raise IkpipeError(f"params.yaml: eval.trajectories.{robot.name} must map trajectory names to "
+        raise IkpipeError(f"{source}: eval.trajectories.{robot.name} must map trajectory names to "
                           f"definitions")
     specs = {name: spec for name, spec in per_robot.items() if spec is not None}
     for name in specs:
         # names become file names (curves/<name>_<mode>.csv, plots) and metric keys
         if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
-            raise IkpipeError(f"params.yaml: eval.trajectories.{robot.name}: trajectory name {name!r} must be an "
+            raise IkpipeError(f"{source}: eval.trajectories.{robot.name}: trajectory name {name!r} must be an "
                               "identifier (a letter, then letters, digits, _ or -; at most 64)")
     if not specs:
-        raise IkpipeError(f"params.yaml: eval.trajectories has no trajectory for robot {robot.name!r}; "
+        raise IkpipeError(f"{source}: eval.trajectories has no trajectory for robot {robot.name!r}; "
                           f"add one (e.g. circle: {{radius: ..., center_angle_deg: 0, yaw_deg: 0, tilt_deg: 0, "
                           f"duration: ..., dt: ...}})")
     return specs
 
 
-def build(robot: Robot, name: str, spec: dict) -> Trajectory:
+def build(robot: Robot, name: str, spec: dict, source: str = "params.yaml") -> Trajectory:
     """Build trajectory ``name`` for ``robot`` from its definition (see the module docstring);
-    IkpipeError naming the key of ``eval.trajectories.<robot>.<name>`` that is wrong."""
-    where = f"eval.trajectories.{robot.name}.{name}"
+    IkpipeError naming ``source`` and the key of ``eval.trajectories.<robot>.<name>`` that is wrong."""
+    where = f"{source}: eval.trajectories.{robot.name}.{name}"
     kind = _check_keys(spec, where, name)
     dt = _positive(spec, "dt", where)
     duration = _positive(spec, "duration", where)
     steps = int(round(duration / dt))
-    # a track holds ~100 float64 per step (q, J†, command, curves): refuse what memory cannot hold
-    check_memory(800 * steps, f"trajectory {name} ({steps:,} steps)", "shorten its duration or raise dt")
+    check_memory(TRACK_BYTES_PER_STEP * steps, f"trajectory {name} ({steps:,} steps)", "shorten its duration or raise dt")
     if steps < 2:
         raise IkpipeError(f"{where}: duration {duration} s holds fewer than 2 steps of dt = {dt} s")
     t = np.arange(steps + 1) * dt
@@ -114,9 +117,9 @@ def build(robot: Robot, name: str, spec: dict) -> Trajectory:
     return traj
 
 
-def build_all(robot: Robot, settings: dict) -> list[Trajectory]:
+def build_all(robot: Robot, settings: dict, source: str = "params.yaml") -> list[Trajectory]:
     """Every trajectory the eval settings define for ``robot`` (see :func:`build`)."""
-    return [build(robot, name, spec) for name, spec in trajectory_specs(robot, settings).items()]
+    return [build(robot, name, spec, source) for name, spec in trajectory_specs(robot, settings, source).items()]
 
 
 def _check_keys(spec, where: str, name: str) -> str:
@@ -125,7 +128,7 @@ def _check_keys(spec, where: str, name: str) -> str:
         raise IkpipeError(f"{where} must be a mapping (kind, dt, duration and the kind's keys), got {spec!r}")
     kind = spec.get("kind", name)
     if kind not in KIND_KEYS:
-        raise IkpipeError(f"unknown trajectory {kind!r} (in {where}); known kinds: {', '.join(sorted(KIND_KEYS))}")
+        raise IkpipeError(f"{where}: unknown trajectory kind {kind!r}; known kinds: {', '.join(sorted(KIND_KEYS))}")
     required = {"dt", "duration", *KIND_KEYS[kind]}
     missing = [key for key in sorted(required) if key not in spec]
     if missing:

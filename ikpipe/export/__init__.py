@@ -48,6 +48,9 @@ def export_model(model, robot, formats, out, *, n_verify: int = N_VERIFY, seed: 
     written only once it reproduces ``model.predict`` (VerificationError otherwise,
     nothing written for that format). Returns ``{format: verification report}``.
     """
+    if "onnx" in formats:   # refused before the other formats' verification work, not after it
+        from . import onnx as onnx_export
+        onnx_export.check_supported(model)
     out = ensure_writable_dir(Path(out))
     reports = {}
     for fmt in formats:

@@ -122,15 +122,20 @@ def _rotation(model, graph: Graph, q: str, flat: str) -> str:
     return graph.op("Reshape", rotated, graph.const("shape2", [-1, dof * m], np.int64))
 
 
-def build(model, dtype: str = "float32") -> bytes:
-    """Serialized, checked ONNX model of ``model.predict`` in ``dtype`` (float32 or float64)."""
-    nodes = MODEL_NODES.get(model.family)
-    if nodes is None:
+def check_supported(model) -> None:
+    """IkpipeError unless ``model`` has an ONNX graph here (the caller checks before any other export work)."""
+    if model.family not in MODEL_NODES:
         raise IkpipeError(f"ONNX export not supported for {model.family} yet; export it as c or text "
                           "(ONNX covers mlp models)")
     if model.features_ == "jacobian":
         raise IkpipeError("ONNX export of a model with features: jacobian is not supported (the graph "
                           "would need the robot's kinematics); export it as c or text")
+
+
+def build(model, dtype: str = "float32") -> bytes:
+    """Serialized, checked ONNX model of ``model.predict`` in ``dtype`` (float32 or float64)."""
+    check_supported(model)
+    nodes = MODEL_NODES[model.family]
     if dtype not in DTYPES:
         raise IkpipeError(f"ONNX dtype must be one of {', '.join(DTYPES)}, got {dtype!r}")
     np_type, onnx_type, _ = DTYPES[dtype]

@@ -10,7 +10,7 @@ of 18 — the ``pmW[0..3]`` of Appendix E's loader; groups 2-4 (columns 4, 5, 6)
 
 from __future__ import annotations
 
-from ..kinematics import Robot
+from ..kinematics import DEFAULT_DAMPING, Robot
 from ..models import get_family
 from .verify import configurations
 
@@ -19,7 +19,7 @@ TITAN_HIDDEN = [[18, 18, 18], [30, 30, 30, 30], [30, 30, 30, 30], [30, 30, 30, 3
 TITAN_WEIGHTS, TITAN_BIASES = 10_260, 450
 
 
-def thesis_titan_mlp(robot: Robot, seed: int = 0, damping: float = 0.01):
+def thesis_titan_mlp(robot: Robot, seed: int = 0, damping: float = DEFAULT_DAMPING):
     """An mlp with the thesis' four networks for a 6-joint, 6-task-row robot, fitted for one
     LM epoch on 40 configurations (Nguyen-Widrow weights after one step)."""
     q = configurations(robot, 40, seed)

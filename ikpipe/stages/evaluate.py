@@ -6,18 +6,15 @@ DLS reference: to its own run per robot)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 
 from .. import mlflow_runs
 from ..dataset import dataset_region, read_attrs
 from ..errors import IkpipeError
 from ..fileio import check_can_create
-from ..evaluation import dls_reference, evaluate, write_outputs
+from ..evaluation import dls_reference, evaluate, plan, write_outputs
 from ..evaluation.reference import fingerprint, load as load_reference, save as save_reference
-from ..evaluation.suite import suite_spec
-from ..evaluation.trajectories import build_all
 from ..kinematics import Robot
 from ..params import eval_damping, eval_settings, read_params
 from . import to_stderr
@@ -46,6 +43,7 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
     source = "params.yaml" if params_path is None else str(params_path)
     doc = read_params(params_path)
     settings = eval_settings(doc, source)
+    eval_plan = plan(robot, settings, source)   # every trajectory and the suite checked before any tracking
     region = None
     if data is not None:
         attrs = read_attrs(data)
@@ -77,25 +75,22 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
                 if not exc.no_run_id:   # the run id says the model is tracked: its store must be reachable
                     raise
                 progress(f"not logged to MLflow: {exc}")
-    with _naming(source):
-        # the trajectories and the suite are built inside the tracking: check their definitions first
-        build_all(robot, settings)
-        suite_spec(robot, settings.get("suite"))
-        reference = None
-        if family == "dls":
-            if reference_path is not None:
-                raise IkpipeError("family dls writes the reference (OUT/reference.h5): drop --reference")
-            reference = dls_reference(robot, settings, damping, region)
-        elif reference_path is not None:
-            if not Path(reference_path).is_file():
-                raise IkpipeError(f"--reference {reference_path} does not exist; run `ikpipe eval {robot.name} dls` "
-                                  "first or leave out --reference")
-            reference = load_reference(reference_path, fingerprint(robot, settings, damping, region))
-            if reference is None:
-                progress(f"{reference_path} was made for other inputs (robot file, damping, eval settings or "
-                         "region); tracking the DLS here")
-        metrics, results = evaluate(robot, predictor, settings, damping, progress=progress,
-                                    region_status=region_status, region=region, reference=reference)
+    reference = None
+    if family == "dls":
+        if reference_path is not None:
+            raise IkpipeError("family dls writes the reference (OUT/reference.h5): drop --reference")
+        reference = dls_reference(robot, eval_plan, damping, region)
+    elif reference_path is not None:
+        if not Path(reference_path).is_file():
+            state = "is a folder" if Path(reference_path).is_dir() else "does not exist"
+            raise IkpipeError(f"--reference {reference_path} {state}; give the reference.h5 that `ikpipe eval "
+                              f"{robot.name} dls --out DIR` writes in DIR, or leave out --reference")
+        reference = load_reference(reference_path, fingerprint(robot, settings, damping, region))
+        if reference is None:
+            progress(f"{reference_path} was made for other inputs (robot file, damping, eval settings or "
+                     "region); tracking the DLS here")
+    metrics, results = evaluate(robot, predictor, eval_plan, damping, progress=progress,
+                                region_status=region_status, region=region, reference=reference)
     written = write_outputs(out_dir, robot, family, damping, metrics, results, plot=plot)
     if family == "dls":
         save_reference(Path(out_dir) / "reference.h5", reference)   # not an MLflow artifact: tens of MB
@@ -110,16 +105,3 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
             model_run.log_metrics(metrics)
             model_run.log_artifacts(artifacts, artifact_path="eval")
     return metrics
-
-
-@contextmanager
-def _naming(source: str) -> Iterator[None]:
-    """Re-raise the evaluation package's params errors, which say ``params.yaml`` or start at the
-    ``eval.`` key, naming ``source``, the params file actually read."""
-    try:
-        yield
-    except IkpipeError as exc:
-        text = str(exc)
-        if type(exc) is IkpipeError and (text.startswith("params.yaml: ") or text.startswith("eval.")):
-            raise IkpipeError(f"{source}: {text.removeprefix('params.yaml: ')}") from None
-        raise

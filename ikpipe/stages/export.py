@@ -14,7 +14,7 @@ from ..errors import IkpipeError
 from ..export import FORMATS, export_dls, export_model, parse_formats
 from ..export.verify import MAX_VERIFY
 from ..fileio import staged_outputs
-from ..kinematics import Robot, check_damping
+from ..kinematics import DEFAULT_DAMPING, Robot, check_damping
 from ..params import export_options, read_params
 from . import to_stderr
 from .inputs import check_output_apart, open_model
@@ -25,9 +25,6 @@ MIN_VERIFY = 1000
 
 ONNX_DTYPES = ("float32", "float64")
 """Float types an ONNX graph is exported in (:mod:`ikpipe.export.onnx`)."""
-
-DEFAULT_DAMPING = 0.01
-"""The dls family's damping λ when none is given (robot length unit)."""
 
 
 def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, formats: str | None = None,
