@@ -11,7 +11,9 @@ a contiguous vector over a chunk of configurations, so each DH step, cross
 product and Cholesky update is one numpy operation on ~32k numbers rather than
 a batched call on tiny 4x4 or 6x6 matrices (which is dominated by per-matrix
 overhead). That is what makes labelling run at millions of configurations per
-second.
+second. A batch of a few configurations (a controller's one per call) takes a
+per-configuration path instead (:data:`SMALL_BATCH`), which those fixed numpy
+costs would otherwise dominate.
 """
 
 from __future__ import annotations
@@ -37,6 +39,12 @@ TASK_ROWS = ("x", "y", "z", "wx", "wy", "wz")
 CHUNK = 8192
 """Configurations per vectorised chunk: large enough to amortise numpy's call
 overhead, small enough that a chunk's working set stays in cache."""
+
+SMALL_BATCH = 4
+"""Batches of at most this many configurations take the per-configuration path
+(:meth:`Robot._one_configuration`): plain float arithmetic, without the structure-of-
+arrays path's ~400 numpy calls per batch, which cost ~0.5 ms however few configurations
+there are. That is a controller's one-configuration-per-call J† (thesis Table 6-4)."""
 
 WORKERS = min(4, os.cpu_count() or 1)
 """Threads over chunks: numpy releases the GIL in every vector op, and chunks are
@@ -215,6 +223,10 @@ class Robot:
         pose = np.empty((n, 4, 4))
         jac_out = np.empty((n, self.task_dim, self.dof))
         pinv_out = np.empty((n, self.dof, self.task_dim))
+        if n <= SMALL_BATCH:
+            for k in range(n):
+                pose[k], jac_out[k], pinv_out[k] = self._one_configuration(q[k], damping)
+            return pose, jac_out, pinv_out
 
         def work(sl):
             rot, pos = self._chain_soa(q[sl].T)
@@ -229,6 +241,42 @@ class Robot:
     def dls(self, q, damping: float) -> np.ndarray:
         """DLS pseudo-inverse of the task Jacobian at q: ``(N, dof)`` → ``(N, dof, task)``."""
         return self.fk_jacobian_dls(q, damping)[2]
+
+    def _one_configuration(self, q: np.ndarray, damping: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pose ``(4, 4)``, task Jacobian ``(task, dof)`` and DLS J† ``(dof, task)`` at one
+        configuration ``q (dof,)``.
+
+        The structure-of-arrays path's equations (eqs. 2.7, 2.11, 2.12) and operation order on
+        Python floats, then :func:`_dls_one`: per configuration several times faster than the
+        vectorised path's fixed numpy overhead (bench/labels.py), and equal to it to rounding.
+        """
+        x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+        p0 = p1 = p2 = 0.0
+        frames = []                                   # (z axis, origin) of the frame each joint moves about
+        for joint, qi in zip(self.joints, q.tolist()):
+            frames.append((z0, z1, z2, p0, p1, p2))
+            if joint.revolute:
+                theta, d = (qi + joint.offset if joint.offset else qi), joint.d
+            else:
+                theta, d = joint.theta, qi + joint.offset
+            ct, st = math.cos(theta), math.sin(theta)
+            ca, sa = _folded_cos_sin(joint.alpha)
+            u0, u1, u2 = ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2
+            x0, x1, x2 = ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2
+            a = joint.a
+            p0, p1, p2 = p0 + a * x0 + d * z0, p1 + a * x1 + d * z1, p2 + a * x2 + d * z2
+            y0, y1, y2, z0, z1, z2 = (ca * u0 + sa * z0, ca * u1 + sa * z1, ca * u2 + sa * z2,
+                                      ca * z0 - sa * u0, ca * z1 - sa * u1, ca * z2 - sa * u2)
+        pose = np.array([[x0, y0, z0, p0], [x1, y1, z1, p1], [x2, y2, z2, p2], [0.0, 0.0, 0.0, 1.0]])
+        columns = []
+        for joint, (a0, a1, a2, o0, o1, o2) in zip(self.joints, frames):
+            if joint.revolute:
+                r0, r1, r2 = p0 - o0, p1 - o1, p2 - o2
+                columns.append((a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0, a0, a1, a2))
+            else:
+                columns.append((a0, a1, a2, 0.0, 0.0, 0.0))
+        jac = np.array(columns).T[self.task_index]
+        return pose, jac, _dls_one(jac, damping)
 
     # -- structure-of-arrays core ---------------------------------------------------------
     def _chain_soa(self, qt: np.ndarray):
@@ -380,6 +428,22 @@ def _dls_soa(jac: np.ndarray, damping: float) -> np.ndarray:
     # (JᵀJ + λ²I) J† = Jᵀ for an arm with fewer joints than task rows
     jac_t = np.ascontiguousarray(jac.transpose(1, 0, 2))
     return _cholesky_solve_soa(_gram_soa(jac_t, lam2), jac_t)
+
+
+def _dls_one(jac: np.ndarray, damping: float) -> np.ndarray:
+    """:func:`_dls_soa` for one Jacobian ``(m, n)`` → J† ``(n, m)``: Cholesky of the smaller Gram
+    matrix by LAPACK, which on one small matrix costs less than the vectorised path's loops."""
+    m, n = jac.shape
+    a = jac if m <= n else jac.T
+    gram = a @ a.T
+    gram.flat[:: len(gram) + 1] += float(damping) ** 2
+    try:
+        low = np.linalg.cholesky(gram)
+    except np.linalg.LinAlgError:
+        raise IkpipeError("J Jᵀ + λ²I is singular at 1 configuration(s); use a damping λ > 0 "
+                          "(or the SVD pseudo-inverse) for configurations at or near a singularity") from None
+    x = np.linalg.solve(low.T, np.linalg.solve(low, a))    # G X = A
+    return x.T if m <= n else x
 
 
 def _gram_soa(a: np.ndarray, shift: float) -> np.ndarray:

@@ -168,3 +168,33 @@ def test_chunked_and_threaded_evaluation_is_exact(monkeypatch):
     monkeypatch.setattr(kin, "WORKERS", 1)
     for a, b in zip(reference, robot.fk_jacobian_dls(q, 0.01)):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("robot", robots(), ids=lambda r: r.name)
+def test_one_configuration_per_call_meets_the_same_equations(robot):
+    """A call on one configuration takes the per-configuration path (kinematics.SMALL_BATCH)."""
+    q, lam = random_q(robot, 12, seed=4), 0.05
+    fd = finite_difference_jacobian(robot, q)[:, robot.task_index]
+    for k in range(len(q)):
+        pose, jac, pinv = (a[0] for a in robot.fk_jacobian_dls(q[k], lam))
+        np.testing.assert_allclose(pose, robot.fk(q[k:k + 1])[0], rtol=0, atol=1e-14)
+        assert np.abs(jac - fd[k]).max() <= 1e-6
+        m = robot.task_dim
+        if m <= robot.dof:          # J† (J Jᵀ + λ²I) = Jᵀ
+            residual = pinv @ (jac @ jac.T + lam**2 * np.eye(m)) - jac.T
+        else:                       # (Jᵀ J + λ²I) J† = Jᵀ
+            residual = (jac.T @ jac + lam**2 * np.eye(robot.dof)) @ pinv - jac.T
+        assert np.abs(residual).max() <= 1e-12 * max(1.0, np.abs(jac).max() ** 2 * np.abs(pinv).max())
+
+
+def test_planar_one_configuration_matches_the_closed_forms():
+    robot = load_robot("planar3r")
+    l1, l2, l3 = (j.a for j in robot.joints)
+    q = np.radians([18.0, 70.0, 70.0])
+    pose, jac, _ = (a[0] for a in robot.fk_jacobian_dls(q, 0.01))
+    c1, c12, c123 = np.cos(q[0]), np.cos(q[0] + q[1]), np.cos(q.sum())
+    s1, s12, s123 = np.sin(q[0]), np.sin(q[0] + q[1]), np.sin(q.sum())
+    np.testing.assert_allclose(pose[:2, 3], [l1 * c1 + l2 * c12 + l3 * c123, l1 * s1 + l2 * s12 + l3 * s123],
+                               rtol=0, atol=1e-15)
+    expected_dx = [-(l1 * s1 + l2 * s12 + l3 * s123), -(l2 * s12 + l3 * s123), -l3 * s123]
+    np.testing.assert_allclose(jac[robot.task.index("x")], expected_dx, rtol=0, atol=1e-15)
