@@ -35,12 +35,12 @@ def test_one_lm_step_with_vanishing_mu_lands_on_the_lstsq_solution():
     np.testing.assert_allclose(res.theta, np.linalg.lstsq(a, b, rcond=None)[0], rtol=0, atol=1e-10)
 
 
-def test_chunked_jtj_equals_unchunked():
+@pytest.mark.parametrize("sizes", [[3, 7, 5, 4], [2, 6, 1], [4, 5, 3, 6, 2], [3, 4]])
+def test_chunked_jtj_equals_unchunked(sizes):
     """Both routes, chunked, against Jᵀ J of the whole explicit Jacobian in one matmul."""
     rng = np.random.default_rng(2)
-    sizes = [3, 7, 5, 4]
     w, b = T.nguyen_widrow(sizes, rng)
-    x, t = rng.uniform(-1, 1, (101, 3)), rng.uniform(-1, 1, (101, 4))
+    x, t = rng.uniform(-1, 1, (101, sizes[0])), rng.uniform(-1, 1, (101, sizes[-1]))
     y, jac = T.network_jacobian(w, b, x)
     r = (y - t).ravel()
     full_jtj, full_jtr = jac.T @ jac, jac.T @ r

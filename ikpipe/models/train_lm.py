@@ -158,15 +158,22 @@ def network_gauss_newton(weights, biases, x: np.ndarray, t: np.ndarray, chunk_sa
     ``x (N, n_in)``, ``t (N, K)``. Returns ``(jtj (P, P) F-ordered, upper blocks filled;
     jtr (P,); sse)`` in :func:`pack` order, equal to :func:`accumulate_gauss_newton` on
     :func:`network_jacobian` up to rounding.
+
+    Two structures cut the work: a diagonal block's G_n = D_lᵀD_l and a_{l-1}a_{l-1}ᵀ are both
+    symmetric, so only their upper triangles enter the GEMM (about a quarter of the flops), and
+    the linear output layer has D_L = I, so its diagonal block is I_K ⊗ Σ_n a aᵀ and its
+    off-diagonal blocks need no D_lᵀD_L product.
     """
     sizes = [x.shape[1]] + [w.shape[0] for w in weights]
+    n_layers = len(weights)
+    out = n_layers - 1
     ext_sizes = [h_out * (h_in + 1) for h_in, h_out in zip(sizes[:-1], sizes[1:])]
     offsets = np.concatenate([[0], np.cumsum(ext_sizes)])
-    p = int(offsets[-1])
-    jtj = np.zeros((p, p))
-    jtr = np.zeros(p)
+    hidden_pairs = [np.triu_indices(sizes[l + 1]) for l in range(n_layers)]   # (i <= p) of G_n
+    input_pairs = [np.triu_indices(sizes[l] + 1) for l in range(n_layers)]    # (j <= q) of a aᵀ
+    sums: dict[tuple[int, int], np.ndarray] = {}
+    jtr = np.zeros(int(offsets[-1]))
     sse = 0.0
-    n_layers = len(weights)
     for lo in range(0, len(x), chunk_samples):
         xs, ts = x[lo:lo + chunk_samples], t[lo:lo + chunk_samples]
         y, acts = forward(weights, biases, xs)
@@ -174,25 +181,54 @@ def network_gauss_newton(weights, biases, x: np.ndarray, t: np.ndarray, chunk_sa
         n, k = y.shape
         sse += float(np.sum(r * r))
         ext = [np.hstack([a, np.ones((n, 1))]) for a in acts]      # layer inputs with the bias "1"
-        deltas = [None] * n_layers
-        d = np.broadcast_to(np.eye(k), (n, k, k))
-        for layer in range(n_layers - 1, -1, -1):
-            deltas[layer] = d
-            if layer:
-                d = (d @ weights[layer]) * (1.0 - acts[layer] ** 2)[:, None, :]
+        deltas: list[np.ndarray | None] = [None] * n_layers          # D_l = ∂y/∂z_l (n, K, h_l); D_L = I
+        if out:
+            d = weights[out][None] * (1.0 - acts[out] ** 2)[:, None, :]
+            for layer in range(out - 1, -1, -1):
+                deltas[layer] = d
+                if layer:
+                    d = (d @ weights[layer]) * (1.0 - acts[layer] ** 2)[:, None, :]
         for l in range(n_layers):
-            h_l, e_l = sizes[l + 1], sizes[l] + 1
-            g_r = np.einsum("nk,nki->ni", r, deltas[l])
+            g_r = r if l == out else np.einsum("nk,nki->ni", r, deltas[l])
             jtr[offsets[l]:offsets[l + 1]] += (g_r.T @ ext[l]).ravel()
             for m in range(l, n_layers):
-                h_m, e_m = sizes[m + 1], sizes[m] + 1
-                g = deltas[l].transpose(0, 2, 1) @ deltas[m]                       # (n, h_l, h_m)
-                a = (ext[l][:, :, None] * ext[m][:, None, :]).reshape(n, e_l * e_m)
-                block = (g.reshape(n, h_l * h_m).T @ a).reshape(h_l, h_m, e_l, e_m)
-                jtj[offsets[l]:offsets[l + 1], offsets[m]:offsets[m + 1]] += \
-                    block.transpose(0, 2, 1, 3).reshape(h_l * e_l, h_m * e_m)
+                if l == m == out:
+                    prod = ext[l].T @ ext[l]
+                elif l == m:
+                    (i, p), (j, q) = hidden_pairs[l], input_pairs[l]
+                    g = (deltas[l].transpose(0, 2, 1) @ deltas[l])[:, i, p]
+                    prod = g.T @ (ext[l][:, j] * ext[l][:, q])
+                else:
+                    g = deltas[l].transpose(0, 2, 1) if m == out else deltas[l].transpose(0, 2, 1) @ deltas[m]
+                    a = (ext[l][:, :, None] * ext[m][:, None, :]).reshape(n, -1)
+                    prod = g.reshape(n, -1).T @ a
+                if (l, m) in sums:
+                    sums[(l, m)] += prod
+                else:
+                    sums[(l, m)] = prod
+    p_total = int(offsets[-1])
+    jtj = np.zeros((p_total, p_total))
+    for (l, m), prod in sums.items():
+        h_l, e_l, h_m, e_m = sizes[l + 1], sizes[l] + 1, sizes[m + 1], sizes[m] + 1
+        if l == m == out:
+            block = np.kron(np.eye(h_l), prod)
+        elif l == m:
+            # K[(i, j), (p, q)] = G[i, p]·A[j, q] from the (i <= p, j <= q) sums
+            g_index, a_index = _pair_index(h_l), _pair_index(e_l)
+            block = prod[g_index[:, None, :, None], a_index[None, :, None, :]].reshape(h_l * e_l, h_l * e_l)
+        else:
+            block = prod.reshape(h_l, h_m, e_l, e_m).transpose(0, 2, 1, 3).reshape(h_l * e_l, h_m * e_m)
+        jtj[offsets[l]:offsets[l + 1], offsets[m]:offsets[m + 1]] = block
     inv = np.argsort(_extended_order(sizes))
     return np.asfortranarray(jtj[np.ix_(inv, inv)]), jtr[inv], sse
+
+
+def _pair_index(size: int) -> np.ndarray:
+    """``(size, size)``: the position of (min(i, j), max(i, j)) in ``np.triu_indices(size)`` order."""
+    i, j = np.triu_indices(size)
+    index = np.empty((size, size), dtype=np.intp)
+    index[i, j] = index[j, i] = np.arange(len(i))
+    return index
 
 
 def symmetric_from_upper(a: np.ndarray) -> np.ndarray:
