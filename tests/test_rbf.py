@@ -38,6 +38,21 @@ def test_kernel_is_half_at_distance_spread():
     assert kernel_b(1.0) == pytest.approx(0.8326, abs=1e-4)
 
 
+def test_squared_distances_are_the_per_dimension_sums_the_c_export_computes():
+    rng = np.random.default_rng(5)
+    x, c = rng.uniform(-2, 2, (7, 5)), rng.uniform(-2, 2, (11, 5))
+    expected = np.zeros((7, 11))
+    for i in range(7):
+        for j in range(11):
+            total = 0.0
+            for k in range(5):          # in dimension order, one rounding per operation, as in C
+                d = float(x[i, k]) - float(c[j, k])
+                total = total + d * d
+            expected[i, j] = total
+    np.testing.assert_array_equal(kernels.sq_distances(x, c), expected)
+    assert np.all(np.diag(kernels.sq_distances(x, x)) == 0.0)
+
+
 def test_exact_design_reproduces_training_targets(data):
     q, y, qv, _ = data
     model = get_family("rbf")(spread=0.15).fit(q, y)
