@@ -140,8 +140,13 @@ def _against_rules(x: np.ndarray, rule_params: np.ndarray) -> np.ndarray:
 def cluster_log_weights(x: np.ndarray, centres: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
     """log of the Gaussian rule firing strengths (product AND): centres, sigmas ``(R, d)`` → ``(N, R)``,
     or ``(S, R, d)`` for S systems at once → ``(N, S, R)`` (the same arithmetic per system)."""
-    z = (_against_rules(x, centres) - centres) / sigmas
-    return -0.5 * ordered_sum(z * z, axis=-1)
+    xs = _against_rules(x, centres)
+    total = None
+    for k in range(x.shape[1]):   # input by input, in index order (the C export's sum), on (N, …, R) arrays
+        z = (xs[..., k] - centres[..., k]) / sigmas[..., k]
+        z *= z
+        total = z if total is None else total.__iadd__(z)
+    return -0.5 * total
 
 
 def softmax_rows(logw: np.ndarray) -> np.ndarray:
@@ -159,7 +164,11 @@ def linear_terms(x: np.ndarray, p: np.ndarray) -> np.ndarray:
 def rule_outputs(x: np.ndarray, consequents: np.ndarray) -> np.ndarray:
     """Linear consequents f_r = p_r · [x, 1]: ``(N, R)`` from ``consequents (R, d+1)``, or ``(N, S, R)``
     from ``(S, R, d+1)``."""
-    return ordered_sum(_against_rules(x, consequents[..., :-1]) * consequents[..., :-1], axis=-1) + consequents[..., -1]
+    xs = _against_rules(x, consequents[..., :-1])
+    total = xs[..., 0] * consequents[..., 0]
+    for k in range(1, x.shape[1]):   # input by input, in index order, as ordered_sum over the products
+        total += xs[..., k] * consequents[..., k]
+    return total + consequents[..., -1]
 
 
 # -- least squares for the consequents ------------------------------------------------------------------
