@@ -1,33 +1,58 @@
-"""Label generation speed: FK + geometric Jacobian + DLS pseudo-inverse for titan2.
+"""Label generation speed: FK + geometric Jacobian + DLS pseudo-inverse for titan2, and
+``ikpipe sample`` end to end.
 
 Times ikpipe's vectorised path on 10⁶ configurations and, in the same run,
 roboticstoolbox-python's fastest path (its compiled ETS ``jacob0`` and ``eval``
-per configuration, plus a numpy DLS) on a subset, and prints both rates and the
-ratio. Targets (issue 2): >= 500,000 labelled configurations/s and >= 25x the
-roboticstoolbox path on a 2-core machine.
+per configuration, plus a numpy DLS) on a subset; then every dataset field
+(``ikpipe.dataset.label``: the labels plus the singular values of J) and
+``ikpipe.dataset.sample`` writing a real HDF5 file of the 10⁶ configurations
+(full joint box, no region) into ``--dir``; and, for information, ``sample`` in
+params.yaml's titan2 working region (rejection sampling). Prints one table with
+wall and CPU seconds (the machine may be shared) and the ratios. Targets: >= 500,000
+labelled configurations/s and >= 25x the roboticstoolbox path; >= 300,000
+configurations/s end to end, the write included, on a 2-core machine.
 
-    pip install -e '.[bench]' && python bench/labels.py [--n 1000000] [--n-rtb 20000]
+    pip install -e '.[bench]' && python bench/labels.py [--n 1000000] [--n-rtb 20000] [--dir /tmp]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
+from ikpipe import dataset
 from ikpipe.kinematics import load_robot
+from ikpipe.params import read_params
+from ikpipe.region import region_from_spec
+
+PARAMS = Path(__file__).resolve().parent.parent / "params.yaml"
+LABELS = "ikpipe labels (FK + J + DLS, vectorised)"
+RTB = "roboticstoolbox ETS jacob0 + numpy DLS"
+END_TO_END = "ikpipe sample end to end (HDF5 written)"
 
 
-def best_of(repeats: int, fn) -> float:
-    """Smallest wall time of ``repeats`` calls (the machine is shared and noisy)."""
+def best_of(repeats: int, fn) -> tuple[float, float]:
+    """Wall and CPU seconds (all threads) of the fastest of ``repeats`` calls (the machine is
+    shared and noisy)."""
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
+        times.append((time.perf_counter() - start, time.process_time() - cpu))
     return min(times)
+
+
+def sample_into(folder: str, robot, **kwargs):
+    """``ikpipe.dataset.sample`` writing a real file in ``folder`` (removed afterwards): a callable."""
+    def run():
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            dataset.sample(robot, Path(tmp) / "dataset.h5", **kwargs)
+    return run
 
 
 def rtb_labeller(robot):
@@ -55,30 +80,51 @@ def main() -> None:
     parser.add_argument("--n-rtb", type=int, default=20_000, help="configurations for roboticstoolbox")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--damping", type=float, default=0.01)
+    parser.add_argument("--dir", default=tempfile.gettempdir(), help="where the end-to-end datasets are written")
+    parser.add_argument("--no-region", action="store_true", help="skip the working-region row (slow)")
     args = parser.parse_args()
 
     robot = load_robot("titan2")
     rng = np.random.default_rng(0)
     q = rng.uniform(robot.lower, robot.upper, (args.n, robot.dof))
+    rows = []   # (path, configurations, wall s, CPU s)
 
-    t_ikpipe = best_of(args.repeats, lambda: robot.fk_jacobian_dls(q, args.damping))
-    rate_ikpipe = args.n / t_ikpipe
+    rows.append((LABELS, args.n,
+                 *best_of(args.repeats, lambda: robot.fk_jacobian_dls(q, args.damping))))
 
-    label = rtb_labeller(robot)
-    q_rtb = q[:args.n_rtb]
-    # same labels, checked before timing: the comparison is like for like
-    np.testing.assert_allclose(label(q_rtb[:200], args.damping), robot.dls(q_rtb[:200], args.damping), atol=1e-8)
-    t_rtb = best_of(max(1, args.repeats - 1), lambda: label(q_rtb, args.damping))
-    rate_rtb = args.n_rtb / t_rtb
+    try:
+        label = rtb_labeller(robot)
+    except ImportError:
+        print("roboticstoolbox-python is not installed (pip install -e '.[bench]'): its row is left out")
+    else:
+        q_rtb = q[:args.n_rtb]
+        # same labels, checked before timing: the comparison is like for like
+        np.testing.assert_allclose(label(q_rtb[:200], args.damping), robot.dls(q_rtb[:200], args.damping), atol=1e-8)
+        rows.append((RTB, args.n_rtb, *best_of(max(1, args.repeats - 1), lambda: label(q_rtb, args.damping))))
 
-    print(f"{'path':<44} {'configs':>10} {'seconds':>9} {'configs/s':>12}")
-    print(f"{'ikpipe (vectorised numpy, float64)':<44} {args.n:>10} {t_ikpipe:>9.3f} {rate_ikpipe:>12,.0f}")
-    print(f"{'roboticstoolbox ETS jacob0 + numpy DLS':<44} {args.n_rtb:>10} {t_rtb:>9.3f} {rate_rtb:>12,.0f}")
-    ratio = rate_ikpipe / rate_rtb
-    print(f"ratio ikpipe / roboticstoolbox: {ratio:.1f}x   "
-          f"targets: >= 500,000 configs/s [{'met' if rate_ikpipe >= 5e5 else 'MISSED'}], "
-          f">= 25x [{'met' if ratio >= 25 else 'MISSED'}]")
-    assert math.isfinite(ratio)
+    chunks = [q[lo:lo + dataset.WRITE_CHUNK] for lo in range(0, args.n, dataset.WRITE_CHUNK)]
+    rows.append(("ikpipe all fields (labels + σ(J)), chunk by chunk", args.n,
+                 *best_of(args.repeats, lambda: [dataset.label(robot, c, args.damping) for c in chunks])))
+    rows.append((END_TO_END, args.n,
+                 *best_of(args.repeats, sample_into(args.dir, robot, n=args.n, damping=args.damping))))
+    if not args.no_region:
+        entry = read_params(PARAMS)["sample"]["titan2"]
+        region = region_from_spec(robot, entry["region"], f"{PARAMS}: sample.titan2.region")
+        rows.append(("ikpipe sample in params.yaml's titan2 region", entry["n"],
+                     *best_of(1, sample_into(args.dir, robot, n=entry["n"], damping=args.damping, region=region))))
+
+    print(f"{'path':<52} {'configs':>10} {'wall s':>8} {'CPU s':>8} {'configs/s':>12}")
+    for name, count, wall, cpu in rows:
+        print(f"{name:<52} {count:>10} {wall:>8.3f} {cpu:>8.3f} {count / wall:>12,.0f}")
+    rate = {name: count / wall for name, count, wall, _ in rows}
+    labels, end_to_end = rate[LABELS], rate[END_TO_END]
+    print(f"targets: >= 500,000 labelled configs/s [{'met' if labels >= 5e5 else 'MISSED'}]", end="")
+    if RTB in rate:
+        ratio = labels / rate[RTB]
+        print(f"; ratio ikpipe / roboticstoolbox {ratio:.1f}x, >= 25x [{'met' if ratio >= 25 else 'MISSED'}]", end="")
+    print(f"\nratio end to end / labels: {end_to_end / labels:.2f}; "
+          f">= 300,000 configs/s end to end [{'met' if end_to_end >= 3e5 else 'MISSED'}]")
+    assert math.isfinite(end_to_end / labels)
 
 
 if __name__ == "__main__":

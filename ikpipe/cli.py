@@ -129,20 +129,28 @@ def sample(
     split: Annotated[str, typer.Option(help="train,val,test fractions summing to 1.")] = "0.7,0.15,0.15",
     corners: Annotated[bool | None, typer.Option(help="Include the all-minimum and all-maximum configurations (thesis §5.2.1; default: yes without a region, never with one).")] = None,
     region: Annotated[str | None, typer.Option("--region", help="Working region as a YAML mapping (joints_deg, reference_deg, radius or box, cone_deg, min_sigma); overrides --params.")] = None,
-    params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region (default: none, the whole joint box).")] = None,
+    params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region and whose sample.<robot>.chunk_rows and .compression set the storage (default: none, the whole joint box).")] = None,
+    chunk_rows: Annotated[int | None, typer.Option("--chunk-rows", help="Configurations per HDF5 chunk, 1 to 65536 (default: contiguous storage, the fastest; 4096 when compressed); overrides --params.")] = None,
+    compression: Annotated[str | None, typer.Option("--compression", help="none, gzip or lzf (default none, the fastest; lzf is readable with h5py only); overrides --params.")] = None,
 ):
     """Sample joint space (or a working region) and label it with DLS pseudo-inverses (HDF5)."""
+    import time
+
     from .kinematics import load_robot
     from .stages import sample as stage
 
     arm = load_robot(robot)
     fractions = parse_fractions(split, "--split")
+    start = time.perf_counter()
     with progress_bar(f"sampling {arm.name}") as bar:
         task = bar.add_task("sample", total=n)
         summary = stage.run(arm, out, n=n, seed=seed, damping=damping, sampler=sampler, split=fractions,
-                            corners=corners, region_text=region, params_path=params,
-                            progress=lambda done, total: bar.update(task, completed=done))
+                            corners=corners, region_text=region, params_path=params, chunk_rows=chunk_rows,
+                            compression=compression, progress=lambda done, total: bar.update(task, completed=done))
+    seconds = time.perf_counter() - start
     err_console.print(f"wrote {out} ({summary})", highlight=False)
+    err_console.print(f"{n / seconds:,.0f} configurations/s: {n:,} in {seconds:.2f} s, "
+                      f"{out.stat().st_size / 1e6:,.1f} MB", highlight=False)
 
 
 @command()

@@ -8,16 +8,22 @@ The file for given arguments is byte-identical from run to run: samples come fro
 one seeded stream consumed chunk by chunk, HDF5 object timestamps are off, and
 attributes are written in a fixed order. Memory stays bounded at any N because
 configurations are generated, labelled and written one chunk at a time into
-preallocated datasets.
+preallocated datasets. Labelling runs on a thread pool a few chunks ahead of the
+writes (numpy, LAPACK and h5py's writes release the GIL), so computing and writing
+overlap; the draws and the writes stay in order in the calling thread, so the bytes
+are those of a serial run.
 """
 
 from __future__ import annotations
 
+import collections
 import functools
+import itertools
 import json
 import math
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Executor, ThreadPoolExecutor
 from pathlib import Path
 
 import h5py
@@ -26,7 +32,7 @@ import numpy as np
 from . import __version__
 from .errors import IkpipeError
 from .fileio import atomic_output
-from .kinematics import Robot, check_damping, singular_values
+from .kinematics import WORKERS, Robot, check_damping, singular_values
 
 FORMAT = "ikpipe-dataset"
 FORMAT_VERSION = 1
@@ -35,6 +41,15 @@ FIELDS = ("q", "pose", "jacobian", "pinv", "sigma")
 SAMPLERS = ("uniform", "sobol")
 WRITE_CHUNK = 65_536
 """Configurations generated, labelled and written per step (bounds memory at any N)."""
+LOOKAHEAD = WORKERS + 1
+"""Chunks labelled ahead of the one being written: every worker stays busy while a chunk is
+written; memory holds about LOOKAHEAD + 1 chunks (~50 MB each for titan2)."""
+COMPRESSIONS = ("none", "gzip", "lzf")
+"""HDF5 filters a dataset may be written with (lzf is h5py's own: readable with h5py only)."""
+MAX_CHUNK_ROWS = WRITE_CHUNK
+"""Most configurations per HDF5 chunk (a chunk is written whole, within one write step)."""
+COMPRESSED_CHUNK_ROWS = 4_096
+"""Configurations per HDF5 chunk when compressing without ``chunk_rows`` (HDF5 filters need chunks)."""
 MAX_MAGNITUDE = 1e12
 """Largest |value| a dataset field may hold: far above any joint value, pose, Jacobian or DLS label
 of a plausible robot, far below where squared errors overflow."""
@@ -139,29 +154,45 @@ class RegionStream:
         self._buffer: list[dict[str, np.ndarray]] = []
         self._buffered = 0
 
-    def take(self, k: int, n_total: int) -> dict[str, np.ndarray]:
-        """The next ``k`` kept configurations' fields (see :func:`label`)."""
+    def batches(self, sizes: Iterable[int], n_total: int, pool: Executor) -> Iterator[dict[str, np.ndarray]]:
+        """The fields (see :func:`label`) of the next kept configurations, one batch of each size in
+        ``sizes``. Drawn chunks are filtered and labelled on ``pool``, up to :data:`LOOKAHEAD` chunks
+        ahead; the draws happen here, in order, and the counts follow what was consumed, so the result
+        is that of one thread."""
         if self.region is None:
-            self.draws += k
-            self.kept += k
-            return label(self.robot, self.stream.draw(k), self.damping)
-        while self._buffered < k:
-            self._refill(n_total)
-        joined = {key: np.concatenate([b[key] for b in self._buffer]) for key in FIELDS}
-        head = {key: v[:k] for key, v in joined.items()}
-        rest = {key: v[k:] for key, v in joined.items()}
-        self._buffer, self._buffered = [rest], len(rest["q"])
-        return head
+            sizes = list(sizes)
+            labelled = _ahead(pool, functools.partial(label, self.robot, damping=self.damping),
+                              (self.stream.draw(k) for k in sizes))
+            for k, fields in zip(sizes, labelled):
+                self.draws += k
+                self.kept += k
+                yield fields
+            return
+        kept = _ahead(pool, self._keep, map(self.stream.draw, itertools.repeat(WRITE_CHUNK)))
+        for k in sizes:
+            while self._buffered < k:
+                self._add(*next(kept), n_total)
+            joined = {key: np.concatenate([b[key] for b in self._buffer]) for key in FIELDS}
+            rest = {key: v[k:] for key, v in joined.items()}
+            self._buffer, self._buffered = [rest], len(rest["q"])
+            yield {key: v[:k] for key, v in joined.items()}
 
-    def _refill(self, n_total: int) -> None:
-        q = self.stream.draw(WRITE_CHUNK)
-        self.draws += len(q)
+    def _keep(self, q: np.ndarray) -> tuple[int, dict[str, np.ndarray], int]:
+        """The draws q ``(WRITE_CHUNK, dof)`` → their count, the kept ones' fields, how many the
+        conditioning rule dropped (on a pool thread: reads nothing that changes)."""
+        draws = len(q)
         q = q[self.region.task_inside(self.robot, self.robot.fk(q))] if self.region.has_task_region else q
         fields = label(self.robot, q, self.damping)
+        dropped = 0
         if self.region.min_sigma is not None:
             good = fields["sigma"][:, -1] >= self.region.min_sigma
-            self.dropped_conditioning += int(np.count_nonzero(~good))
+            dropped = int(np.count_nonzero(~good))
             fields = {key: v[good] for key, v in fields.items()}
+        return draws, fields, dropped
+
+    def _add(self, draws: int, fields: dict[str, np.ndarray], dropped: int, n_total: int) -> None:
+        self.draws += draws
+        self.dropped_conditioning += dropped
         self.kept += len(fields["q"])
         self._buffer.append(fields)
         self._buffered += len(fields["q"])
@@ -173,8 +204,33 @@ class RegionStream:
                 "radius/box or cone_deg, lower min_sigma, or narrow joints_deg around the reference")
 
 
+def _ahead(pool: Executor, fn: Callable, items: Iterator) -> Iterator:
+    """``fn(item)`` of each item in order, computed on ``pool`` up to :data:`LOOKAHEAD` items ahead
+    (``items`` is advanced in the calling thread). Work still queued when the caller stops is
+    cancelled with the pool (``shutdown(cancel_futures=True)``)."""
+    pending = collections.deque()
+    for item in items:
+        pending.append(pool.submit(fn, item))
+        if len(pending) > LOOKAHEAD:
+            yield pending.popleft().result()
+    while pending:
+        yield pending.popleft().result()
+
+
+def check_storage(chunk_rows, compression, names=("chunk_rows", "compression")) -> None:
+    """IkpipeError unless ``chunk_rows`` is None or a whole number from 1 to :data:`MAX_CHUNK_ROWS`
+    and ``compression`` one of :data:`COMPRESSIONS`; ``names`` say where each came from."""
+    if chunk_rows is not None and (isinstance(chunk_rows, bool) or not isinstance(chunk_rows, (int, np.integer))
+                                   or not 1 <= chunk_rows <= MAX_CHUNK_ROWS):
+        raise IkpipeError(f"{names[0]} must be a whole number of configurations per HDF5 chunk from 1 to "
+                          f"{MAX_CHUNK_ROWS:,}, got {chunk_rows!r}; leave it out for contiguous storage (the fastest)")
+    if compression not in COMPRESSIONS:
+        raise IkpipeError(f"{names[1]} must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
+
+
 def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: float = 0.01,
            sampler: str = "uniform", split=(0.7, 0.15, 0.15), corners: bool = True, region=None,
+           chunk_rows: int | None = None, compression: str = "none",
            progress: Callable[[int, int], None] | None = None) -> Path:
     """Sample ``n`` configurations of ``robot``, label them and write the HDF5 dataset at ``out``.
 
@@ -183,9 +239,14 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
     ``/test``. With ``region`` (a :class:`ikpipe.region.Region`) configurations are
     drawn uniformly in its joint box and kept inside it (:class:`RegionStream`); the
     corners are then left out (they lie outside any task region). ``progress(done, n)``
-    is called after each chunk. The file appears at ``out`` only when complete; its
+    is called after each chunk is written. The file appears at ``out`` only when complete; its
     attributes ``region_draws``, ``region_kept``, ``region_acceptance`` and
     ``region_dropped_conditioning`` count what the region kept.
+
+    Storage: contiguous and uncompressed by default (the fastest to write and to read);
+    ``chunk_rows`` configurations per HDF5 chunk and ``compression`` (``gzip`` or ``lzf``, with
+    byte shuffling; chunks of :data:`COMPRESSED_CHUNK_ROWS` unless ``chunk_rows`` is given) change
+    the layout only: the arrays read back are the same. HDF5 records both in each dataset.
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
         raise IkpipeError(f"n must be a whole number > 0, got {n!r}")
@@ -193,7 +254,12 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
     if corners and n < 2:
         raise IkpipeError("n must be >= 2 when the two corner configurations are included (or pass --no-corners)")
     check_damping(damping)
+    check_storage(chunk_rows, compression)
     sizes = split_sizes(int(n), tuple(float(f) for f in split))
+    if chunk_rows is None and compression != "none":
+        chunk_rows = COMPRESSED_CHUNK_ROWS
+    # a write step of whole chunks: each chunk is compressed and written once
+    step = WRITE_CHUNK if chunk_rows is None else max(1, WRITE_CHUNK // chunk_rows) * chunk_rows
     box = None if region is None else (region.joint_lower, region.joint_upper)
     stream = RegionStream(robot, JointSampler(robot, sampler, seed, corners, box), damping, region)
     out = Path(out)
@@ -208,18 +274,24 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
             }
             for key, value in attrs.items():
                 h5.attrs[key] = value
-            done = 0
-            for name, size in zip(SPLITS, sizes):
-                group = h5.create_group(name)
-                dsets = _create_fields(group, robot, size)
-                for lo in range(0, size, WRITE_CHUNK):
-                    k = min(WRITE_CHUNK, size - lo)
-                    fields = stream.take(k, int(n))
-                    for key in FIELDS:
-                        dsets[key][lo:lo + k] = fields[key]
-                    done += k
-                    if progress:
-                        progress(done, int(n))
+            pool = ThreadPoolExecutor(WORKERS, thread_name_prefix="ikpipe-label")
+            try:
+                batches = stream.batches([min(step, size - lo) for size in sizes for lo in range(0, size, step)],
+                                         int(n), pool)
+                done = 0
+                for name, size in zip(SPLITS, sizes):
+                    dsets = _create_fields(h5.create_group(name), robot, size, chunk_rows, compression)
+                    for lo in range(0, size, step):
+                        fields = next(batches)
+                        k = len(fields["q"])
+                        for key in FIELDS:   # h5py releases the GIL: the pool labels on meanwhile
+                            dsets[key][lo:lo + k] = fields[key]
+                        done += k
+                        if progress:
+                            progress(done, int(n))
+            finally:
+                # an error or interrupt: drop the chunks not yet labelled, wait for the running ones
+                pool.shutdown(cancel_futures=True)
             counts = {"draws": stream.draws, "kept": stream.kept, "acceptance": stream.kept / stream.draws,
                       "dropped_conditioning": stream.dropped_conditioning}
             for key, value in counts.items():
@@ -233,10 +305,18 @@ def _field_shapes(robot: Robot) -> dict[str, tuple[int, ...]]:
             "pinv": (robot.dof, robot.task_dim), "sigma": (min(robot.task_dim, robot.dof),)}
 
 
-def _create_fields(group: h5py.Group, robot: Robot, size: int) -> dict[str, h5py.Dataset]:
+def _create_fields(group: h5py.Group, robot: Robot, size: int, chunk_rows: int | None,
+                   compression: str) -> dict[str, h5py.Dataset]:
+    """The split's datasets of ``size`` configurations: contiguous when ``chunk_rows`` is None (and
+    when empty: HDF5 chunks cannot be empty), else in chunks of ``chunk_rows`` configurations."""
     shapes = _field_shapes(robot)
-    return {key: group.create_dataset(key, shape=(size, *shapes[key]), dtype="f8", track_times=False)
-            for key in FIELDS}
+    dsets = {}
+    for key in FIELDS:
+        storage = {} if chunk_rows is None or size == 0 else {
+            "chunks": (min(chunk_rows, size), *shapes[key]),
+            **({} if compression == "none" else {"compression": compression, "shuffle": True})}
+        dsets[key] = group.create_dataset(key, shape=(size, *shapes[key]), dtype="f8", track_times=False, **storage)
+    return dsets
 
 
 # -- reading ---------------------------------------------------------------------------------

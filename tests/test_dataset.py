@@ -1,5 +1,9 @@
 """Datasets: DLS labels consistent with the kinematics, byte-identical, atomic, bounded."""
 
+import errno
+import threading
+from concurrent.futures import Executor, Future
+
 import h5py
 import numpy as np
 import pytest
@@ -7,6 +11,7 @@ import pytest
 import ikpipe.dataset as ds
 from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import load_robot
+from ikpipe.region import region_from_spec
 
 
 def test_schema_attributes_and_split_sizes(tmp_path):
@@ -136,3 +141,96 @@ def test_dataset_robot_round_trips_the_robot_file(tmp_path):
     robot = ds.dataset_robot(path)
     q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (10, 6))
     np.testing.assert_array_equal(robot.jacobian(q), load_robot("titan2").jacobian(q))
+
+
+class SerialExecutor(Executor):
+    """Runs each job at once in the calling thread: ``sample``'s serial path."""
+
+    def submit(self, fn, *args, **kwargs):
+        future = Future()
+        future.set_result(fn(*args, **kwargs))
+        return future
+
+
+@pytest.mark.parametrize("robot_name, region, chunk", [
+    ("titan2", None, 65_536), ("titan2", None, 997), ("wam7", None, 1_500),
+    ("planar3r", {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8, "min_sigma": 0.7}, 1_000),
+])
+def test_labelling_ahead_on_threads_gives_the_serial_bytes(tmp_path, monkeypatch, robot_name, region, chunk):
+    """The pool labels chunks while earlier ones are written; the draws, their order, the region's
+    counts and so the file must be those of labelling each chunk in turn in one thread."""
+    robot = load_robot(robot_name)
+    working = None if region is None else region_from_spec(robot, region)
+    monkeypatch.setattr(ds, "WRITE_CHUNK", chunk)
+    args = {"n": 30_000, "seed": 5, "region": working}
+    pooled = ds.sample(robot, tmp_path / "pooled.h5", **args).read_bytes()
+    monkeypatch.setattr(ds, "ThreadPoolExecutor", lambda *a, **k: SerialExecutor())
+    serial = ds.sample(robot, tmp_path / "serial.h5", **args).read_bytes()
+    assert pooled == serial
+    if working is not None:   # the conditioning rule and the region really dropped draws
+        attrs = ds.read_attrs(tmp_path / "pooled.h5")
+        assert attrs["region_dropped_conditioning"] > 0 and attrs["region_draws"] % chunk == 0
+
+
+def test_the_stored_arrays_are_the_one_thread_labels_of_the_seeded_stream(tmp_path, monkeypatch):
+    robot = load_robot("titan2")
+    monkeypatch.setattr(ds, "WRITE_CHUNK", 1_000)   # many chunks in flight at once
+    path = ds.sample(robot, tmp_path / "t.h5", n=12_000, seed=7, split=(0.5, 0.25, 0.25))
+    unit = np.random.default_rng(7).random((12_000 - 2, robot.dof))
+    q = np.concatenate([robot.lower[None], robot.upper[None], robot.lower + unit * (robot.upper - robot.lower)])
+    pose, jac, pinv = robot.fk_jacobian_dls(q, 0.01)   # the whole stream in one call
+    expected = {"q": q, "pose": pose, "jacobian": jac, "pinv": pinv, "sigma": np.linalg.svd(jac, compute_uv=False)}
+    rows = {"train": slice(0, 6_000), "val": slice(6_000, 9_000), "test": slice(9_000, 12_000)}
+    for split, sl in rows.items():
+        stored = ds.read_split(path, split, ds.FIELDS)
+        for key in ds.FIELDS:
+            np.testing.assert_array_equal(stored[key], expected[key][sl], err_msg=f"{split}/{key}")
+
+
+def _label_threads():
+    return [t for t in threading.enumerate() if t.name.startswith("ikpipe-label")]
+
+
+def test_a_failing_write_is_raised_once_the_pool_has_stopped_and_leaves_nothing(tmp_path, monkeypatch):
+    calls = []
+    real = h5py.Dataset.__setitem__
+
+    def fail_third_chunk(self, key, value):
+        calls.append(key)
+        if len(calls) > 2 * len(ds.FIELDS):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(self, key, value)
+
+    monkeypatch.setattr(ds, "WRITE_CHUNK", 2_000)
+    monkeypatch.setattr(h5py.Dataset, "__setitem__", fail_third_chunk)
+    with pytest.raises(IkpipeError, match=r"not enough space to write .*t\.h5 \(No space left on device"):
+        ds.sample(load_robot("titan2"), tmp_path / "t.h5", n=40_000)
+    assert list(tmp_path.iterdir()) == [] and _label_threads() == []
+
+
+def test_an_error_while_labelling_on_the_pool_reaches_the_caller_and_leaves_nothing(tmp_path, monkeypatch):
+    real, calls = ds.label, []
+
+    def fail_fourth_chunk(robot, q, damping):
+        calls.append(len(q))
+        if len(calls) == 4:
+            raise IkpipeError("labelling failed")
+        return real(robot, q, damping)
+
+    monkeypatch.setattr(ds, "WRITE_CHUNK", 2_000)
+    monkeypatch.setattr(ds, "label", fail_fourth_chunk)
+    with pytest.raises(IkpipeError, match="^labelling failed$"):
+        ds.sample(load_robot("titan2"), tmp_path / "t.h5", n=40_000)
+    assert list(tmp_path.iterdir()) == [] and _label_threads() == []
+    assert len(calls) <= 4 + ds.LOOKAHEAD   # labelled at most LOOKAHEAD chunks ahead, the rest never drawn
+
+
+def test_an_interrupt_stops_the_labelling_threads(tmp_path, monkeypatch):
+    monkeypatch.setattr(ds, "WRITE_CHUNK", 2_000)
+
+    def interrupt(done, total):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt, match="^$"):
+        ds.sample(load_robot("titan2"), tmp_path / "t.h5", n=40_000, progress=interrupt)
+    assert list(tmp_path.iterdir()) == [] and _label_threads() == []

@@ -6,10 +6,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from ..dataset import read_attrs, sample, split_sizes
+from ..dataset import check_storage, read_attrs, sample, split_sizes
 from ..errors import IkpipeError
 from ..kinematics import Robot
-from ..params import sample_region
+from ..params import read_params, sample_region
 from ..region import describe, region_from_spec
 from ..resources import check_disk
 from .inputs import check_output_apart
@@ -20,15 +20,20 @@ HDF5_OVERHEAD = 1 << 20
 
 def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: str,
         split: tuple[float, float, float], corners: bool | None, region_text: str | None = None,
-        params_path: Path | None = None, progress: Callable[[int, int], None] | None = None) -> str:
+        params_path: Path | None = None, chunk_rows: int | None = None, compression: str | None = None,
+        progress: Callable[[int, int], None] | None = None) -> str:
     """Sample ``n`` configurations of ``robot`` (in its working region, if one is given) labelled with
     DLS at damping λ = ``damping`` (robot length unit) and write the dataset at ``out``.
 
     A dataset larger than the free space beside ``out`` (:func:`dataset_bytes`) is refused before
     any work. ``corners`` None: the two corner configurations without a region, none with one (they
-    lie outside any task region: True with a region is refused). ``progress(done, n)`` follows the
-    sampling. Returns a one-line summary: the count, and the region with how many draws it kept.
+    lie outside any task region: True with a region is refused). ``chunk_rows`` and ``compression``
+    (HDF5 storage, :func:`ikpipe.dataset.sample`): these values if given, else ``sample.<robot>``'s
+    ``chunk_rows`` and ``compression`` in ``params_path``, else contiguous and uncompressed.
+    ``progress(done, n)`` follows the sampling. Returns a one-line summary: the count, and the
+    region with how many draws it kept.
     """
+    chunk_rows, compression = storage_settings(params_path, robot.name, chunk_rows, compression)
     spec, where = sample_region(params_path, robot.name, region_text)
     if corners and spec is not None:
         raise IkpipeError(f"--corners cannot be used with a working region ({where}): the corner "
@@ -41,7 +46,7 @@ def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: 
                    "sample fewer configurations (--n) or write it to a larger file system (--out)")
     working = None if spec is None else region_from_spec(robot, spec, where)
     sample(robot, out, n=n, seed=seed, damping=damping, sampler=sampler, split=split, corners=corners,
-           region=working, progress=progress)
+           region=working, chunk_rows=chunk_rows, compression=compression, progress=progress)
     summary = f"{n} configurations of {robot.name}"
     if working is not None:
         attrs = read_attrs(out)
@@ -51,8 +56,28 @@ def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: 
     return summary
 
 
+def storage_settings(params_path: Path | None, robot: str, chunk_rows: int | None,
+                     compression: str | None) -> tuple[int | None, str]:
+    """HDF5 chunk rows and compression, checked: the options where given (not None), else
+    ``sample.<robot>.chunk_rows`` / ``.compression`` of ``params_path``, else None (contiguous) and
+    ``"none"``. IkpipeError naming the option or the params key that is wrong."""
+    names = ["--chunk-rows", "--compression"]
+    if params_path is not None and (chunk_rows is None or compression is None):
+        section = read_params(params_path).get("sample")
+        entry = section.get(robot) if isinstance(section, dict) else None
+        entry = entry if isinstance(entry, dict) else {}
+        if chunk_rows is None and "chunk_rows" in entry:
+            chunk_rows, names[0] = entry["chunk_rows"], f"{params_path}: sample.{robot}.chunk_rows"
+        if compression is None and "compression" in entry:
+            compression, names[1] = entry["compression"], f"{params_path}: sample.{robot}.compression"
+    compression = "none" if compression is None else compression
+    check_storage(chunk_rows, compression, tuple(names))
+    return chunk_rows, compression
+
+
 def dataset_bytes(robot: Robot, n: int) -> int:
     """Bytes of the dataset file for ``n`` configurations: every field of :mod:`ikpipe.dataset`
-    (q, pose, jacobian, pinv, sigma) in float64, plus :data:`HDF5_OVERHEAD`."""
+    (q, pose, jacobian, pinv, sigma) in float64, plus :data:`HDF5_OVERHEAD` (uncompressed: an upper
+    bound of a compressed file)."""
     per_sample = robot.dof + 16 + 2 * robot.task_dim * robot.dof + min(robot.task_dim, robot.dof)
     return 8 * n * per_sample + HDF5_OVERHEAD
