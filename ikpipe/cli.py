@@ -21,6 +21,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+from . import DEFAULT_DAMPING
 from .errors import IkpipeError
 from .interrupts import install as install_signal_handlers, raise_if_interrupted
 
@@ -124,7 +125,7 @@ def sample(
     out: Annotated[Path, typer.Option("--out", help="Output HDF5 file.")],
     n: Annotated[int, typer.Option("--n", help="Number of configurations (including the two corners).")] = 10_002,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    damping: Annotated[float, typer.Option(help="DLS damping λ (length unit of the robot).")] = 0.01,
+    damping: Annotated[float, typer.Option(help="DLS damping λ (length unit of the robot).")] = DEFAULT_DAMPING,
     sampler: Annotated[str, typer.Option(help="uniform or sobol.")] = "uniform",
     split: Annotated[str, typer.Option(help="train,val,test fractions summing to 1.")] = "0.7,0.15,0.15",
     corners: Annotated[bool | None, typer.Option(help="Include the all-minimum and all-maximum configurations (thesis §5.2.1; default: yes without a region, never with one).")] = None,
@@ -244,7 +245,7 @@ def export_command(
     format_: Annotated[str | None, typer.Option("--format", help="text, c, onnx, comma-separated (default: all; dls: c only).")] = None,
     model: ModelOption = None,
     params: ParamsOption = None,
-    damping: Annotated[float | None, typer.Option(help="DLS damping λ for family 'dls' only (length unit of the robot; default 0.01).")] = None,
+    damping: Annotated[float | None, typer.Option(help=f"DLS damping λ for family 'dls' only (length unit of the robot; default {DEFAULT_DAMPING}).")] = None,
     n_verify: Annotated[int, typer.Option("--n-verify", help="Random in-limit configurations each export is verified on.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the verification configurations.")] = 0,
     onnx_dtype: Annotated[str | None, typer.Option("--onnx-dtype", help="float32 (verified to 1e-5) or float64 (1e-10); default float32.")] = None,

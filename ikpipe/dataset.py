@@ -29,7 +29,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import __version__
+from . import DEFAULT_DAMPING, __version__
 from .errors import IkpipeError
 from .fileio import atomic_output
 from .kinematics import WORKERS, Robot, check_damping, singular_values
@@ -199,9 +199,10 @@ class RegionStream:
         rate = self.kept / self.draws
         if rate < MIN_ACCEPTANCE or n_total / rate > MAX_DRAWS:
             raise IkpipeError(
-                f"the working region keeps {self.kept:,} of {self.draws:,} draws ({rate:.2g}), too few for "
-                f"{n_total:,} samples (at least {MIN_ACCEPTANCE:g} and at most {MAX_DRAWS:,} draws); widen "
-                "radius/box or cone_deg, lower min_sigma, or narrow joints_deg around the reference")
+                f"the working region keeps {self.kept:,} of {self.draws:,} draws (acceptance {rate:.2%}); "
+                f"{n_total:,} samples need an acceptance of at least {max(MIN_ACCEPTANCE, n_total / MAX_DRAWS):.2g} "
+                f"(at most {MAX_DRAWS:,} draws); widen radius/box or cone_deg, lower min_sigma, or narrow "
+                "joints_deg around the reference")
 
 
 def _ahead(pool: Executor, fn: Callable, items: Iterator) -> Iterator:
@@ -228,7 +229,7 @@ def check_storage(chunk_rows, compression, names=("chunk_rows", "compression")) 
         raise IkpipeError(f"{names[1]} must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
 
 
-def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: float = 0.01,
+def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: float = DEFAULT_DAMPING,
            sampler: str = "uniform", split=(0.7, 0.15, 0.15), corners: bool = True, region=None,
            chunk_rows: int | None = None, compression: str = "none",
            progress: Callable[[int, int], None] | None = None) -> Path:

@@ -246,9 +246,10 @@ class Robot:
         """Pose ``(4, 4)``, task Jacobian ``(task, dof)`` and DLS J† ``(dof, task)`` at one
         configuration ``q (dof,)``.
 
-        The structure-of-arrays path's equations (eqs. 2.7, 2.11, 2.12) and operation order on
-        Python floats, then :func:`_dls_one`: per configuration several times faster than the
-        vectorised path's fixed numpy overhead (bench/labels.py), and equal to it to rounding.
+        The structure-of-arrays path's equations (eqs. 2.7, 2.11, 2.12, 2.24) with the same
+        operations in the same order on Python floats (:func:`_dls_one` for J†), so the results
+        are the same bits: per configuration several times faster than the vectorised path's
+        fixed numpy overhead (bench/per_call.py).
         """
         x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
         p0 = p1 = p2 = 0.0
@@ -263,10 +264,21 @@ class Robot:
             ca, sa = _folded_cos_sin(joint.alpha)
             u0, u1, u2 = ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2
             x0, x1, x2 = ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2
-            a = joint.a
-            p0, p1, p2 = p0 + a * x0 + d * z0, p1 + a * x1 + d * z1, p2 + a * x2 + d * z2
-            y0, y1, y2, z0, z1, z2 = (ca * u0 + sa * z0, ca * u1 + sa * z1, ca * u2 + sa * z2,
-                                      ca * z0 - sa * u0, ca * z1 - sa * u1, ca * z2 - sa * u2)
+            # the vectorised path's branches exactly, down to the sign of a zero
+            zp0, zp1, zp2 = z0, z1, z2
+            if sa == 0.0:
+                if ca != 1.0:
+                    u0, u1, u2, z0, z1, z2 = ca * u0, ca * u1, ca * u2, ca * z0, ca * z1, ca * z2
+                y0, y1, y2 = u0, u1, u2
+            elif ca == 0.0:
+                y0, y1, y2, z0, z1, z2 = sa * z0, sa * z1, sa * z2, -sa * u0, -sa * u1, -sa * u2
+            else:
+                y0, y1, y2, z0, z1, z2 = (ca * u0 + sa * z0, ca * u1 + sa * z1, ca * u2 + sa * z2,
+                                          ca * z0 - sa * u0, ca * z1 - sa * u1, ca * z2 - sa * u2)
+            if joint.a:
+                p0, p1, p2 = p0 + joint.a * x0, p1 + joint.a * x1, p2 + joint.a * x2
+            if d or not joint.revolute:
+                p0, p1, p2 = p0 + d * zp0, p1 + d * zp1, p2 + d * zp2
         pose = np.array([[x0, y0, z0, p0], [x1, y1, z1, p1], [x2, y2, z2, p2], [0.0, 0.0, 0.0, 1.0]])
         columns = []
         for joint, (a0, a1, a2, o0, o1, o2) in zip(self.joints, frames):
@@ -403,9 +415,6 @@ def _folded_cos_sin(angle: float) -> tuple[float, float]:
     return (0.0 if abs(c) < 1e-15 else c), (0.0 if abs(s) < 1e-15 else s)
 
 
-DEFAULT_DAMPING = 0.01
-"""DLS damping λ (robot length unit) where none is given: the labels' and the DLS export's default."""
-
 MAX_DAMPING = 1e6
 """Largest damping λ accepted (robot length unit): far beyond any useful value (J† ≈ Jᵀ/λ² there),
 and small enough that λ² and the C export's constants stay finite."""
@@ -431,19 +440,52 @@ def _dls_soa(jac: np.ndarray, damping: float) -> np.ndarray:
 
 
 def _dls_one(jac: np.ndarray, damping: float) -> np.ndarray:
-    """:func:`_dls_soa` for one Jacobian ``(m, n)`` → J† ``(n, m)``: Cholesky of the smaller Gram
-    matrix by LAPACK, which on one small matrix costs less than the vectorised path's loops."""
+    """:func:`_dls_soa` for one Jacobian ``(m, n)`` → J† ``(n, m)``, on Python floats with the same
+    operations in the same order (so a configuration's J† does not depend on its batch's size)."""
     m, n = jac.shape
-    a = jac if m <= n else jac.T
-    gram = a @ a.T
-    gram.flat[:: len(gram) + 1] += float(damping) ** 2
-    try:
-        low = np.linalg.cholesky(gram)
-    except np.linalg.LinAlgError:
-        raise IkpipeError("J Jᵀ + λ²I is singular at 1 configuration(s); use a damping λ > 0 "
-                          "(or the SVD pseudo-inverse) for configurations at or near a singularity") from None
-    x = np.linalg.solve(low.T, np.linalg.solve(low, a))    # G X = A
-    return x.T if m <= n else x
+    lam2 = float(damping) ** 2
+    a = (jac if m <= n else jac.T).tolist()      # the smaller Gram matrix's factor, (k, r)
+    k, r = len(a), len(a[0])
+    gram = [[0.0] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i + 1):
+            total = 0.0
+            for u, v in zip(a[i], a[j]):
+                total += u * v
+            gram[i][j] = total
+        gram[i][i] += lam2
+    low = [[0.0] * k for _ in range(k)]
+    inv_diag = [0.0] * k
+    for j in range(k):
+        pivot = gram[j][j]
+        for t in range(j):
+            pivot -= low[j][t] * low[j][t]
+        if not pivot > 0:
+            raise IkpipeError("J Jᵀ + λ²I is singular at 1 configuration(s); use a damping λ > 0 "
+                              "(or the SVD pseudo-inverse) for configurations at or near a singularity")
+        low[j][j] = math.sqrt(pivot)
+        inv_diag[j] = 1.0 / low[j][j]
+        for i in range(j + 1, k):
+            acc = gram[i][j]
+            for t in range(j):
+                acc -= low[i][t] * low[j][t]
+            low[i][j] = acc * inv_diag[j]
+    y = [[0.0] * r for _ in range(k)]
+    for i in range(k):
+        for c in range(r):
+            acc = a[i][c]
+            for t in range(i):
+                acc -= low[i][t] * y[t][c]
+            y[i][c] = acc * inv_diag[i]
+    x = [[0.0] * r for _ in range(k)]
+    for i in reversed(range(k)):
+        for c in range(r):
+            acc = y[i][c]
+            for t in range(i + 1, k):
+                acc -= low[t][i] * x[t][c]
+            x[i][c] = acc * inv_diag[i]
+    out = np.array(x)
+    return out.T if m <= n else out
 
 
 def _gram_soa(a: np.ndarray, shift: float) -> np.ndarray:

@@ -198,3 +198,25 @@ def test_planar_one_configuration_matches_the_closed_forms():
                                rtol=0, atol=1e-15)
     expected_dx = [-(l1 * s1 + l2 * s12 + l3 * s123), -(l2 * s12 + l3 * s123), -l3 * s123]
     np.testing.assert_allclose(jac[robot.task.index("x")], expected_dx, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("robot", robots() + [Robot.from_yaml_text(PRISMATIC_YAML.replace(
+    "task: [x, y, z, wx, wy, wz]", "task: [x, y, z, wx]"))], ids=lambda r: f"{r.name}-{r.task_dim}")
+def test_a_configuration_gets_the_same_bits_alone_as_in_a_large_batch(robot):
+    """Labels must not depend on the batch they were computed in (datasets are byte-identical for
+    any chunking): the per-configuration path repeats the vectorised path's operations in order."""
+    q = random_q(robot, 300, seed=6)
+    batch = robot.fk_jacobian_dls(q, 0.03)
+    for k in range(len(q)):
+        for alone, together in zip(robot.fk_jacobian_dls(q[k], 0.03), batch):
+            np.testing.assert_array_equal(alone[0], together[k])
+
+
+def test_alone_and_in_a_batch_even_the_signs_of_zeros_agree():
+    """The corner configurations give exact zeros in the pose; their signs reach the dataset's bytes."""
+    for robot in robots():
+        corners = np.stack([robot.lower, robot.upper, np.zeros(robot.dof)])
+        batch = robot.fk_jacobian_dls(np.repeat(corners, 5, axis=0), 0.01)
+        for k in range(3):
+            for alone, together in zip(robot.fk_jacobian_dls(corners[k], 0.01), batch):
+                assert alone[0].tobytes() == together[5 * k].tobytes()

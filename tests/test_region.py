@@ -76,7 +76,8 @@ def test_a_region_dataset_is_byte_identical_for_the_same_arguments(tmp_path):
 def test_an_empty_region_is_refused_with_advice_and_writes_nothing(tmp_path):
     robot = load_robot("titan2")
     region = region_from_spec(robot, {**TITAN_SPEC, "radius": 1e-3})
-    with pytest.raises(IkpipeError, match=r"keeps 0 of .* widen radius/box or cone_deg"):
+    with pytest.raises(IkpipeError, match=r"keeps 0 of [\d,]+ draws \(acceptance 0\.00%\); 100 samples need an "
+                                          r"acceptance of at least 0\.0001 .* widen radius/box or cone_deg"):
         ds.sample(robot, tmp_path / "e.h5", n=100, region=region)
     assert list(tmp_path.iterdir()) == []
 
@@ -112,7 +113,7 @@ def test_sample_cli_reads_the_region_from_params_and_refuses_an_empty_one(tmp_pa
     result = runner.invoke(app, ["sample", "planar3r", "--n", "500", "--region", "{radius: 1.0e-6}",
                                  "--out", str(bad)])
     assert result.exit_code == 2
-    assert "too few" in result.output and "Traceback" not in result.output
+    assert "samples need an acceptance of at least" in result.output and "Traceback" not in result.output
     assert not bad.exists()
     result = runner.invoke(app, ["sample", "planar3r", "--region", "{radius: [", "--out", str(bad)])
     assert result.exit_code == 2 and "not valid YAML" in result.output

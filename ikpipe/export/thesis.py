@@ -10,7 +10,8 @@ of 18 — the ``pmW[0..3]`` of Appendix E's loader; groups 2-4 (columns 4, 5, 6)
 
 from __future__ import annotations
 
-from ..kinematics import DEFAULT_DAMPING, Robot
+from .. import DEFAULT_DAMPING
+from ..kinematics import Robot
 from ..models import get_family
 from .verify import configurations
 

@@ -14,7 +14,8 @@ from ..errors import IkpipeError
 from ..export import FORMATS, export_dls, export_model, parse_formats
 from ..export.verify import MAX_VERIFY
 from ..fileio import staged_outputs
-from ..kinematics import DEFAULT_DAMPING, Robot, check_damping
+from .. import DEFAULT_DAMPING
+from ..kinematics import Robot, check_damping
 from ..params import export_options, read_params
 from . import to_stderr
 from .inputs import check_output_apart, open_model
