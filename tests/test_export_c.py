@@ -1,22 +1,29 @@
 """C export of a learned model: compiles cleanly as C99, reproduces model.predict to
-1e-12 on >= 1,000 configurations, integrates θ̇ = J†·ẋ, and a corrupted export fails
-with exit 1 and writes nothing."""
+1e-12 on >= 1,000 configurations, integrates θ̇ = J†·ẋ, its batch entry writes what single
+calls write, its tansig is tanh to a few ulp, and a corrupted export fails with exit 1 and
+writes nothing."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import re
+import subprocess
+import tempfile
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from test_export_region import SPECS, oracle_status, probe_configurations, region_mlp
 from test_export_text import TITAN_COLUMNS, tiny_mlp
 from typer.testing import CliRunner
 
 from ikpipe.cli import app
 from ikpipe.errors import IkpipeError
 from ikpipe.export import VerificationError, c, export_model
-from ikpipe.export.cbuild import run_harness
+from ikpipe.export.cbuild import build, run_harness
 
 
 @pytest.mark.parametrize("robot_name,columns,features,base_rotation", [
@@ -86,3 +93,112 @@ def test_cli_exports_several_formats(tmp_path):
                                      "--out", str(tmp_path / "o2")])
     assert wrong.exit_code == 2 and "holds a 'mlp' model" in wrong.output
 
+
+TANSIG_MAIN = """#include <stdio.h>
+#include <math.h>
+%s
+int main(int argc, char **argv)
+{
+    FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
+    double x, y;
+    if (argc != 3 || in == NULL || out == NULL) return 2;
+    while (fread(&x, sizeof x, 1, in) == 1) {
+        y = ikpipe_tansig(x);
+        if (fwrite(&y, sizeof y, 1, out) != 1) return 4;
+    }
+    return fclose(out) == 0 ? 0 : 4;
+}
+"""
+
+
+def run_c_tansig(x: np.ndarray) -> np.ndarray:
+    """The exported ikpipe_tansig (built with the export's flags) at every x."""
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = build({"t.c": TANSIG_MAIN % c.tansig_c()}, Path(tmp), "t")
+        np.asarray(x, np.float64).tofile(Path(tmp) / "x.bin")
+        subprocess.run([str(exe), str(Path(tmp) / "x.bin"), str(Path(tmp) / "y.bin")], check=True)
+        return np.fromfile(Path(tmp) / "y.bin")
+
+
+def test_tansig_is_tanh_to_3_ulp():
+    mpmath = pytest.importorskip("mpmath", reason="the correctly rounded reference needs mpmath")
+    mpmath.mp.prec = 160
+    rng = np.random.default_rng(0)
+    half_nodes = (np.arange(0, 310) + 0.5) / 16     # where the nearest table node changes
+    x = np.concatenate([
+        np.geomspace(5e-324, 1e-300, 300), np.geomspace(1e-300, 1e-3, 2000),   # subnormal and tiny
+        np.geomspace(1e-3, 25.0, 6000), rng.uniform(-3.0, 3.0, 6000), rng.uniform(-20.0, 20.0, 4000),
+        (half_nodes[:, None] + np.array([-1e-12, -4e-16, 0.0, 4e-16, 1e-12])).ravel(),
+        np.nextafter(19.1, 0.0) - np.arange(200) * 1e-4,            # just below saturation
+        [19.06, 19.07, 19.1, 20.0, 22.0, 1e3, 1e300, 1.7976931348623157e308]])
+    x = np.concatenate([x, -x])
+    got = run_c_tansig(x)
+    ref = np.array([float(mpmath.tanh(mpmath.mpf(float(v)))) for v in x])    # correctly rounded
+    ulp = np.array([math.ulp(r) if r else 5e-324 for r in ref])
+    assert np.max(np.abs(got - ref) / ulp) <= 3.0
+    assert np.all(np.signbit(got) == np.signbit(x))
+    special = run_c_tansig(np.array([0.0, -0.0, np.inf, -np.inf, np.nan]))
+    assert special[0] == 0.0 and not np.signbit(special[0]) and special[1] == 0.0 and np.signbit(special[1])
+    assert special[2] == 1.0 and special[3] == -1.0 and np.isnan(special[4])
+
+
+BATCH_MAIN = """#include <stdio.h>
+#include <stdlib.h>
+#include "ikpipe.h"
+int main(int argc, char **argv)
+{
+    FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
+    const int n = atoi(argv[3]);
+    double *q = malloc(sizeof(double) * IKPIPE_DOF * n);
+    double *pinv = malloc(sizeof(double) * IKPIPE_DOF * IKPIPE_TASK * n);
+    double status;
+    if (argc != 4 || in == NULL || out == NULL || q == NULL || pinv == NULL) return 2;
+    if (fread(q, sizeof(double) * IKPIPE_DOF, n, in) != (size_t)n) return 3;
+    status = (double)ikpipe_pinv_batch(n, q, pinv);
+    if (fwrite(pinv, sizeof(double) * IKPIPE_DOF * IKPIPE_TASK, n, out) != (size_t)n
+        || fwrite(&status, sizeof status, 1, out) != 1) return 4;
+    return fclose(out) == 0 ? 0 : 4;
+}
+"""
+
+
+def run_batch(export, q: np.ndarray) -> tuple[np.ndarray, int]:
+    """One ikpipe_pinv_batch call on all of q: (J† (N, dof*task), the status it returned)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = build({**export.files, "batch.c": BATCH_MAIN}, Path(tmp), "batch")
+        np.ascontiguousarray(q, np.float64).tofile(Path(tmp) / "q.bin")
+        subprocess.run([str(exe), str(Path(tmp) / "q.bin"), str(Path(tmp) / "out.bin"), str(len(q))], check=True)
+        out = np.fromfile(Path(tmp) / "out.bin")
+    return out[:-1].reshape(len(q), -1), int(out[-1])
+
+
+def test_batch_writes_what_single_calls_write():
+    spec = SPECS["titan2"]
+    robot, model = region_mlp("titan2", spec)
+    q = probe_configurations(robot, spec)
+    expected = oracle_status(robot, spec, q)
+    export = c.generate(model)
+    single, _, status = run_harness(export, q, np.zeros((len(q), robot.task_dim)), 0.0)
+    batch, batch_status = run_batch(export, q)
+    assert np.array_equal(batch.view(np.uint64), single.view(np.uint64))    # bit for bit
+    assert batch_status == np.bitwise_or.reduce(expected) == 3
+    inside = q[expected == 0][:7]
+    assert run_batch(export, inside)[1] == 0
+    assert "int ikpipe_pinv_batch(int n, const double *q, double *pinv);" in export.files["ikpipe.h"]
+
+
+@pytest.mark.parametrize("wrong,message", [
+    ("status |= ikpipe_pinv(q, pinv);", r"ikpipe_pinv_batch returned status \d+ for the 64 configurations from #"),
+    ("pinv += IKPIPE_DOF * IKPIPE_TASK)", r"ikpipe_pinv_batch wrote another J† than ikpipe_pinv at configuration #"),
+])
+def test_a_wrong_batch_fails_verification(wrong, message):
+    spec = SPECS["planar3r"]
+    robot, model = region_mlp("planar3r", spec)
+    export = c.generate(model)
+    right = {"status |= ikpipe_pinv(q, pinv);": "status = ikpipe_pinv(q, pinv);",        # the last status only
+             "pinv += IKPIPE_DOF * IKPIPE_TASK)": "pinv += IKPIPE_DOF * IKPIPE_TASK - 1)"}[wrong]   # overlapping
+    source = export.files["ikpipe.c"]
+    assert source.count(wrong) == 1
+    export = dataclasses.replace(export, files={**export.files, "ikpipe.c": source.replace(wrong, right)})
+    with pytest.raises(VerificationError, match=message):
+        c.verify(export, model, robot)

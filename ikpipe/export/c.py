@@ -13,7 +13,10 @@ was trained on, else the OR of ``PREFIX_OUTSIDE_JOINT_BOX`` and
 straight-line code: joint-box comparisons and, for a task region, the TCP position
 and tool z axis from the symbolic forward kinematics against the reference pose's
 constants (:func:`.dls_c.region_status_c`); 0 for a model without a region.
-``PREFIX_step`` integrates θ̇ = J†·ẋ and returns the same status.
+``PREFIX_step`` integrates θ̇ = J†·ẋ and returns the same status;
+``PREFIX_pinv_batch`` computes J† for n configurations (:func:`.cbuild.interface_source`).
+The mlp's tansig is :func:`tansig_c`, not the C library's tanh (2.5 times slower at -O2,
+where it took most of the call).
 
 The regressor part comes from the family's generator in :data:`MODEL_SOURCES`,
 ``source(model, name) -> str``: C text defining
@@ -24,23 +27,75 @@ to all flattened J† elements before the base rotation.
 
 from __future__ import annotations
 
+import decimal
+import functools
+
 import numpy as np
 
 from ..errors import IkpipeError
-from .cbuild import (CFLAGS, CExport, c_array, check_prefix, header, mapminmax_c, mapminmax_reverse_c, run_harness,
-                     step_source)
+from .cbuild import (CFLAGS, CExport, c_array, c_double, check_prefix, header, interface_source, mapminmax_c,
+                     mapminmax_reverse_c, run_harness)
 from .fuzzy_c import anfis_c_source, fuzzy_ga_c_source
 from .kernels_c import kernel_c_source
 from .verify import (C_TOLERANCE, N_VERIFY, Check, check, model_allowed_error, model_configurations,
                      pinv_element_name, status_check, step_reference)
 
 
-TANSIG_C = """
-/* tansig(n) = 2/(1 + exp(-2n)) - 1 = tanh(n) (MATLAB's tansig, as in Appendix E). The C
- * library's tanh: a hand-written exp-based tansig was twice as fast at -O2 but lost relative
- * accuracy for small |n| (1 - 2/(e + 1) cancels), which deep nets amplified past the 1e-12
- * verification on trained Titan models. Under -ffast-math glibc vectorises tanh (libmvec). */
+TANSIG_STEP = 16
+"""Nodes per unit argument of the tansig table: tanh(j/16), j = 0 … TANSIG_NODES − 1."""
+
+TANSIG_SATURATE = 19.1
+"""|n| from which tanh(n) rounds to ±1 in double (1 − tanh(n) < 2⁻⁵⁴ above 19.06)."""
+
+TANSIG_NODES = int(TANSIG_SATURATE * TANSIG_STEP) + 2
+"""Table length: |n| < TANSIG_SATURATE rounds to a node index of at most 306."""
+
+ROUNDING_SHIFT = "6755399441055744.0"
+"""1.5·2⁵²: adding it to x with |x| < 2⁵¹ leaves round(x) in a double's integer bits."""
+
+
+def _tanh_node(j: int) -> float:
+    """tanh(j/TANSIG_STEP) correctly rounded to double (50-digit decimal arithmetic)."""
+    with decimal.localcontext() as ctx:
+        ctx.prec = 50
+        e = (decimal.Decimal(2 * j) / TANSIG_STEP).exp()
+        return float((e - 1) / (e + 1))
+
+
+@functools.cache
+def tansig_c() -> str:
+    """C text defining ``static double ikpipe_tansig(double n)`` = tanh(n) (MATLAB's tansig,
+    2/(1 + exp(−2n)) − 1, as in Appendix E) and its ``static const`` node table."""
+    nodes = c_array([_tanh_node(j) for j in range(TANSIG_NODES)])
+    return f"""
+/* tansig(n) = 2/(1 + exp(-2n)) - 1 = tanh(n) (MATLAB's tansig, as in Appendix E), within 3 ulp
+ * of the correctly rounded tanh (checked by ikpipe's tests); NaN stays NaN, -0 stays -0, +-inf
+ * give +-1. |n| = c + d with c = j/{TANSIG_STEP} the nearest node, |d| <= 1/{2 * TANSIG_STEP}, and by the addition
+ * theorem tanh|n| = (T + t)/(1 + T t), T = tanh(c) from the correctly rounded table, t = tanh(d)
+ * from its odd Taylor series to d^9 (truncation < 1e-17 relative). Nothing cancels (T + t >= T/2
+ * for j >= 1, T = 0 for j = 0), so small arguments keep full relative accuracy, unlike
+ * 1 - 2/(exp(2n) + 1). -ffast-math would fold the rounding to a node away: there the C
+ * library's tanh, which such builds vectorise. */
+#ifdef __FAST_MATH__
 #define ikpipe_tansig tanh
+#else
+static const double ikpipe_tanh_node[{TANSIG_NODES}] = {nodes};
+
+static double ikpipe_tansig(double n)
+{{
+    const double a = fabs(n);
+    double k, d, z, t, c;
+    if (!(a < {c_double(TANSIG_SATURATE)}))
+        return a == a ? copysign(1.0, n) : n;
+    k = a * {c_double(TANSIG_STEP)} + {ROUNDING_SHIFT};   /* round(a*{TANSIG_STEP}): assigning drops excess precision */
+    k -= {ROUNDING_SHIFT};
+    d = a - k * {c_double(1.0 / TANSIG_STEP)};   /* exact (Sterbenz) */
+    z = d * d;
+    t = d + d * z * ((((62.0 / 2835.0) * z - 17.0 / 315.0) * z + 2.0 / 15.0) * z - 1.0 / 3.0);
+    c = ikpipe_tanh_node[(int)k];
+    return copysign((c + t) / (1.0 + c * t), n);
+}}
+#endif
 """
 
 
@@ -68,7 +123,7 @@ def mlp_c_source(model, name: str) -> str:
     compiler may not reassociate them); the text export keeps the thesis'
     ``[neuron][input]`` order.
     """
-    parts = [TANSIG_C]
+    parts = [tansig_c()]
     calls = []
     for g, net in enumerate(model.networks_):
         p = f"{name}_g{g}"
@@ -163,7 +218,7 @@ int {prefix}_pinv(const double q[{up}_DOF], double pinv[{up}_DOF * {up}_TASK])
 {chr(10).join(_rotation_c(model, up))}
     return {status};
 }}
-{step_source(prefix)}"""
+{interface_source(prefix)}"""
     hdr = header(prefix, dof, task, f"learned J-dagger of {model.robot_name_ or 'the robot'} "
                                     f"({model.family}), task {' '.join(model.task_)}")
     return CExport(prefix, dof, task, {f"{prefix}.c": source, f"{prefix}.h": hdr})

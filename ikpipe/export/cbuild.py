@@ -1,4 +1,4 @@
-"""What every C export shares: the interface (header and ``*_step``), exact double
+"""What every C export shares: the interface (header, ``*_step``, ``*_pinv_batch``), exact double
 literals, and building and running a verification harness with the system ``cc``.
 
 The interface (thesis §6.4.3, Figure 6-24 steps 3-5)::
@@ -6,12 +6,16 @@ The interface (thesis §6.4.3, Figure 6-24 steps 3-5)::
     int PREFIX_pinv(const double q[DOF], double pinv[DOF*TASK]);   /* step 3: J†(q) */
     int PREFIX_step(double q[DOF], const double xdot[TASK], double dt);
                                           /* steps 4-5: θ̇ = J†·ẋ, q ← q + θ̇·dt */
+    int PREFIX_pinv_batch(int n, const double *q, double *pinv);
+                                          /* n configurations (n, DOF) → J† (n, DOF*TASK) */
     #define PREFIX_OUTSIDE_JOINT_BOX 1
     #define PREFIX_OUTSIDE_TASK_REGION 2
 
 ``pinv`` is J† row-major, ``pinv[r*TASK + c]`` = J†[r][c] (row r = joint,
-column c = task row), the layout models predict. Both functions return the status
-of q (``PREFIX_step``: of q before the step): for a learned model 0 inside the
+column c = task row), the layout models predict; ``PREFIX_pinv_batch`` writes the
+same values as n calls of ``PREFIX_pinv``, one J† after the other, and returns the OR
+of their statuses. The other two return the status of q (``PREFIX_step``: of q before
+the step): for a learned model 0 inside the
 working region it was trained on, else the OR of the two bits
 (:meth:`ikpipe.region.Region.status`); J† is computed and written either way. The
 exact DLS returns 0 always.
@@ -153,12 +157,18 @@ int {prefix}_pinv(const double q[{up}_DOF], double pinv[{up}_DOF * {up}_TASK]);
  * Returns the status of q before the step. */
 int {prefix}_step(double q[{up}_DOF], const double xdot[{up}_TASK], double dt);
 
+/* Step 3 for n configurations: q holds n rows of {up}_DOF joint values, pinv receives n
+ * J-daggers of {up}_DOF * {up}_TASK values each, exactly what n calls of {prefix}_pinv write.
+ * Returns the OR of their statuses (0 when every q is inside; n <= 0: 0, nothing written). */
+int {prefix}_pinv_batch(int n, const double *q, double *pinv);
+
 #endif
 """
 
 
-def step_source(prefix: str) -> str:
-    """C definition of ``PREFIX_step`` on top of ``PREFIX_pinv`` (returns its status)."""
+def interface_source(prefix: str) -> str:
+    """C definitions of ``PREFIX_step`` and ``PREFIX_pinv_batch`` on top of ``PREFIX_pinv``
+    (the interface of the module docstring; both return its statuses)."""
     up = prefix.upper()
     return f"""
 int {prefix}_step(double q[{up}_DOF], const double xdot[{up}_TASK], double dt)
@@ -174,33 +184,55 @@ int {prefix}_step(double q[{up}_DOF], const double xdot[{up}_TASK], double dt)
     }}
     return status;
 }}
+
+int {prefix}_pinv_batch(int n, const double *q, double *pinv)
+{{
+    int i, status = 0;
+    for (i = 0; i < n; ++i, q += {up}_DOF, pinv += {up}_DOF * {up}_TASK)
+        status |= {prefix}_pinv(q, pinv);
+    return status;
+}}
 """
+
+
+HARNESS_CHUNK = 64
+"""Configurations the verification harness passes to one ``PREFIX_pinv_batch`` call."""
 
 
 def harness_source(prefix: str) -> str:
     """A verification main(): reads ``dt`` then records ``q[DOF] xdot[TASK]`` (raw float64) from
-    argv[1], writes ``pinv[DOF*TASK] q_next[DOF] status[2]`` per record to argv[2] (float64;
-    the statuses ``PREFIX_pinv`` and ``PREFIX_step`` returned)."""
+    argv[1], writes ``pinv[DOF*TASK] q_next[DOF] pinv_batch[DOF*TASK] status[3]`` per record to
+    argv[2] (float64; the statuses ``PREFIX_pinv`` and ``PREFIX_step`` returned, and what
+    ``PREFIX_pinv_batch`` returned for the record's chunk of HARNESS_CHUNK records)."""
     up = prefix.upper()
     return f"""#include <stdio.h>
 #include "{prefix}.h"
 
+#define CHUNK {HARNESS_CHUNK}
+
 int main(int argc, char **argv)
 {{
-    double q[{up}_DOF], xdot[{up}_TASK], pinv[{up}_DOF * {up}_TASK], status[2], dt;
+    static double q[CHUNK][{up}_DOF], xdot[CHUNK][{up}_TASK], batch[CHUNK][{up}_DOF * {up}_TASK];
+    double pinv[{up}_DOF * {up}_TASK], status[3], dt;
     FILE *in, *out;
+    int n, k;
     if (argc != 3) return 2;
     in = fopen(argv[1], "rb");
     out = fopen(argv[2], "wb");
     if (in == NULL || out == NULL) return 2;
     if (fread(&dt, sizeof dt, 1, in) != 1) return 3;
-    while (fread(q, sizeof q, 1, in) == 1) {{
-        if (fread(xdot, sizeof xdot, 1, in) != 1) return 3;
-        status[0] = (double){prefix}_pinv(q, pinv);
-        status[1] = (double){prefix}_step(q, xdot, dt);
-        if (fwrite(pinv, sizeof pinv, 1, out) != 1 || fwrite(q, sizeof q, 1, out) != 1
-            || fwrite(status, sizeof status, 1, out) != 1) return 4;
-    }}
+    do {{
+        for (n = 0; n < CHUNK && fread(q[n], sizeof q[n], 1, in) == 1; ++n)
+            if (fread(xdot[n], sizeof xdot[n], 1, in) != 1) return 3;
+        status[2] = (double){prefix}_pinv_batch(n, q[0], batch[0]);
+        for (k = 0; k < n; ++k) {{
+            status[0] = (double){prefix}_pinv(q[k], pinv);
+            status[1] = (double){prefix}_step(q[k], xdot[k], dt);
+            if (fwrite(pinv, sizeof pinv, 1, out) != 1 || fwrite(q[k], sizeof q[k], 1, out) != 1
+                || fwrite(batch[k], sizeof batch[k], 1, out) != 1 || fwrite(status, sizeof status, 1, out) != 1)
+                return 4;
+        }}
+    }} while (n == CHUNK);
     return fclose(out) == 0 ? 0 : 4;
 }}
 """
@@ -243,7 +275,8 @@ def run_harness(export: CExport, q: np.ndarray, xdot: np.ndarray, dt: float, fla
 
     q ``(N, dof)``, xdot ``(N, task)`` → (pinv ``(N, dof*task)``, q after one step ``(N, dof)``,
     status ``(N,)`` int64 as ``PREFIX_pinv`` returned it). VerificationError if ``PREFIX_step``
-    returned another status than ``PREFIX_pinv`` for the same q.
+    returned another status than ``PREFIX_pinv`` for the same q, or ``PREFIX_pinv_batch`` other
+    bits than single calls (J†) or than the OR of their statuses.
     """
     n, dof, task = len(q), export.dof, export.task
     with tempfile.TemporaryDirectory(prefix="ikpipe-cverify-") as tmp:
@@ -256,14 +289,30 @@ def run_harness(export: CExport, q: np.ndarray, xdot: np.ndarray, dt: float, fla
         if proc.returncode != 0:
             raise VerificationError(f"the verification harness exited with code {proc.returncode}")
         out = np.fromfile(Path(tmp) / "out.bin", dtype=np.float64)
-    width = dof * task + dof + 2
+    k = dof * task
+    width = 2 * k + dof + 3
     if out.size != n * width:
         raise VerificationError(f"the verification harness wrote {out.size} values, expected {n * width}")
     out = out.reshape(n, width)
-    status = out[:, -2:].astype(np.int64)
+    pinv, q_next, batch = out[:, :k], out[:, k:k + dof], out[:, k + dof:2 * k + dof]
+    status = out[:, -3:].astype(np.int64)
     differ = np.flatnonzero(status[:, 0] != status[:, 1])
     if len(differ):
-        k = int(differ[0])
-        raise VerificationError(f"{export.prefix}_step returned status {status[k, 1]} but {export.prefix}_pinv "
-                                f"{status[k, 0]} at configuration #{k} q = {np.array2string(q[k], precision=17)}")
-    return out[:, :dof * task], out[:, dof * task:-2], status[:, 0]
+        i = int(differ[0])
+        raise VerificationError(f"{export.prefix}_step returned status {status[i, 1]} but {export.prefix}_pinv "
+                                f"{status[i, 0]} at configuration #{i} q = {np.array2string(q[i], precision=17)}")
+    differ = np.flatnonzero(np.any(batch.view(np.uint64) != pinv.view(np.uint64), axis=1))
+    if len(differ):
+        i = int(differ[0])
+        raise VerificationError(f"{export.prefix}_pinv_batch wrote another J† than {export.prefix}_pinv at "
+                                f"configuration #{i} q = {np.array2string(q[i], precision=17)}")
+    chunks = np.arange(0, n, HARNESS_CHUNK)
+    expected = np.repeat(np.bitwise_or.reduceat(status[:, 0], chunks) if n else status[:0, 0],
+                         np.diff(np.append(chunks, n)))
+    differ = np.flatnonzero(status[:, 2] != expected)
+    if len(differ):
+        i = int(differ[0])
+        raise VerificationError(f"{export.prefix}_pinv_batch returned status {status[i, 2]} for the "
+                                f"{HARNESS_CHUNK} configurations from #{i - i % HARNESS_CHUNK}, expected the OR "
+                                f"of their {export.prefix}_pinv statuses, {expected[i]}")
+    return pinv, q_next, status[:, 0]

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..kinematics import Robot, _folded_cos_sin, check_damping, singular_values
 from ..region import Region
-from .cbuild import EXACT_STATUS, CExport, c_double, check_prefix, header, run_harness, step_source
+from .cbuild import EXACT_STATUS, CExport, c_double, check_prefix, header, interface_source, run_harness
 from .verify import (C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_element_name, status_check,
                      step_reference)
 
@@ -322,7 +322,7 @@ int {prefix}_pinv(const double q[{up}_DOF], double pinv[{up}_DOF * {up}_TASK])
 {prog.body()}
     return 0;   /* exact everywhere: no region to leave */
 }}
-{step_source(prefix)}"""
+{interface_source(prefix)}"""
     hdr = header(prefix, n, m, f"exact DLS J-dagger of {robot.name}, task {' '.join(robot.task)}, "
                               f"lambda = {c_double(damping)} {robot.length_unit}", EXACT_STATUS)
     return CExport(prefix, n, m, {f"{prefix}.c": source, f"{prefix}.h": hdr})
