@@ -24,6 +24,7 @@ stages:
         - ikpipe/fileio.py
         - ikpipe/params.py
         - ikpipe/kinematics.py
+        - ikpipe/urdf.py
         - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
@@ -53,6 +54,7 @@ stages:
       - ikpipe/fileio.py
       - ikpipe/params.py
       - ikpipe/kinematics.py
+      - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
@@ -95,6 +97,7 @@ stages:
       - ikpipe/fileio.py
       - ikpipe/params.py
       - ikpipe/kinematics.py
+      - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
@@ -137,6 +140,7 @@ stages:
         - ikpipe/fileio.py
         - ikpipe/params.py
         - ikpipe/kinematics.py
+        - ikpipe/urdf.py
         - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
@@ -179,6 +183,7 @@ stages:
       - ikpipe/fileio.py
       - ikpipe/params.py
       - ikpipe/kinematics.py
+      - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
@@ -214,6 +219,7 @@ stages:
         - ikpipe/fileio.py
         - ikpipe/params.py
         - ikpipe/kinematics.py
+        - ikpipe/urdf.py
         - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
@@ -241,6 +247,7 @@ stages:
       - ikpipe/errors.py
       - ikpipe/fileio.py
       - ikpipe/kinematics.py
+      - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/stages/__init__.py

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import IkpipeError
+from .urdf import transform, urdf_to_robot_yaml
 from .yamlio import load_yaml, read_yaml_text
 
 TASK_ROWS = ("x", "y", "z", "wx", "wy", "wz")
@@ -101,12 +102,14 @@ def joint_batch(q, dof: int, who: str) -> np.ndarray:
 class Robot:
     """A serial arm described by a standard-DH table and the task rows it controls.
 
-    Build one with :func:`load_robot` (a bundled name or a path to a YAML file)
-    or :meth:`Robot.from_yaml_text`.
+    ``base`` (4×4) places DH frame 0 in the robot's base frame and ``tool`` (4×4) the tool in the
+    last DH frame (identity by default; a URDF robot's conversion sets them): poses and the
+    Jacobian are of the tool, in the base frame. Build one with :func:`load_robot` (a bundled
+    name or a path to a YAML or URDF file) or :meth:`Robot.from_yaml_text`.
     """
 
     def __init__(self, name: str, joints: list[Joint], task: list[str], *, home=None,
-                 length_unit: str = "m", description: str = "", source_text: str = ""):
+                 length_unit: str = "m", description: str = "", source_text: str = "", base=None, tool=None):
         if not joints:
             raise IkpipeError(f"robot {name!r} has no joints; list at least one under 'joints:'")
         self.name = name
@@ -121,6 +124,10 @@ class Robot:
         self.upper = np.array([j.upper for j in joints], dtype=np.float64)
         self.continuous = np.array([j.continuous for j in joints])
         self.home = np.zeros(self.dof) if home is None else np.asarray(home, dtype=np.float64)
+        self.base = np.eye(4) if base is None else np.array(base, dtype=np.float64)
+        self.tool = np.eye(4) if tool is None else np.array(tool, dtype=np.float64)
+        # an identity tool is skipped: the bundled robots' arithmetic stays exactly the DH chain's
+        self._tool = None if np.array_equal(self.tool, np.eye(4)) else self.tool
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -146,15 +153,19 @@ class Robot:
     @property
     def kinematics_hash(self) -> str:
         """SHA-256 (hex) of the kinematic model: every joint's kind, DH numbers, limits and
-        continuity, the task rows, the length unit and the home configuration. The name, the
-        description, comments and layout of the robot file do not enter it, so it identifies
-        what a dataset or model was made for."""
+        continuity, the task rows, the length unit, the home configuration and the base and tool
+        transforms (entered only when not the identity, so robots without them keep their hash).
+        The name, the description, comments and layout of the robot file do not enter it, so it
+        identifies what a dataset or model was made for."""
         def exact(x) -> str:
             return float(x + 0.0).hex()   # exact, and -0.0 counts as 0.0
         doc = {"length_unit": self.length_unit, "task": list(self.task), "home": [exact(v) for v in self.home],
                "joints": [[j.kind, *(exact(getattr(j, k)) for k in ("a", "alpha", "d", "theta", "offset",
                                                                     "lower", "upper")), bool(j.continuous)]
                           for j in self.joints]}
+        for key, t in (("base", self.base), ("tool", self.tool)):
+            if not np.array_equal(t, np.eye(4)):
+                doc[key] = [exact(v) for v in t[:3].ravel()]
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode("utf-8")).hexdigest()
 
     def __repr__(self) -> str:
@@ -167,7 +178,9 @@ class Robot:
 
     # -- kinematics -------------------------------------------------------------------
     def frames(self, q) -> np.ndarray:
-        """All joint frames T_0^0 = I, T_1^0, …, T_n^0 (eq. 2.7).
+        """All joint frames T_0^0, T_1^0, …, T_n^0 (eq. 2.7) in the base frame: T_0^0 is the base
+        transform (I for a DH robot file without one), T_n^0 carries the tool transform (so it is the
+        pose :meth:`fk` returns).
 
         q ``(N, dof)`` → ``(N, dof+1, 4, 4)``.
         """
@@ -250,8 +263,7 @@ class Robot:
         Python floats, then :func:`_dls_one`: per configuration several times faster than the
         vectorised path's fixed numpy overhead (bench/labels.py), and equal to it to rounding.
         """
-        x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
-        p0 = p1 = p2 = 0.0
+        (x0, y0, z0, p0), (x1, y1, z1, p1), (x2, y2, z2, p2) = self.base[:3].tolist()
         frames = []                                   # (z axis, origin) of the frame each joint moves about
         for joint, qi in zip(self.joints, q.tolist()):
             frames.append((z0, z1, z2, p0, p1, p2))
@@ -268,6 +280,9 @@ class Robot:
             y0, y1, y2, z0, z1, z2 = (ca * u0 + sa * z0, ca * u1 + sa * z1, ca * u2 + sa * z2,
                                       ca * z0 - sa * u0, ca * z1 - sa * u1, ca * z2 - sa * u2)
         pose = np.array([[x0, y0, z0, p0], [x1, y1, z1, p1], [x2, y2, z2, p2], [0.0, 0.0, 0.0, 1.0]])
+        if self._tool is not None:
+            pose = pose @ self._tool
+            p0, p1, p2 = pose[:3, 3].tolist()
         columns = []
         for joint, (a0, a1, a2, o0, o1, o2) in zip(self.joints, frames):
             if joint.revolute:
@@ -282,12 +297,14 @@ class Robot:
     def _chain_soa(self, qt: np.ndarray):
         """Frames for a chunk. qt ``(dof, M)`` → rot ``(dof+1, 3, 3, M)``, pos ``(dof+1, 3, M)``.
 
-        rot[k, :, c] is column c (x, y or z axis) of frame k in base coordinates.
+        rot[k, :, c] is column c (x, y or z axis) of frame k in base coordinates; frame 0 is the
+        base transform, frame dof the tool's.
         """
         m = qt.shape[1]
-        rot = np.zeros((self.dof + 1, 3, 3, m))
-        pos = np.zeros((self.dof + 1, 3, m))
-        rot[0, 0, 0] = rot[0, 1, 1] = rot[0, 2, 2] = 1.0
+        rot = np.empty((self.dof + 1, 3, 3, m))
+        pos = np.empty((self.dof + 1, 3, m))
+        rot[0] = self.base[:3, :3, None]
+        pos[0] = self.base[:3, 3, None]
         for i, joint in enumerate(self.joints):
             if joint.revolute:
                 theta = qt[i] + joint.offset if joint.offset else qt[i]
@@ -324,6 +341,15 @@ class Robot:
                     pos[i + 1] += d * z_prev
             else:
                 pos[i + 1] += d * z_prev
+        if self._tool is not None:
+            # the tool frame replaces frame n: the Jacobian needs frames 0..n-1 and the tool point
+            last_rot = rot[-1].copy()
+            for c in range(3):
+                np.multiply(last_rot[:, 0], self._tool[0, c], out=rot[-1, :, c])
+                rot[-1, :, c] += last_rot[:, 1] * self._tool[1, c]
+                rot[-1, :, c] += last_rot[:, 2] * self._tool[2, c]
+                if self._tool[c, 3]:
+                    pos[-1] += last_rot[:, c] * self._tool[c, 3]
         return rot, pos
 
     def _jacobian_soa(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -511,10 +537,29 @@ def bundled_robots() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
-def load_robot(name_or_path: str | Path) -> Robot:
-    """Load a bundled robot by name (``planar3r``, ``titan2``, ``wam7``) or a user's YAML file by path."""
+def load_robot(name_or_path: str | Path, *, base: str | None = None, tip: str | None = None, task=None,
+               length_unit: str = "m") -> Robot:
+    """Load a bundled robot by name (``planar3r``, ``titan2``, ``wam7``), a user's YAML file by path, or
+    the serial chain of a URDF file (``.urdf``) from link ``base`` (default: the root link) to link
+    ``tip`` (default: the only leaf link), with the task rows ``task`` (default all six) in
+    ``length_unit`` (the URDF's metres converted; see :mod:`ikpipe.urdf`)."""
     text = str(name_or_path)
     path = Path(text)
+    if path.suffix == ".urdf":
+        if task is not None and (not isinstance(task, (list, tuple)) or not task):
+            raise IkpipeError(f"task must be a non-empty list of rows from {list(TASK_ROWS)}, got {task!r}")
+        for row in task or ():
+            if row not in TASK_ROWS:
+                raise IkpipeError(f"task row {row!r} is not one of {list(TASK_ROWS)}")
+        if length_unit not in LENGTH_UNITS:
+            raise IkpipeError(f"length_unit must be one of {', '.join(LENGTH_UNITS)}, got {length_unit!r}")
+        robot = Robot.from_yaml_text(urdf_to_robot_yaml(path, base=base, tip=tip, task=task, length_unit=length_unit,
+                                                        unit_m=LENGTH_UNITS[length_unit]), f"URDF {path}")
+        robot.source_path = path
+        return robot
+    if (base, tip, task, length_unit) != (None, None, None, "m"):
+        raise IkpipeError(f"robot {text!r}: base, tip, task and length_unit options apply to URDF files (.urdf) "
+                          "only; a YAML robot file gives its task and unit itself")
     if path.suffix in (".yaml", ".yml") or path.exists() or "/" in text:
         missing = f"give a bundled name ({', '.join(bundled_robots())}) or a path to a YAML robot file"
         if path.is_dir():
@@ -544,7 +589,8 @@ MAX_ANGLE_DEG = 720.0
 NAME_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,63}")
 """A robot name: it names folders, MLflow experiments and artifact paths, so never a path."""
 
-_TOP_KEYS = ("name", "description", "convention", "length_unit", "task", "home_deg", "joints")
+_TOP_KEYS = ("name", "description", "convention", "length_unit", "task", "home_deg", "base", "tool", "joints")
+_TRANSFORM_KEYS = ("xyz", "rpy_deg")
 _JOINT_KEYS = {"revolute": ("type", "a", "alpha_deg", "d", "offset_deg", "min_deg", "max_deg", "continuous"),
                "prismatic": ("type", "a", "alpha_deg", "theta_deg", "offset", "min", "max", "continuous")}
 
@@ -614,7 +660,10 @@ def _robot_from_spec(spec, source: str, text: str) -> Robot:
         for i, (v, j) in enumerate(zip(home, joints)):
             if not j.continuous and not (j.lower <= v <= j.upper):
                 raise IkpipeError(f"{source}: home_deg[{i}] lies outside joint {i + 1}'s limits")
-    robot = Robot(name, joints, task, home=home, length_unit=unit, description=description, source_text=text)
+    frames = {key: _transform_from_entry(spec[key], f"{source}: {key}", unit, max_length)
+              for key in ("base", "tool") if key in spec}
+    robot = Robot(name, joints, task, home=home, length_unit=unit, description=description, source_text=text,
+                  **frames)
     _check_task_reachable(robot, source)
     return robot
 
@@ -633,6 +682,21 @@ def _check_task_reachable(robot: Robot, source: str) -> None:
         raise IkpipeError(f"{source}: the joints cannot move the tool along every task row {list(robot.task)} "
                           f"anywhere (the Jacobian is rank-deficient at all {RANK_PROBES} probed configurations); "
                           "check the link lengths and drop the task rows no joint moves")
+
+
+def _transform_from_entry(entry, where: str, unit: str, max_length: float) -> np.ndarray:
+    """A ``base``/``tool`` field, {xyz: [x, y, z], rpy_deg: [roll, pitch, yaw]} (the URDF origin's
+    convention: R = Rz(yaw)·Ry(pitch)·Rx(roll)), as a 4×4 transform."""
+    if not isinstance(entry, dict):
+        raise IkpipeError(f"{where} must be a mapping {{xyz: [x, y, z], rpy_deg: [roll, pitch, yaw]}}")
+    _unknown_keys(entry, _TRANSFORM_KEYS, where)
+    values = []
+    for key, bound in (("xyz", (max_length, unit)), ("rpy_deg", (MAX_ANGLE_DEG, "degrees"))):
+        vector = entry.get(key, [0, 0, 0])
+        if not isinstance(vector, list) or len(vector) != 3:
+            raise IkpipeError(f"{where}: '{key}' must list 3 numbers, got {vector!r}")
+        values.append([_number(v, f"{where}: {key}[{i}]", *bound) for i, v in enumerate(vector)])
+    return transform(values[0], [math.radians(v) for v in values[1]])
 
 
 def _joint_from_entry(entry, where: str, unit: str, max_length: float) -> Joint:

@@ -198,3 +198,65 @@ def test_planar_one_configuration_matches_the_closed_forms():
                                rtol=0, atol=1e-15)
     expected_dx = [-(l1 * s1 + l2 * s12 + l3 * s123), -(l2 * s12 + l3 * s123), -l3 * s123]
     np.testing.assert_allclose(jac[robot.task.index("x")], expected_dx, rtol=0, atol=1e-15)
+
+
+def test_the_bundled_robots_keep_their_kinematics_hash():
+    """Hashes of the robot files before base and tool transforms existed: datasets and models
+    made then stay valid."""
+    assert load_robot("planar3r").kinematics_hash == "939ece75b398107362ff286acb81c5c390dc7a7a503bc7da8c84ce588a4af0ff"
+    assert load_robot("titan2").kinematics_hash == "20b1fd892bd13ea5818f532aeb5caa5229e464d8a281302b2dd9a0c27a33d52a"
+    assert load_robot("wam7").kinematics_hash == "c6482809059f115ce588b5075fb0ca6f43dedfaa9b211475a27d24ab6f387980"
+
+
+BASE_TOOL_YAML = PRISMATIC_YAML + """base: {xyz: [0.3, -0.2, 0.1], rpy_deg: [20, -35, 110]}
+tool: {xyz: [0.05, 0.02, 0.15], rpy_deg: [-60, 10, 45]}
+"""
+
+
+def rpy_matrix(roll, pitch, yaw):
+    """Rz(yaw)·Ry(pitch)·Rx(roll) from elementary rotations (degrees)."""
+    r, p, y = np.radians([roll, pitch, yaw])
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def homogeneous(xyz, rpy_deg):
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rpy_matrix(*rpy_deg), xyz
+    return out
+
+
+def test_base_and_tool_transforms_wrap_the_dh_chain():
+    plain, moved = Robot.from_yaml_text(PRISMATIC_YAML), Robot.from_yaml_text(BASE_TOOL_YAML)
+    base, tool = homogeneous([0.3, -0.2, 0.1], [20, -35, 110]), homogeneous([0.05, 0.02, 0.15], [-60, 10, 45])
+    q = random_q(plain, 300, seed=10)
+    np.testing.assert_allclose(moved.fk(q), base @ plain.fk(q) @ tool, atol=1e-14)
+    frames = moved.frames(q)
+    np.testing.assert_allclose(frames[:, 0], np.broadcast_to(base, (300, 4, 4)), atol=1e-15)
+    np.testing.assert_allclose(frames[:, 1:-1], base @ plain.frames(q)[:, 1:-1], atol=1e-14)
+    np.testing.assert_array_equal(frames[:, -1], moved.fk(q))
+    assert moved.kinematics_hash != plain.kinematics_hash
+
+
+def test_jacobian_with_base_and_tool_matches_finite_differences_on_both_paths():
+    robot = Robot.from_yaml_text(BASE_TOOL_YAML)
+    q = random_q(robot, 200, seed=11)
+    expected = finite_difference_jacobian(robot, q)
+    assert np.abs(robot.jacobian(q, full=True) - expected).max() <= 1e-6
+    pose, jac, pinv = robot.fk_jacobian_dls(q[:3], 0.05)        # the per-configuration path
+    np.testing.assert_allclose(pose, robot.fk(q[:3]), atol=1e-14)
+    assert np.abs(jac - expected[:3]).max() <= 1e-6
+    np.testing.assert_allclose(pinv, robot.fk_jacobian_dls(q, 0.05)[2][:3], atol=1e-12)
+
+
+@pytest.mark.parametrize("field, message", [
+    ("base: [1, 2, 3]", "base must be a mapping"),
+    ("tool: {xyz: [0, 0]}", "'xyz' must list 3 numbers"),
+    ("tool: {xyz: [0, 0, 0], rpy: [0, 0, 0]}", "unknown field 'rpy'"),
+    ("base: {rpy_deg: [0, 0, 1000]}", "implausible"),
+])
+def test_bad_base_or_tool_fields_are_refused(field, message):
+    with pytest.raises(IkpipeError, match=message):
+        Robot.from_yaml_text(PRISMATIC_YAML + field + "\n")
