@@ -291,10 +291,19 @@ class Robot:
                 p0, p1, p2 = p0 + joint.a * x0, p1 + joint.a * x1, p2 + joint.a * x2
             if d or not joint.revolute:
                 p0, p1, p2 = p0 + d * zp0, p1 + d * zp1, p2 + d * zp2
+        if self._tool is not None:       # _chain_soa's tool step, term by term
+            tool = self._tool.tolist()
+            axes = ((x0, x1, x2), (y0, y1, y2), (z0, z1, z2))
+            tip = [p0, p1, p2]
+            new_axes = []
+            for c in range(3):
+                new_axes.append(tuple(axes[0][r] * tool[0][c] + axes[1][r] * tool[1][c] + axes[2][r] * tool[2][c]
+                                      for r in range(3)))
+                if tool[c][3]:
+                    tip = [tip[r] + axes[c][r] * tool[c][3] for r in range(3)]
+            (x0, x1, x2), (y0, y1, y2), (z0, z1, z2) = new_axes
+            p0, p1, p2 = tip
         pose = np.array([[x0, y0, z0, p0], [x1, y1, z1, p1], [x2, y2, z2, p2], [0.0, 0.0, 0.0, 1.0]])
-        if self._tool is not None:
-            pose = pose @ self._tool
-            p0, p1, p2 = pose[:3, 3].tolist()
         columns = []
         for joint, (a0, a1, a2, o0, o1, o2) in zip(self.joints, frames):
             if joint.revolute:

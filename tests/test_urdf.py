@@ -335,3 +335,14 @@ def test_axes_clearly_but_slightly_off_parallel_are_refused():
     with pytest.raises(IkpipeError, match="'j1': its axis and the next are nearly but not exactly parallel"):
         load_robot_text(NEARLY_PARALLEL.replace("TILT", "0.0001"))
     assert load_robot_text(NEARLY_PARALLEL.replace("TILT", "0.1")).dof == 3    # a clear angle: exact DH
+
+
+@pytest.mark.parametrize("text, tip", [(PRISMATIC_ARM, None), (BRANCHED_ARM, "tcp")])
+def test_a_urdf_configuration_gets_the_same_bits_alone_as_in_a_batch(text, tip):
+    """With base and tool transforms too, the per-configuration path repeats the vectorised one."""
+    robot = load_robot_text(text, **({"tip": tip} if tip else {}))
+    q = random_q(robot, 40, seed=8)
+    batch = robot.fk_jacobian_dls(q, 0.05)
+    for k in range(len(q)):
+        for alone, together in zip(robot.fk_jacobian_dls(q[k], 0.05), batch):
+            assert alone[0].tobytes() == together[k].tobytes()
