@@ -25,7 +25,12 @@ from . import DEFAULT_DAMPING
 from .errors import IkpipeError
 from .interrupts import install as install_signal_handlers, raise_if_interrupted
 
-RobotArgument = Annotated[str, typer.Argument(help="Bundled robot name or path to a robot YAML file.")]
+RobotArgument = Annotated[str, typer.Argument(
+    help="Bundled robot name, path to a robot YAML file, or a URDF file (.urdf; see --base, --tip).")]
+BaseOption = Annotated[str | None, typer.Option("--base", help="URDF only: the chain's base link (default: the root link).")]
+TipOption = Annotated[str | None, typer.Option("--tip", help="URDF only: the chain's tip link (default: the only leaf link).")]
+TaskOption = Annotated[str | None, typer.Option("--task", help="URDF only: task rows, comma-separated from x,y,z,wx,wy,wz (default: all six).")]
+LengthUnitOption = Annotated[str | None, typer.Option("--length-unit", help="URDF only: the robot's length unit, m, cm, mm, inch or ft (URDF lengths are metres; default m).")]
 ModelOption = Annotated[Path | None, typer.Option("--model", help="Model folder written by `ikpipe train` (OUT/model).")]
 FamilyOrDlsArgument = Annotated[str, typer.Argument(
     help="Model family of --model, or 'dls' for the exact DLS (eval: the reference; export: C).")]
@@ -119,9 +124,22 @@ def parse_fractions(text: str, what: str) -> tuple[float, ...]:
         raise IkpipeError(f"{what} must be comma-separated numbers such as 0.7,0.15,0.15, got {text!r}") from None
 
 
+
+def load_arm(robot: str, base: str | None = None, tip: str | None = None, task: str | None = None,
+             length_unit: str | None = None):
+    """The robot of a command's ROBOT argument and URDF options (:func:`ikpipe.kinematics.load_robot`)."""
+    from .kinematics import load_robot
+
+    options = {key: value for key, value in (("base", base), ("tip", tip), ("length_unit", length_unit))
+               if value is not None}
+    if task is not None:
+        options["task"] = [row.strip() for row in task.split(",")]
+    return load_robot(robot, **options)
+
+
 @command()
 def sample(
-    robot: Annotated[str, typer.Argument(help="Bundled robot name (planar3r, titan2, wam7) or path to a robot YAML file.")],
+    robot: RobotArgument,
     out: Annotated[Path, typer.Option("--out", help="Output HDF5 file.")],
     n: Annotated[int, typer.Option("--n", help="Number of configurations (including the two corners).")] = 10_002,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
@@ -133,14 +151,17 @@ def sample(
     params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region and whose sample.<robot>.chunk_rows and .compression set the storage (default: none, the whole joint box).")] = None,
     chunk_rows: Annotated[int | None, typer.Option("--chunk-rows", help="Configurations per HDF5 chunk, 1 to 65536 (default: contiguous storage, the fastest; 4096 when compressed); overrides --params.")] = None,
     compression: Annotated[str | None, typer.Option("--compression", help="none, gzip or lzf (default none, the fastest; lzf is readable with h5py only); overrides --params.")] = None,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
 ):
     """Sample joint space (or a working region) and label it with DLS pseudo-inverses (HDF5)."""
     import time
 
-    from .kinematics import load_robot
     from .stages import sample as stage
 
-    arm = load_robot(robot)
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
     fractions = parse_fractions(split, "--split")
     start = time.perf_counter()
     with progress_bar(f"sampling {arm.name}") as bar:
@@ -210,13 +231,16 @@ def eval_command(
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG figures.")] = True,
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Log metrics and outputs to MLflow.")] = True,
     reference: Annotated[Path | None, typer.Option("--reference", help="The DLS's tracks written by `ikpipe eval ROBOT dls` (OUT/reference.h5), used instead of tracking the DLS again when made for the same robot, damping, eval settings and region.")] = None,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
 ):
     """Track the eval trajectories (params.yaml's eval section) with a model or the DLS reference; write
     OUT/metrics.json, eval.json, timing.json, curves/*.csv and plots/*.png (Table 6-3/6-4 metrics)."""
-    from .kinematics import load_robot
     from .stages import evaluate as stage
 
-    arm = load_robot(robot)
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
     metrics = stage.run(arm, family, out, model_dir=model, data=data, params_path=params, plot=plots,
                         mlflow=mlflow, reference_path=reference, progress=stage_lines(f"{arm.name} {family}"))
     trajs = sorted({k.split(".")[0] for k in metrics if k.endswith(".open.pos_err_max")})
@@ -249,6 +273,10 @@ def export_command(
     n_verify: Annotated[int, typer.Option("--n-verify", help="Random in-limit configurations each export is verified on.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the verification configurations.")] = 0,
     onnx_dtype: Annotated[str | None, typer.Option("--onnx-dtype", help="float32 (verified to 1e-5) or float64 (1e-10); default float32.")] = None,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
 ):
     """Export a trained model (weight files, C, ONNX) or the exact DLS (C) to OUT/<format>/, each
     verified against Python; params.yaml's export.<family> (formats, onnx_dtype, by_robot) gives
@@ -257,10 +285,9 @@ def export_command(
     A verification failure prints where the export differs and exits 1.
     """
     from .export import VerificationError
-    from .kinematics import load_robot
     from .stages import export as stage
 
-    arm = load_robot(robot)
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
     try:
         reports = stage.run(arm, family, out, model_dir=model, formats=format_, damping=damping, n_verify=n_verify,
                             seed=seed, onnx_dtype=onnx_dtype, params_path=params,
@@ -274,6 +301,27 @@ def export_command(
         err_console.print(f"wrote {out / fmt}: {', '.join(report['files'])} (verified on {n_verify} "
                           f"configurations: max relative error {worst:.3g}, {ratio:.2g} of the allowed)",
                           highlight=False)
+
+
+@command("robot")
+def robot_command(
+    robot: RobotArgument,
+    out: Annotated[Path, typer.Option("--out", help="The robot YAML file to write.")],
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
+):
+    """Write ROBOT (e.g. a URDF chain) as an ikpipe robot YAML file (standard DH with base and tool
+    transforms), for params.yaml and pipelines that name robot files."""
+    from .fileio import write_text_atomic
+    from .stages.inputs import check_output_apart
+
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
+    check_output_apart(out, {"robot file": arm.source_path})
+    write_text_atomic(out, arm.source_text)
+    err_console.print(f"wrote {out}: {arm.name}, {arm.dof} joints, task {','.join(arm.task)}, "
+                      f"{arm.length_unit}", highlight=False)
 
 
 @command("preset")

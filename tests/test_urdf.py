@@ -346,3 +346,55 @@ def test_a_urdf_configuration_gets_the_same_bits_alone_as_in_a_batch(text, tip):
     for k in range(len(q)):
         for alone, together in zip(robot.fk_jacobian_dls(q[k], 0.05), batch):
             assert alone[0].tobytes() == together[k].tobytes()
+
+
+# -- the command line --------------------------------------------------------------------------------
+
+def cli(*args):
+    from typer.testing import CliRunner
+
+    from ikpipe.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def test_sample_reads_a_urdf_chain_and_robot_writes_it_as_yaml(tmp_path):
+    import h5py
+
+    arm = tmp_path / "arm.urdf"
+    arm.write_text(BRANCHED_ARM)
+    result = cli("sample", arm, "--tip", "tcp", "--task", "x,y,z", "--n", 300, "--out", tmp_path / "d.h5")
+    assert result.exit_code == 0, result.output
+    expected = load_robot(arm, tip="tcp", task=["x", "y", "z"])
+    with h5py.File(tmp_path / "d.h5") as f:
+        assert f.attrs["kinematics_hash"] == expected.kinematics_hash
+        q, pinv = f["train/q"][()], f["train/pinv"][()]
+    np.testing.assert_array_equal(pinv, expected.dls(q, 0.01))
+    result = cli("robot", arm, "--tip", "tcp", "--task", "x,y,z", "--out", tmp_path / "arm.yaml")
+    assert result.exit_code == 0, result.output
+    assert load_robot(tmp_path / "arm.yaml").kinematics_hash == expected.kinematics_hash
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--tip", "nowhere"], "unknown link 'nowhere' given as the tip"),
+    ([], "has 2 tip candidates ('tcp', 'camera'); choose the tip link"),
+    (["--tip", "tcp", "--task", "x,q"], "task row 'q' is not one of"),
+])
+def test_bad_urdf_options_exit_2_with_one_line(tmp_path, args, needle):
+    arm = tmp_path / "arm.urdf"
+    arm.write_text(BRANCHED_ARM)
+    result = cli("sample", arm, *args, "--n", 100, "--out", tmp_path / "d.h5")
+    assert result.exit_code == 2
+    assert needle in " ".join(result.output.split()) and "Traceback" not in result.output
+    assert not (tmp_path / "d.h5").exists()
+
+
+def test_urdf_options_on_a_bundled_robot_and_writing_over_the_robot_file_are_refused(tmp_path):
+    result = cli("sample", "titan2", "--tip", "tool", "--n", 100, "--out", tmp_path / "d.h5")
+    assert result.exit_code == 2 and "apply to URDF files (.urdf) only" in " ".join(result.output.split())
+    arm = tmp_path / "arm.yaml"
+    assert cli("robot", shipped("planar3r"), "--out", arm).exit_code == 0
+    before = arm.read_text()
+    result = cli("robot", arm, "--out", arm)
+    assert result.exit_code == 2 and "robot file" in result.output
+    assert arm.read_text() == before
