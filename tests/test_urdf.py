@@ -398,3 +398,34 @@ def test_urdf_options_on_a_bundled_robot_and_writing_over_the_robot_file_are_ref
     result = cli("robot", arm, "--out", arm)
     assert result.exit_code == 2 and "robot file" in result.output
     assert arm.read_text() == before
+
+
+WITH_BASE_AND_TOOL = """
+name: mounted
+length_unit: m
+task: [x, y, z, wx, wy, wz]
+base: {xyz: [0.2, -0.1, 0.4], rpy_deg: [30, -20, 75]}
+tool: {xyz: [0.05, 0.02, 0.12], rpy_deg: [10, 5, -40]}
+joints:
+  - {type: revolute, a: 0.1, alpha_deg: 90, d: 0.3, min_deg: -170, max_deg: 170}
+  - {type: prismatic, a: 0.05, alpha_deg: -90, theta_deg: 90, offset: 0.2, min: 0.0, max: 0.5}
+  - {type: revolute, a: 0.2, alpha_deg: 30, d: 0.1, offset_deg: 10, min_deg: -170, max_deg: 170}
+  - {type: revolute, a: 0.0, alpha_deg: 90, d: 0.0, min_deg: -170, max_deg: 170}
+  - {type: revolute, a: 0.0, alpha_deg: -90, d: 0.15, min_deg: -170, max_deg: 170}
+  - {type: revolute, a: 0.0, alpha_deg: 0, d: 0.08, min_deg: -170, max_deg: 170}
+"""
+
+
+def test_the_c_dls_export_of_a_chain_with_base_and_tool_transforms_verifies(tmp_path):
+    """A base rotation turns J's rows and a tool offset moves the point the Jacobian is taken at:
+    the C export must apply both (verified against Robot.dls)."""
+    from ikpipe.export import export_dls
+
+    robot = Robot.from_yaml_text(WITH_BASE_AND_TOOL)
+    plain = Robot.from_yaml_text("\n".join(line for line in WITH_BASE_AND_TOOL.splitlines()
+                                           if not line.startswith(("base:", "tool:"))))
+    q = random_q(robot, 5, seed=3)
+    assert np.abs(robot.dls(q, 0.05) - plain.dls(q, 0.05)).max() > 0.1     # the transforms matter
+    report = export_dls(robot, 0.05, tmp_path, n_verify=1000)
+    worst = max(c["max_relative_error"] for c in report["checks"] if "status" not in c["what"])
+    assert worst <= 1e-9 and (tmp_path / "c" / "ikpipe.c").exists()

@@ -146,8 +146,8 @@ class Program:
 
 def _chain(robot: Robot, prog: Program):
     """Frames as Sym: rot[k][row][col] (columns = frame axes in base coordinates), pos[k][row]."""
-    ident = [[const(1.0 if r == c else 0.0) for c in range(3)] for r in range(3)]
-    rot, pos = [ident], [[const(0.0)] * 3]
+    base = robot.base.tolist()           # the identity for a DH robot file without a base transform
+    rot, pos = [[[const(base[r][c]) for c in range(3)] for r in range(3)]], [[const(base[r][3]) for r in range(3)]]
     for i, joint in enumerate(robot.joints):
         k = i + 1
         if joint.revolute:
@@ -169,6 +169,20 @@ def _chain(robot: Robot, prog: Program):
         p_new = [add(add(pos[i][r], mul(const(joint.a), x_new[r])), mul(d, z_prev[r])) for r in range(3)]
         rot.append([[x_new[r], y_new[r], z_new[r]] for r in range(3)])
         pos.append([prog.let(f"p{k}_{r}", p_new[r]) for r in range(3)])
+    if not np.array_equal(robot.tool, np.eye(4)):
+        # the tool frame replaces frame n, in Robot._chain_soa's order
+        tool = robot.tool.tolist()
+        last, tip = rot[-1], list(pos[-1])
+        axes = [[last[r][c] for r in range(3)] for c in range(3)]
+        new_axes = []
+        for c in range(3):
+            new_axes.append([prog.let(f"t{c}_{r}", add(add(mul(axes[0][r], const(tool[0][c])),
+                                                           mul(axes[1][r], const(tool[1][c]))),
+                                                       mul(axes[2][r], const(tool[2][c])))) for r in range(3)])
+            if tool[c][3]:
+                tip = [add(tip[r], mul(axes[c][r], const(tool[c][3]))) for r in range(3)]
+        rot[-1] = [[new_axes[c][r] for c in range(3)] for r in range(3)]
+        pos[-1] = [prog.let(f"tp_{r}", tip[r]) for r in range(3)]
     return rot, pos
 
 
