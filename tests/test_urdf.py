@@ -429,3 +429,18 @@ def test_the_c_dls_export_of_a_chain_with_base_and_tool_transforms_verifies(tmp_
     report = export_dls(robot, 0.05, tmp_path, n_verify=1000)
     worst = max(c["max_relative_error"] for c in report["checks"] if "status" not in c["what"])
     assert worst <= 1e-9 and (tmp_path / "c" / "ikpipe.c").exists()
+
+
+def test_base_rotation_is_refused_for_a_tilted_base_and_holds_for_a_base_turned_about_z():
+    from ikpipe.models import get_family
+    from ikpipe.models.preprocessing import apply_base_rotation
+
+    tilted = Robot.from_yaml_text(WITH_BASE_AND_TOOL)
+    with pytest.raises(IkpipeError, match=r"needs joint 1 to turn about the base z axis, but its axis is"):
+        get_family("grnn")(base_rotation=True).check_hyper(robot=tilted)
+    turned = Robot.from_yaml_text(WITH_BASE_AND_TOOL.replace("rpy_deg: [30, -20, 75]", "rpy_deg: [0, 0, 75]"))
+    get_family("grnn")(base_rotation=True).check_hyper(robot=turned)
+    q = random_q(turned, 20, seed=4)
+    at_zero = turned.dls(np.column_stack([np.zeros(20), q[:, 1:]]), 0.05).reshape(20, -1)
+    np.testing.assert_allclose(apply_base_rotation(at_zero, q, tuple(turned.task)),
+                               turned.dls(q, 0.05).reshape(20, -1), rtol=0, atol=1e-12)

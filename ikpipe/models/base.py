@@ -107,7 +107,7 @@ class Model:
         if robot is not None:
             dof, task_dim = robot.dof, robot.task_dim
             if h["base_rotation"] is True:
-                check_base_rotation(tuple(robot.task), robot.joints[0].revolute)
+                check_base_rotation(tuple(robot.task), robot.joints[0].revolute, robot.base[:3, 2])
         if h["features"] not in FEATURES:
             raise IkpipeError(f"features must be one of {', '.join(FEATURES)}, got {h['features']!r}")
         if h["features"] == "jacobian" and h["base_rotation"] is True:

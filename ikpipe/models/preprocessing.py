@@ -120,12 +120,17 @@ def task_rotation(task: tuple[str, ...], q1: np.ndarray) -> np.ndarray:
     return rot
 
 
-def check_base_rotation(task: tuple[str, ...], first_revolute: bool) -> None:
+def check_base_rotation(task: tuple[str, ...], first_revolute: bool, first_axis) -> None:
     """Raise IkpipeError unless the base-rotation identity J†(q) = J†(q₁=0)·R(q₁)ᵀ applies: joint 1
-    is revolute about the base z axis and the task has x with y and wx with wy (rows R(q₁) mixes)."""
+    is revolute about the base z axis (``first_axis``, its direction in the base frame, is (0, 0, 1))
+    and the task has x with y and wx with wy (rows R(q₁) mixes)."""
     if not first_revolute:
         raise IkpipeError("base_rotation needs a revolute first joint (rotating about the base z axis); "
                           "set base_rotation: false")
+    if not np.allclose(first_axis, (0.0, 0.0, 1.0), rtol=0, atol=1e-12):
+        raise IkpipeError(f"base_rotation needs joint 1 to turn about the base z axis, but its axis is "
+                          f"{np.round(np.asarray(first_axis, float), 6).tolist()} in the base frame (a tilted "
+                          "base transform); set base_rotation: false")
     for a, b in (("x", "y"), ("wx", "wy")):
         if (a in task) != (b in task):
             raise IkpipeError(f"base_rotation needs task rows {a} and {b} together (task is {list(task)}); "
