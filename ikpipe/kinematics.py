@@ -42,8 +42,8 @@ CHUNK = 8192
 overhead, small enough that a chunk's working set stays in cache."""
 
 SMALL_BATCH = 4
-"""Batches of at most this many configurations take the per-configuration path
-(:meth:`Robot._one_configuration`): plain float arithmetic, without the structure-of-
+"""Batches of at most this many configurations take the per-configuration path in ``fk``,
+``jacobian`` and ``fk_jacobian_dls`` (:meth:`Robot._one_chain`): plain float arithmetic, without the structure-of-
 arrays path's ~400 numpy calls per batch, which cost ~0.5 ms however few configurations
 there are. That is a controller's one-configuration-per-call J† (thesis Table 6-4)."""
 
@@ -199,6 +199,10 @@ class Robot:
         """End-effector pose T_n^0 (eq. 2.8). q ``(N, dof)`` → ``(N, 4, 4)``."""
         q = self.as_batch(q)
         out = np.empty((len(q), 4, 4))
+        if len(q) <= SMALL_BATCH:
+            for k in range(len(q)):
+                out[k] = self._one_chain(q[k])[0]
+            return out
 
         def work(sl):
             rot, pos = self._chain_soa(q[sl].T)
@@ -216,6 +220,10 @@ class Robot:
         q = self.as_batch(q)
         rows = np.arange(6) if full else self.task_index
         out = np.empty((len(q), len(rows), self.dof))
+        if len(q) <= SMALL_BATCH:
+            for k in range(len(q)):
+                out[k] = self._one_chain(q[k])[1][rows]
+            return out
 
         def work(sl):
             rot, pos = self._chain_soa(q[sl].T)
@@ -257,12 +265,19 @@ class Robot:
 
     def _one_configuration(self, q: np.ndarray, damping: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pose ``(4, 4)``, task Jacobian ``(task, dof)`` and DLS J† ``(dof, task)`` at one
-        configuration ``q (dof,)``.
+        configuration ``q (dof,)`` (:meth:`_one_chain`, then :func:`_dls_one`)."""
+        pose, full = self._one_chain(q)
+        jac = full[self.task_index]
+        return pose, jac, _dls_one(jac, damping)
 
-        The structure-of-arrays path's equations (eqs. 2.7, 2.11, 2.12, 2.24) with the same
-        operations in the same order on Python floats (:func:`_dls_one` for J†), so the results
-        are the same bits: per configuration several times faster than the vectorised path's
-        fixed numpy overhead (bench/per_call.py).
+    def _one_chain(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pose ``(4, 4)`` and the full 6-row geometric Jacobian ``(6, dof)`` at one configuration
+        ``q (dof,)``.
+
+        The structure-of-arrays path's equations (eqs. 2.7, 2.11, 2.12) with the same operations
+        and branches in the same order on Python floats, so the results are the same bits: per
+        configuration several times faster than the vectorised path's fixed numpy overhead
+        (bench/per_call.py).
         """
         (x0, y0, z0, p0), (x1, y1, z1, p1), (x2, y2, z2, p2) = self.base[:3].tolist()
         frames = []                                   # (z axis, origin) of the frame each joint moves about
@@ -311,8 +326,7 @@ class Robot:
                 columns.append((a1 * r2 - a2 * r1, a2 * r0 - a0 * r2, a0 * r1 - a1 * r0, a0, a1, a2))
             else:
                 columns.append((a0, a1, a2, 0.0, 0.0, 0.0))
-        jac = np.array(columns).T[self.task_index]
-        return pose, jac, _dls_one(jac, damping)
+        return pose, np.array(columns).T
 
     # -- structure-of-arrays core ---------------------------------------------------------
     def _chain_soa(self, qt: np.ndarray):

@@ -220,6 +220,10 @@ def test_alone_and_in_a_batch_even_the_signs_of_zeros_agree():
         for k in range(3):
             for alone, together in zip(robot.fk_jacobian_dls(corners[k], 0.01), batch):
                 assert alone[0].tobytes() == together[5 * k].tobytes()
+            assert robot.fk(corners[k])[0].tobytes() == batch[0][5 * k].tobytes()
+            assert robot.jacobian(corners[k])[0].tobytes() == batch[1][5 * k].tobytes()
+            assert robot.jacobian(corners[k], full=True)[0].tobytes() == \
+                robot.jacobian(np.repeat(corners[k:k + 1], 5, axis=0), full=True)[0].tobytes()
 
 
 def test_the_bundled_robots_keep_their_kinematics_hash():
