@@ -153,9 +153,10 @@ def train(
     out: Annotated[Path, typer.Option("--out", help="Output folder: writes OUT/model/, OUT/train_metrics.json and OUT/mlflow_run.json.")],
     params: ParamsOption = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override a hyper-parameter: key=value (YAML value), repeatable.")] = None,
+    register: Annotated[str | None, typer.Option("--register", help="Register the logged MLflow Model as a new version of the registered model NAME.")] = None,
 ):
     """Train a model family on a dataset (hyper-parameters: params.yaml's train.<family>), track it in
-    MLflow, write the model folder and train metrics."""
+    MLflow (the model logged as an MLflow Model), write the model folder and train metrics."""
     import time
 
     from .kinematics import load_robot
@@ -183,7 +184,8 @@ def train(
                    disable=not sys.stderr.isatty())
     with bar:
         task = bar.add_task(f"training {arm.name} {family}", total=None)
-        metrics = stage.run(arm, family, data, out, params_path=params, overrides=overrides, callback=show)
+        metrics = stage.run(arm, family, data, out, params_path=params, overrides=overrides, callback=show,
+                            register=register)
     scores = "  ".join(f"{k} {metrics[k]:.4g}" for k in ("train_mse", "val_mse", "test_mse", "test_max_abs")
                        if metrics[k] is not None)
     err_console.print(f"wrote {out / 'model'}: epochs {metrics['epochs']} ({metrics['stop_reason']})  {scores}  "

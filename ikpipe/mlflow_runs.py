@@ -9,6 +9,12 @@ else an embedded SQLite database ``sqlite:///<cwd>/mlflow.db`` (MLflow's file st
 run id never changes the model's hash. ``eval`` and ``export`` resume it with
 :func:`find_model_run`.
 
+What a run shows is kept to what a person compares: at most about 30 metrics with their units in
+their names (:func:`train_summary`, :func:`eval_summary`, :func:`export_summary`; the DLS's own
+figures in the DLS's run only), a one-line description (``mlflow.note.content``), the detail as
+JSON artifacts, and the trained model as the MLflow Model ``model`` (:meth:`ModelRun.log_model`).
+Experiments are tagged for MLflow's model-training view (:data:`EXPERIMENT_KIND`).
+
 Every stage that logs calls :func:`check_store` (or :func:`find_model_run`) before any work, so a
 malformed ``MLFLOW_TRACKING_URI`` or an unreachable server is reported in seconds. A run ends
 FINISHED, FAILED on an error, KILLED on an interrupt (Ctrl-C, SIGTERM, SIGHUP); a run left
@@ -22,11 +28,14 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import urlparse
+
+import numpy as np
 
 from . import __version__
 from .errors import IkpipeError
@@ -75,10 +84,8 @@ def _check_form(uri: str) -> None:
 
 
 @contextmanager
-def _one_quick_attempt():
-    # MLflow's documented defaults (5 retries, 120 s each) keep an unreachable server silent for
-    # minutes; the check makes one attempt with a short timeout and restores the user's values.
-    names = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0", "MLFLOW_HTTP_REQUEST_TIMEOUT": str(PREFLIGHT_TIMEOUT_S)}
+def _environment(names: dict[str, str]):
+    """Set the environment variables ``names`` for the block, then restore the user's values."""
     saved = {name: os.environ.get(name) for name in names}
     os.environ.update(names)
     try:
@@ -89,6 +96,13 @@ def _one_quick_attempt():
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
+
+
+def _one_quick_attempt():
+    # MLflow's documented defaults (5 retries, 120 s each) keep an unreachable server silent for
+    # minutes; the check makes one attempt with a short timeout.
+    return _environment({"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0",
+                         "MLFLOW_HTTP_REQUEST_TIMEOUT": str(PREFLIGHT_TIMEOUT_S)})
 
 
 def _check_reachable(uri: str) -> None:
@@ -147,18 +161,29 @@ def _client(uri: str | None = None):
     return MlflowClient(tracking_uri=uri or tracking_uri())
 
 
+EXPERIMENT_KIND = "custom_model_development"
+"""The ``mlflow.experimentKind`` tag of ikpipe's experiments: MLflow's UI opens them on the model-training
+view (runs table, charts, logged models) instead of the GenAI view (traces)."""
+
+
 def _experiment_id(client, name: str, uri: str) -> str:
     exp = client.get_experiment_by_name(name)
     if exp is not None:
         if exp.lifecycle_stage != "active":
             client.restore_experiment(exp.experiment_id)
+        if "mlflow.experimentKind" not in exp.tags:   # a kind chosen in the UI is kept
+            client.set_experiment_tag(exp.experiment_id, "mlflow.experimentKind", EXPERIMENT_KIND)
         return exp.experiment_id
     location = None
     database = _sqlite_path(uri)
     if database is not None:
         # keep artifacts beside the database instead of MLflow's ./mlruns default
         location = (database.parent / "mlartifacts" / name).resolve().as_uri()
-    return client.create_experiment(name, artifact_location=location)
+    note = (f"Learned inverse kinematics of {name}: one run per model family (ikpipe train, eval, export) and "
+            "one for the exact DLS reference (family dls). Sort the runs by suite_open_pos_err_max_p95_<unit>; "
+            "each run's description holds its result.")
+    return client.create_experiment(name, artifact_location=location, tags={
+        "mlflow.experimentKind": EXPERIMENT_KIND, "mlflow.note.content": note})
 
 
 def flatten_params(params: dict, prefix: str = "") -> dict[str, str]:
@@ -205,6 +230,112 @@ class ModelRun:
                 self.client.log_artifacts(self.run_id, str(path), sub)
             elif path.is_file():
                 self.client.log_artifact(self.run_id, str(path), artifact_path)
+
+    def log_json(self, value, artifact_file: str) -> None:
+        """Upload ``value`` as the JSON artifact ``artifact_file`` (e.g. ``train/fit_history.json``)."""
+        self.client.log_text(self.run_id, json.dumps(value, indent=1, default=float), artifact_file)
+
+    def describe(self, text: str) -> None:
+        """Set the run's one-line description (the ``mlflow.note.content`` tag the UI shows)."""
+        self.client.set_tag(self.run_id, "mlflow.note.content", text)
+
+    def log_train(self, metrics: dict, history: list[dict], metrics_file: Path) -> None:
+        """Log a training's headline metrics (:func:`train_summary` of ``metrics``, train_metrics.json's
+        content), its description, ``history`` (every fit step of every sub-model) as
+        ``train/fit_history.json`` and ``metrics_file`` under ``train/``."""
+        self.log_metrics(train_summary(metrics))
+        self.log_json(history, "train/fit_history.json")
+        self.log_artifacts([metrics_file], "train")
+        self.describe(train_note(metrics))
+
+    def log_eval(self, robot: str, family: str, metrics: dict, length_unit: str, artifacts: list,
+                 note_extra: str = "") -> None:
+        """Log an evaluation's headline metrics (:func:`eval_summary`), its files under ``eval/`` and a
+        description of its result (followed by ``note_extra``)."""
+        self.log_metrics(eval_summary(metrics, length_unit, dls=family == "dls"))
+        self.log_artifacts(artifacts, "eval")
+        self.describe(eval_note(robot, family, metrics, length_unit) + note_extra)
+
+    def training_note(self) -> str:
+        """The training's part of the run's description ("" when the run has no test error)."""
+        value = self.client.get_run(self.run_id).data.metrics.get("test_mse_label_units")
+        return "" if value is None else f"; test MSE {value:.3g} (label units)"
+
+    def log_model(self, model_dir, robot, family: str, region, example_q, register: str | None = None) -> str:
+        """Log the ikpipe model folder ``model_dir`` as the MLflow Model ``model`` of this run (a pyfunc,
+        see :func:`pyfunc_model`; loadable as ``runs:/<run id>/model``) and, with ``register``, register
+        it as a new version of the registered model of that name. Returns the logged model's URI.
+
+        ``robot`` is the training :class:`~ikpipe.kinematics.Robot`, ``region`` the model's working
+        region (:class:`~ikpipe.region.Region`, or None), ``example_q (n, dof)`` float64 the input
+        example. The signature is q (N, dof) float64 → J† (N, dof·task_dim) float64, each row J†(q)
+        flattened row-major (``row.reshape(dof, task_dim)`` gives the matrix), exactly what
+        ``Model.predict`` returns; the metadata holds the robot name, its kinematics hash and length
+        unit, the family, the working region (JSON form) and that layout. The pip requirements are
+        given (this ikpipe version and MLflow), so nothing is inferred: the model needs the ikpipe
+        package installed where it is loaded, as its code lives there (``pyfunc_model``).
+        """
+        import mlflow.pyfunc
+        from mlflow.models import Model, ModelSignature
+        from mlflow.types import Schema, TensorSpec
+
+        float64 = np.dtype(np.float64)
+        signature = ModelSignature(inputs=Schema([TensorSpec(float64, (-1, robot.dof))]),
+                                   outputs=Schema([TensorSpec(float64, (-1, robot.label_dim))]))
+        metadata = {"robot": robot.name, "kinematics_hash": robot.kinematics_hash, "family": family,
+                    "length_unit": robot.length_unit, "working_region": None if region is None else region.to_dict(),
+                    "output": f"J+ (N, {robot.label_dim}): row n is J+(q[n]) of shape ({robot.dof}, {robot.task_dim}) "
+                              "flattened row-major"}
+        experiment_id = self.client.get_run(self.run_id).info.experiment_id
+        with tempfile.TemporaryDirectory() as tmp, _environment({"MLFLOW_TRACKING_URI": tracking_uri(),
+                                                                  "MLFLOW_EXPERIMENT_ID": experiment_id,
+                                                                  "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false"}):
+            code = Path(tmp) / "ikpipe_pyfunc.py"
+            code.write_text(PYFUNC_CODE, encoding="utf-8")
+            # Model.log, not mlflow.pyfunc.log_model: it takes the run id, so no fluent run is started
+            # (whose end would mark the run FINISHED before the stage is done)
+            info = Model.log(None, mlflow.pyfunc, name="model", run_id=self.run_id, python_model=str(code),
+                             artifacts={"model": str(model_dir)}, signature=signature,
+                             input_example=np.asarray(example_q, dtype=np.float64), metadata=metadata,
+                             pip_requirements=[f"ikpipe=={__version__}", f"mlflow=={mlflow.__version__}"],
+                             registered_model_name=register)
+        return info.model_uri
+
+
+def check_model_name(name: str) -> None:
+    """IkpipeError unless ``name`` can name a registered model (not empty, no "/" or ":", MLflow's rule)."""
+    if not name.strip() or "/" in name or ":" in name:
+        raise IkpipeError(f"--register {name!r} cannot name a registered model: give a name without '/' or ':', "
+                          "e.g. planar3r-mlp")
+
+
+PYFUNC_CODE = """# An ikpipe model folder as an MLflow pyfunc, logged as code: nothing is pickled.
+import mlflow.models
+
+from ikpipe.mlflow_runs import pyfunc_model
+
+mlflow.models.set_model(pyfunc_model())
+"""
+"""The model code of :meth:`ModelRun.log_model` (MLflow "models from code")."""
+
+
+def pyfunc_model():
+    """An ``mlflow.pyfunc.PythonModel`` over an ikpipe model folder (the artifact ``model``:
+    ``model.json`` + ``arrays.npz``): ``load_context`` loads it with :func:`ikpipe.models.load_model`;
+    ``predict(q (N, dof))`` returns ``Model.predict(q)``, J† as (N, dof·task_dim) float64."""
+    from mlflow.pyfunc import PythonModel
+
+    from .models import load_model
+
+    class JacobianPinv(PythonModel):
+        def load_context(self, context):
+            self.model = load_model(context.artifacts["model"])
+
+        # an ndarray hint: MLflow checks q against the signature's tensor spec, not against the hint
+        def predict(self, context, model_input: np.ndarray, params=None) -> np.ndarray:
+            return self.model.predict(np.asarray(model_input, dtype=np.float64))
+
+    return JacobianPinv()
 
 
 @contextmanager
@@ -314,10 +445,11 @@ def _is_number(value) -> bool:
         and abs(value) != float("inf")
 
 
-def log_dls_reference(robot: str, metrics: dict, artifacts: list | None = None,
-                      artifact_path: str | None = None, tags: dict | None = None) -> str:
-    """Log the exact-DLS reference evaluation of ``robot`` to its one run (experiment ``robot``, tag
-    family=dls), creating it on first use; returns the run id."""
+def log_dls_reference(robot: str, metrics: dict, length_unit: str, artifacts: list,
+                      tags: dict | None = None) -> str:
+    """Log the exact-DLS reference evaluation of ``robot`` (its ``metrics``, lengths in ``length_unit``)
+    to its one run (experiment ``robot``, tag family=dls), creating it on first use, as
+    :meth:`ModelRun.log_eval` does; returns the run id."""
     uri = tracking_uri()
     client = _client(uri)
     exp_id = _experiment_id(client, robot, uri)
@@ -331,8 +463,120 @@ def log_dls_reference(robot: str, metrics: dict, artifacts: list | None = None,
         client.set_terminated(run_id, status="FINISHED")
     for key, value in (tags or {}).items():
         client.set_tag(run_id, key, str(value))
-    run = ModelRun(client, run_id)
-    run.log_metrics(metrics)
-    if artifacts:
-        run.log_artifacts(artifacts, artifact_path)
+    ModelRun(client, run_id).log_eval(robot, "dls", metrics, length_unit, artifacts)
     return run_id
+
+
+# -- what a run shows: a few headline metrics with their units in their names --------------------------
+
+def unit_suffix(length_unit: str) -> str:
+    """A robot's length unit as a metric-name suffix: "m", "mm", "inch"."""
+    return "".join(c if c.isalnum() else "_" for c in length_unit).strip("_") or "length"
+
+
+def train_summary(metrics: dict) -> dict[str, float]:
+    """The MLflow metrics of a training from ``metrics`` (train_metrics.json's content): J† errors in the
+    label units (``*_label_units``: the dataset's J†, 1/length for position rows), the errors of the
+    normalised labels the fit minimises (``*_normalised``: mean over sub-models, where the family
+    reports them), epochs and wall time in seconds. None values are left out when logged."""
+    groups = [g for g in metrics.get("groups") or [] if isinstance(g, dict)]
+
+    def mean(*keys):
+        values = [next((g[k] for k in keys if _is_number(g.get(k))), None) for g in groups]
+        values = [v for v in values if v is not None]
+        return sum(values) / len(values) if values else None
+
+    return {"train_mse_label_units": metrics.get("train_mse"), "val_mse_label_units": metrics.get("val_mse"),
+            "test_mse_label_units": metrics.get("test_mse"),
+            "test_max_abs_err_label_units": metrics.get("test_max_abs"),
+            "train_mse_normalised": mean("train_mse_normalised"),
+            "val_mse_normalised": mean("val_mse_normalised", "val_mse"),
+            "epochs": metrics.get("epochs"), "train_wall_time_s": metrics.get("wall_time_s")}
+
+
+def fit_curve(metrics: dict) -> dict[str, float]:
+    """The per-step MLflow metrics of one fit step (a family's callback ``metrics``, errors of the
+    normalised labels): ``fit.train_mse_normalised``, ``fit.val_rmse_normalised``, ..."""
+    return {f"fit.{k}_normalised": v for k, v in metrics.items()
+            if k.partition("_")[0] in ("train", "val") and k.partition("_")[2] in ("mse", "rmse")}
+
+
+def _median(values: list[float]) -> float | None:
+    values = sorted(v for v in values if _is_number(v))
+    if not values:
+        return None
+    mid = len(values) // 2
+    return values[mid] if len(values) % 2 else (values[mid - 1] + values[mid]) / 2
+
+
+def trajectory_names(metrics: dict) -> list[str]:
+    """The named trajectories of an evaluation's ``metrics`` (``<name>.open.pos_err_max`` keys)."""
+    return sorted({k.split(".")[0] for k in metrics if k.endswith((".open.pos_err_max", ".closed.pos_err_max"))}
+                  - {"suite"})
+
+
+def eval_summary(metrics: dict, length_unit: str, dls: bool = False) -> dict[str, float]:
+    """The MLflow metrics of an evaluation from its ``metrics`` (metrics.json and timing.json together):
+    the largest position error of each named trajectory, open and closed loop
+    (``<name>_<loop>_pos_err_max_<unit>``), the suite's 95th percentile of the per-path largest
+    error (``suite_<loop>_pos_err_max_p95_<unit>``), the model's time per step (``step_time_us``,
+    median over the trajectories) and the steps outside the working region. A model's run (``dls``
+    False) adds its ratios to the DLS (``*_ratio_to_dls``: < 1 is better than the DLS); the DLS's
+    own figures go to the DLS's run only."""
+    unit = unit_suffix(length_unit)
+    out = {}
+    for name in trajectory_names(metrics):
+        for loop in ("open", "closed"):
+            out[f"{name}_{loop}_pos_err_max_{unit}"] = metrics.get(f"{name}.{loop}.pos_err_max")
+    for loop in ("open", "closed"):
+        out[f"suite_{loop}_pos_err_max_p95_{unit}"] = metrics.get(f"suite.{loop}.pos_err_max_p95")
+        if not dls:
+            out[f"suite_{loop}_pos_err_max_p95_ratio_to_dls"] = metrics.get(f"suite.{loop}.pos_err_max_p95_ratio")
+    names = sorted({k.split(".")[0] for k in metrics if k.endswith(".time.model_us")})
+    out["step_time_us"] = _median([metrics[f"{n}.time.model_us"] for n in names])
+    if not dls:
+        out["step_time_ratio_to_dls"] = _median([1 / metrics[f"{n}.time.chol_over_model"] for n in names
+                                                 if _is_number(metrics.get(f"{n}.time.chol_over_model"))
+                                                 and metrics[f"{n}.time.chol_over_model"] > 0])
+    outside = [v for k, v in metrics.items() if k.endswith(".outside_steps") and _is_number(v)]
+    out["outside_region_steps"] = sum(outside) if outside else None
+    return out
+
+
+def export_summary(fmt: str, report: dict) -> dict[str, float]:
+    """The MLflow metric of an export in format ``fmt``: the largest relative error of its
+    verification checks (``export_<fmt>_max_rel_err``; each check's figure is in verification.json)."""
+    errors = [c["max_relative_error"] for c in report["checks"] if not c["what"].endswith("status")]
+    return {f"export_{fmt}_max_rel_err": max(errors) if errors else None}
+
+
+def train_note(metrics: dict) -> str:
+    """A training's one-line description."""
+    test = metrics.get("test_mse")
+    score = f"test MSE {test:.3g} (label units)" if _is_number(test) else "no test split"
+    return (f"{metrics.get('robot')} {metrics.get('family')}: trained, {score}, {metrics.get('epochs')} epochs "
+            f"({metrics.get('stop_reason')}), {metrics.get('wall_time_s', 0):.1f} s; not evaluated yet")
+
+
+def eval_note(robot: str, family: str, metrics: dict, length_unit: str) -> str:
+    """An evaluation's one-line description: the suite's p95 position error (its ratio to the DLS), or
+    without a suite the worst named trajectory, and the time per step."""
+    summary = eval_summary(metrics, length_unit, dls=family == "dls")
+    unit = unit_suffix(length_unit)
+    parts = []
+    for loop in ("open", "closed"):
+        value = summary.get(f"suite_{loop}_pos_err_max_p95_{unit}")
+        what = "suite p95"
+        if not _is_number(value):
+            value = max((v for k, v in summary.items() if k.endswith(f"_{loop}_pos_err_max_{unit}") and _is_number(v)),
+                        default=None)
+            what = "worst trajectory"
+        if not _is_number(value):
+            continue
+        ratio = summary.get(f"suite_{loop}_pos_err_max_p95_ratio_to_dls") if what == "suite p95" else None
+        versus = f" ({ratio:.3g}x the DLS)" if _is_number(ratio) else ""
+        parts.append(f"{loop} loop {what} {value:.3g} {length_unit}{versus}")
+    step = summary.get("step_time_us")
+    who = "exact DLS reference" if family == "dls" else family
+    return (f"{robot} {who}: max position error, {', '.join(parts) or 'none tracked'}"
+            + (f"; {step:.3g} us per step" if _is_number(step) else ""))

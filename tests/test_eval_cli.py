@@ -188,7 +188,7 @@ def test_dls_reference_is_logged_to_one_mlflow_run(workdir, monkeypatch):
     runs = client.search_runs([exp.experiment_id], filter_string="tags.family = 'dls'")
     assert len(runs) == 1
     metrics = json.loads((workdir / "logged" / "metrics.json").read_text())
-    assert runs[0].data.metrics["circle.open.pos_err_max"] == pytest.approx(metrics["circle.open.pos_err_max"])
+    assert runs[0].data.metrics["circle_open_pos_err_max_m"] == pytest.approx(metrics["circle.open.pos_err_max"])
     names = {a.path for a in client.list_artifacts(runs[0].info.run_id, "eval")}
     assert "eval/metrics.json" in names
 
@@ -208,7 +208,7 @@ def test_eval_logs_to_the_run_kept_beside_the_model_and_needs_its_store(workdir,
     assert res.exit_code == 0, res.output
     run = MlflowClient(uri).get_run(read_run_id(tmp_path / "run" / "model"))
     metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())
-    assert run.data.metrics["circle.open.pos_err_max"] == pytest.approx(metrics["circle.open.pos_err_max"])
+    assert run.data.metrics["circle_open_pos_err_max_m"] == pytest.approx(metrics["circle.open.pos_err_max"])
 
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'elsewhere' / 'mlflow.db'}")
     res = invoke(*args, "--out", tmp_path / "eval2")

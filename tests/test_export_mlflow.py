@@ -35,7 +35,7 @@ def test_export_logs_to_the_models_mlflow_run(tmp_path, monkeypatch):
     run_id = read_run_id(tmp_path / "run" / "model")
     names = [a.path for a in client.list_artifacts(run_id, "export/c")]
     assert {"export/c/ikpipe.c", "export/c/ikpipe.h", "export/c/verification.json"} <= set(names)
-    assert client.get_run(run_id).data.metrics["export_c_pinv_max_rel_err"] <= 1e-12
+    assert client.get_run(run_id).data.metrics["export_c_max_rel_err"] <= 1e-12
 
     # the same model folder in a checkout without the training's store: exported, not logged
     monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'elsewhere' / 'mlflow.db'}")

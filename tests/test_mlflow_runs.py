@@ -6,10 +6,15 @@ import os
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
+import yaml
 from mlflow.tracking import MlflowClient
+from typer.testing import CliRunner
 
+from conftest import STUDY_TRAJECTORIES, trajectories
 from ikpipe import __version__, mlflow_runs
+from ikpipe.cli import app
 from ikpipe.errors import IkpipeError
 
 
@@ -128,3 +133,96 @@ def test_mlflow_runs_is_the_only_module_importing_mlflow_and_only_stages_import_
     assert importers == ["mlflow_runs.py"]
     users = sorted(name for name, text in sources.items() if "mlflow_runs" in text and name != "mlflow_runs.py")
     assert users and all(name.startswith("stages/") for name in users), users
+
+
+# -- the run view: a few headline metrics with units, DLS figures in the DLS's run only -----------------
+
+TITAN_SHORT = {name: {"duration": 0.25} for name in STUDY_TRAJECTORIES["titan2"]}
+"""Every study trajectory of titan2 (four: the most any robot has), a quarter second each."""
+UNIT_SUFFIX = re.compile(r"(_inch|_us|_s|_ratio_to_dls|_label_units|_normalised|_steps|_max_rel_err)$|^epochs$")
+"""How every metric name of a run ends: a unit, or what the number is relative to."""
+
+
+@pytest.fixture(scope="module")
+def smoke_runs(tmp_path_factory):
+    """The smoke path on titan2 (inch): sample, train an MLP, eval the DLS and the MLP, export the MLP,
+    all logged to a fresh store; returns the folder, the store and the two runs."""
+    folder = tmp_path_factory.mktemp("smoke")
+    uri = f"sqlite:///{folder / 'mlflow.db'}"
+    (folder / "params.yaml").write_text(yaml.safe_dump({"eval": {
+        "trajectories": trajectories({"titan2": TITAN_SHORT}), "timing_repeats": 1, "timing_steps": 5,
+        "suite": {"count": 2, "duration": 0.5}}}))
+    steps = [("sample", "titan2", "--n", 200, "--seed", 0, "--out", folder / "ds.h5", "--region",
+              "{joints_deg: [null, null, [-180, 0], null, null, null], reference_deg: [0, 60, -110, 30, 0, 0], "
+              "radius: 12.0, cone_deg: 25.0}"),
+             ("train", "titan2", "mlp", "--data", folder / "ds.h5", "--out", folder / "mlp", "--set", "hidden=[6]",
+              "--set", "epochs=3", "--set", "features=sincos"),
+             ("eval", "titan2", "dls", "--data", folder / "ds.h5", "--out", folder / "dls", "--params",
+              folder / "params.yaml", "--no-plots"),
+             ("eval", "titan2", "mlp", "--model", folder / "mlp" / "model", "--data", folder / "ds.h5", "--out",
+              folder / "mlp" / "eval", "--reference", folder / "dls" / "reference.h5", "--params",
+              folder / "params.yaml", "--no-plots"),
+             ("export", "titan2", "mlp", "--model", folder / "mlp" / "model", "--out", folder / "mlp" / "export")]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MLFLOW_TRACKING_URI", uri)
+        for args in steps:
+            result = CliRunner().invoke(app, [str(a) for a in args])
+            assert result.exit_code == 0, (args[:2], result.output)
+    client = MlflowClient(tracking_uri=uri)
+    exp = client.get_experiment_by_name("titan2")
+    runs = {r.data.tags["family"]: r for r in client.search_runs([exp.experiment_id])}
+    return folder, client, exp, runs
+
+
+def test_a_smoke_run_logs_at_most_30_metrics_each_named_with_its_unit(smoke_runs):
+    _, _, _, runs = smoke_runs
+    assert sorted(runs) == ["dls", "mlp"]
+    for family, run in runs.items():
+        names = sorted(run.data.metrics)
+        assert 10 <= len(names) <= 30, (family, len(names), names)
+        assert [n for n in names if not UNIT_SUFFIX.search(n)] == [], family
+    for name in ("path3d", "circle", "rectangle", "teleop"):
+        assert {f"{name}_open_pos_err_max_inch", f"{name}_closed_pos_err_max_inch"} <= set(runs["mlp"].data.metrics)
+
+
+def test_the_dls_figures_are_in_the_dls_run_only(smoke_runs):
+    folder, _, _, runs = smoke_runs
+    family, dls = runs["mlp"].data.metrics, runs["dls"].data.metrics
+    assert not [n for n in family if "dls" in n.replace("_ratio_to_dls", "")]
+    assert not [n for n in dls if "ratio_to_dls" in n]
+    written = json.loads((folder / "mlp" / "eval" / "metrics.json").read_text())   # the DVC metrics keep it all
+    for name in ("path3d", "teleop"):
+        for loop in ("open", "closed"):
+            key = f"{name}_{loop}_pos_err_max_inch"
+            assert family[key] == pytest.approx(written[f"{name}.{loop}.pos_err_max"], rel=1e-12)
+            assert dls[key] == pytest.approx(written[f"{name}.{loop}.dls_pos_err_max"], rel=1e-12)
+            assert family[key] / dls[key] == pytest.approx(written[f"{name}.{loop}.pos_err_max_ratio"], rel=1e-9)
+    assert family["suite_open_pos_err_max_p95_inch"] == pytest.approx(written["suite.open.pos_err_max_p95"])
+    assert dls["suite_open_pos_err_max_p95_inch"] == pytest.approx(written["suite.open.dls_pos_err_max_p95"])
+    assert family["suite_open_pos_err_max_p95_ratio_to_dls"] == \
+        pytest.approx(written["suite.open.pos_err_max_p95_ratio"])
+
+
+def test_train_errors_are_named_by_their_labels_and_detail_goes_to_json_artifacts(smoke_runs):
+    folder, client, _, runs = smoke_runs
+    run = runs["mlp"]
+    written = json.loads((folder / "mlp" / "train_metrics.json").read_text())
+    assert run.data.metrics["test_mse_label_units"] == pytest.approx(written["test_mse"], rel=1e-12)
+    assert run.data.metrics["train_mse_normalised"] == pytest.approx(
+        np.mean([g["train_mse_normalised"] for g in written["groups"]]), rel=1e-12)
+    artifacts = {a.path for path in ("train", "eval") for a in client.list_artifacts(run.info.run_id, path)}
+    assert {"train/fit_history.json", "train/train_metrics.json", "eval/timing.json", "eval/metrics.json"} <= artifacts
+    history = json.loads(Path(client.download_artifacts(run.info.run_id, "train/fit_history.json",
+                                                        str(folder))).read_text())
+    assert sorted({h["group"] for h in history}) == list(range(len(written["groups"])))   # every sub-model's steps
+    assert [h["step"] for h in history if h["group"] == 0] == [1, 2, 3]
+
+
+def test_each_run_has_a_one_line_description_and_the_experiment_opens_on_model_training(smoke_runs):
+    _, _, exp, runs = smoke_runs
+    assert exp.tags["mlflow.experimentKind"] == "custom_model_development"
+    mlp, dls = (runs[f].data.tags["mlflow.note.content"] for f in ("mlp", "dls"))
+    assert "\n" not in mlp and "\n" not in dls
+    assert mlp.startswith("titan2 mlp: ") and "suite p95" in mlp and " inch" in mlp and "x the DLS" in mlp
+    assert "test MSE" in mlp and " us per step" in mlp
+    assert dls.startswith("titan2 exact DLS reference: ") and "x the DLS" not in dls

@@ -49,9 +49,10 @@ def test_mlflow_holds_one_run_per_robot_family_with_eval_metrics_and_plots():
             # the smoke rerun of grnn adds a second grnn run; every other family has exactly one
             assert len(matching) == (2 if family == "grnn" else 1), (robot, family, len(matching))
             run = max(matching, key=lambda r: r.info.start_time)
-            key = f"{FIRST_TRAJECTORY[robot]}.open.pos_err_max"
+            unit = "inch" if robot == "titan2" else "m"
+            key = f"{FIRST_TRAJECTORY[robot]}_open_pos_err_max_{unit}"
             assert key in run.data.metrics, f"{robot}×{family}: eval metric {key} not logged"
-            assert "train_mse" in run.data.metrics
+            assert "train_mse_label_units" in run.data.metrics and len(run.data.metrics) <= 30
             assert run.data.tags.get("dataset_hash")
             plots = [a.path for a in client.list_artifacts(run.info.run_id, "eval/plots")]
             assert any(p.endswith(".png") for p in plots), f"{robot}×{family}: no plots attached"

@@ -2,6 +2,7 @@
 one message, exit 2, nothing written and no MLflow run."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,15 @@ TINY_MLP = ["--set", "hidden=[4]", "--set", "epochs=3"]
 QUICK = {"hidden": "[4]", "epochs": "2", "n_mfs": "2", "n_rules": "3", "generations": "2",
          "num_generations": "2", "population": "4", "parents": "2", "population_size": "4", "sol_per_pop": "4",
          "max_neurons": "20"}
+
+
+def mlflow_model_files(uri: str, folder: Path) -> set[str]:
+    """The files of the MLflow Model at ``uri`` (MLFLOW_TRACKING_URI's store), downloaded into ``folder``,
+    relative to it."""
+    import mlflow.artifacts
+
+    local = Path(mlflow.artifacts.download_artifacts(uri, dst_path=str(folder)))
+    return {p.relative_to(folder).as_posix() for p in local.rglob("*") if p.is_file()}
 
 
 def ikpipe(*args):
@@ -51,7 +61,7 @@ def shared_store(empty_folder_run):
     return f"sqlite:///{empty_folder_run[0] / 'mlflow.db'}"
 
 
-def test_train_from_an_empty_folder_writes_model_metrics_and_an_mlflow_run(datasets, empty_folder_run):
+def test_train_from_an_empty_folder_writes_model_metrics_and_an_mlflow_run(datasets, empty_folder_run, monkeypatch):
     tmp_path, result = empty_folder_run
     data = datasets / "planar3r.h5"
     assert result.exit_code == 0, result.output
@@ -67,15 +77,17 @@ def test_train_from_an_empty_folder_writes_model_metrics_and_an_mlflow_run(datas
     assert metrics["test_max_abs"] == pytest.approx(np.abs(err).max(), rel=1e-12)
 
     run_id = json.loads((tmp_path / "run" / "mlflow_run.json").read_text())["run_id"]
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}")
     run = client.get_run(run_id)
     assert client.get_experiment(run.info.experiment_id).name == "planar3r"
     assert run.data.params["hidden"] == "[4]" and run.data.params["trainer"] == "lm"
     assert run.data.params["epochs"] == "3" and run.data.params["family"] == "mlp"
     assert run.data.tags["dataset_hash"] == file_sha256(data)
-    assert [m.step for m in client.get_metric_history(run_id, "fit.train_mse")] == [1, 2, 3]
-    assert run.data.metrics["test_mse"] == pytest.approx(metrics["test_mse"])
-    assert "model/model.json" in [a.path for a in client.list_artifacts(run_id, "model")]
+    assert [m.step for m in client.get_metric_history(run_id, "fit.train_mse_normalised")] == [1, 2, 3]
+    assert run.data.metrics["test_mse_label_units"] == pytest.approx(metrics["test_mse"])
+    assert "train/train_metrics.json" in [a.path for a in client.list_artifacts(run_id, "train")]
+    assert "model/artifacts/model/model.json" in mlflow_model_files(f"runs:/{run_id}/model", tmp_path / "dl")
     assert not (tmp_path / "mlruns").exists()
 
 
@@ -98,8 +110,10 @@ def test_titan_groups_train_one_network_per_column_group(datasets, tmp_path, mon
     model = load_model(tmp_path / "o" / "model")
     assert [len(net["outputs"]) for net in model.networks_] == [18, 6, 6, 6]
     run_id = json.loads((tmp_path / "o" / "mlflow_run.json").read_text())["run_id"]
-    history = MlflowClient(tracking_uri=shared_store).get_metric_history(run_id, "fit.g4.train_mse")
-    assert [m.step for m in history] == [1, 2]
+    client = MlflowClient(tracking_uri=shared_store)
+    history = json.loads(Path(client.download_artifacts(run_id, "train/fit_history.json", str(tmp_path))).read_text())
+    assert [h["step"] for h in history if h["group"] == 3] == [1, 2]
+    assert not [m for m in client.get_run(run_id).data.metrics if m.startswith("fit.")]   # one curve per network: none
 
 
 @pytest.mark.parametrize("family", sorted(FAMILIES))

@@ -99,9 +99,8 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
         if plot:
             artifacts.append(Path(out_dir) / "plots")
         if family == "dls":
-            mlflow_runs.log_dls_reference(robot.name, metrics, artifacts, artifact_path="eval",
+            mlflow_runs.log_dls_reference(robot.name, metrics, robot.length_unit, artifacts,
                                           tags={"damping": damping, "dataset": str(data)})
         elif model_run is not None:
-            model_run.log_metrics(metrics)
-            model_run.log_artifacts(artifacts, artifact_path="eval")
+            model_run.log_eval(robot.name, family, metrics, robot.length_unit, artifacts, model_run.training_note())
     return metrics

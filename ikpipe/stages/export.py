@@ -70,8 +70,7 @@ def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, 
                                    onnx_dtype=options["onnx_dtype"])
         if model_run is not None:   # before the move: a failed upload leaves no artifacts behind either
             for fmt, report in reports.items():
-                model_run.log_metrics({f"export_{fmt}_{c['what'].split()[-1]}_max_rel_err": c["max_relative_error"]
-                                       for c in report["checks"] if not c["what"].endswith("status")})
+                model_run.log_metrics(mlflow_runs.export_summary(fmt, report))
                 model_run.log_artifacts([staging / fmt / name for name in [*report["files"], "verification.json"]],
                                         artifact_path=f"export/{fmt}")
     return reports

@@ -28,18 +28,25 @@ from .inputs import check_made_for
 
 
 def run(robot: Robot, family: str, data: Path, out: Path, *, params_path: Path | None = None,
-        overrides: dict | None = None, callback: Callable[[int, dict], None] | None = None) -> dict:
+        overrides: dict | None = None, callback: Callable[[int, dict], None] | None = None,
+        register: str | None = None) -> dict:
     """Train ``family`` for ``robot`` with the hyper-parameters of ``params_path`` (None: ./params.yaml
     if it exists) and ``overrides``; see :func:`train_and_save`."""
     hyper = train_hyper(read_params(params_path), family, robot.name, overrides or {})
-    return train_and_save(robot, family, data, out, hyper, callback=callback)
+    return train_and_save(robot, family, data, out, hyper, callback=callback, register=register)
 
 
 def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict, *,
                    callback: Callable[[int, dict], None] | None = None,
-                   progress: Callable[[str], None] = to_stderr) -> dict:
+                   progress: Callable[[str], None] = to_stderr, register: str | None = None) -> dict:
     """Train ``family`` with ``hyper`` on dataset ``data`` for ``robot``, write ``out/model/``,
     ``out/train_metrics.json`` and ``out/mlflow_run.json``, track the run in MLflow. Returns the metrics.
+
+    The run gets a few headline metrics (:func:`ikpipe.mlflow_runs.train_summary`), the per-step
+    errors of a one-network fit as curves, every sub-model's steps in ``train/fit_history.json``,
+    ``train/train_metrics.json``, and the model folder as the MLflow Model ``model`` (a pyfunc:
+    ``mlflow.pyfunc.load_model("runs:/<run id>/model").predict(q)`` is ``Model.predict(q)``),
+    registered as a new version of ``register`` when given.
 
     Everything the user can get wrong (dataset of another robot, missing/corrupt file,
     unknown family, bad hyper-parameters, unwritable ``out``, an MLflow store that is malformed
@@ -50,6 +57,8 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     test split (no test metrics: null in train_metrics.json, not logged).
     """
     model = get_family(family)(**hyper)
+    if register is not None:
+        mlflow_runs.check_model_name(register)
     mlflow_runs.check_store(create=True)
     data = Path(data)
     attrs = read_attrs(data)
@@ -78,11 +87,15 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     with staged_outputs(out) as staging, mlflow_runs.start_model_run(
             robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
     ) as run:
-        multi = len(model.resolve_groups(robot.dof, robot.task_dim)) > 1
+        # one network: its error curves in MLflow; several (groups, ANFIS/GA systems): their steps in
+        # the fit history only, so that a run has a few metrics, not one set per sub-model
+        curves = len(model.resolve_groups(robot.dof, robot.task_dim)) == 1
+        history = []
 
         def on_step(step, metrics):
-            prefix = f"fit.g{metrics['group'] + 1}." if multi else "fit."
-            run.log_metrics({f"{prefix}{k}": v for k, v in metrics.items() if k != "group"}, step=step)
+            history.append({"step": step, **metrics})
+            if curves and "system" not in metrics:
+                run.log_metrics(mlflow_runs.fit_curve(metrics), step=step)
             if callback:
                 callback(step, metrics)
 
@@ -104,9 +117,8 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
         model.save(staging / "model")
         write_json_atomic(staging / "train_metrics.json", metrics)
         run.save_id(staging)
-        run.log_metrics({k: v for k, v in metrics.items() if k.endswith(("_mse", "_max_abs", "wall_time_s",
-                                                                         "epochs"))})
-        run.log_artifacts([staging / "model", staging / "train_metrics.json"])
+        run.log_train(metrics, history, staging / "train_metrics.json")
+        run.log_model(staging / "model", robot, family, model.region_, xy["train"][0][:2], register=register)
     return metrics
 
 
