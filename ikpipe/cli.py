@@ -184,16 +184,19 @@ def train(
     params: ParamsOption = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Override a hyper-parameter: key=value (YAML value), repeatable.")] = None,
     register: Annotated[str | None, typer.Option("--register", help="Register the logged MLflow Model as a new version of the registered model NAME.")] = None,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
 ):
     """Train a model family on a dataset (hyper-parameters: params.yaml's train.<family>), track it in
     MLflow (the model logged as an MLflow Model), write the model folder and train metrics."""
     import time
 
-    from .kinematics import load_robot
     from .params import parse_overrides
     from .stages import train as stage
 
-    arm = load_robot(robot)
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
     overrides = parse_overrides(set_ or [])
     last_line = [0.0]
 

@@ -358,8 +358,10 @@ def cli(*args):
     return CliRunner().invoke(app, [str(a) for a in args])
 
 
-def test_sample_reads_a_urdf_chain_and_robot_writes_it_as_yaml(tmp_path):
+def test_sample_reads_a_urdf_chain_and_robot_writes_it_as_yaml(tmp_path, monkeypatch):
     import h5py
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
 
     arm = tmp_path / "arm.urdf"
     arm.write_text(BRANCHED_ARM)
@@ -373,6 +375,12 @@ def test_sample_reads_a_urdf_chain_and_robot_writes_it_as_yaml(tmp_path):
     result = cli("robot", arm, "--tip", "tcp", "--task", "x,y,z", "--out", tmp_path / "arm.yaml")
     assert result.exit_code == 0, result.output
     assert load_robot(tmp_path / "arm.yaml").kinematics_hash == expected.kinematics_hash
+    for robot, options in ((arm, ["--tip", "tcp", "--task", "x,y,z"]), (tmp_path / "arm.yaml", [])):
+        result = cli("train", robot, "grnn", *options, "--data", tmp_path / "d.h5", "--out", tmp_path / "g",
+                     "--set", "spread=0.3", "--set", "base_rotation=false")
+        assert result.exit_code == 0, result.output
+    result = cli("train", arm, "grnn", "--tip", "camera", "--data", tmp_path / "d.h5", "--out", tmp_path / "c")
+    assert result.exit_code == 2 and "was sampled for a different branched6" in " ".join(result.output.split())
 
 
 @pytest.mark.parametrize("args, needle", [
