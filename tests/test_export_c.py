@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 from types import SimpleNamespace
 
+import mpmath
 import numpy as np
 import pytest
 from test_export_region import SPECS, oracle_status, probe_configurations, region_mlp
@@ -121,7 +122,6 @@ def run_c_tansig(x: np.ndarray) -> np.ndarray:
 
 
 def test_tansig_is_tanh_to_3_ulp():
-    mpmath = pytest.importorskip("mpmath", reason="the correctly rounded reference needs mpmath")
     mpmath.mp.prec = 160
     rng = np.random.default_rng(0)
     half_nodes = (np.arange(0, 310) + 0.5) / 16     # where the nearest table node changes
