@@ -34,6 +34,8 @@ PARAMS = Path(__file__).resolve().parent.parent / "params.yaml"
 LABELS = "ikpipe labels (FK + J + DLS, vectorised)"
 RTB = "roboticstoolbox ETS jacob0 + numpy DLS"
 END_TO_END = "ikpipe sample end to end (HDF5 written)"
+URDF_LABELS = "ikpipe labels, the same arm read from titan2.urdf"
+URDF_END_TO_END = "ikpipe sample end to end, from titan2.urdf"
 
 
 def best_of(repeats: int, fn) -> tuple[float, float]:
@@ -107,6 +109,12 @@ def main() -> None:
                  *best_of(args.repeats, lambda: [dataset.label(robot, c, args.damping) for c in chunks])))
     rows.append((END_TO_END, args.n,
                  *best_of(args.repeats, sample_into(args.dir, robot, n=args.n, damping=args.damping))))
+    # the same arm read from its URDF (converted to DH with base and tool transforms): rate side by side
+    urdf_robot = load_robot(Path(__file__).resolve().parents[1] / "ikpipe" / "robots" / "titan2.urdf",
+                            length_unit="inch")
+    rows.append((URDF_LABELS, args.n, *best_of(args.repeats, lambda: urdf_robot.fk_jacobian_dls(q, args.damping))))
+    rows.append((URDF_END_TO_END, args.n,
+                 *best_of(args.repeats, sample_into(args.dir, urdf_robot, n=args.n, damping=args.damping))))
     if not args.no_region:
         entry = read_params(PARAMS)["sample"]["titan2"]
         region = region_from_spec(robot, entry["region"], f"{PARAMS}: sample.titan2.region")
@@ -122,7 +130,9 @@ def main() -> None:
     if RTB in rate:
         ratio = labels / rate[RTB]
         print(f"; ratio ikpipe / roboticstoolbox {ratio:.1f}x, >= 25x [{'met' if ratio >= 25 else 'MISSED'}]", end="")
-    print(f"\nratio end to end / labels: {end_to_end / labels:.2f}; "
+    print(f"\nURDF / DH time: labels {labels / rate[URDF_LABELS]:.2f}, end to end "
+          f"{end_to_end / rate[URDF_END_TO_END]:.2f} (<= 1.5 [{'met' if labels / rate[URDF_LABELS] <= 1.5 else 'MISSED'}])")
+    print(f"ratio end to end / labels: {end_to_end / labels:.2f}; "
           f">= 300,000 configs/s end to end [{'met' if end_to_end >= 3e5 else 'MISSED'}]")
     assert math.isfinite(end_to_end / labels)
 
