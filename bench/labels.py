@@ -91,8 +91,16 @@ def main() -> None:
     q = rng.uniform(robot.lower, robot.upper, (args.n, robot.dof))
     rows = []   # (path, configurations, wall s, CPU s)
 
-    rows.append((LABELS, args.n,
-                 *best_of(args.repeats, lambda: robot.fk_jacobian_dls(q, args.damping))))
+    # the same arm read from its URDF (converted to DH with base and tool transforms), timed in turns
+    # with the DH file so that allocation and cache effects hit both alike
+    urdf_robot = load_robot(Path(__file__).resolve().parents[1] / "ikpipe" / "robots" / "titan2.urdf",
+                            length_unit="inch")
+    dh_times, urdf_times = [], []
+    for _ in range(args.repeats):
+        dh_times.append(best_of(1, lambda: robot.fk_jacobian_dls(q, args.damping)))
+        urdf_times.append(best_of(1, lambda: urdf_robot.fk_jacobian_dls(q, args.damping)))
+    rows.append((LABELS, args.n, *min(dh_times)))
+    rows.append((URDF_LABELS, args.n, *min(urdf_times)))
 
     try:
         label = rtb_labeller(robot)
@@ -109,10 +117,6 @@ def main() -> None:
                  *best_of(args.repeats, lambda: [dataset.label(robot, c, args.damping) for c in chunks])))
     rows.append((END_TO_END, args.n,
                  *best_of(args.repeats, sample_into(args.dir, robot, n=args.n, damping=args.damping))))
-    # the same arm read from its URDF (converted to DH with base and tool transforms): rate side by side
-    urdf_robot = load_robot(Path(__file__).resolve().parents[1] / "ikpipe" / "robots" / "titan2.urdf",
-                            length_unit="inch")
-    rows.append((URDF_LABELS, args.n, *best_of(args.repeats, lambda: urdf_robot.fk_jacobian_dls(q, args.damping))))
     rows.append((URDF_END_TO_END, args.n,
                  *best_of(args.repeats, sample_into(args.dir, urdf_robot, n=args.n, damping=args.damping))))
     if not args.no_region:
