@@ -79,8 +79,8 @@ train:
     seed: 0
     by_robot:
       # n_rules, epochs and step_size chosen on validation MSE within ~2x the training time (README):
-      # 2.0e-6 against 1.4e-5 for 30 rules, 3 epochs, step 0.01
-      titan2: {partition: cluster, n_rules: 45, n_mfs: 9, epochs: 10, step_size: 0.05, ridge: 1.0e-6}
+      # 2.9e-7 against 1.4e-5 for 30 rules, 3 epochs, step 0.01
+      titan2: {partition: cluster, n_rules: 45, n_mfs: 9, epochs: 10, step_size: 1.6, ridge: 1.0e-6}
   fuzzy_ga:     # GA designs the partition, least squares the rule outputs (README: reconstruction)
     consequents: least_squares
     base_rotation: true
