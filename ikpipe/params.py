@@ -95,9 +95,17 @@ def sample_region(params_path: Path | None, robot: str, region_text: str | None)
             raise IkpipeError(f"{exc}; e.g. --region '{{radius: 10, cone_deg: 20}}'") from None
     if params_path is None:
         return None, "--region"
-    section = read_params(params_path).get("sample") or {}
-    spec = (section.get(robot) or {}).get("region") if isinstance(section, dict) else None
-    return spec, f"{params_path}: sample.{robot}.region"
+    return sample_entry(params_path, robot).get("region"), f"{params_path}: sample.{robot}.region"
+
+
+def sample_entry(params_path: Path, robot: str) -> dict:
+    """``sample.<robot>`` of ``params_path`` ({} when absent); IkpipeError when it is not a mapping."""
+    section = read_params(params_path).get("sample")
+    entry = section.get(robot) if isinstance(section, dict) else None
+    if entry is not None and not isinstance(entry, dict):
+        raise IkpipeError(f"{params_path}: sample.{robot} must be a mapping (n, seed, damping, region, ...), "
+                          f"got {entry!r}")
+    return entry or {}
 
 
 def train_hyper(doc: dict, family: str, robot: str, overrides: dict) -> dict:

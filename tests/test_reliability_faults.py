@@ -309,19 +309,21 @@ def test_export_verification_and_eval_trajectories_have_bounds(work, monkeypatch
     assert result.exit_code == 2
     assert "--n-verify must be between 1,000 and 1,000,000, got 100,000,000,000" in result.output
     params = tmp_path / "params.yaml"
-    params.write_text("eval:\n  trajectories:\n    planar3r:\n      rectangle: null\n"
-                      "      circle: {radius: 0.3, center_angle_deg: 0, yaw_deg: 0, tilt_deg: 0,\n"
-                      "               duration: 1.0e+9, dt: 0.01}\n")
-    result = ikpipe_cli("eval", "planar3r", "dls", "--data", folder / "d.h5", "--out", tmp_path / "ev",
-                        "--params", params, "--no-mlflow")
+
+    def evaluate_with(text: str):
+        params.write_text(text)
+        return ikpipe_cli("eval", "planar3r", "dls", "--data", folder / "d.h5", "--out", tmp_path / "ev",
+                          "--params", params, "--no-mlflow")
+
+    result = evaluate_with("eval:\n  trajectories:\n    planar3r:\n      rectangle: null\n"
+                           "      circle: {radius: 0.3, center_angle_deg: 0, yaw_deg: 0, tilt_deg: 0,\n"
+                           "               duration: 1.0e+9, dt: 0.01}\n")
     assert result.exit_code == 2
     assert "trajectory circle (100,000,000,000 steps) needs about 80 TB of memory" in result.output
     assert not (tmp_path / "e").exists() and not (tmp_path / "ev").exists()
-    params.write_text("eval:\n  suite: {count: 24, duration: 1.0e+7, by_robot: {planar3r: {dt: 0.01}}}\n"
-                      "  trajectories:\n    planar3r:\n      circle: {radius: 0.3, center_angle_deg: 0, yaw_deg: 0,\n"
-                      "               tilt_deg: 0, duration: 1.0, dt: 0.01}\n")
-    result = ikpipe_cli("eval", "planar3r", "dls", "--data", folder / "d.h5", "--out", tmp_path / "ev",
-                        "--params", params, "--no-mlflow")
+    result = evaluate_with("eval:\n  suite: {count: 24, duration: 1.0e+7, by_robot: {planar3r: {dt: 0.01}}}\n"
+                           "  trajectories:\n    planar3r:\n      circle: {radius: 0.3, center_angle_deg: 0, yaw_deg: 0,\n"
+                           "               tilt_deg: 0, duration: 1.0, dt: 0.01}\n")
     assert result.exit_code == 2
     suite_steps = 24 * 1_000_000_001 + 101                # the suite's paths and the circle, with t = 0
     assert (f"tracking 1 named and 24 suite path(s) in 2 mode(s) ({suite_steps:,} steps per mode) needs about "

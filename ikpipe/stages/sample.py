@@ -9,7 +9,7 @@ from pathlib import Path
 from ..dataset import check_storage, read_attrs, sample, split_sizes
 from ..errors import IkpipeError
 from ..kinematics import Robot
-from ..params import read_params, sample_region
+from ..params import sample_entry, sample_region
 from ..region import describe, region_from_spec
 from ..resources import check_disk
 from .inputs import check_output_apart
@@ -63,9 +63,7 @@ def storage_settings(params_path: Path | None, robot: str, chunk_rows: int | Non
     ``"none"``. IkpipeError naming the option or the params key that is wrong."""
     names = ["--chunk-rows", "--compression"]
     if params_path is not None and (chunk_rows is None or compression is None):
-        section = read_params(params_path).get("sample")
-        entry = section.get(robot) if isinstance(section, dict) else None
-        entry = entry if isinstance(entry, dict) else {}
+        entry = sample_entry(params_path, robot)
         if chunk_rows is None and "chunk_rows" in entry:
             chunk_rows, names[0] = entry["chunk_rows"], f"{params_path}: sample.{robot}.chunk_rows"
         if compression is None and "compression" in entry:
