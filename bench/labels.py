@@ -3,9 +3,9 @@
 
 Times ikpipe's vectorised path on 10⁶ configurations and, in the same run,
 roboticstoolbox-python's fastest path (its compiled ETS ``jacob0`` and ``eval``
-per configuration, plus a numpy DLS) on a subset; then every dataset field
-(``ikpipe.dataset.label``: the labels plus the singular values of J) and
-``ikpipe.dataset.sample`` writing a real HDF5 file of the 10⁶ configurations
+per configuration, plus a numpy DLS) on a subset; then the dataset rows chunk by chunk
+(``ikpipe.dataset.label``), the singular values of J that ``read_split`` derives on request
+(for information: the file does not store them), and ``ikpipe.dataset.sample`` writing a real HDF5 file of the 10⁶ configurations
 (full joint box, no region) into ``--dir``; and, for information, ``sample`` in
 params.yaml's titan2 working region (rejection sampling). Prints one table with
 wall and CPU seconds (the machine may be shared) and the ratios. Targets: >= 500,000
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ikpipe import dataset
-from ikpipe.kinematics import load_robot
+from ikpipe.kinematics import load_robot, singular_values
 from ikpipe.params import read_params
 from ikpipe.region import region_from_spec
 
@@ -113,8 +113,11 @@ def main() -> None:
         rows.append((RTB, args.n_rtb, *best_of(max(1, args.repeats - 1), lambda: label(q_rtb, args.damping))))
 
     chunks = [q[lo:lo + dataset.WRITE_CHUNK] for lo in range(0, args.n, dataset.WRITE_CHUNK)]
-    rows.append(("ikpipe all fields (labels + σ(J)), chunk by chunk", args.n,
+    rows.append(("ikpipe dataset rows (dataset.label), chunk by chunk", args.n,
                  *best_of(args.repeats, lambda: [dataset.label(robot, c, args.damping) for c in chunks])))
+    jacobians = [robot.jacobian(c) for c in chunks]
+    rows.append(("σ(J) on reading (not stored), chunk by chunk", args.n,
+                 *best_of(args.repeats, lambda: [singular_values(j) for j in jacobians])))
     rows.append((END_TO_END, args.n,
                  *best_of(args.repeats, sample_into(args.dir, robot, n=args.n, damping=args.damping))))
     rows.append((URDF_END_TO_END, args.n,

@@ -1,8 +1,10 @@
 """Sampling a robot's joint space and labelling it with DLS pseudo-inverses (thesis
 §5.2.1, §5.3, §6.4.2, Figure 6-16), stored as HDF5: file attributes
 (``format``, ``format_version``, the robot file, damping, sampler, seed, split, region) and one
-group per split (``train``, ``val``, ``test``) of the datasets ``q``, ``pose``, ``jacobian``,
-``pinv`` and ``sigma``.
+group per split (``train``, ``val``, ``test``) of the datasets ``q``, ``pose``, ``jacobian`` and
+``pinv``. The singular values ``sigma`` of J are not stored: they are a function of the stored
+Jacobian, and computing them (LAPACK, one small SVD per configuration) took about 70% of the
+sampling time; :func:`read_split` derives them on request.
 
 The file for given arguments is byte-identical from run to run: samples come from
 one seeded stream consumed chunk by chunk, HDF5 object timestamps are off, and
@@ -35,9 +37,13 @@ from .fileio import atomic_output
 from .kinematics import WORKERS, Robot, check_damping, singular_values
 
 FORMAT = "ikpipe-dataset"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: ``sigma`` is derived on reading, no longer stored (version 1 files stored it; they read the same)."""
 SPLITS = ("train", "val", "test")
-FIELDS = ("q", "pose", "jacobian", "pinv", "sigma")
+FIELDS = ("q", "pose", "jacobian", "pinv")
+"""The datasets each split stores."""
+DERIVED = ("sigma",)
+"""Fields :func:`read_split` computes from the stored ones: sigma ``(N, min(task, dof))`` = σ(J), descending."""
 SAMPLERS = ("uniform", "sobol")
 WRITE_CHUNK = 65_536
 """Configurations generated, labelled and written per step (bounds memory at any N)."""
@@ -125,11 +131,11 @@ def _sobol_draw(engine, k: int) -> np.ndarray:
 def label(robot: Robot, q: np.ndarray, damping: float) -> dict[str, np.ndarray]:
     """All dataset fields for configurations q ``(N, dof)``.
 
-    Returns q, pose ``(N, 4, 4)``, jacobian ``(N, task, dof)``, pinv
-    ``(N, dof, task)`` = Jᵀ(JJᵀ + λ²I)⁻¹ (eq. 2.24) and sigma ``(N, min(task, dof))``.
+    Returns q, pose ``(N, 4, 4)``, jacobian ``(N, task, dof)`` and pinv
+    ``(N, dof, task)`` = Jᵀ(JJᵀ + λ²I)⁻¹ (eq. 2.24).
     """
     pose, jac, pinv = robot.fk_jacobian_dls(q, damping)
-    return {"q": q, "pose": pose, "jacobian": jac, "pinv": pinv, "sigma": singular_values(jac)}
+    return {"q": q, "pose": pose, "jacobian": jac, "pinv": pinv}
 
 
 MIN_ACCEPTANCE = 1e-4
@@ -185,7 +191,7 @@ class RegionStream:
         fields = label(self.robot, q, self.damping)
         dropped = 0
         if self.region.min_sigma is not None:
-            good = fields["sigma"][:, -1] >= self.region.min_sigma
+            good = singular_values(fields["jacobian"])[:, -1] >= self.region.min_sigma
             dropped = int(np.count_nonzero(~good))
             fields = {key: v[good] for key, v in fields.items()}
         return draws, fields, dropped
@@ -303,7 +309,7 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
 def _field_shapes(robot: Robot) -> dict[str, tuple[int, ...]]:
     """The shape of one configuration's entry of each field."""
     return {"q": (robot.dof,), "pose": (4, 4), "jacobian": (robot.task_dim, robot.dof),
-            "pinv": (robot.dof, robot.task_dim), "sigma": (min(robot.task_dim, robot.dof),)}
+            "pinv": (robot.dof, robot.task_dim)}
 
 
 def _create_fields(group: h5py.Group, robot: Robot, size: int, chunk_rows: int | None,
@@ -350,12 +356,22 @@ def read_attrs(path: str | Path) -> dict:
 def read_split(path: str | Path, split: str, fields=("q", "pinv")) -> dict[str, np.ndarray]:
     """Arrays of one split (``train``, ``val`` or ``test``), e.g. q ``(n, dof)``, pinv ``(n, dof, task)``,
     each checked: float64, the shape of the dataset's robot with one n for all fields (n may be 0),
-    every value finite and at most MAX_MAGNITUDE in size; IkpipeError naming the split and field."""
+    every value finite and at most MAX_MAGNITUDE in size; IkpipeError naming the split and field.
+    ``sigma`` (:data:`DERIVED`) is computed from the stored jacobian."""
     if split not in SPLITS:
         raise IkpipeError(f"unknown split {split!r}; choose one of {', '.join(SPLITS)}")
-    unknown = [key for key in fields if key not in FIELDS]
+    unknown = [key for key in fields if key not in FIELDS + DERIVED]
     if unknown:
-        raise IkpipeError(f"unknown dataset field {unknown[0]!r}; choose from {', '.join(FIELDS)}")
+        raise IkpipeError(f"unknown dataset field {unknown[0]!r}; choose from {', '.join(FIELDS + DERIVED)}")
+    if "sigma" in fields:
+        stored = _read_stored(path, split, tuple(dict.fromkeys(key for key in (*fields, "jacobian") if key in FIELDS)))
+        stored["sigma"] = singular_values(stored["jacobian"])
+        return {key: stored[key] for key in fields}
+    return _read_stored(path, split, fields)
+
+
+def _read_stored(path: str | Path, split: str, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The stored ``fields`` of one split, checked as :func:`read_split` says."""
     redo = "resample it with `ikpipe sample`"
     with _open(path) as h5:
         shapes = _field_shapes(_stored_robot(h5, path))

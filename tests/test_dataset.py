@@ -28,7 +28,7 @@ def test_schema_attributes_and_split_sizes(tmp_path):
         assert h5["train/pose"].shape == (700, 4, 4)
         assert h5["train/jacobian"].shape == (700, 6, 6)
         assert h5["train/pinv"].shape == (700, 6, 6)
-        assert h5["test/sigma"].shape == (100, 6)
+        assert "sigma" not in h5["test"]   # derived on reading: a function of the stored J
         assert all(h5[s][f].dtype == np.float64 for s in ds.SPLITS for f in ds.FIELDS)
 
 
@@ -37,7 +37,7 @@ def test_labels_are_the_dls_of_the_stored_jacobian(tmp_path, sampler):
     robot = load_robot("wam7")
     lam = 0.05
     path = ds.sample(robot, tmp_path / "w.h5", n=600, damping=lam, sampler=sampler)
-    data = ds.read_split(path, "val", ds.FIELDS)
+    data = ds.read_split(path, "val", ds.FIELDS + ds.DERIVED)
     q, jac, pinv = data["q"], data["jacobian"], data["pinv"]
     assert np.all(q >= robot.lower) and np.all(q <= robot.upper)
     np.testing.assert_allclose(data["pose"], robot.fk(q), atol=1e-14)
@@ -179,7 +179,7 @@ def test_the_stored_arrays_are_the_one_thread_labels_of_the_seeded_stream(tmp_pa
     unit = np.random.default_rng(7).random((12_000 - 2, robot.dof))
     q = np.concatenate([robot.lower[None], robot.upper[None], robot.lower + unit * (robot.upper - robot.lower)])
     pose, jac, pinv = robot.fk_jacobian_dls(q, 0.01)   # the whole stream in one call
-    expected = {"q": q, "pose": pose, "jacobian": jac, "pinv": pinv, "sigma": np.linalg.svd(jac, compute_uv=False)}
+    expected = {"q": q, "pose": pose, "jacobian": jac, "pinv": pinv}
     rows = {"train": slice(0, 6_000), "val": slice(6_000, 9_000), "test": slice(9_000, 12_000)}
     for split, sl in rows.items():
         stored = ds.read_split(path, split, ds.FIELDS)

@@ -123,5 +123,5 @@ def test_sample_ends_with_its_rate_size_and_wall_time(tmp_path):
     found = re.fullmatch(r"([\d,]+) configurations/s: 20,000 in ([\d.]+) s, ([\d.]+) MB", last)
     assert found, last
     rate, seconds, megabytes = (float(g.replace(",", "")) for g in found.groups())
-    assert megabytes == round(out.stat().st_size / 1e6, 1) and megabytes >= 20_000 * 800 / 1e6   # q, pose, J, J†, σ
+    assert megabytes == round(out.stat().st_size / 1e6, 1) and megabytes >= 20_000 * 752 / 1e6   # float64 q, pose, J, J† (6+16+36+36)
     assert abs(rate * seconds - 20_000) <= 0.02 * 20_000 + rate * 0.005   # rate = n / wall time (rounded)
