@@ -40,7 +40,14 @@ from ikpipe.kinematics import load_robot
 FAST = ("-std=c99", "-O3", "-march=native", "-ffast-math", "-Wall", "-Wextra", "-Werror", "-pedantic")
 FAST_TOLERANCE = 1e-8
 DAMPING = 0.01
-LIBRARY_TANH = "\n#define ikpipe_tansig tanh   /* bench only: the C library's tanh, as exported before */\n"
+LIBRARY_TANH = """
+#define ikpipe_tansig tanh   /* bench only: the C library's tanh, as exported before */
+static void ikpipe_tansig_layer(double *v, int n)
+{
+    int j;
+    for (j = 0; j < n; ++j) v[j] = tanh(v[j]);
+}
+"""
 
 TIMER_C = r"""#define _POSIX_C_SOURCE 199309L
 #include <stdio.h>

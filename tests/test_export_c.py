@@ -102,6 +102,7 @@ int main(int argc, char **argv)
 {
     FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
     double x, y;
+    (void)ikpipe_tansig_layer;
     if (argc != 3 || in == NULL || out == NULL) return 2;
     while (fread(&x, sizeof x, 1, in) == 1) {
         y = ikpipe_tansig(x);
@@ -112,10 +113,29 @@ int main(int argc, char **argv)
 """
 
 
-def run_c_tansig(x: np.ndarray) -> np.ndarray:
-    """The exported ikpipe_tansig (built with the export's flags) at every x."""
+TANSIG_LAYER_MAIN = """#include <stdio.h>
+#include <stdlib.h>
+#include <math.h>
+%s
+int main(int argc, char **argv)
+{
+    FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
+    double *v = malloc(sizeof *v * 100000);
+    int n;
+    if (argc != 3 || in == NULL || out == NULL || v == NULL) return 2;
+    n = (int)fread(v, sizeof *v, 100000, in);
+    ikpipe_tansig_layer(v, n);
+    if (fwrite(v, sizeof *v, n, out) != (size_t)n) return 4;
+    return fclose(out) == 0 ? 0 : 4;
+}
+"""
+
+
+def run_c_tansig(x: np.ndarray, harness: str = TANSIG_MAIN) -> np.ndarray:
+    """The exported ikpipe_tansig (built with the export's flags) at every x; with
+    TANSIG_LAYER_MAIN, its whole-layer form on x as one array."""
     with tempfile.TemporaryDirectory() as tmp:
-        exe = build({"t.c": TANSIG_MAIN % c.tansig_c()}, Path(tmp), "t")
+        exe = build({"t.c": harness % c.tansig_c()}, Path(tmp), "t")
         np.asarray(x, np.float64).tofile(Path(tmp) / "x.bin")
         subprocess.run([str(exe), str(Path(tmp) / "x.bin"), str(Path(tmp) / "y.bin")], check=True)
         return np.fromfile(Path(tmp) / "y.bin")
@@ -140,6 +160,12 @@ def test_tansig_is_tanh_to_3_ulp():
     special = run_c_tansig(np.array([0.0, -0.0, np.inf, -np.inf, np.nan]))
     assert special[0] == 0.0 and not np.signbit(special[0]) and special[1] == 0.0 and np.signbit(special[1])
     assert special[2] == 1.0 and special[3] == -1.0 and np.isnan(special[4])
+    # the layer form (two lanes at a time) is the scalar one bit for bit, specials in any lane, odd n
+    mixed = np.concatenate([x, [0.0, -0.0, np.inf, 0.3, -np.inf, np.nan, 19.1, -1e-310, 0.5]])
+    layer = run_c_tansig(mixed, TANSIG_LAYER_MAIN)
+    np.testing.assert_array_equal(layer.view(np.uint64)[:len(x)], got.view(np.uint64))
+    np.testing.assert_array_equal(layer[len(x):], run_c_tansig(mixed[len(x):]))
+    assert len(mixed) % 2 == 1 and np.signbit(layer[len(x) + 1]) and np.isnan(layer[len(x) + 5])
 
 
 BATCH_MAIN = """#include <stdio.h>

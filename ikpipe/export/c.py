@@ -15,8 +15,10 @@ and tool z axis from the symbolic forward kinematics against the reference pose'
 constants (:func:`.dls_c.region_status_c`); 0 for a model without a region.
 ``PREFIX_step`` integrates θ̇ = J†·ẋ and returns the same status;
 ``PREFIX_pinv_batch`` computes J† for n configurations (:func:`.cbuild.interface_source`).
-The mlp's tansig is :func:`tansig_c`, not the C library's tanh (2.5 times slower at -O2,
-where it took most of the call).
+The mlp's tansig is :func:`tansig_c`, not the C library's tanh (3.4 times slower at -O2,
+where it took most of the call), applied a layer at a time two lanes at once (GCC/Clang vector
+extensions, scalar elsewhere, the same bits either way): the thesis-size Titan MLP then takes
+as long at -O2 as at -O3 -march=native -ffast-math (bench/export.py).
 
 The regressor part comes from the family's generator in :data:`MODEL_SOURCES`,
 ``source(model, name) -> str``: C text defining
@@ -65,7 +67,8 @@ def _tanh_node(j: int) -> float:
 @functools.cache
 def tansig_c() -> str:
     """C text defining ``static double ikpipe_tansig(double n)`` = tanh(n) (MATLAB's tansig,
-    2/(1 + exp(−2n)) − 1, as in Appendix E) and its ``static const`` node table."""
+    2/(1 + exp(−2n)) − 1, as in Appendix E), its ``static const`` node table and
+    ``static void ikpipe_tansig_layer(double *v, int n)``, the same in place on ``n`` values."""
     nodes = c_array([_tanh_node(j) for j in range(TANSIG_NODES)])
     return f"""
 /* tansig(n) = 2/(1 + exp(-2n)) - 1 = tanh(n) (MATLAB's tansig, as in Appendix E), within 3 ulp
@@ -78,6 +81,12 @@ def tansig_c() -> str:
  * library's tanh, which such builds vectorise. */
 #ifdef __FAST_MATH__
 #define ikpipe_tansig tanh
+
+static void ikpipe_tansig_layer(double *v, int n)
+{{
+    int j;
+    for (j = 0; j < n; ++j) v[j] = tanh(v[j]);   /* the form such builds vectorise */
+}}
 #else
 static const double ikpipe_tanh_node[{TANSIG_NODES}] = {nodes};
 
@@ -94,6 +103,41 @@ static double ikpipe_tansig(double n)
     t = d + d * z * ((((62.0 / 2835.0) * z - 17.0 / 315.0) * z + 2.0 / 15.0) * z - 1.0 / 3.0);
     c = ikpipe_tanh_node[(int)k];
     return copysign((c + t) / (1.0 + c * t), n);
+}}
+
+/* tansig of a layer's n outputs in place. GCC and Clang take two at a time in vector registers
+ * (SSE2 on x86-64) with the very same operations per lane, so the values are ikpipe_tansig's bit
+ * for bit; a pair with a saturated, infinite or NaN entry goes through ikpipe_tansig. */
+#if defined(__GNUC__)
+typedef double ikpipe_v2d __attribute__((vector_size(16)));
+typedef long long ikpipe_v2i __attribute__((vector_size(16)));
+#endif
+static void ikpipe_tansig_layer(double *v, int n)
+{{
+    int j = 0;
+#if defined(__GNUC__)
+    const ikpipe_v2i sign = (ikpipe_v2i)((ikpipe_v2d){{-0.0, -0.0}});
+    for (; j + 1 < n; j += 2) {{
+        ikpipe_v2d x, a, k, d, z, t, c, r;
+        __builtin_memcpy(&x, v + j, sizeof x);
+        a = (ikpipe_v2d)((ikpipe_v2i)x & ~sign);
+        if (!(a[0] < {c_double(TANSIG_SATURATE)} && a[1] < {c_double(TANSIG_SATURATE)})) {{
+            v[j] = ikpipe_tansig(v[j]);
+            v[j + 1] = ikpipe_tansig(v[j + 1]);
+            continue;
+        }}
+        k = a * {c_double(TANSIG_STEP)} + {ROUNDING_SHIFT};
+        k -= {ROUNDING_SHIFT};
+        d = a - k * {c_double(1.0 / TANSIG_STEP)};
+        z = d * d;
+        t = d + d * z * ((((62.0 / 2835.0) * z - 17.0 / 315.0) * z + 2.0 / 15.0) * z - 1.0 / 3.0);
+        c = (ikpipe_v2d){{ikpipe_tanh_node[(int)k[0]], ikpipe_tanh_node[(int)k[1]]}};
+        r = (c + t) / (1.0 + c * t);
+        r = (ikpipe_v2d)(((ikpipe_v2i)r & ~sign) | ((ikpipe_v2i)x & sign));   /* copysign(r, x) */
+        __builtin_memcpy(v + j, &r, sizeof r);
+    }}
+#endif
+    for (; j < n; ++j) v[j] = ikpipe_tansig(v[j]);
 }}
 #endif
 """
@@ -137,8 +181,8 @@ def mlp_c_source(model, name: str) -> str:
             data.append(f"static const double {p}_w{layer}[{n_prev}][{n_out}] = {c_array(wl.T)};")
             data.append(f"static const double {p}_b{layer}[{n_out}] = {c_array(bl)};")
             body += _layer_c(f"{p}_w{layer}", f"{p}_b{layer}", n_prev, n_out, src, dst)
-            if layer < len(w):   # a separate pass: -ffast-math builds vectorise the library tanh here
-                body.append(f"    for (j = 0; j < {n_out}; ++j) {dst}[j] = ikpipe_tansig({dst}[j]);")
+            if layer < len(w):   # a separate pass over the layer: two lanes at a time
+                body.append(f"    ikpipe_tansig_layer({dst}, {n_out});")
             src, dst = dst, src
         out_data, out_body = mapminmax_reverse_c(p, net, "j", src)
         data += out_data
