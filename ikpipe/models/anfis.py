@@ -132,21 +132,35 @@ def grid_weights(mus: list[np.ndarray]) -> np.ndarray:
     return w
 
 
-def _against_rules(x: np.ndarray, rule_params: np.ndarray) -> np.ndarray:
-    """``x (N, d)`` shaped to broadcast against per-rule parameters ``(..., R, d)``: ``(N, 1, …, 1, d)``."""
-    return x.reshape(len(x), *(1,) * (rule_params.ndim - 1), x.shape[1])
+def _input_planes(params: np.ndarray, d: int) -> np.ndarray:
+    """Per-rule parameters ``(..., R, d')`` as contiguous planes ``(d', ..., R)``: each input's values
+    one contiguous array, so the per-input loops below run on unit-stride data (~1.7× faster than the
+    strided slices ``params[..., k]``, the same numbers)."""
+    return np.ascontiguousarray(np.moveaxis(params, -1, 0))
+
+
+def _against_rules(x: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """``x (N, d)`` shaped to broadcast against one input plane ``(..., R)``: ``(N, 1, …, 1, d)``."""
+    return x.reshape(len(x), *(1,) * (planes.ndim - 1), x.shape[1])
 
 
 def cluster_log_weights(x: np.ndarray, centres: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
     """log of the Gaussian rule firing strengths (product AND): centres, sigmas ``(R, d)`` → ``(N, R)``,
     or ``(S, R, d)`` for S systems at once → ``(N, S, R)`` (the same arithmetic per system)."""
-    xs = _against_rules(x, centres)
-    total = None
+    c, s = _input_planes(centres, x.shape[1]), _input_planes(sigmas, x.shape[1])
+    xs = _against_rules(x, c)
+    total = np.empty((len(x), *c.shape[1:]))
+    z = np.empty_like(total)
     for k in range(x.shape[1]):   # input by input, in index order (the C export's sum), on (N, …, R) arrays
-        z = (xs[..., k] - centres[..., k]) / sigmas[..., k]
+        np.subtract(xs[..., k], c[k], out=z)
+        z /= s[k]
         z *= z
-        total = z if total is None else total.__iadd__(z)
-    return -0.5 * total
+        if k:
+            total += z
+        else:
+            total[...] = z
+    total *= -0.5
+    return total
 
 
 def softmax_rows(logw: np.ndarray) -> np.ndarray:
@@ -164,11 +178,15 @@ def linear_terms(x: np.ndarray, p: np.ndarray) -> np.ndarray:
 def rule_outputs(x: np.ndarray, consequents: np.ndarray) -> np.ndarray:
     """Linear consequents f_r = p_r · [x, 1]: ``(N, R)`` from ``consequents (R, d+1)``, or ``(N, S, R)``
     from ``(S, R, d+1)``."""
-    xs = _against_rules(x, consequents[..., :-1])
-    total = xs[..., 0] * consequents[..., 0]
+    p = _input_planes(consequents, x.shape[1])
+    xs = _against_rules(x, p)
+    total = np.multiply(xs[..., 0], p[0])
+    term = np.empty_like(total)
     for k in range(1, x.shape[1]):   # input by input, in index order, as ordered_sum over the products
-        total += xs[..., k] * consequents[..., k]
-    return total + consequents[..., -1]
+        np.multiply(xs[..., k], p[k], out=term)
+        total += term
+    total += p[-1]
+    return total
 
 
 # -- least squares for the consequents ------------------------------------------------------------------
@@ -527,9 +545,10 @@ class Anfis(Model):
             return np.stack([system_predict(p, c, x) for p, c in zip(self.premises(state), state["consequents"])],
                             axis=1)
         # every clustered system at once, ClusterPremise's arithmetic on (N, S, R) arrays, in row chunks
-        # of ~32 MB: one call per step on a trajectory instead of one per system
+        # of ~256 kB (32k values: they stay in the core's cache between the per-input passes, about
+        # twice as fast as one large chunk): one call per step on a trajectory instead of one per system
         centres, sigmas, consequents = state["centres"], state["sigmas"], state["consequents"]
-        chunk = max(1, (1 << 22) // consequents.size)
+        chunk = max(1, (1 << 15) // (consequents.shape[0] * consequents.shape[1]))
         parts = []
         for start in range(0, len(x), chunk):
             xc = x[start:start + chunk]
