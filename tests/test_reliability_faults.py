@@ -124,6 +124,47 @@ def test_sigterm_during_train_ends_the_run_killed_and_removes_the_staging_folder
     assert [status for run_id, status in runs(uri).items() if run_id not in before] == ["KILLED"]
 
 
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _pool_workers(pid: int) -> list[int]:
+    """The live multiprocessing workers ``pid`` spawned (from /proc; not its resource tracker)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            parent = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+            command = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if parent == pid and b"spawn_main" in command and _alive(int(stat.parent.name)):
+            found.append(int(stat.parent.name))
+    return found
+
+
+def test_sigterm_during_parallel_anfis_training_stops_the_workers_at_once(work):
+    # every system would train for hours: the command ends promptly only if the interrupt stops the
+    # worker processes instead of waiting for the running and queued systems
+    folder, uri = work
+    before = runs(uri)
+    proc = start("train", "planar3r", "anfis", "--data", folder / "d.h5", "--out", folder / "fis",
+                 "--set", "partition=cluster", "--set", "n_rules=4", "--set", "epochs=10000000",
+                 "--set", "workers=2", cwd=folder, env={**ENV, "MLFLOW_TRACKING_URI": uri})
+    workers = wait_for(lambda: len(_pool_workers(proc.pid)) == 2 and _pool_workers(proc.pid), proc)
+    time.sleep(1.0)                                    # the workers are inside their systems
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.splitlines()[-1] == "interrupted by SIGTERM: removing partial outputs, exit code 143"
+    assert "Traceback" not in err
+    assert not [pid for pid in workers if _alive(pid)]
+    assert hidden_entries(folder, "fis") == [] and not (folder / "fis").exists()
+    assert [status for run_id, status in runs(uri).items() if run_id not in before] == ["KILLED"]
+
+
 def test_kill_9_leftovers_are_removed_by_the_next_run_at_that_path(tmp_path):
     out = tmp_path / "d.h5"
     proc = start("sample", "titan2", "--n", 1_000_000, "--out", out, cwd=tmp_path)

@@ -446,8 +446,9 @@ def train_systems(jobs: list[dict], workers: int, callback: Callable[[int, dict]
     # spawn, not fork: the parent may hold threads (MLflow, BLAS) that a fork would copy mid-state
     ctx = multiprocessing.get_context("spawn")
     progress = ctx.Queue()
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                             initializer=_worker_init, initargs=(progress,)) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
+                               initializer=_worker_init, initargs=(progress,))
+    try:
         futures = [pool.submit(_train_job, {**job, "index": k}) for k, job in enumerate(jobs)]
         while not all(f.done() for f in futures) or not progress.empty():
             try:
@@ -455,6 +456,15 @@ def train_systems(jobs: list[dict], workers: int, callback: Callable[[int, dict]
             except queue_module.Empty:
                 pass
         return [f.result() for f in futures]
+    except BaseException:
+        # an interrupt (SIGTERM, Ctrl-C) or a failed system: stop the workers now instead of waiting for
+        # every queued system. Killing them first makes the executor see a broken pool, so the shutdown
+        # below returns at once. (Python 3.14 has pool.terminate_workers(); 3.11 keeps them in _processes.)
+        for worker in list(pool._processes.values()):
+            worker.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 # -- the model family ----------------------------------------------------------------------------------
