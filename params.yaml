@@ -99,6 +99,9 @@ train:
 eval:
   modes: [open, closed]
   closed_loop_gain: 10.0
+  # The DLS reference is the minimum-norm solution (the thesis); k > 0 adds the joint-limit null-space
+  # term (I - J†J)(-k grad H) (rad²/s; README: redundant arms), which only a redundant arm's self-motion feels.
+  dls_null_space_gain: 0.0
   timing_repeats: 5
   timing_steps: 200      # per repeat, spread along the path: medians of 5 × 200 calls
   # The named test paths (ikpipe/evaluation/trajectories.py: the keys of each kind), per robot;

@@ -20,6 +20,9 @@ from .yamlio import load_yaml, load_yaml_file
 EVAL_DEFAULTS: dict = {
     "modes": ["open", "closed"],
     "closed_loop_gain": 10.0,        # CLIK gain K (1/s) for position and orientation
+    # the DLS reference's joint-limit null-space term θ̇₀ = −k·∇H (k in rad²/s; 0: the minimum-norm DLS,
+    # as the thesis; it only moves a redundant arm's self-motion: ikpipe/evaluation/rollout.py)
+    "dls_null_space_gain": 0.0,
     "timing_repeats": 5,
     "timing_steps": 500,             # configurations per timing repeat (taken along the path)
     # generalisation suite (ikpipe/evaluation/suite.py): random smooth closed paths in the working region;
@@ -144,6 +147,10 @@ def eval_settings(doc: dict, source: str = "params.yaml") -> dict:
     gain = out["closed_loop_gain"]
     if not _number(gain) or not 0 < gain < math.inf:
         raise IkpipeError(f"{source}: eval.closed_loop_gain must be a number > 0 (1/s), got {gain!r}")
+    null_gain = out["dls_null_space_gain"]
+    if not _number(null_gain) or not 0 <= null_gain < math.inf:
+        raise IkpipeError(f"{source}: eval.dls_null_space_gain must be a number >= 0 (rad²/s; 0 for the "
+                          f"minimum-norm DLS), got {null_gain!r}")
     _check_int(out, "timing_repeats", 1, MAX_TIMING_REPEATS, source)
     _check_int(out, "timing_steps", 1, None, source)
     # the suite's size only: suite_spec checks the rest of it (its keys, types, by_robot's form)

@@ -10,7 +10,8 @@ from conftest import STUDY_TRAJECTORIES, trajectories
 from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import evaluate, plan
 from ikpipe.evaluation.metrics import error_curves
-from ikpipe.evaluation.rollout import dls_predictor, track, track_batch
+from ikpipe.evaluation.reference import fingerprint
+from ikpipe.evaluation.rollout import dls_predictor, joint_limit_velocity, track, track_batch
 from ikpipe.evaluation.trajectories import Trajectory, build
 from ikpipe.kinematics import load_robot
 from ikpipe.params import eval_settings
@@ -292,3 +293,70 @@ def test_outside_steps_count_the_tracked_configurations_the_guard_rejects():
     assert all(n == trk.q.shape[0] for n in calls) and len(calls) == 4   # one vectorised call per track
     plain, _ = evaluate(PLANAR, None, plan(PLANAR, settings), 0.01, timing=False)
     assert plain["circle.open.outside_steps"] == 0 and "suite.paths" not in plain
+
+
+# -- the DLS reference's joint-limit null-space term (redundant arms) ------------------------------------
+
+WAM = load_robot("wam7")
+
+
+def wam_circle():
+    return build(WAM, "circle", {"radius": 0.08, "center_angle_deg": 0.0, "yaw_deg": 0.0, "tilt_deg": 0.0,
+                                 "duration": 2.0, "dt": 0.01})
+
+
+def test_joint_limit_velocity_is_minus_gain_times_the_finite_difference_gradient_of_the_range_cost():
+    q = np.random.default_rng(3).uniform(WAM.lower, WAM.upper, (5, WAM.dof))
+    centre, half = 0.5 * (WAM.lower + WAM.upper), 0.5 * (WAM.upper - WAM.lower)
+
+    def cost(qq):   # H(q) = ½ Σ ((q_i − c_i)/h_i)², written out independently
+        return 0.5 * np.sum(((qq - centre) / half) ** 2, axis=-1)
+
+    step = 1e-6
+    grad = np.stack([(cost(q + step * e) - cost(q - step * e)) / (2 * step) for e in np.eye(WAM.dof)], axis=1)
+    np.testing.assert_allclose(joint_limit_velocity(WAM, 0.7)(q), -0.7 * grad, rtol=1e-7, atol=1e-9)
+
+
+def test_the_null_space_term_adds_exactly_the_projection_of_the_secondary_velocity_onto_null_J():
+    # with the exact pseudo-inverse (SVD, no damping) the added joint velocity must be Z Zᵀ θ̇₀, Z an
+    # orthonormal basis of null(J) from scipy: no task motion, only self-motion
+    from scipy.linalg import null_space
+
+    from ikpipe.kinematics import pinv_svd
+
+    def exact(q):
+        return pinv_svd(WAM.jacobian(q)).reshape(len(q), -1)
+
+    secondary = joint_limit_velocity(WAM, 2.0)
+    traj = wam_circle()
+    plain = track(WAM, exact, traj)
+    with_term = track(WAM, exact, traj, null_space=secondary)
+    k = 0   # the same start: the first step's velocities differ by exactly the projected term
+    jac = WAM.jacobian(traj.q0[None])[0]
+    basis = null_space(jac)
+    assert basis.shape == (7, 1)
+    expected = basis @ basis.T @ secondary(traj.q0[None])[0]
+    np.testing.assert_allclose(with_term.qdot[k] - plain.qdot[k], expected, atol=1e-12)
+    assert np.linalg.norm(expected) > 1e-3                       # the term really moves the arm
+    np.testing.assert_allclose(jac @ (with_term.qdot[k] - plain.qdot[k]), 0.0, atol=1e-12)
+    # along the whole path the task motion is the same to first order in dt, the joints are not
+    pos = lambda trk: WAM.fk(trk.q)[:, :3, 3]
+    assert np.max(np.linalg.norm(pos(with_term) - pos(plain), axis=1)) < 1e-3
+    assert np.max(np.abs(with_term.q - plain.q)) > 1e-2
+
+
+def test_a_null_space_gain_in_the_eval_settings_changes_the_reference_and_bad_gains_are_refused():
+    settings = eval_settings({"eval": {"trajectories": {"wam7": {"circle": {
+        "radius": 0.08, "center_angle_deg": 0.0, "yaw_deg": 0.0, "tilt_deg": 0.0, "duration": 1.0, "dt": 0.01}}},
+        "suite": {"count": 0}, "dls_null_space_gain": 1.5}})
+    eval_plan = plan(WAM, settings)
+    assert eval_plan.dls_null_space is not None
+    q = WAM.home[None]
+    np.testing.assert_allclose(eval_plan.dls_null_space(q), joint_limit_velocity(WAM, 1.5)(q), rtol=0, atol=0)
+    assert plan(WAM, {**settings, "dls_null_space_gain": 0.0}).dls_null_space is None
+    # a cached DLS reference made without the term is not reused with it
+    assert fingerprint(WAM, settings, 0.01, None) != fingerprint(WAM, {**settings, "dls_null_space_gain": 0.0},
+                                                                  0.01, None)
+    for bad in (-1.0, "fast", float("inf"), True):
+        with pytest.raises(IkpipeError, match="eval.dls_null_space_gain must be a number >= 0"):
+            eval_settings({"eval": {"dls_null_space_gain": bad}})

@@ -27,7 +27,7 @@ from . import metrics as M
 from . import plots
 from .reference import Reference, fingerprint
 from .suite import select_paths, suite_metrics, suite_paths, suite_spec
-from .rollout import MODES, Predictor, Track, dls_predictor, track_batch
+from .rollout import MODES, NullSpace, Predictor, Track, dls_predictor, joint_limit_velocity, track_batch
 from .trajectories import TRACK_BYTES_PER_STEP, Trajectory, build_all
 
 
@@ -46,14 +46,15 @@ class TrajectoryResult:
 @dataclass(frozen=True)
 class EvalPlan:
     """What an evaluation of one robot tracks, built and checked once (:func:`plan`): the complete eval
-    settings, the modes, the closed-loop gain, the named trajectories and the suite's parameters (None:
-    no suite)."""
+    settings, the modes, the closed-loop gain, the named trajectories, the suite's parameters (None:
+    no suite) and the DLS reference's null-space term (None: the minimum-norm DLS)."""
 
     settings: dict
     modes: list[str]
     gain: float
     trajectories: list[Trajectory]
     suite: dict | None
+    dls_null_space: NullSpace | None = None
 
 
 def plan(robot: Robot, settings: dict, source: str = "params.yaml") -> EvalPlan:
@@ -73,7 +74,9 @@ def plan(robot: Robot, settings: dict, source: str = "params.yaml") -> EvalPlan:
                  f"tracking {len(trajs)} named and {spec['count'] if spec else 0} suite path(s) in "
                  f"{len(modes)} mode(s) ({steps:,} steps per mode)",
                  "shorten the trajectories or eval.suite.duration, raise their dt or lower eval.suite.count")
-    return EvalPlan(settings, modes, float(settings["closed_loop_gain"]), trajs, spec)
+    null_gain = float(settings["dls_null_space_gain"])
+    return EvalPlan(settings, modes, float(settings["closed_loop_gain"]), trajs, spec,
+                    joint_limit_velocity(robot, null_gain) if null_gain > 0 else None)
 
 
 def evaluate(robot: Robot, predictor: Predictor | None, eval_plan: EvalPlan, damping: float, *,
@@ -105,23 +108,27 @@ def evaluate(robot: Robot, predictor: Predictor | None, eval_plan: EvalPlan, dam
 def dls_reference(robot: Robot, eval_plan: EvalPlan, damping: float, region: Region | None = None) -> Reference:
     """The exact DLS's tracks of every trajectory in every mode and of the suite's kept paths
     (:mod:`.reference`); arguments as :func:`evaluate`. The suite's open-loop tracks come from
-    selecting its paths (:func:`.suite.select_paths`); everything else is one lockstep batch."""
+    selecting its paths (:func:`.suite.select_paths`); everything else is one lockstep batch. With
+    ``eval.dls_null_space_gain`` > 0 every DLS track has the joint-limit null-space term."""
     with threadpool_limits(limits=1, user_api="blas"):
-        modes, trajs, spec = eval_plan.modes, eval_plan.trajectories, eval_plan.suite
-        paths, open_tracks, dropped, kept = select_paths(robot, spec, region, damping) if spec else ([], [], 0, [])
+        modes, trajs, spec, null_space = (eval_plan.modes, eval_plan.trajectories, eval_plan.suite,
+                                          eval_plan.dls_null_space)
+        paths, open_tracks, dropped, kept = (select_paths(robot, spec, region, damping, null_space) if spec
+                                             else ([], [], 0, []))
         jobs = [(traj, mode) for mode in modes for traj in trajs]
         jobs += [(path, mode) for mode in modes if mode != "open" for path in paths]
-        tracks = _track_jobs(robot, dls_predictor(robot, damping), jobs, eval_plan.gain)
+        tracks = _track_jobs(robot, dls_predictor(robot, damping), jobs, eval_plan.gain, null_space)
         named = {(traj.name, mode): tracks[(traj.name, mode)] for mode in modes for traj in trajs}
         suite = {mode: open_tracks if mode == "open" else [tracks[(path.name, mode)] for path in paths]
                  for mode in modes} if paths else {}
         return Reference(fingerprint(robot, eval_plan.settings, damping, region), named, kept, dropped, suite)
 
 
-def _track_jobs(robot: Robot, predictor: Predictor, jobs: list[tuple[Trajectory, str]], gain: float
-                ) -> dict[tuple[str, str], Track]:
+def _track_jobs(robot: Robot, predictor: Predictor, jobs: list[tuple[Trajectory, str]], gain: float,
+                null_space: NullSpace | None = None) -> dict[tuple[str, str], Track]:
     """Track every (trajectory, mode) of ``jobs`` in one lockstep batch; keyed by (name, mode)."""
-    trks = track_batch(robot, predictor, [traj for traj, _ in jobs], mode=[mode for _, mode in jobs], gain=gain)
+    trks = track_batch(robot, predictor, [traj for traj, _ in jobs], mode=[mode for _, mode in jobs], gain=gain,
+                       null_space=null_space)
     return {(traj.name, mode): trk for (traj, mode), trk in zip(jobs, trks)}
 
 

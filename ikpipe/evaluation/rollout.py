@@ -12,7 +12,9 @@ per path).
   orientation error is the rotation vector of R_d,k·R(θ_k)ᵀ (base frame).
 
 Joint limits are enforced by clamping θ_{k+1} into [lower, upper] (continuous joints exempt); every
-clamped joint-step is counted.
+clamped joint-step is counted. A redundant arm's DLS is the minimum-norm solution; ``null_space`` adds a
+secondary joint velocity projected onto the Jacobian's null space, θ̇ = J†·ẋ + (I − J†J)·θ̇₀ (thesis §2.5),
+e.g. :func:`joint_limit_velocity` (Liégeois' joint-range availability), for the DLS reference.
 """
 
 from __future__ import annotations
@@ -42,14 +44,30 @@ def dls_predictor(robot: Robot, damping: float) -> Predictor:
     return predict
 
 
+NullSpace = Callable[[np.ndarray], np.ndarray]
+"""q ``(N, dof)`` → secondary joint velocity θ̇₀ ``(N, dof)`` (rad/s, or unit/s for a prismatic joint)."""
+
+
+def joint_limit_velocity(robot: Robot, gain: float) -> NullSpace:
+    """θ̇₀ = −k·∇H of H(q) = ½ Σ_i ((q_i − c_i)/h_i)², c_i the middle and h_i the half-width of joint i's
+    range (continuous joints: 0): a pull towards the middle of every range, strongest near a limit's end
+    in relative terms (Liégeois 1977). ``gain`` k in rad²/s (unit²/s for a prismatic joint)."""
+    centre = np.where(robot.continuous, 0.0, 0.5 * (robot.lower + robot.upper))
+    weight = np.where(robot.continuous, 0.0, gain / (0.5 * (robot.upper - robot.lower)) ** 2)
+
+    def velocity(q: np.ndarray) -> np.ndarray:
+        return -weight * (q - centre)
+    return velocity
+
+
 @dataclass(frozen=True)
 class Track:
     """One tracked path, sample k at time t_k of the trajectory.
 
     q ``(K, dof)`` θ_k; pinv ``(K, dof, task)`` the predictor's J†(θ_k); command ``(K, task)`` the task
     velocity fed to J† (ẋ_d in open loop, ẋ_d + K·e in closed loop); qdot ``(K, dof)`` the joint velocity
-    actually applied, (θ_{k+1} − θ_k)/Δt (differs from J†·command only where a joint was clamped; the
-    last row is J†·command); clamped ``(K, dof)`` bool, True where step k → k+1 hit a limit.
+    actually applied, (θ_{k+1} − θ_k)/Δt (differs from J†·command only where a joint was clamped or a
+    null-space term was added; the last row is that velocity unclamped); clamped ``(K, dof)`` bool, True where step k → k+1 hit a limit.
     """
 
     mode: str
@@ -79,17 +97,18 @@ def task_error(robot: Robot, pose: np.ndarray, x_d: np.ndarray, R_d: np.ndarray 
 
 
 def track(robot: Robot, predictor: Predictor, traj: Trajectory, *, mode: str = "open",
-          gain: float = 10.0) -> Track:
+          gain: float = 10.0, null_space: NullSpace | None = None) -> Track:
     """Integrate θ along ``traj`` with ``predictor`` (forward Euler, one configuration per call).
 
     ``mode`` "open" (thesis) or "closed" (CLIK with gain K = ``gain`` 1/s; K·Δt < 2 for stability).
     :func:`track_batch` with this one path.
     """
-    return track_batch(robot, predictor, [traj], mode=mode, gain=gain)[0]
+    return track_batch(robot, predictor, [traj], mode=mode, gain=gain, null_space=null_space)[0]
 
 
 def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
-                mode: str | Sequence[str] = "open", gain: float = 10.0) -> list[Track]:
+                mode: str | Sequence[str] = "open", gain: float = 10.0,
+                null_space: NullSpace | None = None) -> list[Track]:
     """Integrate P trajectories in lockstep: per step one predictor call on the configurations of the
     paths still running ``(P_k, dof)`` → ``(P_k, dof*task)``, then per path exactly :func:`track`'s
     arithmetic (the same command, clamping and CLIK error), so every path's :class:`Track` is the one
@@ -97,7 +116,8 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
 
     Paths may differ in dt, length and mode: ``mode`` is one mode for all or one per trajectory
     (the same trajectory may appear once per mode). A path of K_p steps takes part in the first K_p
-    calls. Returns one Track per trajectory, in order.
+    calls. ``null_space`` (None: none) adds (I − J†J)·θ̇₀(θ_k) to every step's joint velocity, J the
+    robot's Jacobian at θ_k and J† the predictor's. Returns one Track per trajectory, in order.
     """
     if not trajs:
         raise IkpipeError("track_batch needs at least one trajectory")
@@ -148,6 +168,10 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
             pose = robot.fk(q[loop, k])
             command[loop, k] += gain * task_error(robot, pose, x_d[loop, k], None if R_d is None else R_d[loop, k])
         qdot[:live, k] = (pinv[:live, k] @ command[:live, k, :, None])[:, :, 0]
+        if null_space is not None:
+            secondary = null_space(q[:live, k])
+            moved = (robot.jacobian(q[:live, k]) @ secondary[:, :, None])
+            qdot[:live, k] += secondary - (pinv[:live, k] @ moved)[:, :, 0]
         going = int(running[k + 1])                                   # paths that take step k → k+1
         if going:
             nxt = q[:going, k] + qdot[:going, k] * dt[:going]

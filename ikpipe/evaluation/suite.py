@@ -39,7 +39,7 @@ from ..errors import IkpipeError
 from ..kinematics import Robot, singular_values
 from ..region import Region, full_region
 from .metrics import outside_steps
-from .rollout import Track, dls_predictor, track_batch
+from .rollout import NullSpace, Track, dls_predictor, track_batch
 from .trajectories import Trajectory, _assemble, _held, reach
 
 KEYS = ("count", "seed", "duration", "harmonics", "min_sigma", "tries", "dt", "amplitude", "speed", "by_robot")
@@ -125,10 +125,10 @@ def candidate(robot: Robot, spec: dict, region: Region, index: int) -> Trajector
                      *_held(pose0, len(t)))
 
 
-def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float
-                 ) -> tuple[list[Trajectory], list[Track], int, list[int]]:
-    """The suite's kept paths, the exact DLS's open-loop tracks of them, the number dropped and the
-    kept candidates' indices.
+def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float,
+                 null_space: NullSpace | None = None) -> tuple[list[Trajectory], list[Track], int, list[int]]:
+    """The suite's kept paths, the exact DLS's open-loop tracks of them (with the ``null_space`` term,
+    :func:`.rollout.track_batch`), the number dropped and the kept candidates' indices.
 
     Candidates are drawn in rounds and filtered in lockstep; the kept set is the first ``count``
     candidates (in index order) that stay within reach and that the DLS follows without a clamp and
@@ -155,7 +155,7 @@ def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float
         drawn += batch
         in_reach = [not lin or np.max(np.linalg.norm(c.x_d[:, :len(lin)], axis=1)) <= reach_limit for c in cands]
         reachable = [c for c, ok in zip(cands, in_reach) if ok]
-        followed = iter(track_batch(robot, dls, reachable, mode="open") if reachable else [])
+        followed = iter(track_batch(robot, dls, reachable, mode="open", null_space=null_space) if reachable else [])
         for index, (cand, ok) in enumerate(zip(cands, in_reach), start=drawn - batch):
             if len(paths) == count:
                 break
