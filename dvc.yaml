@@ -237,12 +237,13 @@ stages:
         - data/${key}/dls/export
 
   report:
-    cmd: ikpipe report --data-root data --out reports
+    cmd: ikpipe report --data-root data --out reports --mlflow
     deps:
       - data
       - ikpipe/__init__.py
       - ikpipe/cli.py
       - ikpipe/interrupts.py
+      - ikpipe/mlflow_runs.py
       - ikpipe/resources.py
       - ikpipe/errors.py
       - ikpipe/fileio.py

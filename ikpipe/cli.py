@@ -258,11 +258,12 @@ def eval_command(
 def report_command(
     out: Annotated[Path, typer.Option("--out", help="Output folder for report.md, summary.json, families.png.")] = Path("reports"),
     data_root: Annotated[Path, typer.Option("--data-root", help="Folder holding <robot>/<family>/eval/metrics.json.")] = Path("data"),
+    mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Also log the report to a run <robot>-report in each robot's MLflow experiment.")] = False,
 ):
     """Collect every robot × family evaluation into Table 6-3 / 6-4 style Markdown and a comparison figure."""
     from .stages.report import write_report
 
-    paths = write_report(data_root, out)
+    paths = write_report(data_root, out, mlflow=mlflow)
     err_console.print(f"wrote {', '.join(str(p) for p in paths)}", highlight=False)
 
 
@@ -342,6 +343,27 @@ def preset_command(
 
     for argument in preset_arguments(params, preset):
         typer.echo(argument)
+
+
+@command("promote")
+def promote_command(
+    robot: RobotArgument,
+    alias: Annotated[str, typer.Option("--alias", help="The alias to set, e.g. best.")] = "best",
+    name: Annotated[str | None, typer.Option("--name", help="The registered model (default: the robot's name); the best model is registered in it unless a version already comes from its run.")] = None,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
+):
+    """Give ROBOT's best model (smallest suite_open_pos_err_max_p95_<unit> of its MLflow runs) the alias
+    ALIAS of a registered model, loadable as models:/NAME@ALIAS."""
+    from .stages import promote as stage
+
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
+    best = stage.run(arm, alias, name)
+    err_console.print(f"models:/{name or arm.name}@{alias} is version {best['version']}: {arm.name} "
+                      f"{best['family']} (run {best['run_id']}), {best['metric']} {best['value']:.3g}",
+                      highlight=False)
 
 
 def run() -> None:

@@ -12,7 +12,11 @@ run id never changes the model's hash. ``eval`` and ``export`` resume it with
 What a run shows is kept to what a person compares: at most about 30 metrics with their units in
 their names (:func:`train_summary`, :func:`eval_summary`, :func:`export_summary`; the DLS's own
 figures in the DLS's run only), a one-line description (``mlflow.note.content``), the detail as
-JSON artifacts, and the trained model as the MLflow Model ``model`` (:meth:`ModelRun.log_model`).
+JSON artifacts, the position-error plots as images (side by side across runs in the chart view), and
+the trained model as the MLflow Model ``model`` (:meth:`ModelRun.log_model`). Each experiment keeps
+a runs-table view sorted by the headline metric (:func:`runs_view`). An SQLite store's artifacts live
+in MLflow's proxied artifact store (``mlflow-artifacts:/``, under ``<database folder>/mlartifacts``),
+so the project can be copied or moved (:func:`_local_artifact_repository`).
 Experiments are tagged for MLflow's model-training view (:data:`EXPERIMENT_KIND`).
 
 Every stage that logs calls :func:`check_store` (or :func:`find_model_run`) before any work, so a
@@ -158,7 +162,38 @@ def _sqlite_path(uri: str) -> Path | None:
 def _client(uri: str | None = None):
     from mlflow.tracking import MlflowClient
 
+    serve_artifacts_locally()
     return MlflowClient(tracking_uri=uri or tracking_uri())
+
+
+ARTIFACTS_FOLDER = "mlartifacts"
+"""Where the artifacts of an SQLite store live: ``<database folder>/mlartifacts``, also the default
+``--artifacts-destination`` of ``mlflow server`` / ``mlflow ui`` started in that folder."""
+
+
+def _local_artifact_repository(artifact_uri: str, tracking_uri: str | None = None, registry_uri: str | None = None):
+    """The artifact repository of a ``mlflow-artifacts:/<path>`` URI: through the tracking server when the
+    tracking URI is one (MLflow's own behaviour), else, for an SQLite store, the folder
+    ``<database folder>/mlartifacts/<path>`` (what a server started beside the database would serve)."""
+    from mlflow.store.artifact.local_artifact_repo import LocalArtifactRepository
+    from mlflow.store.artifact.mlflow_artifacts_repo import MlflowArtifactsRepository
+    from mlflow.tracking import get_tracking_uri
+
+    database = _sqlite_path(tracking_uri or get_tracking_uri())
+    if database is None:
+        return MlflowArtifactsRepository(artifact_uri, tracking_uri=tracking_uri, registry_uri=registry_uri)
+    folder = database.parent / ARTIFACTS_FOLDER / urlparse(artifact_uri).path.lstrip("/")
+    return LocalArtifactRepository(folder.as_uri(), tracking_uri=tracking_uri, registry_uri=registry_uri)
+
+
+def serve_artifacts_locally() -> None:
+    """Let this process read and write ``mlflow-artifacts:`` locations without a server when the store is
+    SQLite (:func:`_local_artifact_repository`); MLflow alone refuses them outside an http(s) tracking URI.
+    Every store function here calls it; other code reading an SQLite store's artifacts (e.g.
+    ``mlflow.pyfunc.load_model("runs:/<run id>/model")``) calls it first."""
+    from mlflow.store.artifact.artifact_repository_registry import _artifact_repository_registry
+
+    _artifact_repository_registry.register("mlflow-artifacts", _local_artifact_repository)
 
 
 EXPERIMENT_KIND = "custom_model_development"
@@ -174,16 +209,38 @@ def _experiment_id(client, name: str, uri: str) -> str:
         if "mlflow.experimentKind" not in exp.tags:   # a kind chosen in the UI is kept
             client.set_experiment_tag(exp.experiment_id, "mlflow.experimentKind", EXPERIMENT_KIND)
         return exp.experiment_id
-    location = None
-    database = _sqlite_path(uri)
-    if database is not None:
-        # keep artifacts beside the database instead of MLflow's ./mlruns default
-        location = (database.parent / "mlartifacts" / name).resolve().as_uri()
+    # An SQLite store's experiments keep their artifacts in the proxied store of MLflow's tracking server,
+    # a location relative to the server's --artifacts-destination: copying or moving the project (database
+    # and mlartifacts/ together) keeps them readable, where an absolute file:// location would not.
+    # A tracking server gives its own default (its proxied store when it serves artifacts).
+    location = f"mlflow-artifacts:/{name}" if _sqlite_path(uri) is not None else None
     note = (f"Learned inverse kinematics of {name}: one run per model family (ikpipe train, eval, export) and "
             "one for the exact DLS reference (family dls). Sort the runs by suite_open_pos_err_max_p95_<unit>; "
             "each run's description holds its result.")
     return client.create_experiment(name, artifact_location=location, tags={
         "mlflow.experimentKind": EXPERIMENT_KIND, "mlflow.note.content": note})
+
+
+RUNS_VIEW = "ikpipe"
+"""The key of the runs-table view ikpipe keeps in each experiment: the MLflow UI opens it at
+``#/experiments/<id>/runs?viewStateShareKey=ikpipe`` (MLflow's shared views, an experiment tag)."""
+
+
+def runs_view(length_unit: str, trajectories: list[str]) -> dict:
+    """The runs-table view of an experiment whose robot measures lengths in ``length_unit``: sorted by
+    :func:`headline_metric` (best first) with the headline metrics as columns: the suite's p95 open and
+    closed loop and their ratios to the DLS, the largest open and closed-loop error on each of the
+    named ``trajectories``, µs per step and the test error. In the form of MLflow's shared view state
+    (search facets and UI state in one JSON object; columns named ``metrics.`<name>```)."""
+    unit = unit_suffix(length_unit)
+    names = [headline_metric(length_unit), "suite_open_pos_err_max_p95_ratio_to_dls",
+             f"suite_closed_pos_err_max_p95_{unit}", "suite_closed_pos_err_max_p95_ratio_to_dls",
+             *(f"{name}_{loop}_pos_err_max_{unit}" for name in trajectories for loop in ("open", "closed")),
+             "step_time_us", "step_time_ratio_to_dls", "test_mse_label_units"]
+    columns = ["attributes.`Models`", *(f"metrics.`{name}`" for name in names)]
+    return {"orderByKey": f"metrics.`{names[0]}`", "orderByAsc": True, "selectedColumns": columns,
+            "columnOrder": columns,   # wide enough (pixels) for each metric's name in full
+            "columnWidths": {f"metrics.`{name}`": 6 * len(name) + 40 for name in names}}
 
 
 def flatten_params(params: dict, prefix: str = "") -> dict[str, str]:
@@ -254,7 +311,23 @@ class ModelRun:
         description of its result (followed by ``note_extra``)."""
         self.log_metrics(eval_summary(metrics, length_unit, dls=family == "dls"))
         self.log_artifacts(artifacts, "eval")
+        self.log_key_plots(artifacts)
         self.describe(eval_note(robot, family, metrics, length_unit) + note_extra)
+        experiment_id = self.client.get_run(self.run_id).info.experiment_id
+        self.client.set_experiment_tag(experiment_id, f"mlflow.sharedViewState.{RUNS_VIEW}",
+                                       json.dumps(runs_view(length_unit, trajectory_names(metrics))))
+
+    def log_key_plots(self, artifacts: Iterable) -> None:
+        """Log the position-error plots (``*_pos_err.png``) of the ``plots`` folders among ``artifacts`` as
+        MLflow images keyed by their names (``circle_open_pos_err``, step 0): flat in ``images/``, so the
+        UI's chart view shows each key's plot of every run side by side (an image grid)."""
+        from PIL import Image
+
+        for folder in (Path(p) for p in artifacts):
+            if folder.name == "plots" and folder.is_dir():
+                for path in sorted(folder.glob("*_pos_err.png")):
+                    with Image.open(path) as image:
+                        self.client.log_image(self.run_id, image.convert("RGB"), key=path.stem, step=0)
 
     def training_note(self) -> str:
         """The training's part of the run's description ("" when the run has no test error)."""
@@ -307,6 +380,51 @@ def check_model_name(name: str) -> None:
     if not name.strip() or "/" in name or ":" in name:
         raise IkpipeError(f"--register {name!r} cannot name a registered model: give a name without '/' or ':', "
                           "e.g. planar3r-mlp")
+
+
+def headline_metric(length_unit: str) -> str:
+    """The metric a robot's runs are ranked by: the suite's open-loop p95 position error in its unit."""
+    return f"suite_open_pos_err_max_p95_{unit_suffix(length_unit)}"
+
+
+def promote(robot: str, length_unit: str, alias: str, name: str) -> dict:
+    """Give the best model of ``robot`` the alias ``alias`` of the registered model ``name``: the
+    finished run of experiment ``robot`` (not the DLS) with a logged MLflow Model and the smallest
+    :func:`headline_metric`. Its model is registered as a new version of ``name`` unless a version
+    already comes from that run; ``models:/<name>@<alias>`` then loads it. Returns the run id, family,
+    version and metric value; IkpipeError when the experiment has no evaluated model."""
+    import mlflow
+
+    check_model_name(name)
+    # MLflow's rule: letters, digits, '-' and '_'; "latest" and v<number> name versions, not aliases
+    reserved = alias.lower() == "latest" or (alias[:1].lower() == "v" and alias[1:].isdigit())
+    if not alias.replace("_", "").replace("-", "").isalnum() or alias.isdigit() or reserved:
+        raise IkpipeError(f"--alias {alias!r} cannot name an alias: give letters, digits, '-' or '_' "
+                          "(not only digits, not 'latest' or v<number>), e.g. best")
+    uri = check_store()
+    database = _sqlite_path(uri)
+    if database is not None and not database.is_file():   # never created here
+        raise IkpipeError(f"no evaluated model of {robot}: the MLflow store {uri} does not exist; run "
+                          "`ikpipe train` and `ikpipe eval` first (or set MLFLOW_TRACKING_URI to their store)")
+    client = _client(uri)
+    metric = headline_metric(length_unit)
+    exp = client.get_experiment_by_name(robot)
+    runs = [] if exp is None else client.search_runs(
+        [exp.experiment_id], filter_string=f"attributes.status = 'FINISHED' and tags.family != 'dls' "
+                                           f"and metrics.{metric} >= 0", order_by=[f"metrics.{metric} ASC"])
+    runs = [r for r in runs if client.search_logged_models([exp.experiment_id], filter_string=
+                                                           f"source_run_id = '{r.info.run_id}'", max_results=1)]
+    if not runs:
+        raise IkpipeError(f"no evaluated model of {robot} in {uri}: no finished run with a logged model and "
+                          f"the metric {metric}; run `ikpipe train` and `ikpipe eval` first")
+    best = runs[0]
+    versions = [v for v in client.search_model_versions(f"name = '{name}'") if v.run_id == best.info.run_id]
+    with _environment({"MLFLOW_TRACKING_URI": uri}):
+        version = versions[0].version if versions else \
+            mlflow.register_model(f"runs:/{best.info.run_id}/model", name).version
+    client.set_registered_model_alias(name, alias, version)
+    return {"run_id": best.info.run_id, "family": best.data.tags.get("family"), "version": str(version),
+            "metric": metric, "value": best.data.metrics[metric]}
 
 
 PYFUNC_CODE = """# An ikpipe model folder as an MLflow pyfunc, logged as code: nothing is pickled.
@@ -450,21 +568,43 @@ def log_dls_reference(robot: str, metrics: dict, length_unit: str, artifacts: li
     """Log the exact-DLS reference evaluation of ``robot`` (its ``metrics``, lengths in ``length_unit``)
     to its one run (experiment ``robot``, tag family=dls), creating it on first use, as
     :meth:`ModelRun.log_eval` does; returns the run id."""
-    uri = tracking_uri()
-    client = _client(uri)
-    exp_id = _experiment_id(client, robot, uri)
-    found = client.search_runs([exp_id], filter_string="tags.family = 'dls'", max_results=1,
-                               order_by=["attributes.start_time DESC"])
-    if found:
-        run_id = found[0].info.run_id
-    else:
-        run_id = client.create_run(exp_id, run_name=f"{robot}-dls", tags={
-            "git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": "dls"}).info.run_id
-        client.set_terminated(run_id, status="FINISHED")
+    client, run_id = _robot_run(robot, "dls")
     for key, value in (tags or {}).items():
         client.set_tag(run_id, key, str(value))
     ModelRun(client, run_id).log_eval(robot, "dls", metrics, length_unit, artifacts)
     return run_id
+
+
+def _robot_run(robot: str, family: str) -> tuple:
+    """The client and the one run of ``robot`` tagged ``family`` (the DLS reference, the report): the
+    latest such run of experiment ``robot``, created FINISHED on first use."""
+    uri = tracking_uri()
+    client = _client(uri)
+    exp_id = _experiment_id(client, robot, uri)
+    found = client.search_runs([exp_id], filter_string=f"tags.family = '{family}'", max_results=1,
+                               order_by=["attributes.start_time DESC"])
+    if found:
+        return client, found[0].info.run_id
+    run_id = client.create_run(exp_id, run_name=f"{robot}-{family}", tags={
+        "git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family}).info.run_id
+    client.set_terminated(run_id, status="FINISHED")
+    return client, run_id
+
+
+def log_report(robots: Iterable[str], paths: Iterable) -> list[str]:
+    """Log the study report's files ``paths`` (report.md, families.png, summary.json) under ``report/`` of
+    one run per robot (run ``<robot>-report``, tag family=report, in experiment ``robot``), each with a
+    one-line description; returns the run ids. The report covers every robot, so each robot's
+    experiment holds the same files."""
+    paths = list(paths)
+    run_ids = []
+    for robot in robots:
+        client, run_id = _robot_run(robot, "report")
+        ModelRun(client, run_id).log_artifacts(paths, "report")
+        client.set_tag(run_id, "mlflow.note.content", "the study report of every robot and family: "
+                       + ", ".join(f"report/{Path(p).name}" for p in paths))
+        run_ids.append(run_id)
+    return run_ids
 
 
 # -- what a run shows: a few headline metrics with their units in their names --------------------------

@@ -38,6 +38,9 @@ def test_dvc_exp_show_lists_every_robot_family_metric():
 def test_mlflow_holds_one_run_per_robot_family_with_eval_metrics_and_plots():
     from mlflow.tracking import MlflowClient
 
+    from ikpipe.mlflow_runs import serve_artifacts_locally
+
+    serve_artifacts_locally()   # the SQLite store's artifacts are mlflow-artifacts: locations (README)
     client = MlflowClient(os.environ.get("MLFLOW_TRACKING_URI", f"sqlite:///{ROOT / 'mlflow.db'}"))
     robots, families = study()
     for robot in robots:

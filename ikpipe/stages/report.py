@@ -2,7 +2,7 @@
 out like thesis Table 6-3 (planar3r circle; and §6.4.3's Titan II figures) and Table 6-4 (timing), the
 thesis' values in a column beside ours, what moves the arm (the J† columns of the linear task rows), the
 generalisation suite, the steps outside the working region, the acceptance targets, and one figure
-comparing the families.
+comparing the families; with ``--mlflow`` the files are also logged to MLflow.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import json
 import math
 from pathlib import Path
 
+from .. import mlflow_runs
 from ..errors import IkpipeError
 from ..evaluation import plots
 from ..fileio import staged_outputs, write_json_atomic, write_text_atomic
@@ -301,13 +302,20 @@ def build_report(entries: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_report(data_root: Path, out_dir: Path) -> list[Path]:
-    """Write ``report.md``, ``summary.json`` (every collected metric) and ``families.png`` into ``out_dir``."""
+def write_report(data_root: Path, out_dir: Path, mlflow: bool = False) -> list[Path]:
+    """Write ``report.md``, ``summary.json`` (every collected metric) and ``families.png`` into ``out_dir``;
+    with ``mlflow``, also log them to a report run in each reported robot's MLflow experiment
+    (:func:`ikpipe.mlflow_runs.log_report`)."""
+    if mlflow:
+        mlflow_runs.check_store(create=True)
     entries = collect(data_root)
     out_dir = Path(out_dir)
     with staged_outputs(out_dir) as staging:   # all three files or none
         _write_report_files(entries, staging)
-    return [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]
+    paths = [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]
+    if mlflow:
+        mlflow_runs.log_report(sorted({e["robot"] for e in entries}), paths)
+    return paths
 
 
 def _write_report_files(entries: list[dict], out_dir: Path) -> None:

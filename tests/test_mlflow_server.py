@@ -1,0 +1,301 @@
+"""MLflow's tracking server over a store that ikpipe made: the project folder (database, mlartifacts/)
+moved elsewhere still serves its plots; experiments, runs, registered models, aliases and artifacts read
+back through the server's REST API; and the runs table in a headless Chromium shows the headline metrics
+(``-m slow``).
+
+The store: planar3r, a tiny dataset, an MLP and a GRNN trained (the MLP registered) and evaluated with
+plots against the DLS reference, on short trajectories and a two-path suite, and the report.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+import mlflow.pyfunc
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from conftest import STUDY_TRAJECTORIES, trajectories
+from ikpipe.cli import app
+from ikpipe.kinematics import load_robot
+from ikpipe.models import load_model
+
+PLANAR = load_robot("planar3r")
+FAMILIES = ("grnn", "mlp")
+HEADLINE = "suite_open_pos_err_max_p95_m"
+"""planar3r's headline metric (its length unit is the metre), named here, not taken from the code."""
+PLOT = "eval/plots/circle_open_pos_err.png"
+SERVER_START_S = 90
+
+
+def ikpipe(*args):
+    result = CliRunner().invoke(app, [str(a) for a in args])
+    assert result.exit_code == 0, (args[:2], result.output)
+    return result
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory):
+    """Make the study in ``<tmp>/before/project``, then move that whole folder to ``<tmp>/after/project``;
+    returns the moved folder (``mlflow.db``, ``mlartifacts/``, ``data/planar3r/``, ``reports/``)."""
+    root = tmp_path_factory.mktemp("portable")
+    folder = root / "before" / "project"
+    data = folder / "data" / "planar3r"   # the study's layout, <data>/<robot>/<family>/eval
+    data.mkdir(parents=True)
+    (folder / "params.yaml").write_text(yaml.safe_dump({"eval": {
+        "trajectories": trajectories({"planar3r": {name: {"duration": 0.25}
+                                                   for name in STUDY_TRAJECTORIES["planar3r"]}}),
+        "timing_repeats": 1, "timing_steps": 5, "suite": {"count": 2, "duration": 0.5}}}))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{folder / 'mlflow.db'}")
+        ikpipe("sample", "planar3r", "--n", 150, "--seed", 2, "--out", data / "ds.h5")
+        ikpipe("eval", "planar3r", "dls", "--data", data / "ds.h5", "--out", data / "dls" / "eval", "--params",
+               folder / "params.yaml", "--no-plots")
+        for family, extra in (("mlp", ["--set", "hidden=[6]", "--set", "epochs=3", "--register", "planar3r-mlp"]),
+                              ("grnn", [])):
+            ikpipe("train", "planar3r", family, "--data", data / "ds.h5", "--out", data / family, *extra)
+            ikpipe("eval", "planar3r", family, "--model", data / family / "model", "--data", data / "ds.h5",
+                   "--out", data / family / "eval", "--reference", data / "dls" / "eval" / "reference.h5",
+                   "--params", folder / "params.yaml")
+        ikpipe("report", "--data-root", folder / "data", "--out", folder / "reports", "--mlflow")
+    moved = root / "after" / "project"
+    moved.parent.mkdir()
+    shutil.move(folder, moved)
+    return moved
+
+
+def results(project: Path) -> Path:
+    """The planar3r results folder of ``project`` (``<family>/eval``, ``<family>/model``)."""
+    return project / "data" / "planar3r"
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def get(url: str, timeout: float = 30) -> bytes:
+    with urllib.request.urlopen(url, timeout=timeout) as answer:
+        assert answer.status == 200, url
+        return answer.read()
+
+
+def api(base: str, endpoint: str, **query) -> dict:
+    return json.loads(get(f"{base}/api/2.0/mlflow/{endpoint}?{urllib.parse.urlencode(query)}"))
+
+
+@pytest.fixture(scope="module")
+def server(project, tmp_path_factory):
+    """``mlflow server`` on 127.0.0.1 (a free port) over the moved project's store, as the README starts
+    it; stopped (its whole process group, killed if it does not stop) however the tests end."""
+    port = free_port()
+    log = tmp_path_factory.mktemp("server") / "server.log"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MLFLOW_")}
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mlflow", "server", "--backend-store-uri", "sqlite:///mlflow.db",
+             "--artifacts-destination", "./mlartifacts", "--host", "127.0.0.1", "--port", str(port),
+             "--workers", "1"],
+            cwd=project, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + SERVER_START_S
+        while True:
+            if proc.poll() is not None:
+                pytest.fail(f"mlflow server exited with {proc.returncode}: {log.read_text()[-2000:]}")
+            try:
+                if get(f"{base}/health", timeout=2):
+                    break
+            except OSError:
+                if time.monotonic() > deadline:
+                    pytest.fail(f"mlflow server did not answer within {SERVER_START_S} s: {log.read_text()[-2000:]}")
+                time.sleep(0.5)
+        yield base
+    finally:
+        for sig, wait in ((signal.SIGTERM, 5), (signal.SIGKILL, 15)):
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                proc.wait(wait)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+
+
+def runs_by_family(base: str) -> tuple[str, dict]:
+    exp = api(base, "experiments/get-by-name", experiment_name="planar3r")["experiment"]
+    found = json.loads(urllib.request.urlopen(urllib.request.Request(
+        f"{base}/api/2.0/mlflow/runs/search", data=json.dumps({"experiment_ids": [exp["experiment_id"]]}).encode(),
+        headers={"Content-Type": "application/json"}), timeout=30).read())["runs"]
+    return exp["experiment_id"], {next(t["value"] for t in r["data"]["tags"] if t["key"] == "family"): r
+                                  for r in found}
+
+
+def metrics_of(run: dict) -> dict[str, float]:
+    return {m["key"]: m["value"] for m in run["data"].get("metrics", [])}
+
+
+def test_the_store_keeps_artifacts_in_the_proxied_store_not_at_an_absolute_path(project, server):
+    exp = api(server, "experiments/get-by-name", experiment_name="planar3r")["experiment"]
+    assert exp["artifact_location"] == "mlflow-artifacts:/planar3r"
+    _, runs = runs_by_family(server)
+    for family, run in runs.items():
+        assert run["info"]["artifact_uri"] == f"mlflow-artifacts:/planar3r/{run['info']['run_id']}/artifacts", family
+    assert not (project.parent.parent / "before" / "project").exists()   # nothing left where it was made
+
+
+def test_a_plot_of_the_moved_project_comes_back_through_the_server_byte_for_byte(project, server):
+    _, runs = runs_by_family(server)
+    run_id = runs["mlp"]["info"]["run_id"]
+    want = (results(project) / "mlp" / PLOT).read_bytes()
+    assert want.startswith(b"\x89PNG")
+    listed = api(server, "artifacts/list", run_id=run_id, path="eval/plots")
+    assert PLOT in {f["path"] for f in listed["files"]}
+    got = get(f"{server}/get-artifact?{urllib.parse.urlencode({'path': PLOT, 'run_uuid': run_id})}")
+    assert got == want
+    proxied = f"{server}/api/2.0/mlflow-artifacts/artifacts/planar3r/{run_id}/artifacts/{PLOT}"
+    assert get(proxied) == want
+
+
+def test_the_position_error_plots_are_logged_flat_as_images_for_side_by_side_comparison(project, server):
+    _, runs = runs_by_family(server)
+    plots = sorted(p.stem for p in (results(project) / "mlp" / "eval" / "plots").glob("*_pos_err.png"))
+    assert "circle_closed_pos_err" in plots
+    for family in FAMILIES:
+        listed = api(server, "artifacts/list", run_id=runs[family]["info"]["run_id"], path="images")["files"]
+        keys = sorted({Path(f["path"]).name.split("+step+")[0] for f in listed if f["path"].endswith(".png")})
+        assert keys == plots, family
+
+
+def test_experiments_runs_and_headline_metrics_read_back_through_the_rest_api(project, server):
+    names = {e["name"] for e in json.loads(urllib.request.urlopen(urllib.request.Request(
+        f"{server}/api/2.0/mlflow/experiments/search", data=json.dumps({"max_results": 10}).encode(),
+        headers={"Content-Type": "application/json"}), timeout=30).read())["experiments"]}
+    assert "planar3r" in names
+    _, runs = runs_by_family(server)
+    assert sorted(runs) == ["dls", "grnn", "mlp", "report"]
+    for family in FAMILIES:
+        assert runs[family]["info"]["status"] == "FINISHED"
+        written = json.loads((results(project) / family / "eval" / "metrics.json").read_text())
+        metrics = metrics_of(runs[family])
+        assert metrics[HEADLINE] == pytest.approx(written["suite.open.pos_err_max_p95"], rel=1e-12)
+        assert metrics["circle_closed_pos_err_max_m"] == pytest.approx(written["circle.closed.pos_err_max"],
+                                                                       rel=1e-12)
+    assert metrics_of(runs["dls"])[HEADLINE] == pytest.approx(
+        json.loads((results(project) / "mlp" / "eval" / "metrics.json").read_text())["suite.open.dls_pos_err_max_p95"],
+        rel=1e-12)
+
+
+def test_the_report_is_logged_to_mlflow(project, server):
+    _, runs = runs_by_family(server)
+    run_id = runs["report"]["info"]["run_id"]
+    for name in ("report.md", "families.png", "summary.json"):
+        got = get(f"{server}/get-artifact?{urllib.parse.urlencode({'path': f'report/{name}', 'run_uuid': run_id})}")
+        assert got == (project / "reports" / name).read_bytes(), name
+    assert "## " in (project / "reports" / "report.md").read_text()
+
+
+def test_the_registered_model_reads_back_through_the_rest_api(server):
+    _, runs = runs_by_family(server)
+    model = api(server, "registered-models/get", name="planar3r-mlp")["registered_model"]
+    versions = api(server, "registered-models/get-latest-versions", name="planar3r-mlp")["model_versions"]
+    assert model["name"] == "planar3r-mlp" and [v["version"] for v in versions] == ["1"]
+    assert versions[0]["run_id"] == runs["mlp"]["info"]["run_id"]
+
+
+def test_promote_gives_the_best_model_the_alias_and_models_name_at_alias_loads_it(project, server, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{project / 'mlflow.db'}")
+    p95 = {f: json.loads((results(project) / f / "eval" / "metrics.json").read_text())["suite.open.pos_err_max_p95"]
+           for f in FAMILIES}
+    best = min(p95, key=p95.get)
+    assert p95[best] < max(p95.values())    # the two families differ, so the choice means something
+    result = ikpipe("promote", "planar3r", "--alias", "best", "--name", "planar3r-best")
+    assert f"planar3r {best} " in result.output
+    alias = api(server, "registered-models/alias", name="planar3r-best", alias="best")["model_version"]
+    _, runs = runs_by_family(server)
+    assert alias["run_id"] == runs[best]["info"]["run_id"]
+    q = np.random.default_rng(5).uniform(PLANAR.lower, PLANAR.upper, (30, PLANAR.dof))
+    got = mlflow.pyfunc.load_model("models:/planar3r-best@best").predict(q)
+    assert np.max(np.abs(got - load_model(results(project) / best / "model").predict(q))) <= 1e-12
+    again = ikpipe("promote", "planar3r", "--alias", "best", "--name", "planar3r-best")   # no second version
+    assert "is version 1:" in again.output
+
+
+def test_promote_without_an_evaluated_model_says_what_to_run(project, tmp_path, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    result = CliRunner().invoke(app, ["promote", "planar3r"])
+    assert result.exit_code == 2
+    assert "no evaluated model of planar3r" in result.output and "does not exist" in result.output
+    assert not (tmp_path / "mlflow.db").exists()
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{project / 'mlflow.db'}")
+    result = CliRunner().invoke(app, ["promote", "titan2"])   # a store without that robot's experiment
+    assert result.exit_code == 2
+    assert "no evaluated model of titan2" in result.output and "ikpipe eval" in result.output
+
+
+CHROMIUM = shutil.which("chromium")
+BROWSER_BUDGET_MS = 20000
+"""Virtual time Chromium gives the MLflow UI (a React app fetching the runs) before dumping the page."""
+
+
+def page_text(url: str) -> str:
+    """The text of ``url`` as headless Chromium renders it (``--dump-dom``; a window wide enough for every
+    column, as the table renders only the columns in view), tags stripped; Chromium and
+    its helper processes are stopped however it ends."""
+    proc = subprocess.Popen([CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=6000,1000",
+                             f"--virtual-time-budget={BROWSER_BUDGET_MS}", "--dump-dom", url],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        dom, _ = proc.communicate(timeout=180)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
+    text = dom.decode("utf-8", "replace")
+    for pattern in (r"<script.*?</script>", r"<style.*?</style>", r"<[^>]+>"):
+        text = re.sub(pattern, " ", text, flags=re.S)
+    return html.unescape(" ".join(text.split()))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")
+def test_the_readme_runs_table_shows_the_headline_metrics_best_first_in_a_browser(project, server):
+    exp_id, _ = runs_by_family(server)
+    text = page_text(f"{server}/#/experiments/{exp_id}/runs?viewStateShareKey=ikpipe&workflowType=machine_learning")
+    for name in (HEADLINE, "suite_open_pos_err_max_p95_ratio_to_dls", "suite_closed_pos_err_max_p95_m",
+                 "circle_open_pos_err_max_m", "step_time_us"):
+        assert name in text, name
+    assert f"Sort: {HEADLINE}" in text
+    written = {f: json.loads((results(project) / f / "eval" / "metrics.json").read_text()) for f in FAMILIES}
+    p95 = {f: written[f]["suite.open.pos_err_max_p95"] for f in FAMILIES} | {
+        "dls": written["mlp"]["suite.open.dls_pos_err_max_p95"]}
+    rows = sorted(p95, key=lambda family: text.index(f"planar3r-{family}"))
+    assert rows == sorted(p95, key=p95.get)    # best first
+
+
+@pytest.mark.parametrize("alias", ["latest", "v2", "7", "my best", ""])
+def test_promote_refuses_an_alias_mlflow_cannot_take_before_touching_the_store(alias, tmp_path, monkeypatch):
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path / 'mlflow.db'}")
+    result = CliRunner().invoke(app, ["promote", "planar3r", "--alias", alias])
+    assert result.exit_code == 2
+    assert "cannot name an alias" in result.output and "e.g. best" in result.output
+    assert not (tmp_path / "mlflow.db").exists()
