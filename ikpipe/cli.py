@@ -344,6 +344,41 @@ def preset_command(
         typer.echo(argument)
 
 
+@command("sweep")
+def sweep_command(
+    robot: RobotArgument,
+    family: Annotated[str, typer.Argument(help="Model family (mlp, rbf, grnn, anfis, fuzzy_ga).")],
+    space: Annotated[Path, typer.Option("--space", help="Search space YAML: hyper-parameter → {kind: choice|grid|uniform|loguniform|int, ...} or a fixed value (README: Sweeps).")],
+    trials: Annotated[int | None, typer.Option("--trials", help="Number of trials (a grid-only space: its size, the default).")] = None,
+    data: Annotated[Path | None, typer.Option("--data", help="Dataset HDF5 file from `ikpipe sample` (default data/ROBOT/dataset.h5).")] = None,
+    params: ParamsOption = None,
+    out: Annotated[Path, typer.Option("--out", help="The best trial's params file (params.yaml with its values in train.FAMILY.by_robot.ROBOT).")] = Path("best.yaml"),
+    address: Annotated[str | None, typer.Option("--address", help="Ray cluster address (HOST:PORT of `ray start --head`, or auto); default: Ray in-process on this machine.")] = None,
+    max_concurrent: Annotated[int | None, typer.Option("--max-concurrent", help="Trials at once (default: as many as the CPUs allow).")] = None,
+    cpus_per_trial: Annotated[int, typer.Option("--cpus-per-trial", help="CPUs (and torch/BLAS threads) per trial.")] = 1,
+    objective: Annotated[str, typer.Option("--objective", help="What to minimise: val_mse (validation MSE of J†, label units).")] = "val_mse",
+    seed: Annotated[int, typer.Option(help="Seed of Optuna's sampler.")] = 0,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
+):
+    """Search FAMILY's hyper-parameters on ROBOT's dataset with Ray Tune (Optuna; ASHA for the MLP),
+    one child MLflow run per trial under one sweep run; writes the best values as a params file:
+
+    ikpipe preset best.yaml | xargs -d '\\n' dvc exp run
+    """
+    from .stages.sweep import run_sweep
+
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
+    result = run_sweep(arm, family, data or Path("data") / arm.name / "dataset.h5", space, trials=trials,
+                       params_path=params, out=out, address=address, max_concurrent=max_concurrent,
+                       cpus_per_trial=cpus_per_trial, objective=objective, seed=seed,
+                       progress=stage_lines(f"{arm.name} {family} sweep"))
+    err_console.print(f"wrote {out}: best {objective} {result['score']:.6g} of {len(result['trials'])} trials "
+                      f"(MLflow sweep run {result['parent_run_id']})", highlight=False)
+
+
 def run() -> None:
     """The ``ikpipe`` program (console script and ``python -m ikpipe``): :data:`app`, with a usage
     error (a bad option value, a missing argument) as one line on stderr and exit 2, like every

@@ -580,3 +580,100 @@ def eval_note(robot: str, family: str, metrics: dict, length_unit: str) -> str:
     who = "exact DLS reference" if family == "dls" else family
     return (f"{robot} {who}: max position error, {', '.join(parts) or 'none tracked'}"
             + (f"; {step:.3g} us per step" if _is_number(step) else ""))
+
+
+# -- sweeps: one parent run, a child run per trial (ikpipe.stages.sweep) ----------------------------
+
+def _end_run(client, run_id: str, exc: BaseException) -> None:
+    """End ``run_id`` after ``exc``: KILLED on an interrupt, else FAILED with the reason as a tag."""
+    status = "KILLED" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "FAILED"
+    try:
+        client.set_tag(run_id, "ikpipe.ended", " ".join(f"{type(exc).__name__}: {exc}".split())[:500])
+        client.set_terminated(run_id, status=status)
+    except Exception:  # the store went away: the run's own error matters more
+        pass
+
+
+def _log_params(client, run_id: str, params: dict) -> None:
+    """Log ``params`` (flattened) to ``run_id``, at most 100 per batch (MLflow's limit)."""
+    from mlflow.entities import Param
+
+    items = [Param(k, v) for k, v in sorted(flatten_params(params).items())]
+    for lo in range(0, len(items), 100):
+        client.log_batch(run_id, params=items[lo:lo + 100])
+
+
+class SweepRun(ModelRun):
+    """The parent run of a sweep (:func:`start_sweep_run`)."""
+
+    def log_sweep_result(self, objective: str, score: float, values: dict, best_run_id: str,
+                         outcomes: dict) -> None:
+        """Log the best trial (its ``objective`` ``score``, ``values``, run id), the trial counts and
+        every trial's outcome (``outcomes``, as ``sweep/trials.json``), and the run's description."""
+        statuses = [o.get("status") for o in outcomes.values()]
+        stopped = sum(1 for o in outcomes.values() if o.get("score") is None and o.get("status") == "FINISHED")
+        self.log_metrics({f"best_{objective}": score, "trials_finished": statuses.count("FINISHED") - stopped,
+                          "trials_stopped_early": stopped, "trials_failed": statuses.count("FAILED")})
+        self.client.set_tag(self.run_id, "ikpipe.sweep.best_run_id", best_run_id)
+        self.client.set_tag(self.run_id, "ikpipe.sweep.best", json.dumps(values)[:MAX_PARAM_CHARS])
+        self.log_json(outcomes, "sweep/trials.json")
+        self.describe(f"sweep of {len(outcomes)} trials: best {objective} {score:.4g} with {json.dumps(values)} "
+                      f"(run {best_run_id})")
+
+
+@contextmanager
+def start_sweep_run(robot: str, family: str, settings: dict, tags: dict | None = None) -> Iterator[SweepRun]:
+    """Create the parent run of a sweep of ``family`` on ``robot`` (experiment ``robot``, run name
+    ``<robot>-<family>-sweep``, tag ``ikpipe.kind`` = sweep; ``settings`` logged as params) and yield
+    it. It ends FINISHED, KILLED on an interrupt, FAILED otherwise (with the reason as the tag
+    ``ikpipe.ended``)."""
+    uri = tracking_uri()
+    client = _client(uri)
+    exp_id = _experiment_id(client, robot, uri)
+    all_tags = {"git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family,
+                "ikpipe.kind": "sweep", "ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name(),
+                **{k: str(v) for k, v in (tags or {}).items()}}
+    run_id = client.create_run(exp_id, tags=all_tags, run_name=f"{robot}-{family}-sweep").info.run_id
+    try:
+        _log_params(client, run_id, settings)
+        yield SweepRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
+                                        "family": family, "robot": robot})
+    except BaseException as exc:
+        _end_run(client, run_id, exc)
+        raise
+    client.set_terminated(run_id, status="FINISHED")
+
+
+@contextmanager
+def start_trial_run(uri: str, parent: dict, name: str, params: dict) -> Iterator[ModelRun]:
+    """Create a sweep trial's run, a child (tag ``mlflow.parentRunId``) of the sweep run ``parent``
+    (:attr:`SweepRun.record`) in the store ``uri`` (given: a Ray worker's folder and environment are
+    not the driver's), log ``params`` and yield it. It ends FINISHED, or KILLED / FAILED with the
+    reason (tag ``ikpipe.ended``) when the block raises."""
+    client = _client(uri)
+    tags = {"mlflow.parentRunId": parent["run_id"], "ikpipe.kind": "sweep-trial", "robot": parent["robot"],
+            "family": parent["family"], "ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name()}
+    run_id = client.create_run(parent["experiment_id"], tags=tags, run_name=name).info.run_id
+    try:
+        _log_params(client, run_id, params)
+        yield ModelRun(client, run_id)
+    except BaseException as exc:
+        _end_run(client, run_id, exc)
+        raise
+    client.set_terminated(run_id, status="FINISHED")
+
+
+def close_trial_runs(uri: str, parent_id: str, outcomes: dict[str, tuple[str, str]]) -> list[str]:
+    """End the child runs of sweep run ``parent_id`` left RUNNING: a trial stopped early by the
+    scheduler (its worker stopped inside the fit) or lost with its worker. ``outcomes`` maps a run id
+    to (status, reason) as the sweep saw the trial; a run not in it ends FAILED. Returns the run ids
+    ended here."""
+    client = _client(uri)
+    run = client.get_run(parent_id)
+    found = client.search_runs([run.info.experiment_id], max_results=10_000, filter_string=(
+        f"tags.mlflow.parentRunId = '{parent_id}' and attributes.status = 'RUNNING'"))
+    for child in found:
+        status, reason = outcomes.get(child.info.run_id, ("FAILED", "its trial ended without a result (worker lost)"))
+        client.set_tag(child.info.run_id, "ikpipe.ended", reason or status.lower())
+        client.set_terminated(child.info.run_id, status=status)
+    return [child.info.run_id for child in found]

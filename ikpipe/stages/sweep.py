@@ -1,0 +1,486 @@
+"""``ikpipe sweep``: a hyper-parameter search of one family on one robot's dataset, on Ray Tune.
+
+The stage of ``ikpipe sweep`` (no DVC stage runs it): it reads params through :mod:`ikpipe.params`,
+checks its inputs (:mod:`.inputs`), scores trials as :mod:`.train` does and logs through
+:mod:`ikpipe.mlflow_runs`; the CLI calls :func:`run_sweep`. Ray runs in-process
+(local, no setup) or joins a cluster by address. The dataset is read once by the driver and
+handed to every trial through Ray's object store (``tune.with_parameters``): never re-sampled,
+and no shared file system needed. A trial fits the family exactly as ``ikpipe train`` does with
+params.yaml's ``train.<family>`` (its ``by_robot.<robot>`` entries merged) plus the trial's
+values, on ``cpus_per_trial`` threads, and is one child MLflow run of the sweep's parent run.
+Optuna (through Ray Tune) chooses the values; a space of ``grid`` dimensions only runs the
+whole grid. The MLP reports its validation error per epoch, and there ASHA stops poor trials
+early. The best values are written as a params file (:func:`best_params`).
+
+The space file (YAML) maps hyper-parameters of the family to a dimension, or to a fixed value::
+
+    spread: {kind: loguniform, low: 0.05, high: 0.5}   # low > 0
+    regularization: {kind: uniform, low: 0.0, high: 1.0e-3}
+    epochs: {kind: int, low: 5, high: 40}               # both ends included
+    hidden: {kind: choice, values: [[8], [16], [8, 8]]}
+    spread_search: false                                # a fixed value for every trial
+
+``grid`` (``{kind: grid, values: [...]}``) cannot be mixed with the sampled kinds.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import socket
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from unittest.mock import patch
+
+import yaml
+
+from .. import mlflow_runs
+from ..dataset import dataset_region, read_attrs, read_split
+from ..errors import IkpipeError
+from ..fileio import check_can_create, file_sha256, write_text_atomic
+from ..kinematics import Robot
+from ..models import get_family
+from ..params import read_params, train_hyper
+from ..region import Region
+from . import to_stderr
+from .inputs import check_made_for
+from .train import split_metrics
+from ..yamlio import load_yaml_file
+
+KINDS = ("choice", "grid", "uniform", "loguniform", "int")
+"""The kinds of a search-space dimension."""
+
+OBJECTIVES = {"val_mse": "the validation split's MSE of the J† elements (label units)"}
+"""What a sweep can minimise. (The generalisation suite's p95 would need the eval plan and the
+DLS reference per trial: not wired.)"""
+
+EPOCH_METRIC = "epoch_val_mse_normalised"
+"""The per-epoch validation error a trial reports where its family has one (ASHA's metric)."""
+
+
+@dataclass(frozen=True)
+class Dimension:
+    """One swept hyper-parameter: ``kind`` of :data:`KINDS`; ``values`` (choice, grid) or the
+    bounds ``low``, ``high`` (uniform, loguniform: floats; int: integers, both included)."""
+    name: str
+    kind: str
+    values: tuple = ()
+    low: float | int | None = None
+    high: float | int | None = None
+
+    def candidates(self) -> list:
+        """The values to check against the family before any trial: every choice, or both bounds."""
+        return list(self.values) if self.values else [self.low, self.high]
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def parse_dimension(name: str, spec, source: str):
+    """A :class:`Dimension` from the space file's ``spec`` (a mapping with ``kind``), or ``spec``
+    itself (a fixed value); IkpipeError naming ``source`` and ``name`` on a bad spec."""
+    if not isinstance(spec, dict):
+        return spec
+    where = f"{source}: {name}"
+    kind = spec.get("kind")
+    if kind not in KINDS:
+        raise IkpipeError(f"{where}: unknown kind {kind!r}; give one of {', '.join(KINDS)} "
+                          "(e.g. {kind: loguniform, low: 0.01, high: 1.0})")
+    keys = {"values"} if kind in ("choice", "grid") else {"low", "high"}
+    extra, missing = sorted(set(spec) - keys - {"kind"}), sorted(keys - set(spec))
+    if extra or missing:
+        raise IkpipeError(f"{where}: a {kind} dimension takes {' and '.join(sorted(keys))}"
+                          + (f", not {', '.join(map(str, extra))}" if extra else f"; {', '.join(missing)} missing"))
+    if kind in ("choice", "grid"):
+        values = spec["values"]
+        if not isinstance(values, list) or not values:
+            raise IkpipeError(f"{where}: values must be a non-empty list, got {values!r}")
+        texts = [json.dumps(v, sort_keys=True) for v in values]
+        if len(set(texts)) != len(texts):
+            raise IkpipeError(f"{where}: values repeat ({values!r}); list each once")
+        return Dimension(name, kind, values=tuple(values))
+    low, high = spec["low"], spec["high"]
+    if kind == "int":
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in (low, high)) or low >= high:
+            raise IkpipeError(f"{where}: an int dimension needs integers low < high, got low {low!r}, high {high!r}")
+    elif not (_number(low) and _number(high)) or low >= high or (kind == "loguniform" and low <= 0):
+        need = "0 < low < high" if kind == "loguniform" else "finite numbers low < high"
+        raise IkpipeError(f"{where}: a {kind} dimension needs {need}, got low {low!r}, high {high!r}")
+    return Dimension(name, kind, low=low, high=high)
+
+
+def parse_space(doc, family: str, source: str = "space file") -> dict:
+    """The search space of ``family``: hyper-parameter name → :class:`Dimension` or fixed value.
+
+    IkpipeError naming ``source`` when ``doc`` is not a non-empty mapping, names a parameter the
+    family does not have, has a bad dimension (:func:`parse_dimension`), mixes ``grid`` with the
+    sampled kinds, or sweeps nothing."""
+    if not isinstance(doc, dict) or not doc:
+        raise IkpipeError(f"{source} must be a YAML mapping of {family} hyper-parameters to dimensions, "
+                          "e.g. spread: {kind: loguniform, low: 0.05, high: 0.5}")
+    known = get_family(family)().hyper
+    unknown = sorted(str(name) for name in doc if name not in known)
+    if unknown:
+        raise IkpipeError(f"{source}: {family} has no hyper-parameter {', '.join(unknown)}; "
+                          f"known: {', '.join(sorted(known))}")
+    space = {name: parse_dimension(name, spec, source) for name, spec in doc.items()}
+    kinds = {d.kind for d in space.values() if isinstance(d, Dimension)}
+    if not kinds:
+        raise IkpipeError(f"{source} fixes every value and sweeps none; give at least one dimension "
+                          f"({', '.join(KINDS)})")
+    if "grid" in kinds and kinds != {"grid"}:
+        raise IkpipeError(f"{source}: grid dimensions cannot be mixed with {', '.join(sorted(kinds - {'grid'}))} "
+                          "(Optuna samples those); make the grid ones choice, or every one grid")
+    return space
+
+
+def load_space(path: Path, family: str) -> dict:
+    """:func:`parse_space` of the YAML file ``path``."""
+    doc = load_yaml_file(path, "space file", missing="give an existing --space file (README: Sweeps)")
+    return parse_space(doc, family, f"space file {path}")
+
+
+def grid_size(space: dict) -> int | None:
+    """The number of points of an all-grid space, else None."""
+    dims = [d for d in space.values() if isinstance(d, Dimension)]
+    return math.prod(len(d.values) for d in dims) if all(d.kind == "grid" for d in dims) else None
+
+
+def tune_space(space: dict) -> dict:
+    """Ray Tune's ``param_space`` of ``space``: choices as indices into their values (Optuna's
+    categories must be scalars; a choice may be a list such as hidden layers), fixed values left out."""
+    from ray import tune
+
+    out = {}
+    for name, d in space.items():
+        if not isinstance(d, Dimension):
+            continue
+        if d.kind == "grid":
+            out[name] = tune.grid_search(list(range(len(d.values))))
+        elif d.kind == "choice":
+            out[name] = tune.choice(list(range(len(d.values))))
+        elif d.kind == "uniform":
+            out[name] = tune.uniform(float(d.low), float(d.high))
+        elif d.kind == "loguniform":
+            out[name] = tune.loguniform(float(d.low), float(d.high))
+        else:
+            out[name] = tune.randint(d.low, d.high + 1)   # Tune's upper bound is exclusive
+    return out
+
+
+def trial_values(space: dict, config: dict) -> dict:
+    """The hyper-parameters a trial sets: its ``config`` (Tune's, :func:`tune_space`) decoded, and
+    the fixed values; plain Python numbers, as a params file holds them."""
+    out = {}
+    for name, d in space.items():
+        if not isinstance(d, Dimension):
+            out[name] = copy.deepcopy(d)
+        elif d.values:
+            out[name] = copy.deepcopy(d.values[int(config[name])])
+        else:
+            out[name] = int(config[name]) if d.kind == "int" else float(config[name])
+    return out
+
+
+def check_space(space: dict, family: str, hyper: dict, robot: Robot) -> None:
+    """IkpipeError before any trial when a value the space can give is refused by the family (each
+    choice, each bound, with the other parameters at ``hyper`` and the fixed values), or when a
+    spread is swept while the family's spread search would choose it instead."""
+    fixed = {k: v for k, v in space.items() if not isinstance(v, Dimension)}
+    base = {**hyper, **fixed}
+    if base.get("spread_search") is True and isinstance(space.get("spread"), Dimension):
+        raise IkpipeError(f"the space sweeps spread but train.{family} has spread_search: true, which picks the "
+                          "spread itself; add `spread_search: false` to the space file")
+    for name, d in space.items():
+        if isinstance(d, Dimension):
+            for value in d.candidates():
+                try:
+                    get_family(family)(**{**base, name: value}).check_hyper(robot=robot)
+                except IkpipeError as exc:
+                    raise IkpipeError(f"space: {name} = {value!r} is refused by {family}: {exc}") from None
+
+
+def describe(values: dict, space: dict) -> str:
+    """The swept values of a trial as ``name=value`` text (fixed values left out)."""
+    parts = []
+    for name, value in values.items():
+        if isinstance(space[name], Dimension):
+            parts.append(f"{name}={value:.4g}" if isinstance(value, float) else f"{name}={json.dumps(value)}")
+    return ", ".join(parts)
+
+
+def best_params(doc: dict, family: str, robot: str, values: dict) -> dict:
+    """The params file of the best trial: ``doc`` (the sweep's params file) with ``values`` set in
+    ``train.<family>.by_robot.<robot>``, where they override both the family's entry and its other
+    robot values for this robot only. For a complete params file (params.yaml) this is a preset:
+    ``ikpipe preset FILE`` gives the ``dvc exp run --set-param`` arguments; ``ikpipe train --params
+    FILE`` uses it directly."""
+    out = copy.deepcopy(doc)
+    train = out.setdefault("train", {})
+    section = train.get(family) or {}
+    train[family] = section
+    by_robot = section.setdefault("by_robot", {})
+    by_robot[robot] = {**(by_robot.get(robot) or {}), **copy.deepcopy(values)}
+    return out
+
+
+def _threads(count: int) -> None:
+    """Keep a trial's numerics on ``count`` threads (torch and the BLAS), the CPUs Ray gave it."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(count)
+    threadpool_limits(count)
+
+
+def _trial(config: dict, payload: dict) -> None:
+    """One Tune trial (a Ray worker): fit the family with the trial's values on the shared data,
+    as ``ikpipe train`` fits it, log the child MLflow run, report the objective."""
+    from ray import tune
+
+    _threads(payload["cpus"])
+    robot = Robot.from_yaml_text(payload["robot_yaml"], payload["robot_source"])
+    region = None if payload["region"] is None else Region.from_dict(payload["region"])
+    values = trial_values(payload["space"], config)
+    model = get_family(payload["family"])(**{**payload["hyper"], **values})
+    xy = payload["xy"]
+    name = f"{robot.name}-{payload['family']}-{tune.get_context().get_trial_id()}"
+    with mlflow_runs.start_trial_run(payload["uri"], payload["parent"], name, {"family": payload["family"],
+                                     **model.hyper}) as run:
+        seen = {"epochs": 0, "val": None}   # the MLP's epochs reported and its last validation error
+
+        def on_step(step, metrics):
+            seen["val"] = metrics.get("val_mse", seen["val"])
+            # one network's validation error per epoch (MLP): what ASHA compares between trials
+            if payload["asha"] and "val_mse" in metrics and "system" not in metrics:
+                seen["epochs"] += 1
+                tune.report({EPOCH_METRIC: float(metrics["val_mse"]), payload["objective"]: None,
+                             "mlflow_run_id": run.run_id})
+
+        start = time.perf_counter()
+        try:
+            model.fit(*xy["train"], val=xy["val"], callback=on_step, robot=robot, dataset_hash=payload["digest"],
+                      region=region)
+        except SystemExit:   # how Tune's report ends a trial its scheduler stops: a finished, shorter fit
+            run.describe(f"stopped early by Tune's scheduler (ASHA) after {seen['epochs']} epoch(s), validation "
+                         f"MSE (normalised) {seen['val']:.4g}")
+            return
+        metrics = {**split_metrics(model, xy), "wall_time_s": time.perf_counter() - start}
+        run.log_metrics(mlflow_runs.train_summary(metrics))
+        try:
+            tune.report({EPOCH_METRIC: seen["val"], payload["objective"]: metrics[payload["objective"]],
+                         "mlflow_run_id": run.run_id})
+        except SystemExit:   # stopped as this last result arrived: it is the trial's result all the same
+            pass
+
+
+def _progress_callback(total: int, space: dict, objective: str, progress: Callable[[str], None]):
+    """A Tune callback printing one line per ended trial (``trial i/N``, its values, objective, best so
+    far) and keeping each trial's outcome (``outcomes``: trial id → dict)."""
+    from ray.tune import Callback
+
+    class Lines(Callback):
+        def __init__(self, total, space, objective, progress):   # arguments: no closure for Tune to save
+            self.total, self.space, self.objective, self.progress = total, space, objective, progress
+            self.outcomes, self.best = {}, None
+
+        def __getstate__(self):   # Tune saves its callbacks; the terminal's writer stays here
+            return {k: v for k, v in self.__dict__.items() if k != "progress"}
+
+        def _line(self, trial, text: str) -> None:
+            values = trial_values(self.space, trial.config)
+            self.outcomes[trial.trial_id]["values"] = values
+            best = "" if self.best is None else f"; best {self.best[0]:.6g} (trial {self.best[1]})"
+            self.progress(f"trial {len(self.outcomes)}/{self.total}: {describe(values, self.space)}: {text}{best}")
+
+        def on_trial_complete(self, iteration, trials, trial, **info):
+            result = trial.last_result or {}
+            score = result.get(self.objective)
+            outcome = {"run_id": result.get("mlflow_run_id"), "score": score, "status": "FINISHED"}
+            self.outcomes[trial.trial_id] = outcome
+            if score is None:   # ASHA stopped it: the last report was an epoch's
+                epochs = result.get("training_iteration")
+                outcome["reason"] = f"stopped early by ASHA after {epochs} epoch(s)"
+                self._line(trial, f"stopped early after {epochs} epoch(s)")
+                return
+            if self.best is None or score < self.best[0]:
+                self.best = (score, len(self.outcomes))
+            self._line(trial, f"{self.objective} {score:.6g}")
+
+        def on_trial_error(self, iteration, trials, trial, **info):
+            error = trial.get_error()   # a TuneError holding the trial's traceback: its last line says what
+            lines = [line for line in str(error or "").splitlines() if line.strip()]
+            reason = " ".join((lines[-1] if lines else "the trial raised").split())[:300]
+            self.outcomes[trial.trial_id] = {"run_id": (trial.last_result or {}).get("mlflow_run_id"),
+                                             "score": None, "status": "FAILED", "reason": reason}
+            self._line(trial, "failed")
+
+    return Lines(total, space, objective, progress)
+
+
+def _start_ray(address: str | None) -> bool:
+    """Connect to the cluster at ``address`` or start Ray in-process on this machine's CPUs; True when
+    this call started the connection (and so shuts it down)."""
+    import logging
+
+    import ray
+
+    if ray.is_initialized():
+        return False
+    host, colon, port = (address or "").rpartition(":")
+    if colon and port.isdigit() and "://" not in address:
+        try:   # Ray itself retries an unreachable head for minutes
+            socket.create_connection((host, int(port)), timeout=5).close()
+        except OSError as exc:
+            raise IkpipeError(f"the Ray cluster at {address} does not answer ({exc.strerror or exc}); start it with "
+                              "`ray start --head` and give the address it prints, or leave out --address") from None
+    options = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING,
+               "configure_logging": True}
+    try:
+        if address is None:
+            ray.init(num_cpus=os.cpu_count() or 1, **options)
+        else:
+            ray.init(address=address, **options)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise IkpipeError(f"cannot connect to the Ray cluster at {address!r} ({' '.join(str(exc).split())[:200]}); "
+                          "start it with `ray start --head`, or leave out --address to run here") from None
+    return True
+
+
+def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials: int | None,
+              params_path: Path | None = None, out: Path = Path("best.yaml"), address: str | None = None,
+              max_concurrent: int | None = None, cpus_per_trial: int = 1, objective: str = "val_mse",
+              seed: int = 0, progress: Callable[[str], None] = to_stderr) -> dict:
+    """Sweep ``family``'s hyper-parameters on dataset ``data`` for ``robot``: ``trials`` trials chosen
+    by Optuna (all-grid space: the whole grid, ``trials`` None or its size), ``max_concurrent`` at once
+    (None: as many as the CPUs allow), each on ``cpus_per_trial`` CPUs; minimise ``objective`` (of
+    :data:`OBJECTIVES`). Writes the best trial's params file to ``out`` (:func:`best_params`) and
+    returns ``{"best": values, "score", "trials": outcomes, "parent_run_id", "out"}``.
+
+    Bad input (space, dataset, counts, the MLflow store, a cluster that does not answer) is refused
+    before any trial runs. Every trial is a child run of one parent MLflow run; each ends FINISHED
+    (ASHA's early stops too, tagged with the reason) or FAILED with its reason."""
+    if objective not in OBJECTIVES:
+        raise IkpipeError(f"--objective {objective!r} is not available; choose "
+                          + ", ".join(f"{k} ({v})" for k, v in OBJECTIVES.items()))
+    space = load_space(space_path, family)
+    size = grid_size(space)
+    if size is not None:
+        if trials not in (None, size):
+            raise IkpipeError(f"the space is a grid of {size} points; give --trials {size} or leave it out")
+        trials = size
+    if trials is None or trials < 1:
+        raise IkpipeError(f"--trials must be a positive number of trials, got {trials!r}")
+    for what, value in (("--cpus-per-trial", cpus_per_trial), ("--max-concurrent", max_concurrent)):
+        if value is not None and value < 1:
+            raise IkpipeError(f"{what} must be >= 1, got {value}")
+    doc = read_params(params_path)
+    hyper = train_hyper(doc, family, robot.name, {})
+    model = get_family(family)(**hyper)
+    model.check_hyper(robot=robot)
+    check_space(space, family, hyper, robot)
+    uri = mlflow_runs.check_store(create=True)
+    check_can_create(Path(out).resolve().parent)   # before the trials, not after them
+    data = Path(data)
+    if not data.exists():
+        raise IkpipeError(f"dataset {data} does not exist; make it with `dvc repro sample@{robot.name}` or "
+                          f"`ikpipe sample {robot.name} --params params.yaml --out {data}`")
+    attrs = read_attrs(data)
+    check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"), kinematics_hash=attrs.get("kinematics_hash"))
+    splits = {s: read_split(data, s) for s in ("train", "val", "test")}
+    xy = {s: (d["q"], d["pinv"].reshape(len(d["q"]), robot.label_dim)) for s, d in splits.items()}
+    if len(xy["train"][0]) == 0 or len(xy["val"][0]) == 0:
+        raise IkpipeError(f"dataset {data} has an empty {'train' if len(xy['train'][0]) == 0 else 'val'} split; a "
+                          "sweep trains on train and scores on val: sample with both fractions > 0")
+    asha = family == "mlp" and len(model.resolve_groups(robot.dof, robot.task_dim)) == 1
+    digest = file_sha256(data)
+    region = dataset_region(data)
+    settings = {"family": family, "objective": objective, "trials": trials, "seed": seed,
+                "cpus_per_trial": cpus_per_trial, "max_concurrent": max_concurrent, "asha": asha,
+                "space": {k: (d.__dict__ if isinstance(d, Dimension) else d) for k, d in space.items()}}
+    started = _start_ray(address)
+    try:
+        import ray
+
+        cpus = ray.cluster_resources().get("CPU", 0)
+        if cpus_per_trial > cpus:   # Tune would wait for such a node for ever
+            raise IkpipeError(f"--cpus-per-trial {cpus_per_trial} is more than the {cpus:g} CPUs of the Ray "
+                              f"{'cluster' if address else 'machine'}; give at most {cpus:g}")
+        with mlflow_runs.start_sweep_run(robot.name, family, settings, {"dataset_hash": digest,
+                                                                       "dataset": str(data)}) as parent:
+            payload = {"cpus": cpus_per_trial, "robot_yaml": robot.source_text, "robot_source": str(robot.name),
+                       "region": None if region is None else region.to_dict(), "space": space, "hyper": hyper,
+                       "family": family, "xy": xy, "digest": digest, "uri": uri, "parent": parent.record,
+                       "objective": objective, "asha": asha}
+            lines = _progress_callback(trials, space, objective, progress)
+            try:
+                _tune(payload, space, trials, size is not None, asha, max_concurrent, cpus_per_trial, seed, lines)
+            finally:   # what the trials could not close (ASHA's stops, lost workers)
+                closed = {o["run_id"]: (o["status"], o.get("reason", "")) for o in lines.outcomes.values()
+                          if o.get("run_id")}
+                mlflow_runs.close_trial_runs(uri, parent.run_id, closed)
+            scored = [o for o in lines.outcomes.values() if o["score"] is not None]
+            if not scored:
+                reasons = "; ".join(sorted({o.get("reason", "") for o in lines.outcomes.values()}))[:400]
+                raise IkpipeError(f"no trial of the sweep finished ({reasons or 'none ran'}); check the space "
+                                  "and the family's hyper-parameters")
+            best = min(scored, key=lambda o: o["score"])
+            header = (f"# ikpipe sweep {robot.name} {family}: the best of {trials} trials, {objective} "
+                      f"{best['score']!r} (MLflow run {best['run_id']}, sweep {parent.run_id}).\n"
+                      f"# Apply: ikpipe preset {out} | xargs -d '\\n' dvc exp run   (or ikpipe train --params {out})\n")
+            write_text_atomic(out, header + yaml.safe_dump(best_params(doc, family, robot.name, best["values"]),
+                                                           sort_keys=False, default_flow_style=None))
+            parent.log_sweep_result(objective, best["score"], best["values"], best["run_id"], lines.outcomes)
+    finally:
+        if started:
+            ray.shutdown()
+    return {"best": best["values"], "score": best["score"], "trials": lines.outcomes,
+            "parent_run_id": parent.run_id, "out": out}
+
+
+def _tune(payload: dict, space: dict, trials: int, grid: bool, asha: bool, max_concurrent: int | None,
+          cpus_per_trial: int, seed: int, lines) -> None:
+    """Run the trials on Ray Tune: Optuna's TPE (seeded) or the grid, ASHA on the per-epoch metric."""
+    import optuna
+    from ray import tune
+    from ray.tune.schedulers import ASHAScheduler
+    from ray.tune.search.optuna import OptunaSearch
+
+    objective = payload["objective"]
+    class FinalValues(OptunaSearch):
+        """Optuna told each trial's final objective only: an epoch's report holds the per-epoch metric
+        for ASHA and None for the objective, so a trial ASHA stops ends PRUNED in Optuna's study."""
+
+        def on_trial_result(self, trial_id: str, result: dict) -> None:
+            pass
+
+    search = None if grid else FinalValues(metric=objective, mode="min", seed=seed)
+    scheduler = None
+    if asha:
+        swept = space.get("epochs", payload["hyper"].get("epochs") or 1)
+        epochs = int(max(swept.candidates()) if isinstance(swept, Dimension) else swept)
+        # max_t above the longest fit (an epoch's report each, epoch 0 included, then the final one):
+        # ASHA stops only at its rungs, never a trial that is still within its epochs
+        scheduler = ASHAScheduler(metric=EPOCH_METRIC, mode="min", time_attr="training_iteration",
+                                  max_t=epochs + 3, grace_period=max(1, epochs // 10), reduction_factor=3)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    # reuse_actors: a trial's worker process (ikpipe, torch and MLflow imported) serves the next trial;
+    # not after an ASHA stop, which leaves the trial's thread inside its fit
+    trainable = tune.with_resources(tune.with_parameters(_trial, payload=payload), {"cpu": cpus_per_trial})
+    # Tune's own tables would go to stdout: the lines of ``lines`` and MLflow hold what a sweep shows;
+    # Tune's working files live in a temporary folder
+    quiet = {"RAY_AIR_NEW_OUTPUT": "0"}
+    with tempfile.TemporaryDirectory(prefix="ikpipe-sweep-") as storage, patch.dict(os.environ, quiet):
+        tuner = tune.Tuner(
+            trainable, param_space=tune_space(space),
+            tune_config=tune.TuneConfig(num_samples=1 if grid else trials, search_alg=search, scheduler=scheduler,
+                                        max_concurrent_trials=max_concurrent, reuse_actors=not asha),
+            run_config=tune.RunConfig(storage_path=storage, name="sweep", verbose=0, callbacks=[lines],
+                                      log_to_file=True))
+        tuner.fit()
