@@ -156,7 +156,12 @@ def test_sigterm_during_parallel_anfis_training_stops_the_workers_at_once(work):
     workers = wait_for(lambda: len(_pool_workers(proc.pid)) == 2 and _pool_workers(proc.pid), proc)
     time.sleep(1.0)                                    # the workers are inside their systems
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:   # a failing run must not leave its hours of work running
+        for pid in [proc.pid, *workers]:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
     assert proc.returncode == 143, err
     assert err.splitlines()[-1] == "interrupted by SIGTERM: removing partial outputs, exit code 143"
     assert "Traceback" not in err

@@ -104,7 +104,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
         model.fit(*xy["train"], val=val, callback=on_step, robot=robot, dataset_hash=digest,
                   region=dataset_region(data))
         wall = time.perf_counter() - start
-        metrics = _split_metrics(model, xy)
+        metrics = split_metrics(model, xy)
         infos = model.fit_info_
         reasons = sorted({str(i.get("stop_reason", "done")) for i in infos})
         # a family's wall-clock figures (fuzzy_ga: seconds per GA generation) are no part of the
@@ -144,7 +144,7 @@ def fit_memory_bytes(model: Model, robot: Robot, n_train: int) -> int:
     return 3 * 8 * p * p
 
 
-def _split_metrics(model: Model, xy: dict) -> dict:
+def split_metrics(model: Model, xy: dict) -> dict:
     """MSE of the J† elements (label units) per split, and the max-abs error on test."""
     out = {}
     for split, (q, y) in xy.items():
