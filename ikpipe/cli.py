@@ -378,7 +378,7 @@ def sweep_command(
     address: Annotated[str | None, typer.Option("--address", help="Ray cluster address (HOST:PORT of `ray start --head`, or auto); default: Ray in-process on this machine.")] = None,
     max_concurrent: Annotated[int | None, typer.Option("--max-concurrent", help="Trials at once (default: as many as the CPUs allow).")] = None,
     cpus_per_trial: Annotated[int, typer.Option("--cpus-per-trial", help="CPUs (and torch/BLAS threads) per trial.")] = 1,
-    objective: Annotated[str, typer.Option("--objective", help="What to minimise: val_mse (validation MSE of J†, label units).")] = "val_mse",
+    objective: Annotated[str, typer.Option("--objective", help="What to minimise: val_mse (validation MSE of J†, label units) or suite_p95 (the generalisation suite's open-loop p95 position error, robot length unit).")] = "val_mse",
     seed: Annotated[int, typer.Option(help="Seed of Optuna's sampler.")] = 0,
     base: BaseOption = None,
     tip: TipOption = None,

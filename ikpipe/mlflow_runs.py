@@ -349,30 +349,61 @@ class ModelRun:
         package installed where it is loaded, as its code lives there (``pyfunc_model``).
         """
         import mlflow.pyfunc
-        from mlflow.models import Model, ModelSignature
-        from mlflow.types import Schema, TensorSpec
+        from mlflow.models import Model
 
-        float64 = np.dtype(np.float64)
-        signature = ModelSignature(inputs=Schema([TensorSpec(float64, (-1, robot.dof))]),
-                                   outputs=Schema([TensorSpec(float64, (-1, robot.label_dim))]))
-        metadata = {"robot": robot.name, "kinematics_hash": robot.kinematics_hash, "family": family,
-                    "length_unit": robot.length_unit, "working_region": None if region is None else region.to_dict(),
-                    "output": f"J+ (N, {robot.label_dim}): row n is J+(q[n]) of shape ({robot.dof}, {robot.task_dim}) "
-                              "flattened row-major"}
-        experiment_id = self.client.get_run(self.run_id).info.experiment_id
-        with tempfile.TemporaryDirectory() as tmp, _environment({"MLFLOW_TRACKING_URI": tracking_uri(),
-                                                                  "MLFLOW_EXPERIMENT_ID": experiment_id,
-                                                                  "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false"}):
+        with tempfile.TemporaryDirectory() as tmp, self._logging_environment():
             code = Path(tmp) / "ikpipe_pyfunc.py"
             code.write_text(PYFUNC_CODE, encoding="utf-8")
             # Model.log, not mlflow.pyfunc.log_model: it takes the run id, so no fluent run is started
             # (whose end would mark the run FINISHED before the stage is done)
             info = Model.log(None, mlflow.pyfunc, name="model", run_id=self.run_id, python_model=str(code),
-                             artifacts={"model": str(model_dir)}, signature=signature,
-                             input_example=np.asarray(example_q, dtype=np.float64), metadata=metadata,
+                             artifacts={"model": str(model_dir)}, signature=_signature(robot, np.float64),
+                             input_example=np.asarray(example_q, dtype=np.float64),
+                             metadata=_model_metadata(robot, family, region),
                              pip_requirements=[f"ikpipe=={__version__}", f"mlflow=={mlflow.__version__}"],
                              registered_model_name=register)
         return info.model_uri
+
+    def log_onnx_model(self, onnx_path, robot, family: str, region, dtype: str) -> str:
+        """Log the exported ONNX graph ``onnx_path`` (input ``q`` (N, dof), output ``pinv`` (N, dof·task), in
+        ``dtype`` float32 or float64) as the MLflow Model ``onnx_model`` of this run, MLflow's onnx flavor
+        (its pyfunc runs onnxruntime; nothing of ikpipe is needed to load it), with :meth:`log_model`'s
+        signature layout and metadata. Returns its URI."""
+        import mlflow.onnx
+        import onnx
+        from mlflow.models import Model
+
+        with self._logging_environment():
+            info = Model.log(None, mlflow.onnx, name="onnx_model", run_id=self.run_id,
+                             onnx_model=onnx.load(str(onnx_path)), signature=_signature(robot, np.dtype(dtype)),
+                             metadata={**_model_metadata(robot, family, region), "exported_from": "ikpipe export"},
+                             pip_requirements=[f"onnx=={onnx.__version__}", "onnxruntime",
+                                               f"mlflow=={mlflow.__version__}"])
+        return info.model_uri
+
+    def _logging_environment(self):
+        """The environment under which MLflow's Model.log writes into this run's store and experiment."""
+        experiment_id = self.client.get_run(self.run_id).info.experiment_id
+        return _environment({"MLFLOW_TRACKING_URI": tracking_uri(), "MLFLOW_EXPERIMENT_ID": experiment_id,
+                             "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false"})
+
+
+def _signature(robot, dtype):
+    """q (N, dof) → J† (N, dof·task_dim), both of ``dtype``."""
+    from mlflow.models import ModelSignature
+    from mlflow.types import Schema, TensorSpec
+
+    dtype = np.dtype(dtype)
+    return ModelSignature(inputs=Schema([TensorSpec(dtype, (-1, robot.dof))]),
+                          outputs=Schema([TensorSpec(dtype, (-1, robot.label_dim))]))
+
+
+def _model_metadata(robot, family: str, region) -> dict:
+    """An MLflow Model's metadata: robot, kinematics identity, length unit, family, working region, layout."""
+    return {"robot": robot.name, "kinematics_hash": robot.kinematics_hash, "family": family,
+            "length_unit": robot.length_unit, "working_region": None if region is None else region.to_dict(),
+            "output": f"J+ (N, {robot.label_dim}): row n is J+(q[n]) of shape ({robot.dof}, {robot.task_dim}) "
+                      "flattened row-major"}
 
 
 def check_model_name(name: str) -> None:

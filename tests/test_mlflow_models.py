@@ -123,3 +123,23 @@ def test_a_name_that_cannot_be_registered_is_refused_before_any_work(name, train
     assert not (tmp_path / "o").exists()
     after = len(MlflowClient(uri).search_runs([MlflowClient(uri).get_experiment_by_name("planar3r").experiment_id]))
     assert after == before
+
+
+def test_the_mlp_export_logs_its_onnx_graph_as_an_onnx_flavor_model(trained, monkeypatch):
+    # loadable through MLflow's onnx flavor (onnxruntime, no ikpipe code) and equal to ikpipe's predict
+    folder, uri = trained
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    result = ikpipe("export", "planar3r", "mlp", "--model", folder / "mlp" / "model", "--out", folder / "mlp" / "export",
+                    "--format", "onnx", "--onnx-dtype", "float64")
+    assert result.exit_code == 0, result.output
+    model_uri = f"runs:/{run_id(folder / 'mlp')}/onnx_model"
+    info = mlflow.models.get_model_info(model_uri)
+    assert "onnx" in info.flavors and info.metadata["kinematics_hash"] == PLANAR.kinematics_hash
+    assert info.metadata["working_region"] == dataset_region(folder / "ds.h5").to_dict()
+    inputs, outputs = info.signature.inputs.inputs[0], info.signature.outputs.inputs[0]
+    assert (inputs.type, inputs.shape, outputs.shape) == (np.dtype("float64"), (-1, 3), (-1, 6))
+    q = configurations(40, seed=12)
+    got = mlflow.pyfunc.load_model(model_uri).predict(q)
+    got = np.asarray(got["pinv"] if isinstance(got, dict) else got, dtype=np.float64)
+    want = load_model(folder / "mlp" / "model").predict(q)
+    assert got.shape == want.shape and np.max(np.abs(got - want)) <= 1e-10 * max(1.0, np.max(np.abs(want)))

@@ -102,7 +102,7 @@ def folder(tmp_path, monkeypatch):
 @pytest.mark.parametrize("args, match", [
     (["--trials", "4"], r"dataset data/planar3r/dataset.h5 does not exist; make it with `dvc repro sample@planar3r`"),
     (["--trials", "0", "--data", "x.h5"], r"--trials must be a positive number of trials, got 0"),
-    (["--trials", "4", "--objective", "suite_p95"], r"--objective 'suite_p95' is not available; choose val_mse"),
+    (["--trials", "4", "--objective", "p99"], r"--objective 'p99' is not available; choose val_mse .* suite_p95"),
     (["--trials", "4", "--space", "nowhere.yaml"], r"space file nowhere.yaml"),
 ])
 def test_bad_input_is_one_line_and_exit_2(folder, args, match):
@@ -193,3 +193,32 @@ def test_asha_stops_mlp_trials_early_and_their_runs_end_finished(folder):
     assert len(early) == len(stopped)
     assert all("stopped early" in c.data.tags["mlflow.note.content"] for c in early)
     assert sum("stopped early after" in line for line in lines) == len(stopped)
+
+
+def test_the_suite_objective_is_the_p95_that_ikpipe_eval_reports_for_the_best_values(folder):
+    # the sweep scores each trial on the generalisation suite (open loop) and the best trial's score
+    # is what the eval stage reports for a model trained with the written values
+    from ikpipe.stages.evaluate import run as evaluate_stage
+    from ikpipe.stages.sweep import run_sweep
+    from ikpipe.stages.train import run as train
+
+    data = folder / "data.h5"
+    region = {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8}
+    from ikpipe.region import region_from_spec
+    sample(PLANAR, data, n=400, seed=0, damping=0.01, region=region_from_spec(PLANAR, region, "test"))
+    params = folder / "params.yaml"
+    params.write_text(yaml.safe_dump({
+        "train": {"grnn": {"base_rotation": True, "spread": 0.2}},
+        "eval": {"modes": ["open"], "trajectories": {"planar3r": {"circle": {
+            "radius": 0.1, "center_angle_deg": 0.0, "yaw_deg": 0.0, "tilt_deg": 0.0, "duration": 1.0, "dt": 0.01}}},
+            "suite": {"count": 3, "duration": 2.0}}}), encoding="utf-8")
+    (folder / "space.yaml").write_text("spread: {kind: grid, values: [0.05, 0.3]}\nspread_search: false\n",
+                                       encoding="utf-8")
+    result = run_sweep(PLANAR, "grnn", data, folder / "space.yaml", trials=None, params_path=params,
+                       out=folder / "best.yaml", objective="suite_p95", progress=lambda line: None)
+    scores = [o["score"] for o in result["trials"].values()]
+    assert len(scores) == 2 and scores[0] != scores[1] and result["score"] == min(scores)
+    train(PLANAR, "grnn", data, folder / "best", params_path=folder / "best.yaml")
+    metrics = evaluate_stage(PLANAR, "grnn", folder / "best" / "eval", model_dir=folder / "best" / "model",
+                             data=data, params_path=folder / "best.yaml", plot=False, progress=lambda line: None)
+    assert math.isclose(metrics["suite.open.pos_err_max_p95"], result["score"], rel_tol=1e-12, abs_tol=0)

@@ -74,4 +74,8 @@ def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, 
                 model_run.log_metrics(mlflow_runs.export_summary(fmt, report))
                 model_run.log_artifacts([staging / fmt / name for name in [*report["files"], "verification.json"]],
                                         artifact_path=f"export/{fmt}")
+                if fmt == "onnx":   # also as an MLflow Model of the onnx flavor, loadable without ikpipe
+                    graph = next(name for name in report["files"] if name.endswith(".onnx"))
+                    model_run.log_onnx_model(staging / fmt / graph, robot, family, getattr(model, "region_", None),
+                                             options["onnx_dtype"])
     return reports

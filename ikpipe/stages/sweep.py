@@ -42,10 +42,11 @@ import yaml
 from .. import mlflow_runs
 from ..dataset import dataset_region, read_attrs, read_split
 from ..errors import IkpipeError
+from ..evaluation import EvalPlan, dls_reference, evaluate, plan
 from ..fileio import check_can_create, file_sha256, write_text_atomic
 from ..kinematics import Robot
 from ..models import get_family
-from ..params import read_params, train_hyper
+from ..params import eval_settings, read_params, train_hyper
 from ..region import Region
 from . import to_stderr
 from .inputs import check_made_for
@@ -55,9 +56,11 @@ from ..yamlio import load_yaml_file
 KINDS = ("choice", "grid", "uniform", "loguniform", "int")
 """The kinds of a search-space dimension."""
 
-OBJECTIVES = {"val_mse": "the validation split's MSE of the J† elements (label units)"}
-"""What a sweep can minimise. (The generalisation suite's p95 would need the eval plan and the
-DLS reference per trial: not wired.)"""
+OBJECTIVES = {"val_mse": "the validation split's MSE of the J† elements (label units)",
+              "suite_p95": "the generalisation suite's open-loop p95 of each path's largest position error "
+                           "(robot length unit; eval.suite of the params file)"}
+"""What a sweep can minimise. For ``suite_p95`` the driver tracks the suite's paths with the exact
+DLS once (:func:`_suite_inputs`) and every trial tracks them open loop with its model."""
 
 EPOCH_METRIC = "epoch_val_mse_normalised"
 """The per-epoch validation error a trial reports where its family has one (ASHA's metric)."""
@@ -272,12 +275,30 @@ def _trial(config: dict, payload: dict) -> None:
                          f"MSE (normalised) {seen['val']:.4g}")
             return
         metrics = {**split_metrics(model, xy), "wall_time_s": time.perf_counter() - start}
+        if payload["suite"] is not None:
+            suite_plan, reference, damping = payload["suite"]
+            found, _ = evaluate(robot, model.predict, suite_plan, damping, timing=False, region=region,
+                                reference=reference)
+            metrics["suite_p95"] = found["suite.open.pos_err_max_p95"]
         run.log_metrics(mlflow_runs.train_summary(metrics))
         try:
             tune.report({EPOCH_METRIC: seen["val"], payload["objective"]: metrics[payload["objective"]],
                          "mlflow_run_id": run.run_id})
         except SystemExit:   # stopped as this last result arrived: it is the trial's result all the same
             pass
+
+
+def _suite_inputs(robot: Robot, doc: dict, damping: float, region: Region | None, source: str) -> tuple:
+    """What a trial needs to score ``suite_p95``: the params' eval plan for ``robot`` in open loop only
+    (its named trajectories ride along: the lockstep batch tracks them with the suite's paths), the exact
+    DLS's reference tracks (computed here, once) and λ. IkpipeError when the params give the robot no
+    suite."""
+    full = plan(robot, eval_settings(doc, source), source)
+    if full.suite is None:
+        raise IkpipeError(f"--objective suite_p95 needs the generalisation suite: {source} gives "
+                          f"eval.suite.count 0 for {robot.name}; set a count > 0 or use --objective val_mse")
+    suite_plan = EvalPlan(full.settings, ["open"], full.gain, full.trajectories, full.suite, full.dls_null_space)
+    return suite_plan, dls_reference(robot, suite_plan, damping, region), damping
 
 
 def _progress_callback(total: int, space: dict, objective: str, progress: Callable[[str], None]):
@@ -401,6 +422,8 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
     asha = family == "mlp" and len(model.resolve_groups(robot.dof, robot.task_dim)) == 1
     digest = file_sha256(data)
     region = dataset_region(data)
+    suite = (_suite_inputs(robot, doc, float(attrs["damping"]), region, str(params_path or "params.yaml"))
+             if objective == "suite_p95" else None)
     settings = {"family": family, "objective": objective, "trials": trials, "seed": seed,
                 "cpus_per_trial": cpus_per_trial, "max_concurrent": max_concurrent, "asha": asha,
                 "space": {k: (d.__dict__ if isinstance(d, Dimension) else d) for k, d in space.items()}}
@@ -417,7 +440,7 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
             payload = {"cpus": cpus_per_trial, "robot_yaml": robot.source_text, "robot_source": str(robot.name),
                        "region": None if region is None else region.to_dict(), "space": space, "hyper": hyper,
                        "family": family, "xy": xy, "digest": digest, "uri": uri, "parent": parent.record,
-                       "objective": objective, "asha": asha}
+                       "objective": objective, "asha": asha, "suite": suite}
             lines = _progress_callback(trials, space, objective, progress)
             try:
                 _tune(payload, space, trials, size is not None, asha, max_concurrent, cpus_per_trial, seed, lines)
