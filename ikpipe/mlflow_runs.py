@@ -215,8 +215,9 @@ def _experiment_id(client, name: str, uri: str) -> str:
     # A tracking server gives its own default (its proxied store when it serves artifacts).
     location = f"mlflow-artifacts:/{name}" if _sqlite_path(uri) is not None else None
     note = (f"Learned inverse kinematics of {name}: one run per model family (ikpipe train, eval, export) and "
-            "one for the exact DLS reference (family dls). Sort the runs by suite_open_pos_err_max_p95_<unit>; "
-            "each run's description holds its result.")
+            "one for the exact DLS reference (family dls). Sort the runs by the suite's open-loop p95 position "
+            "error, suite_open_pos_err_max_p95 in the robot's length unit (e.g. _m, _inch), as the saved view "
+            "ikpipe does; each run's description holds its result.")   # no <...>: the UI renders it as markup
     return client.create_experiment(name, artifact_location=location, tags={
         "mlflow.experimentKind": EXPERIMENT_KIND, "mlflow.note.content": note})
 
