@@ -507,12 +507,7 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
     all_tags.update({"ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name()})
     run_id = client.create_run(exp_id, tags=all_tags, run_name=f"{robot}-{family}").info.run_id
     try:
-        from mlflow.entities import Param
-
-        flat = flatten_params(params)
-        items = [Param(k, v) for k, v in sorted(flat.items())]
-        for lo in range(0, len(items), 100):   # MLflow accepts at most 100 params per batch
-            client.log_batch(run_id, params=items[lo:lo + 100])
+        _log_params(client, run_id, params)
         yield ModelRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
                                         "family": family})
     except BaseException as exc:

@@ -67,7 +67,8 @@ class Track:
     q ``(K, dof)`` θ_k; pinv ``(K, dof, task)`` the predictor's J†(θ_k); command ``(K, task)`` the task
     velocity fed to J† (ẋ_d in open loop, ẋ_d + K·e in closed loop); qdot ``(K, dof)`` the joint velocity
     actually applied, (θ_{k+1} − θ_k)/Δt (differs from J†·command only where a joint was clamped or a
-    null-space term was added; the last row is that velocity unclamped); clamped ``(K, dof)`` bool, True where step k → k+1 hit a limit.
+    null-space term was added; the last row is that velocity unclamped); clamped ``(K, dof)`` bool,
+    True where step k → k+1 hit a limit.
     """
 
     mode: str
@@ -170,7 +171,7 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
         qdot[:live, k] = (pinv[:live, k] @ command[:live, k, :, None])[:, :, 0]
         if null_space is not None:
             secondary = null_space(q[:live, k])
-            moved = (robot.jacobian(q[:live, k]) @ secondary[:, :, None])
+            moved = robot.jacobian(q[:live, k]) @ secondary[:, :, None]
             qdot[:live, k] += secondary - (pinv[:live, k] @ moved)[:, :, 0]
         going = int(running[k + 1])                                   # paths that take step k → k+1
         if going:

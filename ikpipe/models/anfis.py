@@ -132,7 +132,7 @@ def grid_weights(mus: list[np.ndarray]) -> np.ndarray:
     return w
 
 
-def _input_planes(params: np.ndarray, d: int) -> np.ndarray:
+def _input_planes(params: np.ndarray) -> np.ndarray:
     """Per-rule parameters ``(..., R, d')`` as contiguous planes ``(d', ..., R)``: each input's values
     one contiguous array, so the per-input loops below run on unit-stride data (~1.7× faster than the
     strided slices ``params[..., k]``, the same numbers)."""
@@ -147,7 +147,7 @@ def _against_rules(x: np.ndarray, planes: np.ndarray) -> np.ndarray:
 def cluster_log_weights(x: np.ndarray, centres: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
     """log of the Gaussian rule firing strengths (product AND): centres, sigmas ``(R, d)`` → ``(N, R)``,
     or ``(S, R, d)`` for S systems at once → ``(N, S, R)`` (the same arithmetic per system)."""
-    c, s = _input_planes(centres, x.shape[1]), _input_planes(sigmas, x.shape[1])
+    c, s = _input_planes(centres), _input_planes(sigmas)
     xs = _against_rules(x, c)
     total = np.empty((len(x), *c.shape[1:]))
     z = np.empty_like(total)
@@ -178,7 +178,7 @@ def linear_terms(x: np.ndarray, p: np.ndarray) -> np.ndarray:
 def rule_outputs(x: np.ndarray, consequents: np.ndarray) -> np.ndarray:
     """Linear consequents f_r = p_r · [x, 1]: ``(N, R)`` from ``consequents (R, d+1)``, or ``(N, S, R)``
     from ``(S, R, d+1)``."""
-    p = _input_planes(consequents, x.shape[1])
+    p = _input_planes(consequents)
     xs = _against_rules(x, p)
     total = np.multiply(xs[..., 0], p[0])
     term = np.empty_like(total)
