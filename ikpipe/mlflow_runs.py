@@ -488,6 +488,17 @@ def pyfunc_model():
     return JacobianPinv()
 
 
+def _run_tags(robot: str, family: str, tags: dict | None = None, *, process: bool = True) -> dict[str, str]:
+    """The tags of an ikpipe run of ``robot`` × ``family``: git commit, ikpipe version, robot and family,
+    then ``tags`` (values as strings), then with ``process`` this process's pid and host (what
+    :func:`_fail_orphans` reads to find a run whose process is gone)."""
+    out = {"git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family,
+           **{k: str(v) for k, v in (tags or {}).items()}}
+    if process:
+        out.update({"ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name()})
+    return out
+
+
 @contextmanager
 def start_model_run(robot: str, family: str, params: dict, tags: dict | None = None) -> Iterator[ModelRun]:
     """Create the run for ``robot`` × ``family`` in experiment ``robot`` and yield a :class:`ModelRun`.
@@ -500,12 +511,9 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
     """
     uri = tracking_uri()
     client = _client(uri)
-    all_tags = {"git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family,
-                **{k: str(v) for k, v in (tags or {}).items()}}
     exp_id = _experiment_id(client, robot, uri)
     _fail_orphans(client, exp_id, robot, family)
-    all_tags.update({"ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name()})
-    run_id = client.create_run(exp_id, tags=all_tags, run_name=f"{robot}-{family}").info.run_id
+    run_id = client.create_run(exp_id, tags=_run_tags(robot, family, tags), run_name=f"{robot}-{family}").info.run_id
     try:
         _log_params(client, run_id, params)
         yield ModelRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
@@ -612,8 +620,8 @@ def _robot_run(robot: str, family: str) -> tuple:
                                order_by=["attributes.start_time DESC"])
     if found:
         return client, found[0].info.run_id
-    run_id = client.create_run(exp_id, run_name=f"{robot}-{family}", tags={
-        "git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family}).info.run_id
+    run_id = client.create_run(exp_id, run_name=f"{robot}-{family}",
+                               tags=_run_tags(robot, family, process=False)).info.run_id
     client.set_terminated(run_id, status="FINISHED")
     return client, run_id
 
@@ -797,10 +805,8 @@ def start_sweep_run(robot: str, family: str, settings: dict, tags: dict | None =
     uri = tracking_uri()
     client = _client(uri)
     exp_id = _experiment_id(client, robot, uri)
-    all_tags = {"git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family,
-                "ikpipe.kind": "sweep", "ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name(),
-                **{k: str(v) for k, v in (tags or {}).items()}}
-    run_id = client.create_run(exp_id, tags=all_tags, run_name=f"{robot}-{family}-sweep").info.run_id
+    run_id = client.create_run(exp_id, tags=_run_tags(robot, family, {"ikpipe.kind": "sweep", **(tags or {})}),
+                               run_name=f"{robot}-{family}-sweep").info.run_id
     try:
         _log_params(client, run_id, settings)
         yield SweepRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,

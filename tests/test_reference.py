@@ -1,6 +1,10 @@
 """The DLS reference file: an evaluation that reads the DLS's tracks from ``reference.h5`` gives the
 same metrics as one that tracks the DLS itself, and a file made for other inputs is not used."""
 
+import dataclasses
+import math
+
+import numpy as np
 import pytest
 
 from conftest import trajectories
@@ -42,6 +46,33 @@ def test_a_reference_for_other_inputs_is_not_used(tmp_path):
     # closed-loop tracks, at gain 10, would change the closed-loop metrics)
     assert evaluate(PLANAR, None, plan(PLANAR, other), 0.01, timing=False, region=REGION, reference=stale)[0] == \
         evaluate(PLANAR, None, plan(PLANAR, other), 0.01, timing=False, region=REGION)[0]
+
+
+@pytest.mark.parametrize("modes", [["open"], ["open", "closed"]])
+def test_a_plan_without_named_trajectories_tracks_its_suite_as_the_full_plan_does(modes):
+    # open loop only there is nothing left to batch-track (the suite's open tracks come from selecting
+    # its paths); with closed loop the suite's paths are the whole batch
+    full = plan(PLANAR, eval_settings({"eval": {**SETTINGS, "modes": modes}}))
+    suite_only = dataclasses.replace(full, trajectories=[])
+    ref, want = dls_reference(PLANAR, suite_only, 0.01, REGION), dls_reference(PLANAR, full, 0.01, REGION)
+    assert ref.named == {} and len(want.named) == 2 * len(modes)
+    assert ref.suite_kept == want.suite_kept and len(ref.suite_kept) == 3 and ref.suite_dropped == want.suite_dropped
+    assert set(ref.suite) == set(want.suite) == set(modes)
+    for mode in modes:
+        for got, expected in zip(ref.suite[mode], want.suite[mode], strict=True):
+            for name in ("q", "pinv", "command", "qdot"):
+                np.testing.assert_allclose(getattr(got, name), getattr(expected, name), rtol=0, atol=1e-12)
+            assert np.array_equal(got.clamped, expected.clamped)
+    exact = dls_predictor(PLANAR, 0.01)
+    model = lambda q: exact(q) * 1.02   # noqa: E731  a predictor that is not the DLS
+    lines = []
+    found, results = evaluate(PLANAR, model, suite_only, 0.01, timing=False, region=REGION, reference=ref,
+                              progress=lines.append)
+    expected, _ = evaluate(PLANAR, model, full, 0.01, timing=False, region=REGION, reference=want)
+    assert results == [] and set(found) == {k for k in expected if k.startswith("suite.")}
+    assert all(math.isclose(found[k], expected[k], rel_tol=1e-12, abs_tol=1e-15) for k in found)
+    assert found[f"suite.{modes[-1]}.pos_err_max_p95_ratio"] > 1.0   # the predictor is not the DLS
+    assert any("0 trajectories and 3 suite paths" in line for line in lines)
 
 
 def test_an_unreadable_reference_is_refused_with_advice(tmp_path):

@@ -126,7 +126,10 @@ def dls_reference(robot: Robot, eval_plan: EvalPlan, damping: float, region: Reg
 
 def _track_jobs(robot: Robot, predictor: Predictor, jobs: list[tuple[Trajectory, str]], gain: float,
                 null_space: NullSpace | None = None) -> dict[tuple[str, str], Track]:
-    """Track every (trajectory, mode) of ``jobs`` in one lockstep batch; keyed by (name, mode)."""
+    """Track every (trajectory, mode) of ``jobs`` in one lockstep batch; keyed by (name, mode). No jobs
+    (a plan without named trajectories whose suite is open loop only): no tracks."""
+    if not jobs:
+        return {}
     trks = track_batch(robot, predictor, [traj for traj, _ in jobs], mode=[mode for _, mode in jobs], gain=gain,
                        null_space=null_space)
     return {(traj.name, mode): trk for (traj, mode), trk in zip(jobs, trks)}
@@ -145,7 +148,7 @@ def _evaluate(robot, predictor, eval_plan, damping, *, timing, progress, region_
         jobs = [(traj, mode) for mode in modes for traj in trajs + paths]
         if progress:
             progress(f"tracking {len(trajs)} trajectories and {len(paths)} suite paths, {' and '.join(modes)} "
-                     f"loop, in lockstep ({max(traj.steps for traj, _ in jobs)} steps)")
+                     f"loop, in lockstep ({max((traj.steps for traj, _ in jobs), default=0)} steps)")
         tracks = _track_jobs(robot, model, jobs, gain)
     out: dict[str, float] = {}
     results = {traj.name: TrajectoryResult(traj) for traj in trajs}

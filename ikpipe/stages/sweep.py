@@ -40,7 +40,7 @@ from unittest.mock import patch
 import yaml
 
 from .. import mlflow_runs
-from ..dataset import dataset_region, read_attrs, read_split
+from ..dataset import dataset_region, read_attrs
 from ..errors import IkpipeError
 from ..evaluation import EvalPlan, dls_reference, evaluate, plan
 from ..fileio import check_can_create, file_sha256, write_text_atomic
@@ -50,7 +50,7 @@ from ..params import eval_settings, read_params, train_hyper
 from ..region import Region
 from . import to_stderr
 from .inputs import check_made_for
-from .train import split_metrics
+from .train import split_arrays, split_metrics
 from ..yamlio import load_yaml_file
 
 KINDS = ("choice", "grid", "uniform", "loguniform", "int")
@@ -289,15 +289,14 @@ def _trial(config: dict, payload: dict) -> None:
 
 
 def _suite_inputs(robot: Robot, doc: dict, damping: float, region: Region | None, source: str) -> tuple:
-    """What a trial needs to score ``suite_p95``: the params' eval plan for ``robot`` in open loop only
-    (its named trajectories ride along: the lockstep batch tracks them with the suite's paths), the exact
-    DLS's reference tracks (computed here, once) and λ. IkpipeError when the params give the robot no
-    suite."""
+    """What a trial needs to score ``suite_p95``: the params' eval plan for ``robot`` reduced to the
+    suite in open loop (no named trajectories), the exact DLS's reference tracks (computed here, once)
+    and λ. IkpipeError when the params give the robot no suite."""
     full = plan(robot, eval_settings(doc, source), source)
     if full.suite is None:
         raise IkpipeError(f"--objective suite_p95 needs the generalisation suite: {source} gives "
                           f"eval.suite.count 0 for {robot.name}; set a count > 0 or use --objective val_mse")
-    suite_plan = EvalPlan(full.settings, ["open"], full.gain, full.trajectories, full.suite, full.dls_null_space)
+    suite_plan = EvalPlan(full.settings, ["open"], full.gain, [], full.suite, full.dls_null_space)
     return suite_plan, dls_reference(robot, suite_plan, damping, region), damping
 
 
@@ -414,8 +413,7 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
                           f"`ikpipe sample {robot.name} --params params.yaml --out {data}`")
     attrs = read_attrs(data)
     check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"), kinematics_hash=attrs.get("kinematics_hash"))
-    splits = {s: read_split(data, s) for s in ("train", "val", "test")}
-    xy = {s: (d["q"], d["pinv"].reshape(len(d["q"]), robot.label_dim)) for s, d in splits.items()}
+    xy = split_arrays(data, robot)
     if len(xy["train"][0]) == 0 or len(xy["val"][0]) == 0:
         raise IkpipeError(f"dataset {data} has an empty {'train' if len(xy['train'][0]) == 0 else 'val'} split; a "
                           "sweep trains on train and scores on val: sample with both fractions > 0")

@@ -65,8 +65,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"),
                    kinematics_hash=attrs.get("kinematics_hash"))
     model.check_hyper(robot=robot)
-    splits = {s: read_split(data, s) for s in ("train", "val", "test")}
-    xy = {s: (d["q"], d["pinv"].reshape(len(d["q"]), robot.label_dim)) for s, d in splits.items()}
+    xy = split_arrays(data, robot)
     if len(xy["train"][0]) == 0:
         raise IkpipeError(f"dataset {data} has an empty train split; sample more configurations")
     if len(xy["val"][0]) == 0:
@@ -142,6 +141,14 @@ def fit_memory_bytes(model: Model, robot: Robot, n_train: int) -> int:
     if h["trainer"] == "adam":
         return 8 * (4 * p + 2 * int(h["batch_size"]) * max(widest))
     return 3 * 8 * p * p
+
+
+def split_arrays(data: Path, robot: Robot) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Dataset ``data``'s splits as training arrays, ``{"train"|"val"|"test": (q, y)}``: q the
+    configurations ``(N, dof)`` (rad; a prismatic joint in the robot length unit) and y their J†
+    flattened to the label dimension ``(N, robot.label_dim)``. N may be 0."""
+    splits = {s: read_split(data, s) for s in ("train", "val", "test")}
+    return {s: (d["q"], d["pinv"].reshape(len(d["q"]), robot.label_dim)) for s, d in splits.items()}
 
 
 def split_metrics(model: Model, xy: dict) -> dict:
