@@ -40,6 +40,26 @@ sample:
       reference_deg: [0, 60, -110, 30, 0, 0]
       radius: 12.0
       cone_deg: 25.0
+  # The redundant WAM as the master arm (thesis §3.3, its future work): its own task is the
+  # Titan's teleoperation workspace at the same size around the home pose (the TCP within
+  # 10 in + 2 in = 0.3 m, the tool within 20 + 5 deg), on the home pose's side of the joint
+  # values where sigma_min(J) falls most often over the whole joint box (a scan of 400k
+  # configurations, README: redundant WAM): q2 near 0, q4 near 90 deg (the stretched elbow),
+  # q5 near 0 and q6 near +-90 deg, kept 15 deg away; and the upper-arm rotation q3, the joint
+  # the self-motion turns most (home's null-space direction: q3 1.0, q1 0.78, q5 0.71), within
+  # 30 deg of home's: the minimum-norm DLS never moves along the self-motion on purpose, so
+  # postures far along it are data that tracking from home does not reach.
+  # In it sigma_min(J) >= 0.022 (labels up to ~20).
+  wam7:
+    n: 20000
+    seed: 0
+    damping: 0.01
+    sampler: uniform
+    split: "0.7,0.15,0.15"
+    region:
+      joints_deg: [null, [15, 113], [-30, 30], [-50, 75], [15, 160], [-70, 70], null]
+      radius: 0.3
+      cone_deg: 25.0
 
 train:
   mlp:          # LM (trainlm) on q2, q3 with the base rotation applied exactly
@@ -54,6 +74,7 @@ train:
       # 120 epochs the linear net's validation MSE (normalised) was 8.6e-7 against 2.0e-5 for one
       # 2x24 net on all 36 elements at 150, and the pair costs less per LM epoch than that net
       titan2: {features: sincos, group_columns: [[1, 2, 3], [4, 5, 6]], hidden: [[32, 32], [24, 24]], epochs: 120}
+      wam7: {features: sincos, group_columns: [[1, 2, 3], [4, 5, 6]], hidden: [[32, 32], [24, 24]], epochs: 120}
   rbf:          # newrbe; the thesis' spread 1.0 makes the 7,002² Gaussian matrix singular here
     design: exact
     base_rotation: true
@@ -64,6 +85,7 @@ train:
     seed: 0
     by_robot:
       titan2: {spread_grid: [0.15, 0.2, 0.3, 0.5]}
+      wam7: {spread_grid: [0.3, 0.5, 0.7]}
   grnn:         # newgrnn with the spread chosen on the validation split
     base_rotation: true
     spread_search: true
@@ -72,6 +94,7 @@ train:
     seed: 0
     by_robot:
       titan2: {spread_grid: [0.02, 0.03, 0.05, 0.07, 0.1, 0.2]}
+      wam7: {spread_grid: [0.05, 0.07, 0.1, 0.15, 0.2]}
   anfis:        # beyond the thesis: learn on q2, q3 and rotate exactly (base_rotation), 29 MFs each
     n_mfs: 29
     base_rotation: true
@@ -81,6 +104,7 @@ train:
       # n_rules, epochs and step_size chosen on validation MSE within ~2x the training time (README):
       # 2.9e-7 against 1.4e-5 for 30 rules, 3 epochs, step 0.01
       titan2: {partition: cluster, n_rules: 45, n_mfs: 9, epochs: 10, step_size: 1.6, ridge: 1.0e-6}
+      wam7: {partition: cluster, n_rules: 45, n_mfs: 9, epochs: 10, step_size: 1.6, ridge: 1.0e-6}
   fuzzy_ga:     # GA designs the partition, least squares the rule outputs (README: reconstruction)
     consequents: least_squares
     base_rotation: true
@@ -95,6 +119,9 @@ train:
       # against 0.06 unsmoothed and 0.009 with the characteristic rule base; ~110 s)
       titan2: {consequents: least_squares, shared_partition: true, smoothing: 1.0e-3, mf_bits: 2,
                population: 16, parents: 8, generations: 16}
+      # five inputs: 1 bit per MF count (3 or 5 MFs, up to 3,125 rules) keeps the least squares small
+      wam7: {consequents: least_squares, shared_partition: true, smoothing: 1.0e-3, mf_bits: 1,
+             population: 16, parents: 8, generations: 16}
 
 eval:
   modes: [open, closed]
@@ -119,6 +146,14 @@ eval:
       teleop: {master: wam7, amplitude_deg: [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
                harmonics: [1, 2, 1, 2, 1, 2, 1], motion_scale: 1.0, base_rotation_deg: [0.0, 0.0, 0.0],
                duration: 20.0, dt: 0.005}
+    # wam7: the Titan's 3-D path and circle at the same size in metres (6/4/5 in, r = 5 in) from
+    # the home pose, and the §3.3 master motion itself as the WAM's own path
+    wam7:
+      path3d: {amplitude: [0.1524, 0.1016, 0.127], duration: 20.0, dt: 0.005}
+      circle: {radius: 0.127, center_angle_deg: 90.0, yaw_deg: 0.0, tilt_deg: 0.0, duration: 10.0, dt: 0.005}
+      teleop: {master: wam7, amplitude_deg: [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
+               harmonics: [1, 2, 1, 2, 1, 2, 1], motion_scale: 1.0, base_rotation_deg: [0.0, 0.0, 0.0],
+               duration: 20.0, dt: 0.005}
   # The generalisation suite: seeded random smooth closed paths (3 harmonics, orientation held)
   # from random start configurations inside the dataset's working region, tracked open and
   # closed loop; amplitude bounds the offset, speed the peak linear speed (robot units). Paths
@@ -130,6 +165,7 @@ eval:
     by_robot:
       planar3r: {dt: 0.01, amplitude: 0.3, speed: 0.3}
       titan2: {dt: 0.005, amplitude: 6.0, speed: 6.0}
+      wam7: {dt: 0.005, amplitude: 0.15, speed: 0.15}   # the Titan's, in metres
 
 # export.<family>: formats (text, c, onnx) and the ONNX float type. Every family has text and
 # C exporters, only mlp an ONNX one. DLS labels reach ±1/(2λ) = ±50 near singularities, so a trained net's

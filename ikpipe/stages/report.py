@@ -63,12 +63,22 @@ TARGETS = (
     ("planar3r", family, f"circle.open.{column}", thesis / 10, f"circle {name}, 1/10 of the thesis' {thesis:g}", unit)
     for family in ("rbf", "grnn", "anfis", "fuzzy_ga")
     for column, thesis, (name, unit) in zip(COLUMNS, THESIS_TABLE_6_3[family], COLUMN_NAMES)
+) + tuple(
+    target
+    for traj in ("circle", "path3d", "teleop")
+    for target in (
+        ("wam7", "mlp", f"{traj}.open.pos_err_max_ratio", 10.0, f"{traj} open-loop position error / DLS's own", ""),
+        ("wam7", "mlp", f"{traj}.closed.pos_err_max", 0.001, f"{traj} closed-loop position error", "m"))
 )
 """The project's acceptance targets: the MLP as good as the DLS it imitates (position error within 10 %
 of the DLS's own on the Titan II 3-D path, open and closed loop, on the suite's p95, and on the planar
 circle and rectangle), every Titan II family within 5× the DLS on the 3-D path, every planar family
-within 1 mm in closed loop, and every Table 6-3 maximum of the other families ≤ 1/10 of the thesis':
-robot, family, metric, upper bound, meaning, unit."""
+within 1 mm in closed loop, every Table 6-3 maximum of the other families ≤ 1/10 of the thesis', and on
+the redundant WAM (beyond the thesis) the MLP within 10× the DLS's open-loop drift and within 1 mm in
+closed loop on each of its paths: robot, family, metric, upper bound, meaning, unit."""
+
+THESIS_ROBOTS = ("planar3r", "titan2")
+"""The robots of the thesis' result tables; every other robot evaluated gets a table of its own."""
 
 TALLIES = (("titan2", "path3d.open.pos_err_max_ratio", 1.5, "3-D path open-loop position error / DLS's own"),)
 """Shown below the targets: how many families of a robot have a metric within a bound (robot, metric,
@@ -183,6 +193,38 @@ def _timing_table(entries: list[dict], robot: str) -> list[str]:
     return lines
 
 
+def _other_robots(entries: list[dict]) -> list[str]:
+    """A section per evaluated robot outside the thesis' tables (the redundant WAM, a user's URDF arm):
+    every family × trajectory with its open-loop drift beside the DLS's, the closed-loop error and the
+    suite's p95 ratios."""
+    lines = []
+    for robot in sorted({e["robot"] for e in entries} - set(THESIS_ROBOTS)):
+        rows = [e for e in entries if e["robot"] == robot]
+        unit = next((e["info"].get("length_unit") for e in rows if e["info"].get("length_unit")), "")
+        head = ["Family", "Trajectory", f"open: max position ({unit})", "open / DLS", f"closed: max position ({unit})",
+                "closed / DLS", "max orientation (rad, open)", "clamps (open/closed)", "out-of-region steps open/closed"]
+        lines += [f"## {robot} (beyond the thesis' tables)", "",
+                  "Minimum-norm DLS labels and reference (a redundant arm's self-motion is left to J†); the "
+                  "suite rows are the 95th percentiles over its random paths.", "",
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for e in rows:
+            m = e["metrics"]
+            for traj in sorted({k.split(".")[0] for k in m if k.endswith(".open.pos_err_max")}):
+                lines.append("| " + " | ".join([
+                    e["family"], traj, _fmt(m.get(f"{traj}.open.pos_err_max")),
+                    _fmt(m.get(f"{traj}.open.pos_err_max_ratio")), _fmt(m.get(f"{traj}.closed.pos_err_max")),
+                    _fmt(m.get(f"{traj}.closed.pos_err_max_ratio")), _fmt(m.get(f"{traj}.open.ori_err_max")),
+                    _pair(m, f"{traj}.{{}}.clamps"), _pair(m, f"{traj}.{{}}.outside_steps")]) + " |")
+            if "suite.open.pos_err_max_p95" in m:
+                lines.append("| " + " | ".join([
+                    e["family"], f"suite ({_fmt(m.get('suite.paths'))} paths, p95)",
+                    _fmt(m.get("suite.open.pos_err_max_p95")), _fmt(m.get("suite.open.pos_err_max_p95_ratio")),
+                    _fmt(m.get("suite.closed.pos_err_max_p95")), _fmt(m.get("suite.closed.pos_err_max_p95_ratio")),
+                    "—", _pair(m, "suite.{}.clamps"), _pair(m, "suite.{}.outside_steps")]) + " |")
+        lines.append("")
+    return lines
+
+
 def _summary_table(entries: list[dict]) -> list[str]:
     head = ["Robot", "Trajectory", "Family", "open: max position", "open / DLS", "closed: max position",
             "max orientation (rad, open)", "clamps (open/closed)"]
@@ -291,6 +333,7 @@ def build_report(entries: list[dict]) -> str:
         "so compare ratios, not milliseconds.", "",
         "### Titan II", "", *_timing_table(entries, "titan2"),
         "### 3-DOF planar arm", "", *_timing_table(entries, "planar3r"),
+        *_other_robots(entries),
         "## Model size and per-call time", "",
         "The thesis rejected RBF and GRNN for their neuron counts (one per training sample) and memory.", "",
         *_size_table(entries),
