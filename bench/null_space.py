@@ -6,9 +6,9 @@ at a few gains k, open and closed loop, and prints per path and gain: the smalle
 to its nearest limit as a fraction of its half-range over the path's second half (the first half
 lets the self-motion act), the range cost H = ½ Σ ((q_i − c_i)/h_i)² averaged over the path (what the
 term lowers), the clamped joint-steps, and the largest position error. The paths: a circle and a 3-D path in the WAM's workspace and the
-teleoperation master motion itself (the §3.3 master joint motion, as the WAM's own path).
+teleoperation master motion itself: the study's WAM paths, ``eval.trajectories.wam7`` of params.yaml.
 
-    python bench/null_space.py [--gains 0,0.5,2,8]
+    python bench/null_space.py [--gains 0,0.5,2,8] [--params params.yaml]
 """
 
 from __future__ import annotations
@@ -19,18 +19,11 @@ import numpy as np
 
 from ikpipe.evaluation.metrics import error_curves
 from ikpipe.evaluation.rollout import dls_predictor, joint_limit_velocity, track
-from ikpipe.evaluation.trajectories import build
+from ikpipe.evaluation.trajectories import build_all
 from ikpipe.kinematics import load_robot
+from ikpipe.params import eval_settings, read_params
 
 DAMPING = 0.01
-PATHS = {
-    "circle": {"radius": 0.1, "center_angle_deg": 0.0, "yaw_deg": 0.0, "tilt_deg": 0.0, "duration": 10.0,
-               "dt": 0.005},
-    "path3d": {"amplitude": [0.1, 0.08, 0.1], "duration": 20.0, "dt": 0.005},
-    "teleop": {"master": "wam7", "amplitude_deg": [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
-               "harmonics": [1, 2, 1, 2, 1, 2, 1], "motion_scale": 1.0, "base_rotation_deg": [0.0, 0.0, 0.0],
-               "duration": 20.0, "dt": 0.005},
-}
 
 
 def margin(robot, q: np.ndarray) -> float:
@@ -50,13 +43,15 @@ def range_cost(robot, q: np.ndarray) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--gains", default="0,0.5,2,8", help="null-space gains k (rad²/s), comma-separated")
+    parser.add_argument("--params", default="params.yaml", help="the params file whose eval.trajectories.wam7 to track")
     args = parser.parse_args()
     robot = load_robot("wam7")
+    paths = build_all(robot, eval_settings(read_params(args.params), args.params), args.params)
     dls = dls_predictor(robot, DAMPING)
     gains = [float(g) for g in args.gains.split(",")]
     print(f"{'path':8} {'mode':6} {'gain':>6} {'min margin':>11} {'mean H':>7} {'clamps':>7} {'max pos err mm':>15}")
-    for name, spec in PATHS.items():
-        traj = build(robot, name, spec)
+    for traj in paths:
+        name = traj.name
         for mode in ("open", "closed"):
             for gain in gains:
                 term = joint_limit_velocity(robot, gain) if gain > 0 else None

@@ -94,7 +94,8 @@ def test_report_gives_robots_beyond_the_thesis_a_section_and_targets(tmp_path):
     make_data(tmp_path)
     wam_mlp = {**errors("circle", 0.3, 0.01, 0.002, 0.0021, 0.0004, 3.9), "circle.closed.pos_err_max_ratio": 1.7,
                "circle.open.ori_err_max": 0.002, "circle.open.outside_steps": 5, "circle.closed.outside_steps": 0,
-               **errors("teleop", 0.2, 0.01, 0.002, 0.0012, 0.0021, 12.5), **suite(0.004, 2.5, 0.0003, 1.4)}
+               **errors("teleop", 0.2, 0.01, 0.002, 0.0012, 0.0021, 12.5), "teleop.open.outside_steps": 1119,
+               **suite(0.004, 2.5, 0.0003, 1.4)}
     write_eval(tmp_path, "wam7", "mlp", wam_mlp)
     write_eval(tmp_path, "wam7", "dls", errors("circle", 0.0, 0.0, 1e-4, 0.00054, 2e-5, 1.0))
     text = build_report(collect(tmp_path))
@@ -104,7 +105,7 @@ def test_report_gives_robots_beyond_the_thesis_a_section_and_targets(tmp_path):
     assert rows[0].startswith("| Family | Trajectory | open: max position (m) | open / DLS |")
     assert rows[1] == "| dls | circle | 0.00054 | 1 | 2e-05 | — | — | 0/0 | —/— |"
     assert rows[2] == "| mlp | circle | 0.0021 | 3.9 | 0.0004 | 1.7 | 0.002 | 0/0 | 5/0 |"
-    assert rows[3] == "| mlp | teleop | 0.0012 | 12.5 | 0.0021 | — | — | 0/0 | —/— |"
+    assert rows[3] == "| mlp | teleop | 0.0012 | 12.5 | 0.0021 | — | — | 0/0 | 1119/— |"   # counts in full
     assert rows[4] == "| mlp | suite (24 paths, p95) | 0.004 | 2.5 | 0.0003 | 1.4 | — | 0/2 | 0/0 |"
     assert "| wam7 | mlp | circle open-loop position error / DLS's own (`circle.open.pos_err_max_ratio`) " \
            "| ≤ 10 | 3.9 | met |" in text

@@ -121,7 +121,11 @@ def _check_metrics(path: Path, metrics, info, advice: str) -> None:
 
 
 def _fmt(value) -> str:
-    return "—" if value is None else f"{value:.3g}"
+    if value is None:
+        return "—"
+    if float(value).is_integer() and abs(value) >= 1000:
+        return str(int(value))      # step counts in full, not 1.12e+03
+    return f"{value:.3g}"
 
 
 def _error_table(entries: list[dict], robot: str, traj: str, thesis: dict, units: tuple[str, ...]) -> list[str]:
