@@ -137,13 +137,36 @@ def test_titan_circle_turns_once_about_a_centre_at_center_angle_deg():
 
 def test_every_robot_gets_the_trajectories_params_yaml_defines_in_its_order():
     settings = eval_settings(read_params(REPO / "params.yaml"))
-    for robot in (PLANAR, TITAN):
+    for robot in (PLANAR, TITAN, WAM):
         built = build_all(robot, settings)
         assert [t.name for t in built] == list(STUDY_TRAJECTORIES[robot.name])
         for traj in built:
             definition = STUDY_TRAJECTORIES[robot.name][traj.name]
             assert traj.kind == definition.get("kind", traj.name) and traj.dt == definition["dt"]
             assert traj.steps == round(definition["duration"] / definition["dt"]) + 1
+
+
+def test_the_wams_teleop_path_is_the_master_motion_through_its_own_kinematics():
+    # slave = master, motion scale 1, no base rotation: the commanded pose is FK of the §3.3 joint
+    # motion q(t) = home + a (1 - cos(2π n t / T)) / 2, written out here
+    spec = STUDY_TRAJECTORIES["wam7"]["teleop"]
+    traj = build(WAM, "teleop", spec)
+    w = 2 * math.pi * np.array(spec["harmonics"]) / spec["duration"]
+    q = WAM.home + np.radians(spec["amplitude_deg"]) * 0.5 * (1 - np.cos(np.outer(traj.t, w)))
+    pose = WAM.fk(q)
+    np.testing.assert_allclose(traj.x_d[:, :3], pose[:, :3, 3], atol=1e-12)
+    np.testing.assert_allclose(traj.R_d, pose[:, :3, :3], atol=1e-12)
+    # and its Cartesian velocity is the finite difference of that pose (central, interior steps)
+    central = (pose[2:, :3, 3] - pose[:-2, :3, 3]) / (2 * traj.dt)
+    np.testing.assert_allclose(traj.xdot_d[1:-1, :3], central, atol=1e-5)
+
+
+def test_the_wams_study_paths_stay_in_its_task_ball():
+    # params.yaml's WAM region: the TCP within 0.3 m of the home pose's
+    radius = read_params(REPO / "params.yaml")["sample"]["wam7"]["region"]["radius"]
+    home_tcp = WAM.fk(WAM.home)[0, :3, 3]
+    for traj in build_all(WAM, eval_settings(read_params(REPO / "params.yaml"))):
+        assert np.linalg.norm(traj.x_d[:, :3] - home_tcp, axis=1).max() < radius, traj.name
 
 
 def test_a_null_trajectory_is_dropped_and_a_kind_may_differ_from_the_name():
