@@ -212,21 +212,35 @@ def _other_robots(entries: list[dict]) -> list[str]:
                   "suite rows are the 95th percentiles over its random paths.", "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for e in rows:
-            m = e["metrics"]
-            for traj in sorted({k.split(".")[0] for k in m if k.endswith(".open.pos_err_max")}):
-                lines.append("| " + " | ".join([
-                    e["family"], traj, _fmt(m.get(f"{traj}.open.pos_err_max")),
-                    _fmt(m.get(f"{traj}.open.pos_err_max_ratio")), _fmt(m.get(f"{traj}.closed.pos_err_max")),
-                    _fmt(m.get(f"{traj}.closed.pos_err_max_ratio")), _fmt(m.get(f"{traj}.open.ori_err_max")),
-                    _pair(m, f"{traj}.{{}}.clamps"), _pair(m, f"{traj}.{{}}.outside_steps")]) + " |")
-            if "suite.open.pos_err_max_p95" in m:
-                lines.append("| " + " | ".join([
-                    e["family"], f"suite ({_fmt(m.get('suite.paths'))} paths, p95)",
-                    _fmt(m.get("suite.open.pos_err_max_p95")), _fmt(m.get("suite.open.pos_err_max_p95_ratio")),
-                    _fmt(m.get("suite.closed.pos_err_max_p95")), _fmt(m.get("suite.closed.pos_err_max_p95_ratio")),
-                    "—", _pair(m, "suite.{}.clamps"), _pair(m, "suite.{}.outside_steps")]) + " |")
+            for label, c in _path_rows(e["metrics"]):
+                lines.append("| " + " | ".join([e["family"], label, c["open"], c["open_ratio"], c["closed"],
+                                                c["closed_ratio"], c["orientation"], c["clamps"], c["outside"]]) + " |")
         lines.append("")
     return lines
+
+
+def _trajectories(metrics: dict) -> list[str]:
+    """The named trajectories an evaluation's metrics hold, sorted."""
+    return sorted({k.split(".")[0] for k in metrics if k.endswith(".open.pos_err_max")})
+
+
+def _path_rows(metrics: dict) -> list[tuple[str, dict[str, str]]]:
+    """(row label, formatted cells) per named trajectory of ``metrics`` and, when evaluated, for the
+    suite (its p95 figures): cells open, open_ratio, closed, closed_ratio (largest position errors and
+    their ratios to the DLS's), orientation (open loop; none for the suite), clamps and outside
+    (open/closed pairs)."""
+    def cells(prefix: str, stat: str, orientation: str) -> dict[str, str]:
+        return {"open": _fmt(metrics.get(f"{prefix}.open.pos_err_max{stat}")),
+                "open_ratio": _fmt(metrics.get(f"{prefix}.open.pos_err_max{stat}_ratio")),
+                "closed": _fmt(metrics.get(f"{prefix}.closed.pos_err_max{stat}")),
+                "closed_ratio": _fmt(metrics.get(f"{prefix}.closed.pos_err_max{stat}_ratio")),
+                "orientation": orientation, "clamps": _pair(metrics, f"{prefix}.{{}}.clamps"),
+                "outside": _pair(metrics, f"{prefix}.{{}}.outside_steps")}
+
+    rows = [(traj, cells(traj, "", _fmt(metrics.get(f"{traj}.open.ori_err_max")))) for traj in _trajectories(metrics)]
+    if "suite.open.pos_err_max_p95" in metrics:
+        rows.append((f"suite ({_fmt(metrics.get('suite.paths'))} paths, p95)", cells("suite", "_p95", "—")))
+    return rows
 
 
 def _summary_table(entries: list[dict]) -> list[str]:
@@ -234,17 +248,9 @@ def _summary_table(entries: list[dict]) -> list[str]:
             "max orientation (rad, open)", "clamps (open/closed)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for e in entries:
-        m = e["metrics"]
-        for traj in sorted({k.split(".")[0] for k in m if k.endswith(".open.pos_err_max")}):
-            lines.append("| " + " | ".join([
-                e["robot"], traj, e["family"], _fmt(m.get(f"{traj}.open.pos_err_max")),
-                _fmt(m.get(f"{traj}.open.pos_err_max_ratio")), _fmt(m.get(f"{traj}.closed.pos_err_max")),
-                _fmt(m.get(f"{traj}.open.ori_err_max")), _pair(m, f"{traj}.{{}}.clamps")]) + " |")
-        if "suite.open.pos_err_max_p95" in m:
-            lines.append("| " + " | ".join([
-                e["robot"], f"suite ({_fmt(m.get('suite.paths'))} paths, p95)", e["family"],
-                _fmt(m.get("suite.open.pos_err_max_p95")), _fmt(m.get("suite.open.pos_err_max_p95_ratio")),
-                _fmt(m.get("suite.closed.pos_err_max_p95")), "—", _pair(m, "suite.{}.clamps")]) + " |")
+        for label, c in _path_rows(e["metrics"]):
+            lines.append("| " + " | ".join([e["robot"], label, e["family"], c["open"], c["open_ratio"], c["closed"],
+                                            c["orientation"], c["clamps"]]) + " |")
     return lines + [""]
 
 
@@ -373,7 +379,7 @@ def _write_report_files(entries: list[dict], out_dir: Path) -> None:
     for e in entries:
         m = e["metrics"]
         unit = e["info"].get("length_unit", "")
-        for traj in sorted({k.split(".")[0] for k in m if k.endswith(".open.pos_err_max")}):
+        for traj in _trajectories(m):
             rows.append({"label": f"{e['robot']} {traj}", "family": e["family"], "unit": unit,
                          "open": m.get(f"{traj}.open.pos_err_max"), "closed": m.get(f"{traj}.closed.pos_err_max")})
     plots.family_comparison(rows, out_dir / "families.png")
