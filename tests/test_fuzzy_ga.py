@@ -92,16 +92,19 @@ def test_memberships_equal_skfuzzy_trimf():
         np.testing.assert_allclose(got[:, j], skfuzzy.trimf(x, feet[j:j + 3]), atol=1e-14)
 
 
-def test_inference_is_the_weighted_average_of_rule_consequents():
+@pytest.mark.parametrize("sizes", [(3, 5), (4, 2, 3)])
+def test_inference_is_the_weighted_average_of_rule_consequents(sizes):
     rng = np.random.default_rng(2)
-    centres = [mf_centres(3, 0.7, 1), mf_centres(5, 0.4, -1)]
-    table = rng.normal(size=(3, 5))
-    x = rng.uniform(-1, 1, (200, 2))
+    centres = [mf_centres(n, 0.7 if i % 2 else 0.4, (-1) ** i) for i, n in enumerate(sizes)]
+    table = rng.normal(size=sizes)
+    x = rng.uniform(-1, 1, (200, len(sizes)))
     feet = [np.concatenate([[c[0]], c, [c[-1]]]) for c in centres]
     mu = [np.stack([skfuzzy.trimf(x[:, i], feet[i][j:j + 3]) for j in range(len(c))], axis=1)
           for i, c in enumerate(centres)]
-    w = mu[0][:, :, None] * mu[1][:, None, :]                    # product AND over every rule
-    want = np.einsum("nab,ab->n", w, table) / w.sum(axis=(1, 2))
+    w = mu[0]                                                    # product AND over every rule
+    for m in mu[1:]:
+        w = (w[..., None] * m.reshape((len(x),) + (1,) * (w.ndim - 1) + (-1,)))
+    want = np.sum(w * table, axis=tuple(range(1, w.ndim))) / w.sum(axis=tuple(range(1, w.ndim)))
     np.testing.assert_allclose(infer(x, centres, table), want, atol=1e-12)
 
 
@@ -154,6 +157,19 @@ def test_seeded_ga_best_fitness_never_decreases_and_improves():
                                 mutation_probability=0.05, elitism=2, consequents="characteristic", seed=3)
     np.testing.assert_array_equal(again, bits)
     assert history2 == history
+
+
+def test_parallel_workers_give_the_same_model():
+    q, y = _data()
+    steps = []
+    hyper = {"generations": 3, "population": 8, "parents": 4}
+    one = get_family("fuzzy_ga")(workers=1, **hyper).fit(q, y)
+    two = get_family("fuzzy_ga")(workers=2, **hyper).fit(q, y, callback=lambda g, m: steps.append(m))
+    np.testing.assert_array_equal(one.predict(q), two.predict(q))
+    np.testing.assert_array_equal(one.submodels_[0]["chromosomes"], two.submodels_[0]["chromosomes"])
+    # every system's generations reach the caller, each under its own keys
+    assert sorted({m["system"] for m in steps}) == [0, 1] and len(steps) == 6
+    assert all(f"s{m['system']}.best_fitness" in m for m in steps)
 
 
 @pytest.mark.parametrize("consequents", ["characteristic", "least_squares"])

@@ -31,19 +31,12 @@ is kept. If the weights of all rules vanish at an input (outside every triangle)
 the output is 0, the middle of the output range (MATLAB ``evalfis`` does the same).
 
 Systems are independent, so with ``workers > 1`` they train in parallel processes
-(spawned: a script that calls ``fit`` needs the usual ``if __name__ == "__main__":``
-guard); results do not depend on the number of workers.
+(parallel.py); results do not depend on the number of workers.
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing
-import os
-import queue as queue_module
-import threading
-import time
-from concurrent.futures import ProcessPoolExecutor
 from typing import Callable
 
 import numpy as np
@@ -52,6 +45,7 @@ import scipy.sparse
 from ..errors import IkpipeError
 from .base import Model, register_family
 from .fuzzy_numerics import ordered_sum, solve_normal_equations
+from .parallel import run_jobs
 
 _CHUNK = 4096          # rows per chunk: bounds the (chunk, rules) work arrays
 
@@ -389,37 +383,10 @@ def train_system(x: np.ndarray, y: np.ndarray, premise, *, epochs: int, step_siz
     return best[0], best[1], history
 
 
-# -- parallel training of several systems ----------------------------------------------------------------
-
-_progress_queue = None
-
-
-def _worker_init(progress_queue) -> None:
-    global _progress_queue
-    from threadpoolctl import threadpool_limits
-
-    threadpool_limits(1)     # one BLAS thread per process: the processes are the parallelism
-    _progress_queue = progress_queue
-    parent = os.getppid()
-
-    def exit_with_parent():  # a killed trainer must not leave workers computing
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=exit_with_parent, daemon=True).start()
-
-
-def _train_job(job: dict):
-    """One system in a worker or in-process: ``job`` holds arrays and settings (picklable)."""
-    report = None
-    if _progress_queue is not None:
-        k = job["index"]
-        report = lambda epoch, metrics: _progress_queue.put((k, epoch, metrics))
-    return _train_one(job, report)
-
+# -- one system per job (run_jobs trains them in parallel processes) ----------------------------------
 
 def _train_one(job: dict, report):
+    """Train one system: ``job`` holds its arrays and settings (picklable, for the workers)."""
     x, y, val = job["x"], job["y"], job["val"]
     if job["partition"] == "grid":
         lo, hi = x.min(axis=0), x.max(axis=0)
@@ -441,30 +408,7 @@ def train_systems(jobs: list[dict], workers: int, callback: Callable[[int, dict]
         if callback is not None:
             callback(epoch, {"system": k, **{f"s{k}.{name}": v for name, v in metrics.items()}})
 
-    if workers <= 1 or len(jobs) == 1:
-        return [_train_one(job, lambda e, m, k=k: forward(k, e, m)) for k, job in enumerate(jobs)]
-    # spawn, not fork: the parent may hold threads (MLflow, BLAS) that a fork would copy mid-state
-    ctx = multiprocessing.get_context("spawn")
-    progress = ctx.Queue()
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                               initializer=_worker_init, initargs=(progress,))
-    try:
-        futures = [pool.submit(_train_job, {**job, "index": k}) for k, job in enumerate(jobs)]
-        while not all(f.done() for f in futures) or not progress.empty():
-            try:
-                forward(*progress.get(timeout=0.2))
-            except queue_module.Empty:
-                pass
-        return [f.result() for f in futures]
-    except BaseException:
-        # an interrupt (SIGTERM, Ctrl-C) or a failed system: stop the workers now instead of waiting for
-        # every queued system. Killing them first makes the executor see a broken pool, so the shutdown
-        # below returns at once. (Python 3.14 has pool.terminate_workers(); 3.11 keeps them in _processes.)
-        for worker in list(pool._processes.values()):
-            worker.terminate()
-        raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    return run_jobs(_train_one, jobs, workers, forward)
 
 
 # -- the model family ----------------------------------------------------------------------------------

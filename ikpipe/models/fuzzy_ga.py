@@ -86,6 +86,7 @@ import numpy as np
 from ..errors import IkpipeError
 from .base import Model, register_family
 from .fuzzy_numerics import ordered_sum, solve_banded_spd, solve_normal_equations
+from .parallel import run_jobs
 
 MF_BITS = 2                        # thesis: two bits per variable for the number of MFs
 MF_COUNTS = (3, 5, 7, 9)
@@ -219,20 +220,18 @@ def rule_table(params: dict, universe) -> np.ndarray:
 def interpolation_weights(x: np.ndarray, centres: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Fired rules and their strengths for Ruspini triangles: ``(N, 2^d)`` flat rule indices
     (first input slowest) and weights ∏ μ (which sum to 1 per sample)."""
-    d = len(centres)
     strides = np.cumprod([1] + [len(c) for c in centres[::-1]])[:-1][::-1]
-    segments, lams = [], []
+    n = len(x)
+    idx, wts = np.zeros((n, 1), dtype=np.int64), np.ones((n, 1))
+    # corner bit i (most significant first) selects the upper MF of input i: each input doubles
+    # the corners, (N, 2^i) -> (N, 2^(i+1)), so the products build up left to right as a product
+    # over all d factors at once would, at a fifth of the cost on six inputs (the GA's fitness)
     for i, c in enumerate(centres):
         j = np.clip(np.searchsorted(c, x[:, i], side="right") - 1, 0, len(c) - 2)
-        lams.append(np.clip((x[:, i] - c[j]) / (c[j + 1] - c[j]), 0.0, 1.0))
-        segments.append(j * strides[i])
-    base = np.sum(segments, axis=0)
-    # corner bit i (most significant first) selects the upper MF of input i; one array op
-    # over all 2^d corners (a Python loop over corners dominated single-configuration calls)
-    upper = (np.arange(2**d)[:, None] >> np.arange(d - 1, -1, -1)[None, :]) & 1      # (2^d, d)
-    idx = base[:, None] + upper @ np.asarray(strides, dtype=np.int64)
-    lam = np.stack(lams, axis=1)[:, None, :]                                        # (N, 1, d)
-    wts = np.where(upper[None].astype(bool), lam, 1.0 - lam).prod(axis=2)
+        lam = np.clip((x[:, i] - c[j]) / (c[j + 1] - c[j]), 0.0, 1.0)[:, None]
+        lower = idx + (j * strides[i])[:, None]
+        idx = np.stack([lower, lower + strides[i]], axis=2).reshape(n, -1)
+        wts = np.stack([wts * (1.0 - lam), wts * lam], axis=2).reshape(n, -1)
     return idx, wts
 
 
@@ -387,6 +386,12 @@ def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, p
     return np.asarray(best, dtype=np.int64), history, per_generation
 
 
+def _evolve_job(job: dict, report):
+    """:func:`evolve` for one design: ``job`` holds its data and settings (picklable, for the workers)."""
+    settings = {key: value for key, value in job.items() if key not in ("x", "y")}
+    return evolve(job["x"], job["y"], report=report, **settings)
+
+
 # -- the model family ----------------------------------------------------------------------------------
 
 @register_family
@@ -399,7 +404,9 @@ class FuzzyGA(Model):
     ``mf_bits`` (bits per MF count: 2 as the thesis gives 3…9 MFs, 4 gives 3…33);
     with least-squares consequents also ``smoothing`` (weight of the second-difference
     penalty on the rule tables relative to mean(diag AᵀA); 0: none) and
-    ``shared_partition`` (one GA and one input partition per output group).
+    ``shared_partition`` (one GA and one input partition per output group); ``workers``
+    processes run the GAs of a group's systems side by side (parallel.py; every run has its
+    own seed, so the model does not depend on the number of workers).
 
     After a fit, ``fit_timing_`` holds the GA's wall-clock figures, one mapping per group shaped like
     ``fit_info_`` (``seconds_per_generation``, per system or for the shared partition); they differ
@@ -418,11 +425,12 @@ class FuzzyGA(Model):
         "mf_bits": MF_BITS,
         "smoothing": 0.0,
         "shared_partition": False,
+        "workers": 2,
     }
 
     def _check_family_hyper(self) -> None:
         h = self.hyper
-        for key in ("generations", "population", "parents", "elitism"):
+        for key in ("generations", "population", "parents", "elitism", "workers"):
             if isinstance(h[key], bool) or not isinstance(h[key], int) or h[key] < 1:
                 raise IkpipeError(f"fuzzy_ga: {key} must be a positive integer, got {h[key]!r}")
         if h["population"] < 2 or not h["parents"] <= h["population"] or not h["elitism"] <= h["population"]:
@@ -468,26 +476,30 @@ class FuzzyGA(Model):
         shared = h["shared_partition"]
         # one design (GA run) per element, or one for the whole group sharing a partition
         designs = [list(range(y.shape[1]))] if shared else [[k] for k in range(y.shape[1])]
+        # y[:, pick]: (N, m) for a shared partition, else (N,)
+        picks = [cols if shared else cols[0] for cols in designs]
+        jobs = [{"x": x, "y": y[:, pick], "generations": h["generations"], "population": h["population"],
+                 "parents": h["parents"], "mutation_probability": float(h["mutation_probability"]),
+                 "elitism": h["elitism"], "consequents": h["consequents"], "seed": seed * 1000 + cols[0],
+                 "mf_bits": h["mf_bits"], "smoothing": float(h["smoothing"])} for cols, pick in zip(designs, picks)]
+
+        def forward(k, generation, metrics):
+            # keys s<k>.best_fitness etc.: one curve per system in MLflow (one per group if shared)
+            if callback is not None:
+                callback(generation, metrics if shared else
+                         {"system": k, **{f"s{k}.{name}": v for name, v in metrics.items()}})
+
         chromosomes, centres, tables, universes, info, timing = [], [], [], [], [], []
         group_info, group_timing = {}, {}
         if group == 0:
             self.fit_timing_ = []
         # one BLAS thread: the fitness is mostly banded Cholesky factorisations of a few thousand
         # unknowns, and on a 2-core machine shared with other work OpenBLAS' threads made the
-        # titan2 GA 8x slower (935 s against 113 s)
+        # titan2 GA 8x slower (935 s against 113 s); the GA runs are the parallelism
         with threadpool_limits(1):
-            for cols in designs:
-                k = cols[0]
-                pick = cols if shared else k      # y[:, pick]: (N, m) for a shared partition, else (N,)
+            runs = run_jobs(_evolve_job, jobs, h["workers"], forward)
+            for cols, pick, (bits, history, per_gen) in zip(designs, picks, runs):
                 target = y[:, pick]
-                # keys s<k>.best_fitness etc.: one curve per system in MLflow (one per group if shared)
-                report = callback if shared or callback is None else (
-                    lambda g, m, k=k: callback(g, {"system": k, **{f"s{k}.{name}": v for name, v in m.items()}}))
-                bits, history, per_gen = evolve(
-                    x, target, generations=h["generations"], population=h["population"], parents=h["parents"],
-                    mutation_probability=float(h["mutation_probability"]), elitism=h["elitism"],
-                    consequents=h["consequents"], seed=seed * 1000 + k, mf_bits=h["mf_bits"],
-                    smoothing=float(h["smoothing"]), report=report)
                 universe = None if shared else output_universe(target)
                 c, table = build_system(decode(bits, x.shape[1], h["mf_bits"]), x, target, universe,
                                         h["consequents"], float(h["smoothing"]))
