@@ -8,6 +8,30 @@
 # The robots are the keys of params.yaml's `sample` (one list): `foreach: ${sample}` and
 # `matrix: robot: ${sample}` (a matrix over a mapping iterates over its keys) both expand them.
 stages:
+  # A robot declared by its URDF in params.yaml's `urdf_robots` (its key the study's robot name):
+  # the chain written as the robot file every later stage of that robot reads (ikpipe/robots/<key>.yaml,
+  # a DVC output, so editing the URDF or its base/tip reruns the robot's stages).
+  robot:
+    foreach: ${urdf_robots}
+    do:
+      cmd: >-
+        ikpipe robot ${item.urdf} --base ${item.base} --tip ${item.tip} --task ${item.task}
+        --length-unit ${item.length_unit} --name ${key} --out ikpipe/robots/${key}.yaml
+      deps:
+        - ${item.urdf}
+        - ikpipe/__init__.py
+        - ikpipe/cli.py
+        - ikpipe/interrupts.py
+        - ikpipe/errors.py
+        - ikpipe/fileio.py
+        - ikpipe/kinematics.py
+        - ikpipe/urdf.py
+        - ikpipe/yamlio.py
+        - ikpipe/stages/__init__.py
+        - ikpipe/stages/inputs.py
+      outs:
+        - ikpipe/robots/${key}.yaml
+
   sample:
     foreach: ${sample}
     do:

@@ -6,6 +6,13 @@
 
 families: [mlp, rbf, grnn, anfis, fuzzy_ga]
 
+# Robots declared by their URDF: each key becomes the robot file ikpipe/robots/<key>.yaml
+# (dvc.yaml's robot stage, `ikpipe robot`) for the study robot of the same key in `sample`
+# (add it there, and its eval trajectories). Every field is required; URDF lengths are metres:
+#   urdf_robots:
+#     myarm: {urdf: robots/myarm.urdf, base: base_link, tip: tool0, task: "x,y,z", length_unit: m}
+urdf_robots: {}
+
 # The study's robots are the keys of `sample`: one entry per robot, which every dvc.yaml stage
 # iterates over (add a robot here and it is sampled, trained, evaluated and exported). `region`
 # is the working region the dataset is drawn from and the models are trusted in

@@ -126,12 +126,12 @@ def parse_fractions(text: str, what: str) -> tuple[float, ...]:
 
 
 def load_arm(robot: str, base: str | None = None, tip: str | None = None, task: str | None = None,
-             length_unit: str | None = None):
+             length_unit: str | None = None, name: str | None = None):
     """The robot of a command's ROBOT argument and URDF options (:func:`ikpipe.kinematics.load_robot`)."""
     from .kinematics import load_robot
 
-    options = {key: value for key, value in (("base", base), ("tip", tip), ("length_unit", length_unit))
-               if value is not None}
+    options = {key: value for key, value in (("base", base), ("tip", tip), ("length_unit", length_unit),
+                                             ("name", name)) if value is not None}
     if task is not None:
         options["task"] = [row.strip() for row in task.split(",")]
     return load_robot(robot, **options)
@@ -259,11 +259,12 @@ def report_command(
     out: Annotated[Path, typer.Option("--out", help="Output folder for report.md, summary.json, families.png.")] = Path("reports"),
     data_root: Annotated[Path, typer.Option("--data-root", help="Folder holding <robot>/<family>/eval/metrics.json.")] = Path("data"),
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Also log the report to a run <robot>-report in each robot's MLflow experiment.")] = False,
+    thesis_setup: Annotated[Path | None, typer.Option("--thesis-setup", help="Data root of a run of params/thesis.yaml: adds the thesis / its setup / ours tables.")] = None,
 ):
     """Collect every robot × family evaluation into Table 6-3 / 6-4 style Markdown and a comparison figure."""
     from .stages.report import write_report
 
-    paths = write_report(data_root, out, mlflow=mlflow)
+    paths = write_report(data_root, out, mlflow=mlflow, thesis_setup_root=thesis_setup)
     err_console.print(f"wrote {', '.join(str(p) for p in paths)}", highlight=False)
 
 
@@ -317,13 +318,14 @@ def robot_command(
     tip: TipOption = None,
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
+    name: Annotated[str | None, typer.Option("--name", help="URDF only: the robot's name in the file (default: the URDF's robot name); the study's robot key for dvc.yaml's robot stage.")] = None,
 ):
     """Write ROBOT (e.g. a URDF chain) as an ikpipe robot YAML file (standard DH with base and tool
     transforms), for params.yaml and pipelines that name robot files."""
     from .fileio import write_text_atomic
     from .stages.inputs import check_output_apart
 
-    arm = load_arm(robot, base, tip, task_rows, length_unit)
+    arm = load_arm(robot, base, tip, task_rows, length_unit, name)
     check_output_apart(out, {"robot file": arm.source_path})
     write_text_atomic(out, arm.source_text)
     err_console.print(f"wrote {out}: {arm.name}, {arm.dof} joints, task {','.join(arm.task)}, "

@@ -603,11 +603,12 @@ def bundled_robots() -> list[str]:
 
 
 def load_robot(name_or_path: str | Path, *, base: str | None = None, tip: str | None = None, task=None,
-               length_unit: str = "m") -> Robot:
+               length_unit: str = "m", name: str | None = None) -> Robot:
     """Load a bundled robot by name (``planar3r``, ``titan2``, ``wam7``), a user's YAML file by path, or
     the serial chain of a URDF file (``.urdf``) from link ``base`` (default: the root link) to link
     ``tip`` (default: the only leaf link), with the task rows ``task`` (default all six) in
-    ``length_unit`` (the URDF's metres converted; see :mod:`ikpipe.urdf`)."""
+    ``length_unit`` (the URDF's metres converted; see :mod:`ikpipe.urdf`), named ``name`` (default
+    the URDF's robot name)."""
     text = str(name_or_path)
     path = Path(text)
     if path.suffix == ".urdf":
@@ -619,11 +620,11 @@ def load_robot(name_or_path: str | Path, *, base: str | None = None, tip: str | 
         if length_unit not in LENGTH_UNITS:
             raise IkpipeError(f"length_unit must be one of {', '.join(LENGTH_UNITS)}, got {length_unit!r}")
         robot = Robot.from_yaml_text(urdf_to_robot_yaml(path, base=base, tip=tip, task=task, length_unit=length_unit,
-                                                        unit_m=LENGTH_UNITS[length_unit]), f"URDF {path}")
+                                                        unit_m=LENGTH_UNITS[length_unit], name=name), f"URDF {path}")
         robot.source_path = path
         return robot
-    if (base, tip, task, length_unit) != (None, None, None, "m"):
-        raise IkpipeError(f"robot {text!r}: base, tip, task and length_unit options apply to URDF files (.urdf) "
+    if (base, tip, task, length_unit, name) != (None, None, None, "m", None):
+        raise IkpipeError(f"robot {text!r}: base, tip, task, length_unit and name options apply to URDF files (.urdf) "
                           "only; a YAML robot file gives its task and unit itself")
     if path.suffix in (".yaml", ".yml") or path.exists() or "/" in text:
         missing = f"give a bundled name ({', '.join(bundled_robots())}) or a path to a YAML robot file"

@@ -252,7 +252,10 @@ def _hydra_value(value, path: str) -> str:
 
 
 PRESET_SECTIONS = ("families", "sample", "train", "eval", "export")
-"""The top-level sections of params.yaml, and so of a preset."""
+"""The top-level sections of params.yaml a preset must give."""
+
+PRESET_OPTIONAL_SECTIONS = {"urdf_robots": {}}
+"""The sections a preset may leave out, and what it means then (no robot declared by its URDF)."""
 
 
 def check_preset(current: dict, preset, source: str, known_families, params_name: str = "params.yaml") -> None:
@@ -266,7 +269,7 @@ def check_preset(current: dict, preset, source: str, known_families, params_name
     if not isinstance(preset, dict) or not preset:
         raise IkpipeError(f"{source} is {'empty' if not preset else 'not a YAML mapping'}: a preset is a params "
                           f"file with the sections {', '.join(PRESET_SECTIONS)} ({example})")
-    unknown = [str(key) for key in preset if key not in PRESET_SECTIONS]
+    unknown = [str(key) for key in preset if key not in PRESET_SECTIONS and key not in PRESET_OPTIONAL_SECTIONS]
     missing = [key for key in PRESET_SECTIONS if key not in preset]
     if unknown or missing:
         problem = f"unknown section(s) {', '.join(unknown)}" if unknown else f"no section {', '.join(missing)}"
@@ -320,4 +323,5 @@ def preset_arguments(params_path: Path, preset_path: Path) -> list[str]:
     current = read_params(params_path)
     preset = load_yaml_file(preset_path, "PRESET", missing="give an existing preset file, e.g. params/thesis.yaml")
     check_preset(current, preset, f"PRESET {preset_path}", FAMILIES, str(params_path))
+    preset = {**PRESET_OPTIONAL_SECTIONS, **preset}
     return [f"--set-param={o}" for o in preset_overrides(current, preset)]

@@ -285,12 +285,13 @@ def _transform_yaml(key: str, t: np.ndarray) -> str:
 
 
 def urdf_to_robot_yaml(path: str | Path, *, base: str | None = None, tip: str | None = None,
-                       task=None, length_unit: str = "m", unit_m: float = 1.0) -> str:
+                       task=None, length_unit: str = "m", unit_m: float = 1.0, name: str | None = None) -> str:
     """The ikpipe robot file (YAML text, standard DH with ``base``/``tool``) of the URDF at ``path``'s
     chain from link ``base`` (default: the root link) to link ``tip`` (default: the only leaf).
 
     ``task``: the task rows (default all six); ``length_unit``/``unit_m``: the robot's length unit and
-    its size in metres (URDF lengths are metres). Continuous joints get limits [-π, π], used for
+    its size in metres (URDF lengths are metres); ``name``: the robot's name (default the URDF's).
+    Continuous joints get limits [-π, π], used for
     sampling. IkpipeError for malformed XML, an unknown link, no chain between base and tip, and
     floating, planar or mimic joints on the chain.
     """
@@ -312,7 +313,7 @@ def urdf_to_robot_yaml(path: str | Path, *, base: str | None = None, tip: str | 
     for t in (base_t, tool):
         t[:3, 3][np.abs(t[:3, 3]) < SNAP * size] = 0.0
     limit = MAX_DH_LENGTH_M / unit_m
-    name = root.get("name", "")
+    name = root.get("name", "") if name is None else name
     lines = [f"# converted by ikpipe from {path.name!r}: the chain from link {base!r} to link {tip!r}\n",
              f"name: {_quoted(name)}\n",
              f"description: {_quoted(f'URDF {path.name}, links {base} to {tip}')}\n",

@@ -1,6 +1,7 @@
 # Tiny preset for CI: the whole pipeline end to end in a few minutes on 2 cores.
 #   ikpipe preset params/smoke.yaml | xargs -d '\n' dvc exp run        (as .ci/smoke_pipeline does)
 families: [mlp, rbf, grnn, anfis, fuzzy_ga]
+urdf_robots: {}   # no robot declared by its URDF (params.yaml: urdf_robots)
 
 sample:
   planar3r:

@@ -2,6 +2,7 @@
 #   ikpipe preset params/thesis.yaml | xargs -d '\n' dvc exp run --temp
 # Hours on a 2-core machine, dominated by LM on the Titan's four networks (README).
 families: [mlp, rbf, grnn, anfis, fuzzy_ga]
+urdf_robots: {}   # no robot declared by its URDF (params.yaml: urdf_robots)
 
 sample:   # §5.2.1: 10,000 random + the 2 corner configurations; §6.4.2: 15,000 for the Titan
   planar3r: {n: 10002, seed: 0, damping: 0.01, sampler: uniform, split: "0.8,0.1,0.1"}

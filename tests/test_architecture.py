@@ -31,7 +31,8 @@ import yaml
 from conftest import REPO, ROOT, import_edges, imported_modules, module_files, resolve_from
 
 MODULES = module_files()
-ROBOT_FILES = sorted(p.relative_to(REPO).as_posix() for p in (ROOT / "robots").glob("*.yaml"))
+ROBOT_FILES = sorted(p.relative_to(REPO).as_posix() for pattern in ("*.yaml", "*.urdf")
+                     for p in (ROOT / "robots").glob(pattern))
 TRACKED = sorted([p.relative_to(REPO).as_posix() for p in MODULES.values()] + ROBOT_FILES)
 """Every file under ikpipe/ a stage may load: the modules and the robot files."""
 
@@ -67,11 +68,18 @@ def _substitute(value, context: dict):
     return value
 
 
+URDF_PROBE = {"urdf_probe": {"urdf": "ikpipe/robots/wam7.urdf", "base": "base_link", "tip": "tool",
+                              "task": "x,y,z,wx,wy,wz", "length_unit": "m"}}
+"""A URDF robot declared as params.yaml's ``urdf_robots`` would declare one (the study declares none), so
+that the robot stage is checked too."""
+
+
 @functools.cache
 def stages() -> dict[str, dict]:
     """Every stage of dvc.yaml, named as DVC names them (``train@planar3r-mlp``): name → definition."""
     doc = yaml.safe_load((REPO / "dvc.yaml").read_text(encoding="utf-8"))
     params = yaml.safe_load((REPO / "params.yaml").read_text(encoding="utf-8"))
+    params["urdf_robots"] = {**URDF_PROBE, **(params.get("urdf_robots") or {})}
     out = {}
     for name, stage in doc["stages"].items():
         if "foreach" in stage:
@@ -306,6 +314,7 @@ def load_set(stage_name: str) -> dict[str, str]:
         if file is not None:
             out[Path(file).resolve().relative_to(REPO).as_posix()] = module
     for source in probe["robot_sources"]:
+        source = source.removeprefix("URDF ")          # load_robot's source name of a URDF chain
         bundled = ROOT / "robots" / source
         path = bundled if bundled.is_file() else REPO / source
         out[path.resolve().relative_to(REPO).as_posix()] = f"robot file {source}"

@@ -119,6 +119,22 @@ def test_null_and_int_for_float_are_accepted_in_a_preset(tmp_path):
     assert "--set-param=eval.closed_loop_gain=10" in result.output.splitlines()
 
 
+def test_a_preset_without_urdf_robots_declares_none(tmp_path):
+    # left out: no robot from a URDF, so a declared one is dropped (dvc.yaml still finds the section)
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params["urdf_robots"] = {"myarm": {"urdf": "robots/myarm.urdf", "base": "b", "tip": "t", "task": "x,y,z",
+                                       "length_unit": "m"}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    preset = tmp_path / "preset.yaml"
+    preset.write_text(thesis_with(lambda d: d.pop("urdf_robots")))
+    result = CliRunner().invoke(app, ["preset", str(preset), "--params", str(tmp_path / "params.yaml")])
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    assert "--set-param=~urdf_robots.myarm" in lines and "--set-param=~urdf_robots" not in lines
+    got = applied(tmp_path, params, [line.removeprefix("--set-param=") for line in lines])
+    assert got["urdf_robots"] == {}
+
+
 def test_a_missing_preset_file_is_named_as_the_preset_argument(tmp_path):
     result = CliRunner().invoke(app, ["preset", str(tmp_path / "nope.yaml"), "--params", str(REPO / "params.yaml")])
     assert result.exit_code == 2

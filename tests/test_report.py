@@ -115,6 +115,31 @@ def test_report_gives_robots_beyond_the_thesis_a_section_and_targets(tmp_path):
            "| not evaluated |" in text
 
 
+def test_report_sets_the_thesis_run_beside_the_thesis_and_ours(tmp_path):
+    make_data(tmp_path / "data")
+    setup = tmp_path / "runs" / "thesis"
+    write_eval(setup, "planar3r", "mlp", errors("circle", 0.0031, 2.5e-5, 5.1e-5, 0.0119, 0.0009, 1.02))
+    write_eval(setup, "titan2", "mlp", errors("path3d", 0.07, 4e-4, 0.03, 0.5, 0.02, 38.0),
+               timing("path3d", 100.0, 230.0, 500.0, 4001), unit="inch")
+    paths = write_report(tmp_path / "data", tmp_path / "reports", thesis_setup_root=setup)
+    text = paths[0].read_text()
+    section = text[text.index("## The thesis' setup beside ikpipe's design"):text.index("## Model size")]
+    assert f"`{setup.as_posix()}/<robot>/<family>/eval/metrics.json`" in section
+    rows = [line for line in section.splitlines() if line.startswith("| mlp |")]
+    # per metric: the thesis' Table 6-3 value, the thesis-setup run's, ours
+    assert rows[0] == ("| mlp | 0.005 | 0.0031 | 0.0042 | 2.7e-05 | 2.5e-05 | 3.1e-05 | 7e-05 | 5.1e-05 | 6.6e-05 "
+                       "| 0.013 | 0.0119 | 0.0123 | 1.02 | 1.05 |")
+    assert rows[1] == ("| mlp | 0.03 | 0.07 | 0.021 | 0.00029 | 0.0004 | 0.00022 | 0.01 | 0.03 | 0.0071 "
+                       "| 1.3 | 0.5 | 0.111 | 38 | 1.2 |")
+    # Table 6-4's ratio 64 / 15.6 ms beside 230 / 100 µs (the thesis-setup run) and 230 / 40 µs (ours)
+    assert rows[2] == "| mlp | 4.1 | 2.3 | 5.75 |"
+    assert "| rbf | — | — | 0.4 | — | — | 0.4 |" not in section and "| rbf | 0.15 | — | — |" in section
+    assert "## The thesis' setup" not in write_report(tmp_path / "data", tmp_path / "r2")[0].read_text()
+    res = CliRunner().invoke(app, ["report", "--data-root", str(tmp_path / "data"), "--out", str(tmp_path / "r3"),
+                                   "--thesis-setup", str(tmp_path / "nowhere")])
+    assert res.exit_code == 2 and "is not a folder" in res.output and not (tmp_path / "r3").exists()
+
+
 def test_write_report_and_cli(tmp_path):
     make_data(tmp_path / "data")
     paths = write_report(tmp_path / "data", tmp_path / "reports")

@@ -3,6 +3,7 @@ pinocchio (its own URDF parser and rigid-body algorithms), the shipped URDFs aga
 files, and every refused URDF with its message."""
 
 import math
+import os
 import tempfile
 from importlib import resources
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import REPO
 from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import LENGTH_UNITS, Robot, load_robot
 from ikpipe.urdf import robot_to_urdf
@@ -298,6 +300,10 @@ def test_a_mimic_joint_off_the_chain_is_ignored():
 def test_urdf_options_on_a_yaml_robot_and_missing_files_are_refused(tmp_path):
     with pytest.raises(IkpipeError, match="apply to URDF files"):
         load_robot("wam7", tip="tool")
+    with pytest.raises(IkpipeError, match="apply to URDF files"):
+        load_robot("wam7", name="master")
+    with pytest.raises(IkpipeError, match="'name' must be a name such as planar3r"):
+        load_robot(shipped("wam7"), tip="tool", name="my arm")
     with pytest.raises(IkpipeError, match="does not exist"):
         load_robot(tmp_path / "missing.urdf")
 
@@ -452,3 +458,48 @@ def test_base_rotation_is_refused_for_a_tilted_base_and_holds_for_a_base_turned_
     at_zero = turned.dls(np.column_stack([np.zeros(20), q[:, 1:]]), 0.05).reshape(20, -1)
     np.testing.assert_allclose(apply_base_rotation(at_zero, q, tuple(turned.task)),
                                turned.dls(q, 0.05).reshape(20, -1), rtol=0, atol=1e-12)
+
+
+def test_a_urdf_robot_declared_in_params_runs_through_dvc(tmp_path):
+    """params.yaml's urdf_robots + sample entry: `dvc repro` writes the robot file and samples it (in a git
+    copy of the project), pinocchio's pose of the URDF agrees with the dataset's, and editing the URDF
+    makes the robot's stages stale."""
+    import shutil
+    import subprocess
+
+    import h5py
+    import yaml
+
+    project = tmp_path / "project"
+    shutil.copytree(REPO / "ikpipe", project / "ikpipe", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("dvc.yaml", "params.yaml"):
+        shutil.copy(REPO / name, project / name)
+    (project / "robots").mkdir()
+    (project / "robots" / "rpr.urdf").write_text(PRISMATIC_ARM)
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    params["urdf_robots"] = {"rpr": {"urdf": "robots/rpr.urdf", "base": "base", "tip": "flange",
+                                     "task": "x,y,z", "length_unit": "m"}}
+    params["sample"]["rpr"] = {"n": 300, "seed": 0, "damping": 0.01, "sampler": "uniform", "split": "0.7,0.15,0.15"}
+    (project / "params.yaml").write_text(yaml.safe_dump(params))
+
+    def run(*args):
+        done = subprocess.run(args, cwd=project, capture_output=True, text=True, timeout=300,
+                              env={**os.environ, "PYTHONPATH": str(project)})
+        assert done.returncode == 0, done.stdout + done.stderr
+        return done.stdout
+
+    run("git", "init", "-q")
+    run("dvc", "init", "-q")
+    run("dvc", "repro", "sample@rpr")
+    robot = load_robot(project / "ikpipe" / "robots" / "rpr.yaml")
+    assert robot.name == "rpr" and list(robot.task) == ["x", "y", "z"]
+    with h5py.File(project / "data" / "rpr" / "dataset.h5") as f:
+        assert f.attrs["robot"] == "rpr" and f.attrs["kinematics_hash"] == robot.kinematics_hash
+        q, stored = f["train/q"][:20], f["train/pose"][:20]
+    chain = chain_names(PRISMATIC_ARM, "base", "flange")
+    pose, _ = oracle(PRISMATIC_ARM, "base", "flange", chain, q)
+    np.testing.assert_allclose(stored, pose, atol=1e-9)
+    assert "up to date" in run("dvc", "status", "robot@rpr", "sample@rpr").lower()
+    (project / "robots" / "rpr.urdf").write_text(PRISMATIC_ARM.replace('xyz="0.07 0 0"', 'xyz="0.09 0 0"'))
+    status = run("dvc", "status", "robot@rpr", "sample@rpr")
+    assert "robot@rpr" in status and "robots/rpr.urdf" in status

@@ -197,6 +197,60 @@ def _timing_table(entries: list[dict], robot: str) -> list[str]:
     return lines
 
 
+def _setup_comparison(entries: list[dict], setup: list[dict], setup_root: str) -> list[str]:
+    """Three columns per family and metric: the thesis' value, ikpipe run at the thesis' setup (the
+    evaluations ``setup`` collected from ``setup_root``) and ikpipe's design (``entries``), for Table 6-3
+    (planar circle), §6.4.3 (Titan II 3-D path) and Table 6-4 (speed-up over the SVD DLS)."""
+    def metrics(where: list[dict], robot: str, family: str) -> dict:
+        return next((e["metrics"] for e in where if e["robot"] == robot and e["family"] == family), {})
+
+    lines = ["## The thesis' setup beside ikpipe's design", "",
+             f"`thesis`: the thesis' value; `at its setup`: ikpipe run with the thesis' sizes and sampling "
+             f"(`params/thesis.yaml`; every value from `{setup_root}/<robot>/<family>/eval/metrics.json`, "
+             f"the run's params.yaml and dvc.lock beside them); `ikpipe`: this report's own runs.", ""]
+    for title, robot, traj, thesis, units in (
+            ("Table 6-3, planar circle", "planar3r", "circle", THESIS_TABLE_6_3, ("", "rad/s", "m/s", "m")),
+            ("§6.4.3, Titan II 3-D path", "titan2", "path3d", THESIS_TITAN, ("", "rad/s", "in/s", "in"))):
+        head = ["Family"]
+        for name, unit in zip(("J†", "joint velocity", "Cartesian velocity", "position"), units):
+            label = f"{name} ({unit})" if unit else name
+            head += [f"{label} thesis", "at its setup", "ikpipe"]
+        head += ["position / DLS at its setup", "ikpipe"]
+        lines += [f"### {title} (open loop, maxima)", "",
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for family in FAMILIES:
+            ours, theirs = metrics(entries, robot, family), metrics(setup, robot, family)
+            cells = [family]
+            for column, value in zip(COLUMNS, thesis.get(family, (None,) * 4)):
+                key = f"{traj}.open.{column}"
+                cells += [_fmt(value), _fmt(theirs.get(key)), _fmt(ours.get(key))]
+            key = f"{traj}.open.pos_err_max_ratio"
+            cells += [_fmt(theirs.get(key)), _fmt(ours.get(key))]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += ["### Table 6-4, speed-up over the SVD DLS in the same process", "",
+              "The thesis' ratio is its conventional time over its ANN's (Table 6-4); ours are "
+              "`time.svd_over_model` of each run.", ""]
+    for robot, title in (("titan2", "Titan II"), ("planar3r", "3-DOF planar arm")):
+        trajs = [t for t in TABLE_6_4_COLUMNS if any(f"{t}.time.svd_over_model" in e["metrics"]
+                                                      for e in entries + setup if e["robot"] == robot)]
+        if not trajs:
+            continue
+        head = ["Family"] + [f"{t} {column}" for t in trajs for column in ("thesis", "at its setup", "ikpipe")]
+        lines += [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for family in FAMILIES:
+            ours, theirs = metrics(entries, robot, family), metrics(setup, robot, family)
+            cells = [family]
+            for t in trajs:
+                c = TABLE_6_4_COLUMNS[t]
+                thesis = THESIS_TABLE_6_4["conventional"][c] / THESIS_TABLE_6_4["ann"][c] if family == "mlp" else None
+                key = f"{t}.time.svd_over_model"
+                cells += [_fmt(thesis), _fmt(theirs.get(key)), _fmt(ours.get(key))]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
 def _other_robots(entries: list[dict]) -> list[str]:
     """A section per evaluated robot outside the thesis' tables (the redundant WAM, a user's URDF arm):
     every family × trajectory with its open-loop drift beside the DLS's, the closed-loop error and the
@@ -313,8 +367,9 @@ def _size_table(entries: list[dict]) -> list[str]:
     return [*lines, ""]
 
 
-def build_report(entries: list[dict]) -> str:
-    """The Markdown report for collected evaluations."""
+def build_report(entries: list[dict], thesis_setup: tuple[str, list[dict]] | None = None) -> str:
+    """The Markdown report for collected evaluations; with ``thesis_setup`` (its data root and the
+    evaluations collected there), also the three-column comparison with the thesis' setup."""
     lines = [
         "# ikpipe evaluation report", "",
         "All errors are maxima of |error| over every element and step along the path each predictor drives "
@@ -343,6 +398,7 @@ def build_report(entries: list[dict]) -> str:
         "so compare ratios, not milliseconds.", "",
         "### Titan II", "", *_timing_table(entries, "titan2"),
         "### 3-DOF planar arm", "", *_timing_table(entries, "planar3r"),
+        *(_setup_comparison(entries, thesis_setup[1], thesis_setup[0]) if thesis_setup else []),
         *_other_robots(entries),
         "## Model size and per-call time", "",
         "The thesis rejected RBF and GRNN for their neuron counts (one per training sample) and memory.", "",
@@ -355,24 +411,31 @@ def build_report(entries: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def write_report(data_root: Path, out_dir: Path, mlflow: bool = False) -> list[Path]:
+def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_setup_root: Path | None = None) -> list[Path]:
     """Write ``report.md``, ``summary.json`` (every collected metric) and ``families.png`` into ``out_dir``;
-    with ``mlflow``, also log them to a report run in each reported robot's MLflow experiment
-    (:func:`ikpipe.mlflow_runs.log_report`)."""
+    with ``thesis_setup_root`` (the evaluations of a run of ``params/thesis.yaml``, laid out as the data
+    root) the report compares the thesis, that run and ours; with ``mlflow``, also log the files to a
+    report run in each reported robot's MLflow experiment (:func:`ikpipe.mlflow_runs.log_report`)."""
     if mlflow:
         mlflow_runs.check_store(create=True)
     entries = collect(data_root)
+    setup = None
+    if thesis_setup_root is not None:
+        if not Path(thesis_setup_root).is_dir():
+            raise IkpipeError(f"--thesis-setup {thesis_setup_root} is not a folder; give the data root of a run of "
+                              "params/thesis.yaml (README: the thesis' setup), or leave the option out")
+        setup = (Path(thesis_setup_root).as_posix(), collect(thesis_setup_root))
     out_dir = Path(out_dir)
     with staged_outputs(out_dir) as staging:   # all three files or none
-        _write_report_files(entries, staging)
+        _write_report_files(entries, staging, setup)
     paths = [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]
     if mlflow:
         mlflow_runs.log_report(sorted({e["robot"] for e in entries}), paths)
     return paths
 
 
-def _write_report_files(entries: list[dict], out_dir: Path) -> None:
-    write_text_atomic(out_dir / "report.md", build_report(entries))
+def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None) -> None:
+    write_text_atomic(out_dir / "report.md", build_report(entries, thesis_setup))
     write_json_atomic(out_dir / "summary.json",
                       {f"{e['robot']}/{e['family']}": e["metrics"] for e in entries})
     rows = []
