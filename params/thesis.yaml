@@ -48,6 +48,7 @@ eval:
   closed_loop_gain: 10.0
   timing_repeats: 5
   timing_steps: 500
+  suite: null       # the thesis tracks its named paths only (§6.3, §6.4.3); ikpipe's random suite is not its setup
   trajectories:   # Figure 6-1's circle and the rectangle (planar3r); §6.4.3's 3-D path at 200 Hz (titan2)
     planar3r:
       circle: {radius: 0.3, center_angle_deg: 0.0, yaw_deg: 0.0, tilt_deg: 0.0, duration: 10.0, dt: 0.01}
