@@ -252,6 +252,12 @@ def eval_command(
     summary = "  ".join(f"{t} {metrics[f'{t}.open.pos_err_max']:.3g}" for t in trajs)
     err_console.print(f"wrote {out / 'metrics.json'}; open-loop max position error ({arm.length_unit}): {summary}",
                       highlight=False)
+    halted = {k.removesuffix(".halted_steps"): int(v) for k, v in metrics.items() if k.endswith(".halted_steps") and v}
+    if halted:
+        where = ", ".join(f"{path} {steps}" for path, steps in halted.items())
+        err_console.print(f"warning: the model's J† was not finite on some steps, where the arm was halted "
+                          f"(steps per path and mode: {where}; metrics `*.halted_steps`): it is far outside "
+                          "its data there", highlight=False)
 
 
 @command("report")

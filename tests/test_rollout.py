@@ -152,10 +152,52 @@ def test_bad_dt_gain_and_mode_are_rejected():
         track(PLANAR, pred, traj, mode="sideways")
 
 
-def test_non_finite_prediction_is_reported_with_time():
-    traj = circle(duration=1.0)
-    with pytest.raises(IkpipeError, match=r"non-finite J. at t = 0.000 s"):
-        track(PLANAR, lambda q: np.full((1, 6), np.nan), traj)
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_a_non_finite_prediction_halts_only_its_path_and_is_counted(mode):
+    # a J† with a NaN (a model far outside its data) stops the arm where it is: zero joint velocity,
+    # J† recorded as zero, the step counted; the other path of the batch is tracked as if alone
+    exact = dls_predictor(PLANAR, 0.01)
+    base = circle(duration=1.0)
+    other = shifted(base, PLANAR.home + 0.1, "other")
+    stop, calls = 30, []
+
+    def predictor(q):
+        out = exact(q)
+        if len(calls) >= stop:
+            out[0, 2] = np.nan                   # row 0 is base (equal lengths keep the batch order)
+        calls.append(len(q))
+        return out
+    trk, kept = track_batch(PLANAR, predictor, [base, other], mode=mode)
+    alone, other_alone = (track(PLANAR, exact, traj, mode=mode) for traj in (base, other))
+    np.testing.assert_array_equal(trk.q[:stop + 1], alone.q[:stop + 1])
+    np.testing.assert_array_equal(trk.q[stop:], np.broadcast_to(alone.q[stop], trk.q[stop:].shape))
+    assert trk.halted_steps == base.steps - stop and not trk.halted[:stop].any()
+    assert np.all(trk.pinv[stop:] == 0) and np.all(trk.qdot[stop:] == 0) and trk.clamps == 0
+    for name in ("q", "pinv", "command", "qdot", "clamped"):
+        np.testing.assert_array_equal(getattr(kept, name), getattr(other_alone, name))
+    assert kept.halted_steps == 0 and alone.halted_steps == 0
+    # the halted arm falls behind the moving target: a finite, large position error at the end
+    curves = error_curves(PLANAR, base, trk, 0.01)
+    assert np.all(np.isfinite(curves["pos_err"])) and np.linalg.norm(curves["pos_err"][-1]) > 0.05
+
+
+def test_evaluate_counts_halted_steps_and_keeps_every_metric_finite():
+    settings = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"circle": {"duration": 1.0}}}),
+                                       "timing_repeats": 1, "timing_steps": 5, "suite": {"count": 2, "duration": 1.0}}})
+    exact = dls_predictor(PLANAR, 0.01)
+    home = PLANAR.home
+
+    def predictor(q):                          # broken beyond 0.2 rad of the home pose
+        out = exact(q)
+        out[np.linalg.norm(q - home, axis=1) > 0.2] = np.inf
+        return out
+    metrics, _ = evaluate(PLANAR, predictor, plan(PLANAR, settings), 0.01, timing=False)
+    reference, _ = evaluate(PLANAR, None, plan(PLANAR, settings), 0.01, timing=False)
+    assert metrics["circle.open.halted_steps"] > 0 and metrics["circle.closed.halted_steps"] > 0
+    assert reference["circle.open.halted_steps"] == 0 == reference["suite.open.halted_steps"]
+    assert set(metrics) == set(reference)
+    assert all(math.isfinite(v) for v in metrics.values())
+    assert metrics["circle.open.pos_err_max"] > 10 * reference["circle.open.pos_err_max"]
 
 
 def test_evaluate_reports_the_same_metric_names_for_a_model_and_the_reference():

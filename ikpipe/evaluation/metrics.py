@@ -60,7 +60,8 @@ def error_curves(robot: Robot, traj: Trajectory, trk: Track, damping: float) -> 
 
 def summarise(curves: dict[str, np.ndarray], trk: Track, *, path_length: float | None = None,
               region_status: Callable[[np.ndarray], np.ndarray] | None = None) -> dict[str, float]:
-    """Max-abs and RMS of every curve, the position error's largest and final 2-norm, the clamp count.
+    """Max-abs and RMS of every curve, the position error's largest and final 2-norm, the clamp count,
+    the steps the arm stood halted by a non-finite J† (``halted_steps``).
 
     With ``path_length`` (the commanded path's length, :func:`path_length`, > 0) also ``pos_err_rel_max``,
     the largest 2-norm over it; ``outside_steps`` counts the steps whose θ_k lies outside the working
@@ -76,6 +77,7 @@ def summarise(curves: dict[str, np.ndarray], trk: Track, *, path_length: float |
     if path_length is not None and path_length > 0:
         out["pos_err_rel_max"] = float(norm.max()) / path_length
     out["clamps"] = trk.clamps
+    out["halted_steps"] = trk.halted_steps
     out["outside_steps"] = outside_steps(trk.q, region_status)
     return out
 

@@ -12,7 +12,9 @@ per path).
   orientation error is the rotation vector of R_d,k·R(θ_k)ᵀ (base frame).
 
 Joint limits are enforced by clamping θ_{k+1} into [lower, upper] (continuous joints exempt); every
-clamped joint-step is counted. A redundant arm's DLS is the minimum-norm solution; ``null_space`` adds a
+clamped joint-step is counted. A step whose predicted J† is not finite (a model far outside its data)
+halts the arm, as a controller's safe stop does: zero joint velocity, J† recorded as zero, the step
+counted in ``halted``; the path goes on from where it stopped, so its position error shows the cost. A redundant arm's DLS is the minimum-norm solution; ``null_space`` adds a
 secondary joint velocity projected onto the Jacobian's null space, θ̇ = J†·ẋ + (I − J†J)·θ̇₀ (thesis §2.5),
 e.g. :func:`joint_limit_velocity` (Liégeois' joint-range availability), for the DLS reference.
 """
@@ -68,7 +70,8 @@ class Track:
     velocity fed to J† (ẋ_d in open loop, ẋ_d + K·e in closed loop); qdot ``(K, dof)`` the joint velocity
     actually applied, (θ_{k+1} − θ_k)/Δt (differs from J†·command only where a joint was clamped or a
     null-space term was added; the last row is that velocity unclamped); clamped ``(K, dof)`` bool,
-    True where step k → k+1 hit a limit.
+    True where step k → k+1 hit a limit; halted ``(K,)`` bool, True where the predictor's J† at θ_k was
+    not finite and the arm stood still (None: no step halted, as for the stored DLS reference).
     """
 
     mode: str
@@ -78,10 +81,15 @@ class Track:
     command: np.ndarray
     qdot: np.ndarray
     clamped: np.ndarray
+    halted: np.ndarray | None = None
 
     @property
     def clamps(self) -> int:
         return int(np.count_nonzero(self.clamped))
+
+    @property
+    def halted_steps(self) -> int:
+        return 0 if self.halted is None else int(np.count_nonzero(self.halted))
 
 
 def task_error(robot: Robot, pose: np.ndarray, x_d: np.ndarray, R_d: np.ndarray | None) -> np.ndarray:
@@ -143,6 +151,7 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
     command = np.zeros((n, horizon, task))
     qdot = np.zeros((n, horizon, dof))
     clamped = np.zeros((n, horizon, dof), dtype=bool)
+    halted = np.zeros((n, horizon), dtype=bool)
     x_d = np.zeros((n, horizon, task))
     R_d = None if paths[0].R_d is None else np.tile(np.eye(3), (n, horizon, 1, 1))
     for p, traj in enumerate(paths):
@@ -158,11 +167,10 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
             raise IkpipeError(f"predictor returned shape {out.shape} for {live} configuration(s); {robot.name} "
                               f"needs ({live}, {dof * task}) (dof {dof} × task {task}) — was it trained for "
                               "another robot?")
-        if not np.all(np.isfinite(out)):
-            p = int(np.flatnonzero(~np.all(np.isfinite(out), axis=1))[0])
-            raise IkpipeError(f"predictor returned a non-finite J† at t = {paths[p].t[k]:.3f} s of trajectory "
-                              f"{paths[p].name} (q = {np.round(q[p, k], 4).tolist()}); the model is broken or "
-                              "far outside its data")
+        broken = ~np.all(np.isfinite(out), axis=1)
+        if broken.any():
+            out = np.where(broken[:, None], 0.0, out)
+            halted[:live, k] = broken
         pinv[:live, k] = out.reshape(live, dof, task)
         loop = np.flatnonzero(closed[:live])
         if loop.size:
@@ -173,6 +181,8 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
             secondary = null_space(q[:live, k])
             moved = robot.jacobian(q[:live, k]) @ secondary[:, :, None]
             qdot[:live, k] += secondary - (pinv[:live, k] @ moved)[:, :, 0]
+        if broken.any():
+            qdot[:live, k][broken] = 0.0                             # halted: no null-space motion either
         going = int(running[k + 1])                                   # paths that take step k → k+1
         if going:
             nxt = q[:going, k] + qdot[:going, k] * dt[:going]
@@ -186,7 +196,7 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
     for p, (traj, index) in enumerate(zip(paths, order)):
         K = traj.steps
         tracks[index] = Track(modes[index], float(gain), q[p, :K], pinv[p, :K], command[p, :K], qdot[p, :K],
-                              clamped[p, :K])
+                              clamped[p, :K], halted[p, :K])
     return tracks
 
 

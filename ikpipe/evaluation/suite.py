@@ -21,7 +21,7 @@ The kept paths are tracked in every mode in lockstep with the named trajectories
 (:func:`ikpipe.evaluation.evaluate`, one predictor call per step). Metrics, over the per-path maximum position-error 2-norm (robot length unit):
 ``suite.<mode>.pos_err_max_{median,p95,max}`` (predictor), ``suite.<mode>.dls_pos_err_max_{…}`` (the
 DLS along its own path), ``suite.<mode>.pos_err_max_p95_ratio`` = predictor p95 / DLS p95, and
-``suite.<mode>.outside_steps`` / ``suite.<mode>.clamps`` summed over the predictor's paths.
+``suite.<mode>.outside_steps`` / ``suite.<mode>.clamps`` / ``suite.<mode>.halted_steps`` summed over the predictor's paths.
 
 Parameters: params.yaml ``eval.suite`` (null or ``count: 0`` disables it), merged over
 ``EVAL_DEFAULTS["suite"]`` by :func:`ikpipe.params.eval_settings`; ``by_robot.<robot>`` overrides any
@@ -208,5 +208,6 @@ def suite_metrics(robot: Robot, paths: list[Trajectory], tracks: dict[str, list[
             stats["pos_err_max_p95_ratio"] = stats["pos_err_max_p95"] / stats["dls_pos_err_max_p95"]
         stats["outside_steps"] = outside_steps(np.concatenate([trk.q for trk in trks]), region_status)
         stats["clamps"] = sum(trk.clamps for trk in trks)
+        stats["halted_steps"] = sum(trk.halted_steps for trk in trks)
         out.update({f"suite.{mode}.{k}": v for k, v in stats.items()})
     return out
