@@ -93,6 +93,7 @@ MF_COUNTS = (3, 5, 7, 9)
 SPACING_BITS, ANGLE_BITS = 7, 11
 INPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1 + ANGLE_BITS     # 29 (with MF_BITS)
 OUTPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1                 # 18 (with MF_BITS)
+_FEW_CORNERS = 4096                # N·2^d up to which interpolation_weights forms all corners at once
 MAX_RULES = 600_000                # the largest rule table a system may have
 LEAST_SQUARES_MAX_BYTES = 4 * 2**30   # banded normal equations of the largest possible table
 _SPACING_MAX = 2**SPACING_BITS - 1
@@ -220,18 +221,26 @@ def rule_table(params: dict, universe) -> np.ndarray:
 def interpolation_weights(x: np.ndarray, centres: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Fired rules and their strengths for Ruspini triangles: ``(N, 2^d)`` flat rule indices
     (first input slowest) and weights ∏ μ (which sum to 1 per sample)."""
+    d = len(centres)
     strides = np.cumprod([1] + [len(c) for c in centres[::-1]])[:-1][::-1]
-    n = len(x)
-    idx, wts = np.zeros((n, 1), dtype=np.int64), np.ones((n, 1))
-    # corner bit i (most significant first) selects the upper MF of input i: each input doubles
-    # the corners, (N, 2^i) -> (N, 2^(i+1)), so the products build up left to right as a product
-    # over all d factors at once would, at a fifth of the cost on six inputs (the GA's fitness)
+    segments, lams = [], []
     for i, c in enumerate(centres):
         j = np.clip(np.searchsorted(c, x[:, i], side="right") - 1, 0, len(c) - 2)
-        lam = np.clip((x[:, i] - c[j]) / (c[j + 1] - c[j]), 0.0, 1.0)[:, None]
-        lower = idx + (j * strides[i])[:, None]
-        idx = np.stack([lower, lower + strides[i]], axis=2).reshape(n, -1)
-        wts = np.stack([wts * (1.0 - lam), wts * lam], axis=2).reshape(n, -1)
+        lams.append(np.clip((x[:, i] - c[j]) / (c[j + 1] - c[j]), 0.0, 1.0))
+        segments.append(j * strides[i])
+    base = np.sum(segments, axis=0)
+    # corner bit i (most significant first) selects the upper MF of input i
+    upper = (np.arange(2**d)[:, None] >> np.arange(d - 1, -1, -1)[None, :]) & 1      # (2^d, d)
+    idx = base[:, None] + upper @ np.asarray(strides, dtype=np.int64)
+    if len(x) * 2**d <= _FEW_CORNERS:
+        # a tracking step: one array op over all corners (a Python loop over corners dominated)
+        lam = np.stack(lams, axis=1)[:, None, :]                                    # (N, 1, d)
+        return idx, np.where(upper[None].astype(bool), lam, 1.0 - lam).prod(axis=2)
+    # many samples (a GA fitness): each input doubles the corners, (N, 2^i) -> (N, 2^(i+1)), the same
+    # products left to right without the (N, 2^d, d) array: 48 -> 8.5 ms on the Titan's 12,000 x 6
+    wts = np.ones((len(x), 1))
+    for lam in lams:
+        wts = np.stack([wts * (1.0 - lam[:, None]), wts * lam[:, None]], axis=2).reshape(len(x), -1)
     return idx, wts
 
 
