@@ -261,9 +261,10 @@ stages:
         - data/${key}/dls/export
 
   report:
-    cmd: ikpipe report --data-root data --out reports --mlflow
+    cmd: ikpipe report --data-root data --thesis-setup runs/thesis --out reports --mlflow
     deps:
       - data
+      - runs/thesis   # the evaluations of a params/thesis.yaml run, committed (README: the thesis' setup)
       - ikpipe/__init__.py
       - ikpipe/cli.py
       - ikpipe/interrupts.py

@@ -1,0 +1,130 @@
+# ikpipe study parameters (default preset: every family on planar3r, titan2 and wam7 in
+# ~32 minutes on a 2-core machine). Presets: params/thesis.yaml (the thesis' sizes),
+# params/smoke.yaml (tiny, for CI), run as DVC experiments over this file without copying them:
+#   ikpipe preset params/thesis.yaml | xargs -d '\n' dvc exp run --temp
+# Degrees in robot files and here, radians in the code.
+
+families:
+- mlp
+- rbf
+- grnn
+- anfis
+- fuzzy_ga
+
+# Robots declared by their URDF: each key becomes the robot file ikpipe/robots/<key>.yaml
+# (dvc.yaml's robot stage, `ikpipe robot`) for the study robot of the same key in `sample`
+# (add it there, and its eval trajectories). Every field is required; URDF lengths are metres:
+#   urdf_robots:
+#     myarm: {urdf: robots/myarm.urdf, base: base_link, tip: tool0, task: "x,y,z", length_unit: m}
+urdf_robots: {}
+
+# The study's robots are the keys of `sample`: one entry per robot, which every dvc.yaml stage
+# iterates over (add a robot here and it is sampled, trained, evaluated and exported). `region`
+# is the working region the dataset is drawn from and the models are trusted in
+# (ikpipe/region.py; degrees, the robot's length unit), defined from the task, not from any
+# evaluation path:
+sample:
+  # The planar arm's task: the thesis' circle (r = 0.3 m) and rectangle start at the home pose,
+  # so they stay within 0.6 m of its TCP; the region is that reach plus a 0.2 m margin, on the
+  # home pose's elbow branch (q2, q3 >= 0; the stretched-arm singularity q2 = q3 = 0 lies 1.3 m
+  # beyond it). In it sigma_min(J) >= 0.6, so every label is well conditioned.
+  planar3r:
+    n: 10002
+    seed: 0
+    damping: 0.01
+    sampler: uniform
+    split: 0.8,0.1,0.1
+  # The Titan II's teleoperation workspace around the §6.4.3 start pose 0/60/-110/30/0/0 deg:
+  # TCP within 10 in of the start pose's TCP, tool within 20 deg of its orientation, on its
+  # elbow branch (q3 < 0; the wrist flip q5 = +-90 deg lies on the joint limits), plus a margin
+  # of 2 in and 5 deg so that the workspace's edge is not the data's edge. The cone bounds the
+  # tool axis, so it holds every configuration whose whole orientation is within 25 deg. In it
+  # sigma_min(J) >= 0.38 (the elbow singularity q3 = 0 lies far outside).
+  titan2:
+    n: 15000
+    seed: 0
+    damping: 0.01
+    sampler: uniform
+    split: 0.8,0.1,0.1
+train:
+  mlp:          # LM (trainlm) on q2, q3 with the base rotation applied exactly
+    trainer: lm
+    hidden:
+    - 30
+    - 30
+    - 30
+    - 30
+    epochs: 1000
+    max_fail: 6
+    seed: 0
+    by_robot:
+      # two networks, J† columns 1-3 (linear velocity, what moves the arm along a path) and 4-6: at
+      # 120 epochs the linear net's validation MSE (normalised) was 8.6e-7 against 2.0e-5 for one
+      # 2x24 net on all 36 elements at 150, and the pair costs less per LM epoch than that net
+      titan2: {group_columns: [[1, 2, 3], [4], [5], [6]], hidden: [[18, 18, 18], [
+            30, 30, 30, 30], [30, 30, 30, 30], [30, 30, 30, 30]]}
+    drop_invariant_inputs: false
+  rbf:          # newrbe; the thesis' spread 1.0 makes the 7,002² Gaussian matrix singular here
+    design: exact
+    regularization: 0.001
+    seed: 0
+    spread: 1.0
+    drop_invariant_inputs: false
+  grnn:         # newgrnn with the spread chosen on the validation split
+    seed: 0
+    spread: 0.2
+    drop_invariant_inputs: false
+  anfis:        # beyond the thesis: learn on q2, q3 and rotate exactly (base_rotation), 29 MFs each
+    n_mfs: 9
+    epochs: 30
+    seed: 0
+    by_robot:
+      # n_rules, epochs and step_size chosen on validation MSE within ~2x the training time (README):
+      # 2.9e-7 against 1.4e-5 for 30 rules, 3 epochs, step 0.01
+      titan2: {partition: cluster, n_rules: 60, ridge: 1.0e-6}
+    drop_invariant_inputs: false
+  fuzzy_ga:     # GA designs the partition, least squares the rule outputs (README: reconstruction)
+    population: 40
+    generations: 100
+    seed: 0
+    drop_invariant_inputs: false
+
+eval:
+  modes:
+  - open
+  - closed
+  closed_loop_gain: 10.0
+  # The DLS reference is the minimum-norm solution (the thesis); k > 0 adds the joint-limit null-space
+  # term (I - J†J)(-k grad H) (rad²/s; README: redundant arms), which only a redundant arm's self-motion feels.
+  timing_repeats: 5
+  timing_steps: 500      # per repeat, spread along the path: medians of 5 × 200 calls
+  # The named test paths (ikpipe/evaluation/trajectories.py: the keys of each kind), per robot;
+  # each starts at the robot's home unless q0_deg says otherwise. planar3r: the thesis' circle
+  # (Figure 6-1) and rectangle; titan2: the 3-D path of §6.4.3 at 200 Hz, a circle and a
+  # rectangle in tilted planes, and the WAM → Titan II teleoperation loop of §3.3.
+  trajectories:
+    planar3r:
+      circle: {radius: 0.3, center_angle_deg: 0.0, yaw_deg: 0.0, tilt_deg: 0.0, 
+          duration: 10.0, dt: 0.01}
+      rectangle: {width: 0.4, height: 0.3, yaw_deg: 0.0, tilt_deg: 0.0, duration: 
+          10.0, dt: 0.01}
+    titan2:
+      path3d: {amplitude: [6.0, 4.0, 5.0], duration: 20.0, dt: 0.005}
+      circle: {radius: 5.0, center_angle_deg: 90.0, yaw_deg: 0.0, tilt_deg: 0.0, 
+          duration: 10.0, dt: 0.005}
+      rectangle: {width: 8.0, height: 6.0, yaw_deg: 90.0, tilt_deg: 30.0, 
+          duration: 10.0, dt: 0.005}
+      teleop: {master: wam7, amplitude_deg: [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 
+            10.0], harmonics: [1, 2, 1, 2, 1, 2, 1], motion_scale: 1.0, 
+          base_rotation_deg: [0.0, 0.0, 0.0], duration: 20.0, dt: 0.005}
+  # The generalisation suite: seeded random smooth closed paths (3 harmonics, orientation held)
+  # from random start configurations inside the dataset's working region, tracked open and
+  # closed loop; amplitude bounds the offset, speed the peak linear speed (robot units). Paths
+  # the exact DLS cannot follow (joint limits, leaving the region) are dropped and counted.
+  suite:
+export:
+  mlp: {formats: 'text,c,onnx', onnx_dtype: float64}
+  rbf: {formats: 'text,c'}
+  grnn: {formats: 'text,c'}
+  anfis: {formats: 'text,c'}
+  fuzzy_ga: {formats: 'text,c'}
