@@ -82,7 +82,7 @@ def exact_design(x: np.ndarray, y: np.ndarray, b: float, *, regularization: floa
     Z = (A + λI)⁻¹Y, z₁ = (A + λI)⁻¹1, bias = 1ᵀZ / 1ᵀz₁. Raises
     :class:`IllConditionedError` when the matrix is not numerically positive
     definite or its estimated 1-norm condition number exceeds ``max_condition``.
-    Returns (weights, bias, info) with info["condition"] the estimate.
+    Returns (weights, bias, info) with info["condition"] the estimate (four significant digits).
     """
     q = len(x)
     a = kernel_matrix(x, b)
@@ -112,7 +112,9 @@ def exact_design(x: np.ndarray, y: np.ndarray, b: float, *, regularization: floa
     z, z1 = sol[:, :-1], sol[:, -1]
     bias = z.sum(axis=0) / z1.sum()
     weights = np.ascontiguousarray(z - z1[:, None] * bias[None, :])
-    return weights, bias, {"condition": condition}
+    # dpocon's estimate (good to a small factor) moved in its last bit between runs on two BLAS threads;
+    # four digits keep model.json the same bytes for the same inputs
+    return weights, bias, {"condition": float(f"{condition:.4g}")}
 
 
 # -- incremental design (newrb, orthogonal least squares) -------------------------------------------
