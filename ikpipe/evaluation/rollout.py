@@ -14,9 +14,10 @@ per path).
 Joint limits are enforced by clamping θ_{k+1} into [lower, upper] (continuous joints exempt); every
 clamped joint-step is counted. A step whose predicted J† is not finite (a model far outside its data)
 halts the arm, as a controller's safe stop does: zero joint velocity, J† recorded as zero, the step
-counted in ``halted``; the path goes on from where it stopped, so its position error shows the cost. A redundant arm's DLS is the minimum-norm solution; ``null_space`` adds a
-secondary joint velocity projected onto the Jacobian's null space, θ̇ = J†·ẋ + (I − J†J)·θ̇₀ (thesis §2.5),
-e.g. :func:`joint_limit_velocity` (Liégeois' joint-range availability), for the DLS reference.
+counted in ``halted``; the path goes on from where it stopped, so its position error shows the cost.
+A redundant arm's DLS is the minimum-norm solution; ``null_space`` adds a secondary joint velocity
+projected onto the Jacobian's null space, θ̇ = J†·ẋ + (I − J†J)·θ̇₀ (thesis §2.5), e.g.
+:func:`joint_limit_velocity` (Liégeois' joint-range availability), for the DLS reference.
 """
 
 from __future__ import annotations

@@ -237,7 +237,8 @@ def interpolation_weights(x: np.ndarray, centres: list[np.ndarray]) -> tuple[np.
         lam = np.stack(lams, axis=1)[:, None, :]                                    # (N, 1, d)
         return idx, np.where(upper[None].astype(bool), lam, 1.0 - lam).prod(axis=2)
     # many samples (a GA fitness): each input doubles the corners, (N, 2^i) -> (N, 2^(i+1)), the same
-    # products left to right without the (N, 2^d, d) array: 48 -> 8.5 ms on the Titan's 12,000 x 6
+    # products left to right without the (N, 2^d, d) array: 52 -> 17 ms on the Titan's 12,000 x 6
+    # (42 -> 6.7 ms in a GA worker, which keeps freed memory)
     wts = np.ones((len(x), 1))
     for lam in lams:
         wts = np.stack([wts * (1.0 - lam[:, None]), wts * lam[:, None]], axis=2).reshape(len(x), -1)
