@@ -52,6 +52,7 @@ stages:
         - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
+        - ikpipe/taskspace.py
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/sample.py
@@ -82,6 +83,7 @@ stages:
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
+      - ikpipe/taskspace.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/train.py
@@ -125,6 +127,7 @@ stages:
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
+      - ikpipe/taskspace.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/evaluate.py
@@ -168,6 +171,7 @@ stages:
         - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
+        - ikpipe/taskspace.py
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/evaluate.py
@@ -211,6 +215,7 @@ stages:
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
+      - ikpipe/taskspace.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/export.py
@@ -247,6 +252,7 @@ stages:
         - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
+        - ikpipe/taskspace.py
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/export.py
@@ -276,6 +282,7 @@ stages:
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py
+      - ikpipe/taskspace.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/report.py
       - ikpipe/evaluation

@@ -29,7 +29,7 @@ sample:
     damping: 0.01
     sampler: uniform
     split: "0.7,0.15,0.15"
-    region: {joints_deg: [null, [0, 130], [0, 130]], radius: 0.8}
+    region: {method: rejection, joints_deg: [null, [0, 130], [0, 130]], radius: 0.8}
   # The Titan II's teleoperation workspace around the §6.4.3 start pose 0/60/-110/30/0/0 deg:
   # TCP within 10 in of the start pose's TCP, tool within 20 deg of its orientation, on its
   # elbow branch (q3 < 0; the wrist flip q5 = +-90 deg lies on the joint limits), plus a margin
@@ -43,6 +43,7 @@ sample:
     sampler: uniform
     split: "0.7,0.15,0.15"
     region:
+      method: rejection
       joints_deg: [null, null, [-180, 0], null, null, null]
       reference_deg: [0, 60, -110, 30, 0, 0]
       radius: 12.0
@@ -64,6 +65,7 @@ sample:
     sampler: uniform
     split: "0.7,0.15,0.15"
     region:
+      method: rejection
       joints_deg: [null, [15, 113], [-30, 30], [-50, 75], [15, 160], [-70, 70], null]
       radius: 0.3
       cone_deg: 25.0

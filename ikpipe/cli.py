@@ -175,6 +175,38 @@ def sample(
                       f"{out.stat().st_size / 1e6:,.1f} MB", highlight=False)
 
 
+@command("region")
+def region_command(
+    robot: RobotArgument,
+    region: Annotated[str | None, typer.Option("--region", help="Working region as a YAML mapping (method, joints_deg, reference_deg, radius or box, cone_deg, min_sigma, ...); overrides --params.")] = None,
+    params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region (and .damping the default λ); default: none, the whole joint box.")] = None,
+    n: Annotated[int, typer.Option("--n", help="Draws: targets of a task region, joint-box configurations of a rejection region (at most 1,000,000).")] = 5000,
+    seed: Annotated[int, typer.Option(help="Random seed (the stream `ikpipe sample` draws with the same seed).")] = 0,
+    damping: Annotated[float | None, typer.Option(help="DLS damping λ of max|J†| (length unit of the robot; default: sample.<robot>.damping of --params, else 0.01).")] = None,
+    figure: Annotated[Path | None, typer.Option("--figure", help="Also write a PNG: histograms of sigma_min(J) and max|J†|, the joint ranges spanned.")] = None,
+    steps: Annotated[int, typer.Option("--steps", help="Step budget of the descent to the nearest singular configuration.")] = 200,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
+):
+    """Show what a working region holds before any training: how its configurations were generated and
+    how many were kept, the joint ranges they span, sigma_min(J) and max|J†| quantiles, the nearest
+    singular configuration and the solution branch (text on stdout; nothing else is written)."""
+    from .stages import region as stage
+
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
+    with progress_bar(f"drawing {arm.name}'s region") as bar:
+        task = bar.add_task("draw", total=max(n, 0))
+        _, lines = stage.run(arm, n=n, seed=seed, damping=damping, region_text=region, params_path=params,
+                             figure=figure, max_steps=steps,
+                             progress=lambda done, total: bar.update(task, completed=done))
+    for line in lines:
+        typer.echo(line)
+    if figure is not None:
+        err_console.print(f"wrote {figure}", highlight=False)
+
+
 @command()
 def train(
     robot: RobotArgument,

@@ -31,7 +31,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import DEFAULT_DAMPING, __version__
+from . import DEFAULT_DAMPING, __version__, taskspace
 from .errors import IkpipeError
 from .fileio import atomic_output
 from .kinematics import WORKERS, Robot, check_damping, singular_values
@@ -156,9 +156,14 @@ class RegionStream:
 
     def __init__(self, robot: Robot, stream: JointSampler, damping: float, region=None):
         self.robot, self.stream, self.damping, self.region = robot, stream, damping, region
-        self.draws = self.kept = self.dropped_conditioning = 0
+        self.draws = self.kept = 0
+        self.counts = {"dropped_conditioning": 0}
         self._buffer: list[dict[str, np.ndarray]] = []
         self._buffered = 0
+
+    def _draw(self, k: int) -> np.ndarray:
+        """The next ``k`` draws of the stream (in the calling thread, in order)."""
+        return self.stream.draw(k)
 
     def batches(self, sizes: Iterable[int], n_total: int, pool: Executor) -> Iterator[dict[str, np.ndarray]]:
         """The fields (see :func:`label`) of the next kept configurations, one batch of each size in
@@ -174,7 +179,7 @@ class RegionStream:
                 self.kept += k
                 yield fields
             return
-        kept = _ahead(pool, self._keep, map(self.stream.draw, itertools.repeat(WRITE_CHUNK)))
+        kept = _ahead(pool, self._keep, map(self._draw, itertools.repeat(WRITE_CHUNK)))
         for k in sizes:
             while self._buffered < k:
                 self._add(*next(kept), n_total)
@@ -183,22 +188,25 @@ class RegionStream:
             self._buffer, self._buffered = [rest], len(rest["q"])
             yield {key: v[:k] for key, v in joined.items()}
 
-    def _keep(self, q: np.ndarray) -> tuple[int, dict[str, np.ndarray], int]:
-        """The draws q ``(WRITE_CHUNK, dof)`` → their count, the kept ones' fields, how many the
-        conditioning rule dropped (on a pool thread: reads nothing that changes)."""
+    def _keep(self, q: np.ndarray) -> tuple[int, dict[str, np.ndarray], dict[str, int]]:
+        """The draws q ``(WRITE_CHUNK, dof)`` → their count, the kept ones' fields, the counts of the
+        dropped ones (on a pool thread: reads nothing that changes)."""
         draws = len(q)
         q = q[self.region.task_inside(self.robot, self.robot.fk(q))] if self.region.has_task_region else q
-        fields = label(self.robot, q, self.damping)
-        dropped = 0
-        if self.region.min_sigma is not None:
-            good = singular_values(fields["jacobian"])[:, -1] >= self.region.min_sigma
-            dropped = int(np.count_nonzero(~good))
-            fields = {key: v[good] for key, v in fields.items()}
-        return draws, fields, dropped
+        fields, dropped = self._condition(label(self.robot, q, self.damping))
+        return draws, fields, {"dropped_conditioning": dropped}
 
-    def _add(self, draws: int, fields: dict[str, np.ndarray], dropped: int, n_total: int) -> None:
+    def _condition(self, fields: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
+        """The fields of the configurations the conditioning rule keeps, and how many it dropped."""
+        if self.region.min_sigma is None:
+            return fields, 0
+        good = singular_values(fields["jacobian"])[:, -1] >= self.region.min_sigma
+        return {key: v[good] for key, v in fields.items()}, int(np.count_nonzero(~good))
+
+    def _add(self, draws: int, fields: dict[str, np.ndarray], counts: dict[str, int], n_total: int) -> None:
         self.draws += draws
-        self.dropped_conditioning += dropped
+        for key, value in counts.items():
+            self.counts[key] += value
         self.kept += len(fields["q"])
         self._buffer.append(fields)
         self._buffered += len(fields["q"])
@@ -209,6 +217,28 @@ class RegionStream:
                 f"{n_total:,} samples need an acceptance of at least {max(MIN_ACCEPTANCE, n_total / MAX_DRAWS):.2g} "
                 f"(at most {MAX_DRAWS:,} draws); widen radius/box or cone_deg, lower min_sigma, or narrow "
                 "joints_deg around the reference")
+
+
+class TaskRegionStream(RegionStream):
+    """A ``task`` region's configurations (:mod:`ikpipe.taskspace`): each chunk's targets drawn from
+    one seeded uniform stream in the calling thread, reached and labelled on the pool. Counts also
+    ``unreached`` and ``off_branch``."""
+
+    def __init__(self, robot: Robot, seed: int, damping: float, region):
+        check_seed(seed)
+        taskspace.check_reference(robot, region)
+        super().__init__(robot, None, damping, region)
+        self.counts.update(unreached=0, off_branch=0)
+        self._rng = np.random.default_rng(seed)
+
+    def _draw(self, k: int) -> np.ndarray:
+        return self._rng.random((k, taskspace.draw_width(self.robot)))
+
+    def _keep(self, u: np.ndarray) -> tuple[int, dict[str, np.ndarray], dict[str, int]]:
+        made = taskspace.generate(self.robot, self.region, u)
+        fields, dropped = self._condition(label(self.robot, made.q, self.damping))
+        return len(u), fields, {"dropped_conditioning": dropped, "unreached": made.unreached,
+                                "off_branch": made.off_branch}
 
 
 def _ahead(pool: Executor, fn: Callable, items: Iterator) -> Iterator:
@@ -248,7 +278,9 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
     corners are then left out (they lie outside any task region). ``progress(done, n)``
     is called after each chunk is written. The file appears at ``out`` only when complete; its
     attributes ``region_draws``, ``region_kept``, ``region_acceptance`` and
-    ``region_dropped_conditioning`` count what the region kept.
+    ``region_dropped_conditioning`` count what the region kept; a ``task`` region's configurations
+    are reached from its reference (:class:`TaskRegionStream`: draws are targets) and its file also
+    counts ``region_unreached`` and ``region_off_branch``.
 
     Storage: contiguous and uncompressed by default (the fastest to write and to read);
     ``chunk_rows`` configurations per HDF5 chunk and ``compression`` (``gzip`` or ``lzf``, with
@@ -267,8 +299,15 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
         chunk_rows = COMPRESSED_CHUNK_ROWS
     # a write step of whole chunks: each chunk is compressed and written once
     step = WRITE_CHUNK if chunk_rows is None else max(1, WRITE_CHUNK // chunk_rows) * chunk_rows
-    box = None if region is None else (region.joint_lower, region.joint_upper)
-    stream = RegionStream(robot, JointSampler(robot, sampler, seed, corners, box), damping, region)
+    if region is not None and region.method == "task":
+        if sampler != "uniform":
+            raise IkpipeError(f"sampler {sampler!r} draws joint configurations, but a task region (method: task) "
+                              "reaches targets drawn uniformly in the task region; use sampler uniform, or "
+                              "method: rejection")
+        stream = TaskRegionStream(robot, seed, damping, region)
+    else:
+        box = None if region is None else (region.joint_lower, region.joint_upper)
+        stream = RegionStream(robot, JointSampler(robot, sampler, seed, corners, box), damping, region)
     out = Path(out)
     with atomic_output(out) as tmp:
         with h5py.File(tmp, "w", track_order=False) as h5:
@@ -300,7 +339,7 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
                 # an error or interrupt: drop the chunks not yet labelled, wait for the running ones
                 pool.shutdown(cancel_futures=True)
             counts = {"draws": stream.draws, "kept": stream.kept, "acceptance": stream.kept / stream.draws,
-                      "dropped_conditioning": stream.dropped_conditioning}
+                      **stream.counts}
             for key, value in counts.items():
                 h5.attrs[f"region_{key}"] = value
     return out

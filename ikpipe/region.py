@@ -14,8 +14,14 @@ every squared-error fit. A :class:`Region` is the conjunction of
 - a **conditioning rule**: configurations whose smallest singular value σ_min(J) lies
   below ``min_sigma`` are dropped from the dataset.
 
-Datasets are drawn by rejection (:mod:`ikpipe.dataset`): configurations uniform in the
-joint box, kept where they satisfy the task region and the conditioning rule.
+A region's ``method`` says how its configurations are generated (:mod:`ikpipe.dataset`):
+
+- ``task`` (the default): reached from the reference by continuation towards targets drawn in the
+  task region, so they lie on the reference's solution branch, with a redundant task's self-motion
+  bounded by ``self_motion_deg`` and a joint jitter of ``jitter_deg`` (:mod:`ikpipe.taskspace`);
+  no joint box is needed to pick a branch, and ±360° or continuous joints work;
+- ``rejection``: uniform in the joint box, kept where they satisfy the task region and the
+  conditioning rule; every IK branch the box holds is in the data, so the box picks the branch.
 
 :meth:`Region.status` is the extrapolation guard of a model trained on a region: 0 inside,
 bit :data:`OUTSIDE_JOINT_BOX` and bit :data:`OUTSIDE_TASK_REGION` otherwise (the same codes
@@ -25,11 +31,14 @@ its singularities.
 
 Spec (params.yaml ``sample.<robot>.region``; degrees and the robot file's length unit)::
 
+    method: task                  # or rejection
     joints_deg: [null, [-41.4, 78.8], [-180, 0], null, null, null]   # null: the joint's limits
     reference_deg: [0, 60, -110, 30, 0, 0]                            # default: home_deg
     radius: 10.0                  # or box: [[-5, 5], [-5, 5], [-2, 2]]
     cone_deg: 20.0
     min_sigma: 0.1
+    self_motion_deg: 10.0         # method task only; redundant tasks
+    jitter_deg: 1.0               # method task only
 """
 
 from __future__ import annotations
@@ -48,7 +57,19 @@ OUTSIDE_JOINT_BOX = 1
 OUTSIDE_TASK_REGION = 2
 """Status bit: the TCP lies outside the position region or the tool axis outside the cone."""
 
-SPEC_KEYS = ("joints_deg", "reference_deg", "radius", "box", "cone_deg", "min_sigma")
+SPEC_KEYS = ("method", "joints_deg", "reference_deg", "radius", "box", "cone_deg", "min_sigma", "self_motion_deg",
+             "jitter_deg")
+
+METHODS = ("task", "rejection")
+"""How a region's configurations are generated: ``task``, reached from the reference on its branch
+(:mod:`ikpipe.taskspace`); ``rejection``, uniform in the joint box and kept inside the region."""
+
+DEFAULT_SELF_MOTION_DEG = 10.0
+"""A task region's self-motion bound for a redundant task when the spec gives none (deg of joint-space
+length around the minimum-norm motion from the reference)."""
+
+DEFAULT_JITTER_DEG = 1.0
+"""A task region's joint jitter when the spec gives none (deg, revolute joints)."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +79,9 @@ class Region:
     joint_lower, joint_upper ``(dof,)``: the joint box; reference_q ``(dof,)``: the configuration
     whose TCP position and tool axis centre the task region; radius or box ``(3, 2)`` (offsets
     from the reference TCP along the base axes, lower and upper) or neither; cone (rad) or None;
-    min_sigma or None.
+    min_sigma or None. ``method`` (:data:`METHODS`) says how configurations are generated;
+    ``self_motion`` and ``jitter`` (rad) bound a ``task`` region's self-motion and joint jitter
+    (:mod:`ikpipe.taskspace`).
     """
 
     joint_lower: np.ndarray
@@ -68,6 +91,9 @@ class Region:
     box: np.ndarray | None = None
     cone: float | None = None
     min_sigma: float | None = None
+    method: str = "rejection"
+    self_motion: float = 0.0
+    jitter: float = 0.0
 
     @property
     def has_task_region(self) -> bool:
@@ -102,11 +128,15 @@ class Region:
         return out.astype(np.int64)
 
     def to_dict(self) -> dict:
-        """JSON form (radians, the robot's length unit), stored in datasets and models."""
-        return {"joint_lower": self.joint_lower.tolist(), "joint_upper": self.joint_upper.tolist(),
-                "reference_q": self.reference_q.tolist(), "radius": self.radius,
-                "box": None if self.box is None else self.box.tolist(), "cone": self.cone,
-                "min_sigma": self.min_sigma}
+        """JSON form (radians, the robot's length unit), stored in datasets and models. A rejection
+        region's form has no method keys (it is the form written before task regions existed)."""
+        doc = {"joint_lower": self.joint_lower.tolist(), "joint_upper": self.joint_upper.tolist(),
+               "reference_q": self.reference_q.tolist(), "radius": self.radius,
+               "box": None if self.box is None else self.box.tolist(), "cone": self.cone,
+               "min_sigma": self.min_sigma}
+        if self.method != "rejection":
+            doc.update(method=self.method, self_motion=self.self_motion, jitter=self.jitter)
+        return doc
 
     @classmethod
     def from_dict(cls, doc: dict) -> "Region":
@@ -115,13 +145,21 @@ class Region:
             return cls(np.asarray(doc["joint_lower"], np.float64), np.asarray(doc["joint_upper"], np.float64),
                        np.asarray(doc["reference_q"], np.float64), _opt_float(doc.get("radius")),
                        None if doc.get("box") is None else np.asarray(doc["box"], np.float64),
-                       _opt_float(doc.get("cone")), _opt_float(doc.get("min_sigma")))
+                       _opt_float(doc.get("cone")), _opt_float(doc.get("min_sigma")),
+                       _method(doc.get("method", "rejection")), float(doc.get("self_motion", 0.0)),
+                       float(doc.get("jitter", 0.0)))
         except (KeyError, TypeError, ValueError) as exc:
             raise IkpipeError(f"stored region is damaged ({exc}); resample the dataset and retrain") from exc
 
 
 def _opt_float(value) -> float | None:
     return None if value is None else float(value)
+
+
+def _method(value) -> str:
+    if value not in METHODS:
+        raise ValueError(f"unknown method {value!r}")
+    return value
 
 
 def full_region(robot: Robot) -> Region:
@@ -185,11 +223,32 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
         min_sigma = _number(min_sigma, f"{where}.min_sigma")
         if min_sigma < 0:
             raise IkpipeError(f"{where}.min_sigma must be >= 0, got {min_sigma}")
-    region = Region(lower, upper, reference, radius, box, cone, min_sigma)
+    method = spec.get("method", "task")
+    if method not in METHODS:
+        raise IkpipeError(f"{where}.method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method == "task" and radius is None and box is None and cone is None:
+        raise IkpipeError(f"{where}: a task region (method: task) needs radius, box or cone_deg around the "
+                          "reference pose; give one, or method: rejection for a joint box alone")
+    extras = {key: spec.get(key) for key in ("self_motion_deg", "jitter_deg") if spec.get(key) is not None}
+    if extras and method != "task":
+        raise IkpipeError(f"{where}: {', '.join(extras)} applies to method: task only")
+    self_motion, jitter = (math.radians(_bounded(spec.get(key, default), f"{where}.{key}", 180.0))
+                           for key, default in (("self_motion_deg", DEFAULT_SELF_MOTION_DEG),
+                                                ("jitter_deg", DEFAULT_JITTER_DEG)))
+    if method != "task":
+        self_motion = jitter = 0.0
+    region = Region(lower, upper, reference, radius, box, cone, min_sigma, method, self_motion, jitter)
     if np.any((reference < lower) | (reference > upper)):
         raise IkpipeError(f"{where}: the reference configuration lies outside the region's joint box; "
                           "widen joints_deg or move reference_deg")
     return region
+
+
+def _bounded(value, where: str, most: float) -> float:
+    number = _number(value, where)
+    if not 0 <= number <= most:
+        raise IkpipeError(f"{where} must be from 0 to {most:g} deg, got {value!r}")
+    return number
 
 
 def _to_internal(value: float, revolute: bool) -> float:
@@ -212,4 +271,7 @@ def describe(region: Region, robot: Robot) -> str:
         parts.append(f"tool axis within {math.degrees(region.cone):g} deg of the reference's")
     if region.min_sigma is not None:
         parts.append(f"sigma_min(J) >= {region.min_sigma:g}")
+    if region.method == "task":
+        parts.append(f"reached from the reference (self-motion <= {math.degrees(region.self_motion):g} deg, "
+                     f"jitter {math.degrees(region.jitter):g} deg)")
     return "; ".join(parts) or "the whole joint box"

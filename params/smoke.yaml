@@ -6,11 +6,10 @@ urdf_robots: {}   # no robot declared by its URDF (params.yaml: urdf_robots)
 sample:
   planar3r:
     {n: 500, seed: 0, damping: 0.01, sampler: uniform, split: "0.7,0.15,0.15",
-     region: {joints_deg: [null, [0, 130], [0, 130]], radius: 0.8}}
+     region: {method: rejection, joints_deg: [null, [0, 130], [0, 130]], radius: 0.8}}
   titan2:
     {n: 500, seed: 0, damping: 0.01, sampler: uniform, split: "0.7,0.15,0.15",
-     region: {joints_deg: [null, null, [-180, 0], null, null, null], reference_deg: [0, 60, -110, 30, 0, 0],
-              radius: 12.0, cone_deg: 25.0}}
+     region: {reference_deg: [0, 60, -110, 30, 0, 0], radius: 12.0, cone_deg: 25.0}}   # method: task
 
 train:
   mlp:

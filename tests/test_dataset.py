@@ -154,7 +154,10 @@ class SerialExecutor(Executor):
 
 @pytest.mark.parametrize("robot_name, region, chunk", [
     ("titan2", None, 65_536), ("titan2", None, 997), ("wam7", None, 1_500),
-    ("planar3r", {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8, "min_sigma": 0.7}, 1_000),
+    ("planar3r", {"method": "rejection", "joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8,
+                  "min_sigma": 0.7}, 1_000),
+    ("titan2", {"reference_deg": [0, 60, -110, 30, 0, 0], "radius": 12.0, "cone_deg": 25.0, "min_sigma": 0.45},
+     1_000),
 ])
 def test_labelling_ahead_on_threads_gives_the_serial_bytes(tmp_path, monkeypatch, robot_name, region, chunk):
     """The pool labels chunks while earlier ones are written; the draws, their order, the region's

@@ -18,7 +18,7 @@ import mpmath
 import numpy as np
 import pytest
 from test_export_region import SPECS, oracle_status, probe_configurations, region_mlp
-from test_export_text import TITAN_COLUMNS, tiny_mlp
+from test_export_text import TITAN_COLUMNS, flipped_titan_mlp, tiny_mlp
 from typer.testing import CliRunner
 
 from ikpipe.cli import app
@@ -52,6 +52,20 @@ def test_c_reproduces_predict_and_step(tmp_path, robot_name, columns, features, 
                                      for r in range(robot.dof)] for n in range(20)])
     np.testing.assert_allclose(q_next, expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(pinv_c, pinv.reshape(20, -1), rtol=0, atol=1e-12 * max(1, np.abs(pinv).max()))
+
+
+def test_c_of_a_robot_turning_about_minus_z_matches_predict(tmp_path):
+    """The flipped Titan (joint 1 about -z of the base frame): the compiled J† rotates by -q₁ as
+    model.predict does."""
+    robot, model = flipped_titan_mlp(tmp_path)
+    assert model.base_rotation_sign_ == -1
+    report = export_model(model, robot, ["c"], tmp_path / "out")["c"]
+    assert all(ch["configurations"] >= 1000 and ch["max_relative_error"] <= 1e-12 for ch in report["checks"])
+    q = robot.lower + np.random.default_rng(6).random((50, robot.dof)) * (robot.upper - robot.lower)
+    pinv_c, _, status = run_harness(c.generate(model), q, np.zeros((50, robot.task_dim)), 0.01)
+    assert np.array_equal(status, np.zeros(50))
+    expected = model.predict(q)
+    np.testing.assert_allclose(pinv_c, expected, rtol=0, atol=1e-12 * max(1, np.abs(expected).max()))
 
 
 def test_unsupported_family_is_a_clear_error():

@@ -7,7 +7,7 @@ import numpy as np
 import onnx
 import onnxruntime as ort
 import pytest
-from test_export_text import TITAN_COLUMNS, tiny_mlp
+from test_export_text import TITAN_COLUMNS, flipped_titan_mlp, tiny_mlp
 
 from ikpipe.export import VerificationError, export_model
 from ikpipe.export import onnx as onnx_export
@@ -36,6 +36,19 @@ def test_onnx_matches_predict_with_dynamic_batch(tmp_path, robot_name, columns, 
         expected = model.predict(q)
         scale = np.maximum(1.0, np.abs(expected).max(axis=1, keepdims=True))
         assert np.max(np.abs(got - expected) / scale) <= tol
+
+
+def test_onnx_of_a_robot_turning_about_minus_z_matches_predict(tmp_path):
+    """The flipped Titan (joint 1 about -z of the base frame): the graph rotates by -q₁ as
+    model.predict does."""
+    robot, model = flipped_titan_mlp(tmp_path)
+    assert model.base_rotation_sign_ == -1
+    report = export_model(model, robot, ["onnx"], tmp_path / "out", onnx_dtype="float64")["onnx"]
+    assert report["checks"][0]["configurations"] >= 1000 and report["checks"][0]["max_relative_error"] <= 1e-10
+    sess = ort.InferenceSession(str(tmp_path / "out" / "onnx" / "pinv.onnx"), providers=["CPUExecutionProvider"])
+    q = robot.lower + np.random.default_rng(9).random((50, robot.dof)) * (robot.upper - robot.lower)
+    expected = model.predict(q)
+    np.testing.assert_allclose(sess.run(None, {"q": q})[0], expected, rtol=0, atol=1e-10 * np.abs(expected).max())
 
 
 def test_corrupted_graph_fails_verification(monkeypatch):

@@ -145,7 +145,7 @@ def test_a_wrong_status_fails_verification(monkeypatch):
 
 
 def test_joint_box_region_reports_only_the_joint_box():
-    spec = {"joints_deg": [[-90, 90], None, None]}
+    spec = {"method": "rejection", "joints_deg": [[-90, 90], None, None]}
     robot = load_robot("planar3r")
     q_train = _inside(robot, spec, 200, 1)
     model = get_family("mlp")(hidden=[5, 4], trainer="lm", epochs=3, seed=1).fit(

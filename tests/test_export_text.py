@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from test_models_base import flipped_titan_text
 
 from ikpipe.export import export_model, text
 from ikpipe.export.thesis import TITAN_BIASES, TITAN_WEIGHTS, thesis_titan_mlp
@@ -62,7 +63,8 @@ def independent_loader(folder):
             for e, v, lo, hi in zip(net["outputs"], a, net["y_min"], net["y_max"]):
                 pinv[e] = (v + 1) * (hi - lo) / 2 + lo
         if layout["base_rotation"]:
-            c, s = math.cos(q[0]), math.sin(q[0])
+            angle = layout.get("base_rotation_sign", 1) * q[0]   # -1: joint 1 turns about -z
+            c, s = math.cos(angle), math.sin(angle)
             for r in range(dof):
                 for a_row, b_row in (("x", "y"), ("wx", "wy")):
                     if a_row in task:
@@ -93,6 +95,31 @@ def test_independent_loader_reproduces_grouped_titan_predictions(tmp_path, featu
     expected = model.predict(q)
     assert np.abs(expected).max() > 0.1   # a real, non-trivial prediction
     np.testing.assert_allclose(predict(q), expected, rtol=0, atol=1e-11 * np.abs(expected).max())
+
+
+def flipped_titan_mlp(tmp_path):
+    """(robot, a small MLP with base_rotation) for the Titan whose joint 1 turns about −z of the base."""
+    path = tmp_path / "flipped.yaml"
+    path.write_text(flipped_titan_text(), encoding="utf-8")
+    return tiny_mlp(str(path), group_columns=TITAN_COLUMNS, features="sincos", base_rotation=True)
+
+
+def test_layout_of_a_robot_turning_about_minus_z_gives_the_sign_and_reads_back(tmp_path):
+    """base_rotation_sign -1 in the layout of the flipped Titan (none for the upright one), and the
+    independent loader, rotating by -q_1 as the layout says, reproduces the model."""
+    robot, model = flipped_titan_mlp(tmp_path)
+    export_model(model, robot, ["text"], tmp_path / "out")
+    layout = json.loads((tmp_path / "out" / "text" / "layout.json").read_text())
+    assert layout["base_rotation_sign"] == -1 and "Rz(-q_1)" in layout["base_rotation_doc"]
+    assert layout["format_version"] == 5           # a version-4 reader, blind to the sign, refuses it
+    upright = text.build(tiny_mlp("titan2", base_rotation=True)[1])["layout.json"]
+    assert "base_rotation_sign" not in upright and upright["format_version"] == 4
+    q = robot.lower + np.random.default_rng(12).random((50, robot.dof)) * (robot.upper - robot.lower)
+    expected = model.predict(q)
+    np.testing.assert_allclose(independent_loader(tmp_path / "out" / "text")(q), expected, rtol=0,
+                               atol=1e-11 * np.abs(expected).max())
+    np.testing.assert_allclose(text.predict_from_files(text.build(model), q), expected, rtol=0,
+                               atol=1e-12 * np.abs(expected).max())
 
 
 def test_values_are_exact_and_in_appendix_e_order(tmp_path):

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from ikpipe.errors import IkpipeError
-from ikpipe.kinematics import load_robot
+from ikpipe.kinematics import Robot, load_robot
 from ikpipe.models import FAMILIES, get_family, load_model
 from ikpipe.models.base import Model
-from ikpipe.models.preprocessing import (check_groups, groups_from_columns, mapminmax, mapminmax_reverse,
-                                         minmax_range, task_rotation)
+from ikpipe.models.preprocessing import (check_base_rotation, check_groups, groups_from_columns, mapminmax,
+                                         mapminmax_reverse, minmax_range, task_rotation)
 
 
 class Affine(Model):
@@ -132,6 +132,90 @@ def test_base_rotation_is_refused_when_the_task_breaks_the_symmetry(tmp_path):
     q, y = labels(robot, 20)
     with pytest.raises(IkpipeError, match="base_rotation"):
         Affine(base_rotation=True).fit(q, y, robot=robot)
+
+
+# -- joint 1 about −z of the base frame (Kinova URDFs: the base transform flips z) --------------------
+
+def flipped_titan_text() -> str:
+    """titan2's robot file with its base upside down (base transform Rx(180°)): joint 1 turns about
+    −z of the base frame."""
+    return load_robot("titan2").source_text.replace("name: titan2", "name: titan2_flipped").replace(
+        "joints:\n", "base: {xyz: [0, 0, 0], rpy_deg: [180, 0, 0]}\njoints:\n", 1)
+
+
+def rz_blocks(angle: np.ndarray) -> np.ndarray:
+    """blockdiag(Rz(angle), Rz(angle)) ``(N, 6, 6)`` for the task rows x y z wx wy wz, written out
+    here rather than taken from preprocessing.task_rotation."""
+    c, s = np.cos(angle), np.sin(angle)
+    rz = np.zeros((len(angle), 3, 3))
+    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1.0
+    out = np.zeros((len(angle), 6, 6))
+    out[:, :3, :3] = out[:, 3:, 3:] = rz
+    return out
+
+
+@pytest.mark.parametrize("axis,sign", [((0, 0, 1), 1), ((0, 0, -1), -1), ((0, 1e-13, -1), -1),
+                                       ((0, 0.6, -0.8), None), ((1, 0, 0), None), ((0, 0, 0.5), None)])
+def test_check_base_rotation_gives_the_sign_of_a_z_axis_and_refuses_any_other(axis, sign):
+    task = ("x", "y", "z", "wx", "wy", "wz")
+    if sign is not None:
+        assert check_base_rotation(task, True, np.array(axis, float)) == sign
+    else:
+        with pytest.raises(IkpipeError, match=r"needs joint 1 to turn about the base z axis, but its axis is"):
+            check_base_rotation(task, True, np.array(axis, float))
+
+
+def test_kinematics_of_a_robot_turning_about_minus_z_satisfy_the_identity_with_angle_minus_q1():
+    """J(q) = R(−q₁)·J(q₁=0) and J†(q) = J†(q₁=0)·R(−q₁)ᵀ from the flipped robot's own kinematics;
+    the +z identity (angle +q₁) does not hold for it."""
+    robot = Robot.from_yaml_text(flipped_titan_text())
+    np.testing.assert_allclose(robot.base[:3, 2], (0, 0, -1), rtol=0, atol=1e-15)
+    q = np.random.default_rng(1).uniform(robot.lower, robot.upper, (40, robot.dof))
+    q0 = q.copy()
+    q0[:, 0] = 0.0
+    np.testing.assert_allclose(robot.jacobian(q), rz_blocks(-q[:, 0]) @ robot.jacobian(q0), rtol=0, atol=1e-12)
+    # the DLS's rounding grows with the conditioning (cond J up to ~1e4 here): 1e-10, as the +z test above
+    pinv, pinv0 = robot.dls(q, 0.05), robot.dls(q0, 0.05)
+    np.testing.assert_allclose(pinv, pinv0 @ rz_blocks(-q[:, 0]).transpose(0, 2, 1), rtol=0, atol=1e-10)
+    assert np.abs(pinv - pinv0 @ rz_blocks(q[:, 0]).transpose(0, 2, 1)).max() > 1.0
+
+
+def test_base_rotation_model_of_a_robot_turning_about_minus_z():
+    """A grnn with base_rotation on the flipped Titan rotates its regressor's J†(q₁=0) by −q₁, and
+    equals the upright Titan's grnn turned by the base: J_flipped = B·J with B = blockdiag(Rx(180°))
+    twice, so J†_flipped = J†·Bᵀ, and the grnn's weighted mean carries B's sign flips through."""
+    flipped, upright = Robot.from_yaml_text(flipped_titan_text()), load_robot("titan2")
+    q = np.random.default_rng(2).uniform(upright.lower, upright.upper, (300, upright.dof))
+    models = [get_family("grnn")(spread=0.3, base_rotation=True).fit(q, r.dls(q, 0.05).reshape(300, -1), robot=r)
+              for r in (flipped, upright)]
+    assert [m.base_rotation_sign_ for m in models] == [-1, 1]
+    assert models[0].input_joints_ == [1, 2, 3, 4]          # q₁ by the rotation, q₆ invariant
+    qs = np.random.default_rng(3).uniform(upright.lower, upright.upper, (50, upright.dof))
+    qs0 = qs.copy()
+    qs0[:, 0] = 0.0
+    got = models[0].predict_pinv(qs)
+    np.testing.assert_allclose(got, models[0].predict_pinv(qs0) @ rz_blocks(-qs[:, 0]).transpose(0, 2, 1),
+                               rtol=0, atol=1e-12 * np.abs(got).max())
+    b = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])
+    np.testing.assert_allclose(got, models[1].predict_pinv(qs) @ b.T, rtol=0, atol=1e-12 * np.abs(got).max())
+
+
+def test_base_rotation_sign_is_saved_only_for_minus_z_and_loaded_back(tmp_path):
+    flipped, upright = Robot.from_yaml_text(flipped_titan_text()), load_robot("titan2")
+    for name, robot in (("flipped", flipped), ("upright", upright)):
+        q, y = labels(robot, 100)
+        Affine(base_rotation=True).fit(q, y, robot=robot).save(tmp_path / name)
+    doc = json.loads((tmp_path / "flipped" / "model.json").read_text())
+    assert doc["base_rotation_sign"] == -1
+    assert "base_rotation_sign" not in json.loads((tmp_path / "upright" / "model.json").read_text())
+    q, y = labels(flipped, 100)
+    model = Affine(base_rotation=True).fit(q, y, robot=flipped)
+    back = Affine.load(tmp_path / "flipped")
+    assert back.base_rotation_sign_ == -1 and Affine.load(tmp_path / "upright").base_rotation_sign_ == 1
+    np.testing.assert_array_equal(back.predict(q), model.predict(q))
+    (tmp_path / "flipped" / "model.json").write_text(json.dumps({**doc, "base_rotation_sign": 2}))
+    with pytest.raises(IkpipeError, match="base_rotation_sign 2 is neither 1 nor -1"):
+        Affine.load(tmp_path / "flipped")
 
 
 def test_sincos_features_of_revolute_joints():

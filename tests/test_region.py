@@ -18,9 +18,9 @@ from ikpipe.kinematics import invariant_joints, load_robot
 from ikpipe.models import get_family
 from ikpipe.region import OUTSIDE_JOINT_BOX, OUTSIDE_TASK_REGION, region_from_spec
 
-TITAN_SPEC = {"joints_deg": [None, None, [-180, 0], None, None, None], "reference_deg": [0, 60, -110, 30, 0, 0],
+TITAN_SPEC = {"method": "rejection", "joints_deg": [None, None, [-180, 0], None, None, None], "reference_deg": [0, 60, -110, 30, 0, 0],
               "radius": 12.0, "cone_deg": 25.0}
-PLANAR_SPEC = {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8}
+PLANAR_SPEC = {"method": "rejection", "joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8}
 
 
 def reference_tcp_and_axis(robot, reference_deg):
@@ -55,7 +55,7 @@ def test_every_titan_sample_lies_in_the_workspace_and_the_acceptance_is_reported
 
 def test_the_conditioning_rule_drops_ill_conditioned_samples_and_counts_them(tmp_path):
     robot = load_robot("planar3r")
-    region = region_from_spec(robot, {"min_sigma": 0.5})
+    region = region_from_spec(robot, {"method": "rejection", "min_sigma": 0.5})
     path = ds.sample(robot, tmp_path / "c.h5", n=3000, region=region)
     sigma = np.linalg.svd(ds.read_split(path, "train", fields=("jacobian",))["jacobian"], compute_uv=False)
     assert sigma[:, -1].min() >= 0.5
@@ -92,7 +92,12 @@ def test_an_empty_region_is_refused_with_advice_and_writes_nothing(tmp_path):
     ({"cone_deg": 0}, r"cone_deg must be in \(0, 180\]"),
     ({"min_sigma": -0.1}, "min_sigma must be >= 0"),
     ({"sphere": 1}, "unknown key"),
-    ({"joints_deg": [None, [0, 130], [0, 130]], "reference_deg": [0, -10, 20]}, "reference configuration"),
+    ({"method": "rejection", "joints_deg": [None, [0, 130], [0, 130]], "reference_deg": [0, -10, 20]},
+     "reference configuration"),
+    ({"joints_deg": [None, [0, 130], [0, 130]]}, "needs radius, box or cone_deg"),
+    ({"method": "grid", "radius": 1}, "method must be one of task, rejection"),
+    ({"method": "rejection", "radius": 1, "self_motion_deg": 5}, "applies to method: task only"),
+    ({"radius": 1, "jitter_deg": -1}, "jitter_deg must be from 0 to 180"),
     ([1, 2], "must be a mapping"),
 ])
 def test_bad_region_specs_are_refused(spec, message):
@@ -102,7 +107,8 @@ def test_bad_region_specs_are_refused(spec, message):
 
 def test_sample_cli_reads_the_region_from_params_and_refuses_an_empty_one(tmp_path):
     params = tmp_path / "params.yaml"
-    params.write_text("sample:\n  planar3r: {region: {joints_deg: [null, [0, 130], [0, 130]], radius: 0.8}}\n")
+    params.write_text("sample:\n  planar3r: {region: {method: rejection, joints_deg: [null, [0, 130], [0, 130]], "
+                      "radius: 0.8}}\n")
     runner = CliRunner()
     out = tmp_path / "p.h5"
     result = runner.invoke(app, ["sample", "planar3r", "--n", "500", "--params", str(params), "--out", str(out)])
@@ -110,7 +116,7 @@ def test_sample_cli_reads_the_region_from_params_and_refuses_an_empty_one(tmp_pa
     assert "kept" in result.output and "draws" in result.output
     assert json.loads(ds.read_attrs(out)["region"])["radius"] == 0.8
     bad = tmp_path / "bad.h5"
-    result = runner.invoke(app, ["sample", "planar3r", "--n", "500", "--region", "{radius: 1.0e-6}",
+    result = runner.invoke(app, ["sample", "planar3r", "--n", "500", "--region", "{method: rejection, radius: 1.0e-6}",
                                  "--out", str(bad)])
     assert result.exit_code == 2
     assert "samples need an acceptance of at least" in result.output and "Traceback" not in result.output

@@ -456,7 +456,7 @@ def test_base_rotation_is_refused_for_a_tilted_base_and_holds_for_a_base_turned_
     get_family("grnn")(base_rotation=True).check_hyper(robot=turned)
     q = random_q(turned, 20, seed=4)
     at_zero = turned.dls(np.column_stack([np.zeros(20), q[:, 1:]]), 0.05).reshape(20, -1)
-    np.testing.assert_allclose(apply_base_rotation(at_zero, q, tuple(turned.task)),
+    np.testing.assert_allclose(apply_base_rotation(at_zero, q, tuple(turned.task), sign=1),
                                turned.dls(q, 0.05).reshape(20, -1), rtol=0, atol=1e-12)
 
 

@@ -4,7 +4,8 @@ paths inside the working region, tracked open and closed loop by the predictor a
 The thesis judges each method on one or two hand-picked paths (Figure 6-1, §6.4.3); a learned J† can
 be good along those and poor a few centimetres away. A suite path (:func:`candidate`):
 
-- starts at a configuration q0 drawn uniformly from the region's joint box and kept where
+- starts at a configuration q0 drawn as the region's data are (a ``task`` region: reached from its
+  reference, :mod:`ikpipe.taskspace`; else uniform in its joint box) and kept where
   ``region.status(q0) == 0`` and σ_min(J(q0)) ≥ max(``min_sigma``, region.min_sigma) (without a
   region: the whole joint box, :func:`ikpipe.region.full_region`), so the exact DLS can follow;
 - moves the TCP by a closed smooth offset x(t) − x(0) = Σ_h a_h ⊙ (sin(hφ + φ_h) − sin φ_h), h = 1…H,
@@ -35,6 +36,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .. import taskspace
 from ..errors import IkpipeError
 from ..kinematics import Robot, singular_values
 from ..region import Region, full_region
@@ -88,11 +90,15 @@ def suite_spec(robot: Robot, section, source: str = "params.yaml") -> dict | Non
 
 
 def start_configuration(robot: Robot, region: Region, min_sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """A start configuration ``(dof,)``: uniform in the region's joint box, inside the region (status 0)
-    with σ_min(J) ≥ ``min_sigma`` (rejection, :data:`START_DRAWS` at a time)."""
+    """A start configuration ``(dof,)`` inside the region (status 0) with σ_min(J) ≥ ``min_sigma``,
+    :data:`START_DRAWS` at a time: a ``task`` region's own generator (on the reference's branch), else
+    uniform in the region's joint box (rejection)."""
     bound = max(min_sigma, region.min_sigma or 0.0)
     for _ in range(START_ATTEMPTS):
-        q = rng.uniform(region.joint_lower, region.joint_upper, size=(START_DRAWS, robot.dof))
+        if region.method == "task":   # reached from the reference, as the region's data
+            q = taskspace.generate(robot, region, rng.random((START_DRAWS, taskspace.draw_width(robot)))).q
+        else:
+            q = rng.uniform(region.joint_lower, region.joint_upper, size=(START_DRAWS, robot.dof))
         good = region.status(robot, q) == 0
         good &= singular_values(robot.jacobian(q))[:, -1] >= bound
         if good.any():

@@ -10,7 +10,8 @@ for a planar3r 4×30 net); verification then fails and says so, and
 ``dtype="float64"`` is the way out.
 
 The graph holds the whole of ``model.predict``: input features (Gather, Sin,
-Cos), the family's regressor, and the base rotation J†·blockdiag(Rz(q₁))ᵀ.
+Cos), the family's regressor, and the base rotation J†·blockdiag(Rz(s·q₁))ᵀ
+(s = ``model.base_rotation_sign_``, ±1).
 
 The family's entry of :data:`MODEL_NODES`, ``nodes(model, graph: Graph, x: str) -> str``,
 adds nodes mapping the feature tensor named ``x`` ``(N, n_in)`` to a tensor
@@ -104,12 +105,15 @@ def _features(model, graph: Graph, q: str) -> str:
 
 
 def _rotation(model, graph: Graph, q: str, flat: str) -> str:
-    """J† ← J†·blockdiag(Rz(q₁))ᵀ over the task rows (as preprocessing.task_rotation), ``(N, dof*task)``."""
+    """J† ← J†·blockdiag(Rz(s·q₁))ᵀ over the task rows (as preprocessing.task_rotation, s =
+    ``model.base_rotation_sign_``), ``(N, dof*task)``."""
     dof, task = model.dof_, list(model.task_)
     m = len(task)
     pinv = graph.op("Reshape", flat, graph.const("shape3", [-1, dof, m], np.int64))
     q1 = graph.op("Reshape", graph.op("Gather", q, graph.const("i0", [0], np.int64), axis=1),
                   graph.const("shape_n11", [-1, 1, 1], np.int64))
+    if model.base_rotation_sign_ == -1:   # a node only then: the graphs of +z robots stay as they were
+        q1 = graph.op("Neg", q1)
     c, s = graph.op("Cos", q1), graph.op("Sin", q1)
     cols = [graph.op("Gather", pinv, graph.const(f"col{k}", [k], np.int64), axis=2) for k in range(m)]
     for a, b in (("x", "y"), ("wx", "wy")):

@@ -10,7 +10,8 @@ biases, the ``lenw``/``lenb`` of Appendix E.
 
 ``layout.json`` says everything a loader needs: per network the layer sizes,
 weight and transfer functions, offsets into both files, mapminmax ranges and the
-J† elements it fills; the input features and the base rotation; and the working
+J† elements it fills; the input features and the base rotation (``base_rotation_sign``
+-1, written only then, when joint 1 turns about the base's −z axis); and the working
 region the model was trained on (``region``, ``region_reference``, ``continuous``,
 ``robot_yaml``, formulas in ``region_doc``), from which a controller computes the
 same extrapolation status as :meth:`Model.region_status` and the C export.
@@ -47,6 +48,9 @@ from .verify import (C_TOLERANCE, N_VERIFY, Check, check, model_allowed_error, m
 FORMAT = "ikpipe-text-weights"
 FORMAT_VERSION = 4
 """Version of ``layout.json``: raised whenever a reader of the three files has to change."""
+SIGNED_BASE_ROTATION_VERSION = 5
+"""The version of a layout whose base rotation turns by −q₁ (``base_rotation_sign`` −1): a version-4
+reader ignores the key and would rotate the wrong way, so it must refuse such a layout."""
 FILES = ("weights.txt", "biases.txt", "layout.json")
 DBL_MIN = 2.2250738585072014e-308
 
@@ -82,6 +86,14 @@ FUZZY_DOC = {
                 "memberships) * table value",
 }
 
+
+BASE_ROTATION_DOC = {
+    1: "if true: J-dagger = J-dagger_net * blockdiag(Rz(q_1))^T over the task rows "
+       "(x,y and wx,wy pairs rotate, z and wz fixed)",
+    -1: "if true: J-dagger = J-dagger_net * blockdiag(Rz(-q_1))^T over the task rows (base_rotation_sign -1: "
+        "joint 1 turns about -z of the base frame; x,y and wx,wy pairs rotate, z and wz fixed)",
+}
+"""The layout's ``base_rotation_doc`` by ``model.base_rotation_sign_``."""
 
 REGION_DOC = (
     "status of joint values q (rad, or the robot's length unit for prismatic joints): 0 inside the region "
@@ -220,7 +232,8 @@ def build(model) -> dict[str, str]:
         raise IkpipeError(f"text export not supported for {model.family} yet; use the c or onnx format")
     parts = parts_of(model)
     layout = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "family": model.family, "robot": model.robot_name_,
+        "format": FORMAT, "family": model.family, "robot": model.robot_name_,
+        "format_version": SIGNED_BASE_ROTATION_VERSION if model.base_rotation_sign_ == -1 else FORMAT_VERSION,
         "dof": model.dof_, "task": list(model.task_), "dataset_hash": model.dataset_hash_,
         "n_weights": int(sum(np.size(w) for w in parts.weights)),
         "n_biases": int(sum(np.size(b) for b in parts.biases)),
@@ -235,8 +248,9 @@ def build(model) -> dict[str, str]:
         "input_joints": [int(j) for j in model.input_joints_],
         "revolute": [bool(r) for r in model.revolute_],
         "base_rotation": bool(model.base_rotation_),
-        "base_rotation_doc": "if true: J-dagger = J-dagger_net * blockdiag(Rz(q_1))^T over the task rows "
-                             "(x,y and wx,wy pairs rotate, z and wz fixed)",
+        # the sign only for joint 1 about -z: layouts of +z robots keep their bytes
+        **({"base_rotation_sign": -1} if model.base_rotation_sign_ == -1 else {}),
+        "base_rotation_doc": BASE_ROTATION_DOC[model.base_rotation_sign_],
         "normalisation": "mapminmax per network: u = 2(x - x_min)/(x_max - x_min) - 1; "
                          "y = (y_n + 1)(y_max - y_min)/2 + y_min",
         "functions": parts.functions,
@@ -316,7 +330,8 @@ def predict_from_files(files: dict, q: np.ndarray) -> np.ndarray:
         out[:, net["outputs"]] = (v + 1.0) * (np.asarray(net["y_max"]) - net["y_min"]) / 2.0 + net["y_min"]
     if layout["base_rotation"]:
         task = layout["task"]
-        c, s = np.cos(q[:, :1]), np.sin(q[:, :1])
+        angle = layout.get("base_rotation_sign", 1) * q[:, :1]
+        c, s = np.cos(angle), np.sin(angle)
         pinv = out.reshape(len(q), layout["dof"], len(task)).copy()
         for a_row, b_row in (("x", "y"), ("wx", "wy")):
             if a_row in task:

@@ -7,8 +7,9 @@ family's own regression, composing
 
 - :mod:`.preprocessing`: input features (``input_joints_``: q₁ left out with
   base_rotation, joints J† is invariant to left out), base-joint equivariance
-  (``base_rotation``), output groups (thesis Figure 6-17) and MATLAB ``mapminmax``
-  normalisation of inputs and of each group's outputs to [−1, 1];
+  (``base_rotation``, joint 1 about the base's +z or −z axis), output groups (thesis
+  Figure 6-17) and MATLAB ``mapminmax`` normalisation of inputs and of each group's
+  outputs to [−1, 1];
 - the working region of the training data (:mod:`ikpipe.region`), whose
   :meth:`Model.region_status` tells when a configuration lies outside it;
 - :mod:`.persistence`: save/load as ``model.json`` + ``arrays.npz`` (no pickle) with the
@@ -79,7 +80,8 @@ class Model:
     ``__init__(**hyper)`` only stores; :meth:`check_hyper` validates (``fit`` calls
     it, and the CLI calls it before creating an MLflow run). Fitted attributes end
     in ``_``: ``robot_name_ dof_ task_dim_ task_ revolute_ features_ base_rotation_
-    invariant_joints_ input_joints_ groups_ dataset_hash_ submodels_ fit_info_ robot_``
+    base_rotation_sign_`` (s = ±1: joint 1 turns about (0, 0, s) of the base frame; 1 without
+    base_rotation) ``invariant_joints_ input_joints_ groups_ dataset_hash_ submodels_ fit_info_ robot_``
     (the training Robot, None when fitted without one) ``kinematics_hash_`` (its
     :attr:`~ikpipe.kinematics.Robot.kinematics_hash`, None without a robot) ``feature_robot_`` (the Robot whose
     Jacobian is the input with features "jacobian", else None) and ``region_`` (the
@@ -193,6 +195,8 @@ class Model:
         self.robot_name_, self.dof_, self.task_dim_, self.task_ = name, dof, len(task), list(task)
         self.revolute_ = revolute
         self.features_, self.base_rotation_ = self.hyper["features"], self.hyper["base_rotation"]
+        self.base_rotation_sign_ = (check_base_rotation(tuple(robot.task), robot.joints[0].revolute, robot.base[:3, 2])
+                                    if self.base_rotation_ else 1)
         self.invariant_joints_, self.input_joints_ = regressor_joints(
             robot, q, features=self.features_, base_rotation=self.base_rotation_,
             drop_invariant=self.hyper["drop_invariant_inputs"], seed=int(self.hyper["seed"]))
@@ -221,8 +225,10 @@ class Model:
         return self
 
     def _to_regressor_labels(self, q: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """With base_rotation the regressor learns J†(q₁=0) = J†(q)·R(q₁)."""
-        return remove_base_rotation(y, q, tuple(self.task_)) if self.base_rotation_ else y
+        """With base_rotation the regressor learns J†(q₁=0) = J†(q)·R(s·q₁)."""
+        if not self.base_rotation_:
+            return y
+        return remove_base_rotation(y, q, tuple(self.task_), sign=self.base_rotation_sign_)
 
     def _set_groups(self, submodels: list[dict]) -> None:
         """Store the group states and, for each, what :meth:`predict` evaluates."""
@@ -238,7 +244,7 @@ class Model:
             yn = self._predict_core(prepared, xn)
             out[:, sub["outputs"]] = mapminmax_reverse(yn, sub["y_min"], sub["y_max"])
         if self.base_rotation_:
-            out = apply_base_rotation(out, q, tuple(self.task_))
+            out = apply_base_rotation(out, q, tuple(self.task_), sign=self.base_rotation_sign_)
         return out
 
     def region_status(self, q) -> np.ndarray:
@@ -283,7 +289,10 @@ class Model:
         doc = {
             "hyper": jsonable(self.hyper), "robot": self.robot_name_, "dof": self.dof_,
             "task_dim": self.task_dim_, "task": self.task_, "revolute": self.revolute_,
-            "features": self.features_, "base_rotation": self.base_rotation_, "groups": self.groups_,
+            "features": self.features_, "base_rotation": self.base_rotation_,
+            # only for joint 1 about −z: models of +z robots keep their bytes
+            **({"base_rotation_sign": -1} if self.base_rotation_sign_ == -1 else {}),
+            "groups": self.groups_,
             "invariant_joints": self.invariant_joints_, "input_joints": self.input_joints_,
             "region": None if self.region_ is None else self.region_.to_dict(),
             "dataset_hash": self.dataset_hash_, "ikpipe_version": __version__, "numpy_version": np.__version__,
@@ -306,6 +315,9 @@ class Model:
             model.robot_name_, model.dof_, model.task_dim_ = doc["robot"], doc["dof"], doc["task_dim"]
             model.task_, model.revolute_ = list(doc["task"]), list(doc["revolute"])
             model.features_, model.base_rotation_ = doc["features"], doc["base_rotation"]
+            model.base_rotation_sign_ = doc.get("base_rotation_sign", 1)
+            if model.base_rotation_sign_ not in (1, -1) or isinstance(model.base_rotation_sign_, bool):
+                raise ValueError(f"base_rotation_sign {model.base_rotation_sign_!r} is neither 1 nor -1")
             model.groups_, model.dataset_hash_ = doc["groups"], doc["dataset_hash"]
             model.fit_info_ = doc.get("fit_info", [])
             model.invariant_joints_ = [int(j) for j in doc.get("invariant_joints", [])]

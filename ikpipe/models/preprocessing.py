@@ -5,8 +5,9 @@ the joints they use, base-joint equivariance, output groups and ``mapminmax`` sc
   joints J† depends on (q₁ is left out with base_rotation, and joints the Jacobian is
   invariant to are detected and left out, such as the Titan II's roll); or the task-row
   Jacobian (thesis Figure 5-4);
-- base-joint equivariance: J†(q) = J†(q with q₁=0)·R(q₁)ᵀ with R = blockdiag(Rz(q₁))
-  over the task rows, so the regressor sees q₂…qₙ only;
+- base-joint equivariance: J†(q) = J†(q with q₁=0)·R(s·q₁)ᵀ with R = blockdiag(Rz(s·q₁))
+  over the task rows, s = ±1 the sign of joint 1's axis (0, 0, s) in the base frame (−1 where
+  the base transform flips z, as in Kinova URDFs), so the regressor sees q₂…qₙ only;
 - output groups: which J† elements each sub-model learns (thesis Figure 6-17: the
   Titan II used four networks, columns 1–3, 4, 5 and 6);
 - MATLAB ``mapminmax`` normalisation of inputs and of each group's outputs to [−1, 1].
@@ -104,14 +105,15 @@ def _check_partition(groups, lo: int, hi: int, name: str, what: str) -> list[lis
 
 # -- base-joint equivariance -------------------------------------------------------------------------
 
-def task_rotation(task: tuple[str, ...], q1: np.ndarray) -> np.ndarray:
-    """blockdiag(Rz(q₁)) restricted to the task rows: ``(N, task, task)``.
+def task_rotation(task: tuple[str, ...], angle: np.ndarray) -> np.ndarray:
+    """blockdiag(Rz(angle)) restricted to the task rows: ``(N, task, task)`` for ``angle (N,)``
+    (the base rotation's angle s·q₁, see :func:`check_base_rotation`).
 
     Rows x, y (and wx, wy) rotate about the base z axis; z and wz are fixed.
     """
     m = len(task)
-    c, s = np.cos(q1), np.sin(q1)
-    rot = np.zeros((len(q1), m, m))
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.zeros((len(angle), m, m))
     rot[:, range(m), range(m)] = 1.0
     for a, b in (("x", "y"), ("wx", "wy")):
         if a in task:
@@ -120,14 +122,21 @@ def task_rotation(task: tuple[str, ...], q1: np.ndarray) -> np.ndarray:
     return rot
 
 
-def check_base_rotation(task: tuple[str, ...], first_revolute: bool, first_axis) -> None:
-    """Raise IkpipeError unless the base-rotation identity J†(q) = J†(q₁=0)·R(q₁)ᵀ applies: joint 1
-    is revolute about the base z axis (``first_axis``, its direction in the base frame, is (0, 0, 1))
-    and the task has x with y and wx with wy (rows R(q₁) mixes)."""
+def check_base_rotation(task: tuple[str, ...], first_revolute: bool, first_axis) -> int:
+    """The sign s = ±1 of joint 1's axis (0, 0, s) in the base frame (``first_axis``, 3 values),
+    after checking that the base-rotation identity J†(q) = J†(q₁=0)·R(s·q₁)ᵀ applies; raise
+    IkpipeError unless joint 1 is revolute about the base z axis (+z or −z) and the task has x
+    with y and wx with wy (rows R mixes).
+
+    Why it holds: turning joint 1 by q₁ about (0, 0, s) turns every later frame by Rz(s·q₁), so
+    the base-frame Jacobian (thesis §2.4.1, eqs. 2.11–2.12) is J(q) = R(s·q₁)·J(q₁=0) on these
+    rows, and the DLS (thesis §2.5.3, eq. 2.24) J†(q) = (JᵀJ + λ²I)⁻¹Jᵀ = J†(q₁=0)·R(s·q₁)ᵀ.
+    """
     if not first_revolute:
         raise IkpipeError("base_rotation needs a revolute first joint (rotating about the base z axis); "
                           "set base_rotation: false")
-    if not np.allclose(first_axis, (0.0, 0.0, 1.0), rtol=0, atol=1e-12):
+    sign = next((s for s in (1, -1) if np.allclose(first_axis, (0.0, 0.0, s), rtol=0, atol=1e-12)), None)
+    if sign is None:
         raise IkpipeError(f"base_rotation needs joint 1 to turn about the base z axis, but its axis is "
                           f"{np.round(np.asarray(first_axis, float), 6).tolist()} in the base frame (a tilted "
                           "base transform); set base_rotation: false")
@@ -135,19 +144,21 @@ def check_base_rotation(task: tuple[str, ...], first_revolute: bool, first_axis)
         if (a in task) != (b in task):
             raise IkpipeError(f"base_rotation needs task rows {a} and {b} together (task is {list(task)}); "
                               "set base_rotation: false")
+    return sign
 
 
-def remove_base_rotation(y: np.ndarray, q: np.ndarray, task: tuple[str, ...]) -> np.ndarray:
-    """J†(q₁=0) = J†(q)·R(q₁): the labels a base-rotation regressor learns, ``y (N, dof*task)``
-    flattened J†(q) at ``q (N, dof)`` → the same shape."""
+def remove_base_rotation(y: np.ndarray, q: np.ndarray, task: tuple[str, ...], *, sign: int) -> np.ndarray:
+    """J†(q₁=0) = J†(q)·R(s·q₁): the labels a base-rotation regressor learns, ``y (N, dof*task)``
+    flattened J†(q) at ``q (N, dof)`` → the same shape; ``sign`` is s of :func:`check_base_rotation`."""
     pinv = y.reshape(len(q), q.shape[1], len(task))
-    return (pinv @ task_rotation(task, q[:, 0])).reshape(len(q), -1)
+    return (pinv @ task_rotation(task, sign * q[:, 0])).reshape(len(q), -1)
 
 
-def apply_base_rotation(y: np.ndarray, q: np.ndarray, task: tuple[str, ...]) -> np.ndarray:
-    """J†(q) = J†(q₁=0)·R(q₁)ᵀ from a regressor's flattened J†(q₁=0) ``y (N, dof*task)``."""
+def apply_base_rotation(y: np.ndarray, q: np.ndarray, task: tuple[str, ...], *, sign: int) -> np.ndarray:
+    """J†(q) = J†(q₁=0)·R(s·q₁)ᵀ from a regressor's flattened J†(q₁=0) ``y (N, dof*task)`` at
+    ``q (N, dof)``; ``sign`` is s of :func:`check_base_rotation`."""
     pinv = y.reshape(len(q), q.shape[1], len(task))
-    return (pinv @ task_rotation(task, q[:, 0]).transpose(0, 2, 1)).reshape(len(q), -1)
+    return (pinv @ task_rotation(task, sign * q[:, 0]).transpose(0, 2, 1)).reshape(len(q), -1)
 
 
 # -- input features -------------------------------------------------------------------------------------
