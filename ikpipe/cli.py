@@ -147,7 +147,7 @@ def sample(
     sampler: Annotated[str, typer.Option(help="uniform or sobol.")] = "uniform",
     split: Annotated[str, typer.Option(help="train,val,test fractions summing to 1.")] = "0.7,0.15,0.15",
     corners: Annotated[bool | None, typer.Option(help="Include the all-minimum and all-maximum configurations (thesis §5.2.1; default: yes without a region, never with one).")] = None,
-    region: Annotated[str | None, typer.Option("--region", help="Working region as a YAML mapping (joints_deg, reference_deg, radius or box, cone_deg, min_sigma); overrides --params.")] = None,
+    region: Annotated[str | None, typer.Option("--region", help="Working region as a YAML mapping (method: task or rejection, reference_deg, radius or box, cone_deg, joints_deg, min_sigma, self_motion_deg, jitter_deg); overrides --params.")] = None,
     params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region and whose sample.<robot>.chunk_rows and .compression set the storage (default: none, the whole joint box).")] = None,
     chunk_rows: Annotated[int | None, typer.Option("--chunk-rows", help="Configurations per HDF5 chunk, 1 to 65536 (default: contiguous storage, the fastest; 4096 when compressed); overrides --params.")] = None,
     compression: Annotated[str | None, typer.Option("--compression", help="none, gzip or lzf (default none, the fastest; lzf is readable with h5py only); overrides --params.")] = None,

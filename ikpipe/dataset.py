@@ -165,6 +165,10 @@ class RegionStream:
         """The next ``k`` draws of the stream (in the calling thread, in order)."""
         return self.stream.draw(k)
 
+    def _draw_chunk(self) -> int:
+        """Draws per chunk filtered on the pool."""
+        return WRITE_CHUNK
+
     def batches(self, sizes: Iterable[int], n_total: int, pool: Executor) -> Iterator[dict[str, np.ndarray]]:
         """The fields (see :func:`label`) of the next kept configurations, one batch of each size in
         ``sizes``. Drawn chunks are filtered and labelled on ``pool``, up to :data:`LOOKAHEAD` chunks
@@ -179,7 +183,7 @@ class RegionStream:
                 self.kept += k
                 yield fields
             return
-        kept = _ahead(pool, self._keep, map(self._draw, itertools.repeat(WRITE_CHUNK)))
+        kept = _ahead(pool, self._keep, map(self._draw, itertools.repeat(self._draw_chunk())))
         for k in sizes:
             while self._buffered < k:
                 self._add(*next(kept), n_total)
@@ -219,6 +223,10 @@ class RegionStream:
                 "joints_deg around the reference")
 
 
+TASK_CHUNK = 4_096
+"""Targets a task region reaches per chunk (each costs ~100 Newton steps)."""
+
+
 class TaskRegionStream(RegionStream):
     """A ``task`` region's configurations (:mod:`ikpipe.taskspace`): each chunk's targets drawn from
     one seeded uniform stream in the calling thread, reached and labelled on the pool. Counts also
@@ -233,6 +241,11 @@ class TaskRegionStream(RegionStream):
 
     def _draw(self, k: int) -> np.ndarray:
         return self._rng.random((k, taskspace.draw_width(self.robot)))
+
+    def _draw_chunk(self) -> int:
+        # most targets are reached, so a chunk ~ its kept samples: small chunks keep the work the
+        # pool does ahead (LOOKAHEAD chunks) from dwarfing a small dataset
+        return min(WRITE_CHUNK, TASK_CHUNK)
 
     def _keep(self, u: np.ndarray) -> tuple[int, dict[str, np.ndarray], dict[str, int]]:
         made = taskspace.generate(self.robot, self.region, u)
