@@ -17,7 +17,8 @@ urdf_robots: {}
 # iterates over (add a robot here and it is sampled, trained, evaluated and exported). `region`
 # is the working region the dataset is drawn from and the models are trusted in
 # (ikpipe/region.py; degrees, the robot's length unit), defined from the task, not from any
-# evaluation path:
+# evaluation path. A region is reached from its reference (method: task) unless it says
+# method: rejection, as these three do: their joint boxes pick the branch (README: Working regions).
 sample:
   # The planar arm's task: the thesis' circle (r = 0.3 m) and rectangle start at the home pose,
   # so they stay within 0.6 m of its TCP; the region is that reach plus a 0.2 m margin, on the

@@ -50,6 +50,7 @@ import numpy as np
 
 from .errors import IkpipeError
 from .kinematics import Robot, _number
+from .taskspace import redundancy
 
 OUTSIDE_JOINT_BOX = 1
 """Status bit: a joint value lies outside the region's joint box."""
@@ -272,6 +273,7 @@ def describe(region: Region, robot: Robot) -> str:
     if region.min_sigma is not None:
         parts.append(f"sigma_min(J) >= {region.min_sigma:g}")
     if region.method == "task":
-        parts.append(f"reached from the reference (self-motion <= {math.degrees(region.self_motion):g} deg, "
-                     f"jitter {math.degrees(region.jitter):g} deg)")
+        motion = (f"self-motion <= {math.degrees(region.self_motion):g} deg, "
+                  if redundancy(robot, region) else "")
+        parts.append(f"reached from the reference ({motion}jitter {math.degrees(region.jitter):g} deg)")
     return "; ".join(parts) or "the whole joint box"
