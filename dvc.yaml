@@ -209,6 +209,7 @@ stages:
       - ikpipe/interrupts.py
       - ikpipe/errors.py
       - ikpipe/fileio.py
+      - ikpipe/resources.py
       - ikpipe/params.py
       - ikpipe/kinematics.py
       - ikpipe/urdf.py
@@ -246,6 +247,7 @@ stages:
         - ikpipe/interrupts.py
         - ikpipe/errors.py
         - ikpipe/fileio.py
+        - ikpipe/resources.py
         - ikpipe/params.py
         - ikpipe/kinematics.py
         - ikpipe/urdf.py

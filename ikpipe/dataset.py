@@ -35,6 +35,7 @@ from . import DEFAULT_DAMPING, __version__, taskspace
 from .errors import IkpipeError
 from .fileio import atomic_output
 from .kinematics import WORKERS, Robot, check_damping, singular_values
+from .resources import check_memory
 
 FORMAT = "ikpipe-dataset"
 FORMAT_VERSION = 2
@@ -59,6 +60,8 @@ COMPRESSED_CHUNK_ROWS = 4_096
 MAX_MAGNITUDE = 1e12
 """Largest |value| a dataset field may hold: far above any joint value, pose, Jacobian or DLS label
 of a plausible robot, far below where squared errors overflow."""
+CHECK_ROWS = 1 << 16
+"""Rows per block when a stored field is checked but not kept (bounded memory for any split)."""
 
 
 def split_sizes(n: int, split: tuple[float, float, float]) -> tuple[int, int, int]:
@@ -76,10 +79,11 @@ def split_sizes(n: int, split: tuple[float, float, float]) -> tuple[int, int, in
     return n - n_val - n_test, n_val, n_test
 
 
-def check_seed(seed, what: str = "seed") -> None:
-    """IkpipeError unless ``seed`` is a whole number numpy and an HDF5 attribute both take (0 … 2⁶³ − 1)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
-        raise IkpipeError(f"{what} must be a whole number from 0 to 2**63 - 1, got {seed!r}")
+def check_seed(seed, what: str = "seed", bits: int = 63) -> None:
+    """IkpipeError unless ``seed`` is a whole number from 0 to 2^``bits`` − 1: by default what numpy and
+    an HDF5 attribute both take; a consumer of fewer bits (Optuna's sampler: 32) says so."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**bits:
+        raise IkpipeError(f"{what} must be a whole number from 0 to 2**{bits} - 1, got {seed!r}")
 
 
 class JointSampler:
@@ -394,6 +398,15 @@ def _open(path: str | Path) -> h5py.File:
         h5.close()
         raise IkpipeError(f"{path} is not an ikpipe dataset (no format={FORMAT!r} attribute); "
                           "create it with `ikpipe sample`")
+    version = h5.attrs.get("format_version")
+    if not isinstance(version, (int, np.integer)) or isinstance(version, (bool, np.bool_)) or version < 1:
+        h5.close()
+        raise IkpipeError(f"dataset {path} has format_version {version!r}, not a whole number >= 1; it is damaged: "
+                          "resample it with `ikpipe sample`")
+    if version > FORMAT_VERSION:
+        h5.close()
+        raise IkpipeError(f"dataset {path} has format version {int(version)}, newer than this ikpipe's "
+                          f"{FORMAT_VERSION}; upgrade ikpipe to read it")
     return h5
 
 
@@ -423,7 +436,9 @@ def read_split(path: str | Path, split: str, fields=("q", "pinv")) -> dict[str, 
 
 
 def _read_stored(path: str | Path, split: str, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """The stored ``fields`` of one split, checked as :func:`read_split` says."""
+    """The stored ``fields`` of one split, checked as :func:`read_split` says; the split's other
+    stored fields are checked too (in row blocks, not kept), so that no stage uses a dataset part of
+    which is corrupt."""
     redo = "resample it with `ikpipe sample`"
     with _open(path) as h5:
         shapes = _field_shapes(_stored_robot(h5, path))
@@ -431,7 +446,7 @@ def _read_stored(path: str | Path, split: str, fields: tuple[str, ...]) -> dict[
             group = h5[split]
             n = group["q"].shape[0] if group["q"].ndim else None
             out = {}
-            for key in fields:
+            for key in dict.fromkeys((*fields, *FIELDS)):   # the kept ones first: a huge split is refused at once
                 dset = group[key]
                 where = f"dataset {path}: {split}/{key}"
                 if dset.dtype != np.float64:
@@ -440,20 +455,31 @@ def _read_stored(path: str | Path, split: str, fields: tuple[str, ...]) -> dict[
                 if dset.shape != (n, *shapes[key]):
                     raise IkpipeError(f"{where} has shape {dset.shape}, not ({n}, {', '.join(map(str, shapes[key]))})"
                                       f" of its robot; it is damaged or from another tool: {redo}")
-                values = dset[()]
-                bad = ~(np.abs(values) <= MAX_MAGNITUDE)   # NaN compares False: counted too
-                if bad.any():
-                    first = float(values[bad].flat[0])
-                    raise IkpipeError(f"{where} holds {int(np.count_nonzero(bad))} value(s) that are not finite "
-                                      f"or larger than {MAX_MAGNITUDE:g} in size (e.g. {first!r}); the dataset is "
-                                      f"corrupt: {redo}")
-                out[key] = values
+                if key in fields:
+                    check_memory(8 * dset.size, f"reading {where} ({n:,} rows)",
+                                 f"it declares more rows than this machine holds: it is damaged, or {redo} "
+                                 "with fewer configurations")
+                    out[key] = _checked(dset[()], where, redo)
+                else:
+                    for start in range(0, n, CHECK_ROWS):
+                        _checked(dset[start:start + CHECK_ROWS], where, redo)
             return out
         except KeyError as exc:
             raise IkpipeError(f"dataset {path} lacks {split}/{exc.args[0] if exc.args else ''}; "
                               f"it is incomplete or from another tool: {redo}") from exc
         except OSError as exc:
             raise IkpipeError(f"dataset {path} is corrupt ({exc}); {redo}") from exc
+
+
+def _checked(values: np.ndarray, where: str, redo: str) -> np.ndarray:
+    """``values``, unless one is not finite or above :data:`MAX_MAGNITUDE` in size (IkpipeError)."""
+    bad = ~(np.abs(values) <= MAX_MAGNITUDE)   # NaN compares False: counted too
+    if bad.any():
+        first = float(values[bad].flat[0])
+        raise IkpipeError(f"{where} holds {int(np.count_nonzero(bad))} value(s) that are not finite "
+                          f"or larger than {MAX_MAGNITUDE:g} in size (e.g. {first!r}); the dataset is "
+                          f"corrupt: {redo}")
+    return values
 
 
 def dataset_region(path: str | Path):

@@ -180,10 +180,14 @@ def replace_path(src: Path, dst: Path) -> None:
 
 
 @contextmanager
-def staged_outputs(out: str | os.PathLike) -> Iterator[Path]:
+def staged_outputs(out: str | os.PathLike, *, whole: bool = False) -> Iterator[Path]:
     """Yield an empty staging folder beside ``out``; when the block succeeds, move each file and
     folder written into it onto ``out/<name>`` (creating ``out``). On any exception the staging
     folder is removed and nothing under ``out`` changes, so a failed stage leaves no artifacts.
+
+    ``whole``: the staging folder replaces ``out`` itself, so a file of the old ``out`` that the block
+    did not write is gone too (for a folder that is one stage's output as a whole, e.g. an
+    evaluation: no old file may pass for part of the new result).
 
     ``out`` (if it exists) and its parent are checked for writability on entry, before any work.
     """
@@ -200,10 +204,15 @@ def staged_outputs(out: str | os.PathLike) -> Iterator[Path]:
     try:
         yield staging
         raise_if_interrupted()
-        ensure_writable_dir(out)
-        with _signals_held():
-            for entry in sorted(staging.iterdir()):
-                replace_path(entry, out / entry.name)
+        if whole:
+            os.chmod(staging, 0o755)   # mkdtemp's 0700 would become the output folder's mode
+            with _signals_held():
+                replace_path(staging, out)
+        else:
+            ensure_writable_dir(out)
+            with _signals_held():
+                for entry in sorted(staging.iterdir()):
+                    replace_path(entry, out / entry.name)
     except OSError as exc:
         if code := lack_of_space(exc):
             raise _no_space_error(out, code) from exc

@@ -823,6 +823,9 @@ def invariant_joints(robot: Robot, q: np.ndarray, *, seed: int = 0, rtol: float 
         moved = q.copy()
         moved[:, j] = rng.uniform(robot.lower[j], robot.upper[j], len(q))
         change = np.max(np.abs(robot.jacobian(moved) - jac), axis=(1, 2)) / scale
-        if np.all(change <= rtol):
+        # a configuration whose new value is its own (the sampler's stream drawn again with the same
+        # seed) shows nothing: a joint moved in none is not found invariant
+        tried = moved[:, j] != q[:, j]
+        if tried.any() and np.all(change[tried] <= rtol):
             out.append(j)
     return out

@@ -152,6 +152,7 @@ def _chain(root: ET.Element, where: str, base: str | None, tip: str | None) -> t
             raise IkpipeError(f"{where}: link {joint.child!r} is the child of two joints ({by_child[joint.child].name!r}"
                               f" and {joint.name!r}); a URDF is a tree")
         by_child[joint.child] = joint
+    _check_no_loop(by_child, where)
     parents = {j.parent for j in joints}
     roots = [link for link in links if link not in by_child]
     leaves = [link for link in links if link not in parents]
@@ -188,6 +189,29 @@ def _chain(root: ET.Element, where: str, base: str | None, tip: str | None) -> t
     if not any(j.type in MOVING for j in chain):
         raise IkpipeError(f"{where}: the chain from {base!r} to {tip!r} has no moving joint; choose a longer chain")
     return base, tip, chain
+
+
+def _check_no_loop(by_child: dict[str, _Joint], where: str) -> None:
+    """IkpipeError naming a kinematic loop: a link that is its own ancestor. Every link has at most one
+    parent here, so walking up from a link either reaches a root or comes back to a link of the walk;
+    without this check the walk from the tip to the base would never end (its chain growing until the
+    memory is gone)."""
+    rooted: set[str] = set()   # links whose walk up is known to reach a root
+    for start in by_child:
+        walk: list[str] = []
+        seen: set[str] = set()   # the walk's links, for a constant-time test on a long chain
+        link = start
+        while link in by_child and link not in rooted:
+            if link in seen:
+                loop = walk[walk.index(link):][::-1]   # from the link down to its own child
+                path = " -> ".join(repr(name) for name in [link, *loop[:-1], link])
+                joints = ", ".join(repr(by_child[name].name) for name in loop)
+                raise IkpipeError(f"{where}: link {link!r} is its own ancestor ({path}, through joints {joints}): "
+                                  "a kinematic loop; a URDF is a tree: give one of these joints another parent link")
+            walk.append(link)
+            seen.add(link)
+            link = by_child[link].parent
+        rooted.update(walk)
 
 
 def _names(names: list[str], shown: int = 12) -> str:

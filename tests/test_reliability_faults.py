@@ -400,3 +400,63 @@ def test_a_signal_whose_exception_python_discarded_still_commits_nothing(tmp_pat
         with staged_outputs(tmp_path / "out") as staging:
             (staging / "model.json").write_text("{}")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+SHORT_EVAL = ("eval:\n  timing_repeats: 1\n  timing_steps: 20\n  suite: {count: 2, duration: 1.0}\n"
+              "  trajectories:\n    planar3r:\n"
+              "      circle: {radius: 0.3, center_angle_deg: 0, yaw_deg: 0, tilt_deg: 0, duration: 1.0, dt: 0.01}\n"
+              "      rectangle: {width: 0.4, height: 0.3, yaw_deg: 0, tilt_deg: 0, duration: 1.0, dt: 0.01}\n")
+
+# `python -m ikpipe ARGS` whose evaluation sends itself SIGTERM once it has written its metrics and
+# two of its curves: a real signal, at a point inside the writing of the output folder
+TERM_INSIDE_EVAL_WRITING = """
+import os, signal, sys
+import ikpipe.evaluation as evaluation
+from ikpipe.cli import run
+real, curves = evaluation.write_text_atomic, []
+def write_then_term(path, text):
+    real(path, text)
+    curves.append(path)
+    if len(curves) == 2:
+        os.kill(os.getpid(), signal.SIGTERM)
+evaluation.write_text_atomic = write_then_term
+sys.argv = ["ikpipe", *sys.argv[1:]]
+run()
+"""
+
+
+def test_sigterm_while_eval_writes_leaves_the_old_evaluation_byte_for_byte(work, monkeypatch):
+    folder, uri = work
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    (folder / "short.yaml").write_text(SHORT_EVAL)
+    result = ikpipe_cli("train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "b",
+                        "--set", "hidden=[3]", "--set", "epochs=3")
+    assert result.exit_code == 0, result.output
+    result = ikpipe_cli("eval", "planar3r", "mlp", "--model", folder / "b" / "model", "--data", folder / "d.h5",
+                        "--out", folder / "ev", "--params", folder / "short.yaml")
+    assert result.exit_code == 0, result.output
+    old = tree_bytes(folder / "ev")                    # model b's evaluation
+    assert "metrics.json" in old and sum(name.startswith("curves/") for name in old) == 4
+    before = runs(uri)
+    args = ["eval", "planar3r", "mlp", "--model", folder / "old" / "model", "--data", folder / "d.h5",
+            "--out", folder / "ev", "--params", folder / "short.yaml"]
+    proc = subprocess.run([sys.executable, "-c", TERM_INSIDE_EVAL_WRITING, *map(str, args)], cwd=folder,
+                          env={**ENV, "MLFLOW_TRACKING_URI": uri}, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 143, proc.stderr
+    assert proc.stderr.splitlines()[-1] == "interrupted by SIGTERM: removing partial outputs, exit code 143"
+    assert "Traceback" not in proc.stderr
+    assert tree_bytes(folder / "ev") == old            # every file still b's, none added or removed
+    assert hidden_entries(folder, "ev") == [] and hidden_entries(folder / "ev", "metrics.json") == []
+    assert runs(uri) == before                         # no run created, none left RUNNING or FAILED
+
+
+def test_a_ga_population_that_would_not_fit_in_memory_is_refused_before_any_run(work, monkeypatch):
+    from ikpipe.models.fuzzy_ga import n_bits
+
+    monkeypatch.setattr(resources, "available_memory", lambda: 10**9)
+    monkeypatch.chdir(work[0])                          # no params.yaml: the default mf_bits
+    result, before = refused_train(work, monkeypatch, "fuzzy_ga", "ga", "population=100000000")
+    population_bytes = 2 * 8 * 10**8 * n_bits(1)        # pygad's population and its copy, int64 genes
+    assert (f"training fuzzy_ga on 1,400 samples needs about {population_bytes / 1e9:.3g} GB of memory, but 1 GB "
+            "is available; use a smaller population") in " ".join(result.output.split())
+    assert runs(work[1]) == before

@@ -5,8 +5,14 @@ of the CLI (user error 2, bug 1, Ctrl-C 130) and the limits of the YAML loader a
 
 import json
 import math
+import os
+import re
+import resource
+import subprocess
+import sys
 import time
 import tracemalloc
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -14,7 +20,9 @@ import pytest
 from mlflow.tracking import MlflowClient
 from typer.testing import CliRunner
 
+import ikpipe as package   # (the name ikpipe is the helper below)
 from ikpipe.cli import app
+from ikpipe.errors import IkpipeError
 from ikpipe.export import text as text_export
 from ikpipe.kinematics import load_robot
 from ikpipe.models import FAMILIES
@@ -195,7 +203,8 @@ def tampered(made, tmp_path, split, field, value):
 
 @pytest.mark.parametrize("split, field, value", [
     ("train", "q", np.nan), ("val", "pinv", np.nan), ("val", "q", np.inf), ("test", "pinv", -np.inf),
-    ("test", "pinv", 1e300), ("test", "q", 1e300)])
+    ("test", "pinv", 1e300), ("test", "q", 1e300),
+    ("train", "pose", np.nan), ("val", "jacobian", np.nan), ("test", "jacobian", np.inf)])   # stored, not trained on
 def test_a_non_finite_or_huge_value_in_any_split_is_refused_naming_it(split, field, value, made, tmp_path, store):
     data = tampered(made, tmp_path, split, field, value)
     runs = run_count(store)
@@ -486,3 +495,177 @@ def test_eval_refuses_an_output_over_its_inputs_before_tracking(made, tmp_path):
                     tmp_path / "file", "--no-mlflow", "--no-plots")
     assert_refused(result, 2, "output folder", "is a file")
     assert snapshot(made) == before
+
+
+# -- URDF robots that are no tree ------------------------------------------------------------------
+
+PLANAR_URDF = (Path(package.__file__).parent / "robots" / "planar3r.urdf").read_text()
+NOT_A_TREE = {   # the edit of planar3r.urdf, and what the refusal names
+    "joint1 under link3": (('<parent link="base_link"/>', '<parent link="link3"/>'),
+                           ["link 'link1' is its own ancestor", "'link1' -> 'link2' -> 'link3' -> 'link1'",
+                            "joints 'joint2', 'joint3', 'joint1'", "kinematic loop"]),
+    "joint3 its own child": (('<parent link="link2"/>', '<parent link="link3"/>'),
+                             ["link 'link3' is its own ancestor", "joints 'joint3'", "kinematic loop"]),
+    "link2 with two parents": (('<child link="tool"/>', '<child link="link2"/>'),
+                               ["link 'link2' is the child of two joints ('joint2' and 'tool_joint')"]),
+}
+
+
+def _memory_limit():
+    # a reader that never stops walking the loop must fail the test, not take the machine's memory
+    resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+
+
+@pytest.mark.parametrize("command", ["robot", "sample"])
+@pytest.mark.parametrize("case", sorted(NOT_A_TREE))
+def test_a_urdf_that_is_no_tree_is_refused_at_once_naming_the_loop(case, command, tmp_path, store):
+    (old, new), needles = NOT_A_TREE[case]
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(PLANAR_URDF.replace(old, new, 1))
+    out = tmp_path / ("arm.yaml" if command == "robot" else "d.h5")
+    args = ["robot", urdf, "--tip", "tool", "--out", out] if command == "robot" else \
+        ["sample", urdf, "--tip", "tool", "--n", 50, "--out", out]
+    runs = run_count(store)
+    start = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "ikpipe", *map(str, args)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120, preexec_fn=_memory_limit,
+                          env={**os.environ, "PYTHONPATH": str(Path(package.__file__).parent.parent)})
+    assert time.monotonic() - start < 60
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[0].startswith(f"error: URDF {urdf}: ")
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["arm.urdf"] and run_count(store) == runs
+
+
+# -- bad input that used to end as a bug (exit 1) ----------------------------------------------------
+
+def run_statuses(uri: str) -> dict[str, str]:
+    client = MlflowClient(tracking_uri=uri)
+    return {r.info.run_id: r.info.status for e in client.search_experiments()
+            for r in client.search_runs([e.experiment_id])}
+
+
+@pytest.mark.parametrize("family", ["mlp", "anfis", "fuzzy_ga"])
+def test_a_dataset_of_one_sample_is_refused_saying_how_many_the_family_needs(family, tmp_path, store):
+    data = tmp_path / "d.h5"
+    result = ikpipe("sample", "planar3r", "--n", 1, "--no-corners", "--out", data)
+    assert result.exit_code == 0, result.output
+    before = run_statuses(store)
+    result = ikpipe("train", "planar3r", family, "--data", data, "--out", tmp_path / "m")
+    assert_refused(result, 2, f"dataset {data} has 1 sample(s) in its train split",
+                   f"{family} needs at least 2 training samples", "sample more configurations")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"] and run_statuses(store) == before
+
+
+@pytest.mark.parametrize("command", ["eval", "export"])
+def test_a_model_whose_weight_matrix_has_the_wrong_shape_is_refused_naming_the_array(command, made, tmp_path,
+                                                                                     store):
+    model = tmp_path / "model"
+    model.mkdir()
+    for name in ("model.json", "arrays.npz"):
+        (model / name).write_bytes((made / "planar" / "model" / name).read_bytes())
+    with np.load(model / "arrays.npz") as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    assert arrays["g0.weights.1"].shape == (6, 4)      # hidden=[4]: 4 neurons → 6 J† elements
+    arrays["g0.weights.1"] = np.zeros((6, 3))
+    np.savez(model / "arrays.npz", **arrays)
+    before = run_statuses(store)
+    extra = ["--data", made / "planar.h5"] if command == "eval" else []
+    result = ikpipe(command, "planar3r", "mlp", "--model", model, "--out", tmp_path / "out", *extra)
+    assert_refused(result, 2, f"model folder {model} is damaged", "array g0.weights.1 of arrays.npz",
+                   "(6, 3)", "(6, 4)", "retrain")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model"] and run_statuses(store) == before
+
+
+def test_a_dataset_that_declares_1e11_rows_is_refused_before_reading(made, tmp_path, store):
+    data = tmp_path / "huge.h5"
+    data.write_bytes((made / "planar.h5").read_bytes())
+    rows = 10**11
+    with h5py.File(data, "a") as h5:   # chunked and never written: a small file that claims 2.4 TB of q
+        for key, width in (("q", (3,)), ("pose", (4, 4)), ("jacobian", (2, 3)), ("pinv", (3, 2))):
+            del h5["train"][key]
+            h5["train"].create_dataset(key, shape=(rows, *width), dtype="f8", chunks=(1024, *width))
+    before = run_statuses(store)
+    tracemalloc.start()
+    result = ikpipe("train", "planar3r", "mlp", "--data", data, "--out", tmp_path / "out", *TINY_MLP)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    line = assert_refused(result, 2, f"reading dataset {data}: train/q ({rows:,} rows) needs about "
+                                     f"{8 * 3 * rows / 1e12:.3g} TB of memory", "it is damaged")
+    assert "IKPIPE_IGNORE_RESOURCE_LIMITS=1" in line and peak < 200e6
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["huge.h5"] and run_statuses(store) == before
+
+
+@pytest.mark.parametrize("command", ["train", "eval"])
+def test_a_dataset_of_a_newer_format_version_is_refused_with_upgrade_ikpipe(command, made, tmp_path, store):
+    data = tmp_path / "new.h5"
+    data.write_bytes((made / "planar.h5").read_bytes())
+    with h5py.File(data, "a") as h5:
+        h5.attrs["format_version"] = 99
+    args = (["--data", data, *TINY_MLP] if command == "train" else
+            ["--model", made / "planar" / "model", "--data", data])
+    before = run_statuses(store)
+    result = ikpipe(command, "planar3r", "mlp", "--out", tmp_path / "out", *args)
+    assert_refused(result, 2, f"dataset {data} has format version 99", "this ikpipe's 2", "upgrade ikpipe")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new.h5"] and run_statuses(store) == before
+
+
+@pytest.mark.parametrize("family, setting", [("anfis", "step_size=.inf"), ("anfis", "step_increase=.inf"),
+                                             ("anfis", "ridge=.nan")])
+def test_a_non_finite_hyper_parameter_is_refused_naming_it(family, setting, made, tmp_path, store):
+    before = run_statuses(store)
+    result = ikpipe("train", "planar3r", family, "--data", made / "planar.h5", "--out", tmp_path / "out",
+                    "--set", setting)
+    key = setting.split("=")[0]
+    assert_refused(result, 2, f"{family}: hyper-parameter {key} is", "give a finite number")
+    assert not (tmp_path / "out").exists() and run_statuses(store) == before
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--trials", "2", "--seed", "-1"], "--seed must be a whole number from 0 to 2**32 - 1, got -1"),
+    (["--trials", "2", "--seed", str(2**32)], f"--seed must be a whole number from 0 to 2**32 - 1, got {2**32}"),
+    ([], "give --trials N, the number of trials to run"),
+])
+def test_a_sweep_with_a_bad_seed_or_no_trials_is_refused_before_any_run(args, needle, made, tmp_path, store):
+    (tmp_path / "space.yaml").write_text("spread: {kind: loguniform, low: 0.05, high: 0.5}\nspread_search: false\n")
+    before = run_statuses(store)
+    result = ikpipe("sweep", "planar3r", "grnn", "--space", tmp_path / "space.yaml", "--data", made / "planar.h5",
+                    "--out", tmp_path / "best.yaml", *args)
+    line = assert_refused(result, 2, needle)
+    assert "None" not in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["space.yaml"] and run_statuses(store) == before
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_every_familys_arrays_are_checked_on_load_naming_the_damaged_one(family, made, tmp_path):
+    from ikpipe.models import load_model
+    from ikpipe.stages.train import split_arrays
+
+    robot = load_robot("planar3r")
+    declared = FAMILIES[family].hyper_defaults
+    hyper = {key: json.loads(value) for key, value in QUICK.items() if key in declared}
+    model = FAMILIES[family](**hyper).fit(*split_arrays(made / "planar.h5", robot)["train"], robot=robot)
+    model.save(tmp_path / "model")
+    load_model(tmp_path / "model")                     # as saved: every shape fits
+    with np.load(tmp_path / "model" / "arrays.npz") as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    key = max((k for k in arrays if not k.endswith(("_min", "_max"))), key=lambda k: arrays[k].size)
+    shape = arrays[key].shape
+    arrays[key] = arrays[key][..., :-1]               # one column fewer
+    np.savez(tmp_path / "model" / "arrays.npz", **arrays)
+    with pytest.raises(IkpipeError, match=rf"damaged: array {re.escape(key)} of arrays.npz has shape "
+                                          rf"{re.escape(str(arrays[key].shape))}, not the {re.escape(str(shape))}"):
+        load_model(tmp_path / "model")
+
+
+def test_eval_refuses_to_replace_a_folder_that_holds_more_than_an_evaluation(made, tmp_path):
+    # eval swaps its whole output folder: `--out .` must not take the user's files with it
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "metrics.json").write_text("{}")
+    result = ikpipe("eval", "planar3r", "dls", "--data", made / "planar.h5", "--out", tmp_path, "--no-mlflow")
+    assert_refused(result, 2, f"--out {tmp_path} holds files that are no evaluation's (notes.txt)",
+                   "give a new or empty folder")
+    assert snapshot(tmp_path) == {"metrics.json": b"{}", "notes.txt": b"mine"}

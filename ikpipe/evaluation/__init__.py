@@ -184,7 +184,10 @@ def write_outputs(out_dir: Path, robot: Robot, family: str, damping: float, metr
                   results: list[TrajectoryResult], *, plot: bool = True) -> list[Path]:
     """Write ``metrics.json`` (errors: the same bytes for the same inputs), ``timing.json`` (the
     ``<traj>.time.*`` metrics, which vary run to run), ``eval.json`` (what was run),
-    ``curves/<traj>_<mode>.csv`` and ``plots/*.png`` under ``out_dir``; returns the written paths."""
+    ``curves/<traj>_<mode>.csv`` and ``plots/*.png`` under ``out_dir``; returns the written paths.
+
+    The files are written one by one: give a staging folder (``fileio.staged_outputs(out, whole=True)``,
+    as the eval stage does), so that no reader ever sees some of them beside an older evaluation's."""
     out_dir = ensure_writable_dir(Path(out_dir))
     written = []
     info = {"robot": robot.name, "family": family, "damping": damping, "length_unit": robot.length_unit,

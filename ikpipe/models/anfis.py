@@ -494,6 +494,17 @@ class Anfis(Model):
             return [GridPremise(p, state["n_mfs"]) for p in state["premise"]]
         return [ClusterPremise(c, s) for c, s in zip(state["centres"], state["sigmas"])]
 
+    def _array_shapes(self, state, group, n_in, n_out):
+        shapes = super()._array_shapes(state, group, n_in, n_out)
+        if state["partition"] == "grid":
+            n_mfs = [int(m) for m in state["n_mfs"]]
+            return {**shapes, "premise": (n_out, n_in, max(n_mfs, default=0), 3),
+                    "consequents": (n_out, math.prod(n_mfs), n_in + 1)}
+        centres = np.shape(state["centres"])
+        rules = centres[1] if len(centres) == 3 else int(self.hyper["n_rules"])
+        return {**shapes, "centres": (n_out, rules, n_in), "sigmas": (n_out, rules, n_in),
+                "consequents": (n_out, rules, n_in + 1)}
+
     def _predict_core(self, state, x):
         if state["partition"] == "grid":
             return np.stack([system_predict(p, c, x) for p, c in zip(self.premises(state), state["consequents"])],

@@ -92,6 +92,9 @@ class Model:
     hyper_defaults: ClassVar[dict[str, Any]] = {}
     normalise_inputs: ClassVar[bool] = True    # False: stored range (−1, 1) makes mapminmax the identity
     normalise_outputs: ClassVar[bool] = True
+    # one sample has no input range to normalise and cannot show which joints J† depends on (the
+    # invariant-joint test moves each joint of it once), so no family learns from fewer
+    min_train_samples: ClassVar[int] = 2
 
     def __init__(self, **hyper):
         known = {**COMMON_DEFAULTS, **self.hyper_defaults}
@@ -124,6 +127,12 @@ class Model:
         if dof is not None and task_dim is not None:
             self.resolve_groups(dof, task_dim)
         self._check_family_hyper()
+        # after the family's own checks (their messages say the allowed range): any number they do
+        # not bound, inf or nan would reach the numerics as warnings and a NaN model, never a message
+        infinite = [key for key in sorted(h) if not _finite(h[key])]
+        if infinite:
+            raise IkpipeError(f"{self.family}: hyper-parameter {infinite[0]} is {h[infinite[0]]!r}; "
+                              "give a finite number")
 
     def _check_family_hyper(self) -> None:
         """Family hook: raise IkpipeError on invalid family hyper-parameters."""
@@ -166,8 +175,9 @@ class Model:
         """
         q = np.asarray(q, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
-        if q.ndim != 2 or y.ndim != 2 or len(q) != len(y) or len(q) == 0:
-            raise IkpipeError(f"fit needs q (N, dof) and y (N, dof*task) with the same N > 0, "
+        if q.ndim != 2 or y.ndim != 2 or len(q) != len(y) or len(q) < self.min_train_samples:
+            raise IkpipeError(f"fit needs q (N, dof) and y (N, dof*task) with the same N >= "
+                              f"{self.min_train_samples} (the fewest samples {self.family} learns from), "
                               f"got {q.shape} and {y.shape}")
         dof = q.shape[1]
         if robot is not None:
@@ -280,6 +290,31 @@ class Model:
         model is fitted or loaded."""
         return state
 
+    def _array_shapes(self, state: dict, group: int, n_in: int, n_out: int) -> dict[str, tuple]:
+        """The shape every array of group ``group``'s ``state`` must have for ``n_in`` inputs and
+        ``n_out`` outputs, keyed as in arrays.npz after ``g<group>.`` (a list's items: ``key.<i>``): the
+        scaling ranges here, each family adds its own arrays."""
+        return {"x_min": (n_in,), "x_max": (n_in,), "y_min": (n_out,), "y_max": (n_out,)}
+
+    def _check_arrays(self, path, submodels: list[dict]) -> None:
+        """IkpipeError naming the first array of ``path/arrays.npz`` whose shape does not fit the model
+        (an edited or damaged file would otherwise fail deep inside a prediction, as a bug)."""
+        n_in = self.input_features(np.zeros((1, self.dof_))).shape[1]
+        for g, (state, outputs) in enumerate(zip(submodels, self.groups_)):
+            found = {}
+            for key, value in state.items():
+                if isinstance(value, np.ndarray):
+                    found[key] = value.shape
+                elif isinstance(value, list) and value and all(isinstance(v, np.ndarray) for v in value):
+                    found.update((f"{key}.{i}", v.shape) for i, v in enumerate(value))
+            needed = self._array_shapes(state, g, n_in, len(outputs))
+            for key, want in needed.items():   # the family's order: what others derive from first
+                shape = found.get(key)
+                if shape != want:
+                    held = "is missing" if shape is None else f"has shape {shape}, not the {want} the model needs"
+                    raise IkpipeError(f"model folder {path} is damaged: array g{g}.{key} of arrays.npz {held}; "
+                                      "retrain with ikpipe train")
+
     # -- persistence ----------------------------------------------------------------------------------
     def save(self, path) -> None:
         """Write ``path/model.json`` and ``path/arrays.npz`` (atomically; other files are kept)."""
@@ -336,10 +371,23 @@ class Model:
             if model.robot_ is not None:
                 model.region_ = full_region(model.robot_) if doc.get("region") is None else Region.from_dict(
                     doc["region"])
-            model._set_groups(join_groups(doc["submodels"], arrays))
+            submodels = join_groups(doc["submodels"], arrays)
+            model._check_arrays(path, submodels)
+            model._set_groups(submodels)
         except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
             raise IkpipeError(f"model folder {path} is damaged ({exc}); retrain with ikpipe train") from exc
         return model
+
+
+def _finite(value) -> bool:
+    """Whether every number in ``value`` (a number, or lists and mappings of them) is finite."""
+    if isinstance(value, float):
+        return np.isfinite(value)
+    if isinstance(value, (list, tuple)):
+        return all(map(_finite, value))
+    if isinstance(value, dict):
+        return all(map(_finite, value.values()))
+    return True
 
 
 def _group_callback(callback: Callback, group: int) -> Callback:

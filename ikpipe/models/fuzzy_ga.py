@@ -545,6 +545,15 @@ class FuzzyGA(Model):
             out.append((centres, flat_t.reshape(sizes)))
         return out
 
+    def _array_shapes(self, state, group, n_in, n_out):
+        bits = (n_out, n_bits(n_in, int(state["mf_bits"])))
+        shapes = {"chromosomes": bits, **super()._array_shapes(state, group, n_in, n_out), "universes": (n_out, 3)}
+        if np.shape(state["chromosomes"]) == bits:   # else the chromosomes are named first
+            for k, chromosome in enumerate(state["chromosomes"]):
+                sizes = decode(chromosome, n_in, int(state["mf_bits"]))["n_mf"][:n_in]
+                shapes.update({f"centres.{k}": (sum(sizes),), f"tables.{k}": (math.prod(sizes),)})
+        return shapes
+
     def _prepare_group(self, state):
         # decoding the chromosomes costs more than inferring one configuration, and a
         # tracking loop calls predict thousands of times: decode once per group. Consecutive

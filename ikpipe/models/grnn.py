@@ -86,6 +86,11 @@ class GRNN(KernelModel):
             callback(len(x), {k: v for k, v in info.items() if isinstance(v, (int, float))})
         return state, info
 
+    def _array_shapes(self, state, group, n_in, n_out):
+        count = (np.shape(state["centres"]) or (0,))[0]
+        return {**super()._array_shapes(state, group, n_in, n_out), "centres": (count, n_in),
+                "targets": (count, n_out)}
+
     def _predict_core(self, state, x):
         return grnn_predict(x, state["centres"], state["targets"], float(state["b"]))[0]
 

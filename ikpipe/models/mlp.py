@@ -115,6 +115,14 @@ class MLP(Model):
             info["gamma"] = res.gamma
         return {"weights": [a.copy() for a in w], "biases": [a.copy() for a in b]}, info
 
+    def _array_shapes(self, state, group, n_in, n_out):
+        hidden = self.hyper["hidden"][group] if _per_group(self.hyper["hidden"]) else self.hyper["hidden"]
+        sizes = train_lm.layer_sizes(n_in, list(hidden), n_out)
+        shapes = super()._array_shapes(state, group, n_in, n_out)
+        for i, (r, s) in enumerate(zip(sizes[:-1], sizes[1:])):
+            shapes.update({f"weights.{i}": (s, r), f"biases.{i}": (s,)})
+        return shapes
+
     def _predict_core(self, state, x):
         return train_lm.forward(state["weights"], state["biases"], x)[0]
 

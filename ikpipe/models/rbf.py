@@ -257,6 +257,11 @@ class RBF(KernelModel):
             callback(info["neurons"], {k: v for k, v in info.items() if isinstance(v, (int, float))})
         return state, info
 
+    def _array_shapes(self, state, group, n_in, n_out):
+        count = (np.shape(state["centres"]) or (0,))[0]
+        return {**super()._array_shapes(state, group, n_in, n_out), "centres": (count, n_in),
+                "weights": (count, n_out), "bias": (n_out,)}
+
     def _predict_core(self, state, x):
         return rbf_predict(x, state["centres"], state["weights"], state["bias"], float(state["b"]))
 

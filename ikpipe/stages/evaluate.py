@@ -12,13 +12,30 @@ from pathlib import Path
 from .. import mlflow_runs
 from ..dataset import dataset_region, read_attrs
 from ..errors import IkpipeError
-from ..fileio import check_can_create
+from ..fileio import check_can_create, staged_outputs
 from ..evaluation import dls_reference, evaluate, plan, write_outputs
 from ..evaluation.reference import fingerprint, load as load_reference, save as save_reference
 from ..kinematics import Robot
 from ..params import eval_damping, eval_settings, read_params
 from . import to_stderr
 from .inputs import check_made_for, check_output_apart, open_model
+
+
+EVAL_OUTPUTS = ("metrics.json", "timing.json", "eval.json", "curves", "plots", "reference.h5")
+"""What an evaluation folder holds (:func:`ikpipe.evaluation.write_outputs`, the DLS's reference)."""
+
+
+def check_replaceable(out_dir: Path) -> None:
+    """IkpipeError unless ``out_dir`` is new, empty or an evaluation's folder: eval replaces it whole, and
+    must not remove what someone keeps beside an evaluation (``--out .``)."""
+    if not out_dir.is_dir():
+        return
+    # owner-named entries are ikpipe's own temporary files, removed as leftovers (fileio)
+    other = sorted(p.name for p in out_dir.iterdir() if p.name not in EVAL_OUTPUTS and ".ikpipe-" not in p.name)
+    if other:
+        raise IkpipeError(f"--out {out_dir} holds files that are no evaluation's ({', '.join(other[:5])}"
+                          f"{', …' if len(other) > 5 else ''}); eval replaces its output folder whole: give a new "
+                          "or empty folder, or one an earlier eval wrote")
 
 
 def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = None, data: Path | None = None,
@@ -89,18 +106,31 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
         if reference is None:
             progress(f"{reference_path} was made for other inputs (robot file, damping, eval settings or "
                      "region); tracking the DLS here")
+    check_replaceable(Path(out_dir))   # the inputs first: what is wrong with them is the first thing to fix
     metrics, results = evaluate(robot, predictor, eval_plan, damping, progress=progress,
                                 region_status=region_status, region=region, reference=reference)
-    written = write_outputs(out_dir, robot, family, damping, metrics, results, plot=plot)
-    if family == "dls":
-        save_reference(Path(out_dir) / "reference.h5", reference)   # not an MLflow artifact: tens of MB
-    if mlflow:
-        artifacts = [p for p in written if p.parent == Path(out_dir)] + [Path(out_dir) / "curves"]
-        if plot:
-            artifacts.append(Path(out_dir) / "plots")
-        if family == "dls":
-            mlflow_runs.log_dls_reference(robot.name, metrics, robot.length_unit, artifacts,
-                                          tags={"damping": damping, "dataset": str(data)})
-        elif model_run is not None:
-            model_run.log_eval(robot.name, family, metrics, robot.length_unit, artifacts, model_run.training_note())
+    # the whole folder staged and swapped in at once: an interrupt or failure leaves the old
+    # evaluation as it was, never some of its files beside the new metrics
+    with staged_outputs(out_dir, whole=True) as staging:
+        _write_and_log(staging, robot, family, damping, metrics, results, reference, plot=plot,
+                       log=mlflow, model_run=model_run, data=data)
     return metrics
+
+
+def _write_and_log(staging: Path, robot: Robot, family: str, damping: float, metrics: dict, results: list,
+                   reference, *, plot: bool, log: bool, model_run, data: Path | None) -> None:
+    """Write the evaluation into ``staging`` (the DLS: also its reference tracks) and log it to MLflow
+    before it is moved into place, so that a failed upload changes no output either."""
+    written = write_outputs(staging, robot, family, damping, metrics, results, plot=plot)
+    if family == "dls":
+        save_reference(staging / "reference.h5", reference)   # not an MLflow artifact: tens of MB
+    if not log:
+        return
+    artifacts = [p for p in written if p.parent == staging] + [staging / "curves"]
+    if plot:
+        artifacts.append(staging / "plots")
+    if family == "dls":
+        mlflow_runs.log_dls_reference(robot.name, metrics, robot.length_unit, artifacts,
+                                      tags={"damping": damping, "dataset": str(data)})
+    elif model_run is not None:
+        model_run.log_eval(robot.name, family, metrics, robot.length_unit, artifacts, model_run.training_note())

@@ -40,7 +40,7 @@ from unittest.mock import patch
 import yaml
 
 from .. import mlflow_runs
-from ..dataset import dataset_region, read_attrs
+from ..dataset import check_seed, dataset_region, read_attrs
 from ..errors import IkpipeError
 from ..evaluation import EvalPlan, dls_reference, evaluate, plan
 from ..fileio import check_can_create, file_sha256, write_text_atomic
@@ -50,7 +50,7 @@ from ..params import eval_settings, read_params, train_hyper
 from ..region import Region
 from . import to_stderr
 from .inputs import check_made_for
-from .train import split_arrays, split_metrics
+from .train import check_train_size, split_arrays, split_metrics
 from ..yamlio import load_yaml_file
 
 KINDS = ("choice", "grid", "uniform", "loguniform", "int")
@@ -373,6 +373,41 @@ def _start_ray(address: str | None) -> bool:
     return True
 
 
+def _check_counts(trials: int | None, size: int | None, seed: int, cpus_per_trial: int,
+                  max_concurrent: int | None) -> int:
+    """The number of trials (``size``: of an all-grid space), with the seed and CPU counts checked."""
+    if size is not None:
+        if trials not in (None, size):
+            raise IkpipeError(f"the space is a grid of {size} points; give --trials {size} or leave it out")
+        trials = size
+    if trials is None:   # only an all-grid space has a number of trials of its own
+        raise IkpipeError("give --trials N, the number of trials to run (the space is not an all-grid one, "
+                          "whose size would be the number)")
+    if trials < 1:
+        raise IkpipeError(f"--trials must be a positive number of trials, got {trials!r}")
+    check_seed(seed, "--seed", bits=32)   # Optuna's sampler seeds a numpy RandomState
+    for what, value in (("--cpus-per-trial", cpus_per_trial), ("--max-concurrent", max_concurrent)):
+        if value is not None and value < 1:
+            raise IkpipeError(f"{what} must be >= 1, got {value}")
+    return trials
+
+
+def _sweep_data(data: Path, robot: Robot, family: str, min_train: int) -> tuple[dict, dict]:
+    """The attributes and split arrays of dataset ``data``, checked: made for ``robot``, a train split
+    of at least ``min_train`` samples (``family``'s fewest) and a val split to score the trials on."""
+    if not data.exists():
+        raise IkpipeError(f"dataset {data} does not exist; make it with `dvc repro sample@{robot.name}` or "
+                          f"`ikpipe sample {robot.name} --params params.yaml --out {data}`")
+    attrs = read_attrs(data)
+    check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"), kinematics_hash=attrs.get("kinematics_hash"))
+    xy = split_arrays(data, robot)
+    check_train_size(data, family, len(xy["train"][0]), min_train)
+    if len(xy["val"][0]) == 0:
+        raise IkpipeError(f"dataset {data} has an empty val split; a sweep trains on train and scores on val: "
+                          "sample with both fractions > 0")
+    return attrs, xy
+
+
 def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials: int | None,
               params_path: Path | None = None, out: Path = Path("best.yaml"), address: str | None = None,
               max_concurrent: int | None = None, cpus_per_trial: int = 1, objective: str = "val_mse",
@@ -391,15 +426,7 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
                           + ", ".join(f"{k} ({v})" for k, v in OBJECTIVES.items()))
     space = load_space(space_path, family)
     size = grid_size(space)
-    if size is not None:
-        if trials not in (None, size):
-            raise IkpipeError(f"the space is a grid of {size} points; give --trials {size} or leave it out")
-        trials = size
-    if trials is None or trials < 1:
-        raise IkpipeError(f"--trials must be a positive number of trials, got {trials!r}")
-    for what, value in (("--cpus-per-trial", cpus_per_trial), ("--max-concurrent", max_concurrent)):
-        if value is not None and value < 1:
-            raise IkpipeError(f"{what} must be >= 1, got {value}")
+    trials = _check_counts(trials, size, seed, cpus_per_trial, max_concurrent)
     doc = read_params(params_path)
     hyper = train_hyper(doc, family, robot.name, {})
     model = get_family(family)(**hyper)
@@ -408,15 +435,7 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
     uri = mlflow_runs.check_store(create=True)
     check_can_create(Path(out).resolve().parent)   # before the trials, not after them
     data = Path(data)
-    if not data.exists():
-        raise IkpipeError(f"dataset {data} does not exist; make it with `dvc repro sample@{robot.name}` or "
-                          f"`ikpipe sample {robot.name} --params params.yaml --out {data}`")
-    attrs = read_attrs(data)
-    check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"), kinematics_hash=attrs.get("kinematics_hash"))
-    xy = split_arrays(data, robot)
-    if len(xy["train"][0]) == 0 or len(xy["val"][0]) == 0:
-        raise IkpipeError(f"dataset {data} has an empty {'train' if len(xy['train'][0]) == 0 else 'val'} split; a "
-                          "sweep trains on train and scores on val: sample with both fractions > 0")
+    attrs, xy = _sweep_data(data, robot, family, model.min_train_samples)
     asha = family == "mlp" and len(model.resolve_groups(robot.dof, robot.task_dim)) == 1
     digest = file_sha256(data)
     region = dataset_region(data)

@@ -20,11 +20,20 @@ from ..errors import IkpipeError
 from ..fileio import file_sha256, staged_outputs, write_json_atomic
 from ..kinematics import Robot
 from ..models import Model, get_family
+from ..models.fuzzy_ga import n_bits
 from ..models.train_lm import layer_sizes, n_params
 from ..params import read_params, train_hyper
 from . import to_stderr
 from ..resources import check_memory
 from .inputs import check_made_for
+
+
+MEMORY_ADVICE = {
+    "rbf": "sample fewer configurations (both rbf designs hold the n x n Gaussian matrix)",
+    "mlp": "use smaller hidden layers, or trainer adam (no P x P matrix)",
+    "fuzzy_ga": "use a smaller population",
+}
+"""What to do when a fit of the family would not fit in memory (:func:`fit_memory_bytes`)."""
 
 
 def run(robot: Robot, family: str, data: Path, out: Path, *, params_path: Path | None = None,
@@ -66,8 +75,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
                    kinematics_hash=attrs.get("kinematics_hash"))
     model.check_hyper(robot=robot)
     xy = split_arrays(data, robot)
-    if len(xy["train"][0]) == 0:
-        raise IkpipeError(f"dataset {data} has an empty train split; sample more configurations")
+    check_train_size(data, family, len(xy["train"][0]), model.min_train_samples)
     if len(xy["val"][0]) == 0:
         searched = model.hyper.get("spread_search") is True
         if searched:   # the search scores spreads on the val split; the given spread is used instead
@@ -79,9 +87,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
         progress(f"dataset {data} has an empty test split: no test metrics")
     need = fit_memory_bytes(model, robot, len(xy["train"][0]))
     if need:
-        check_memory(need, f"training {family} on {len(xy['train'][0]):,} samples",
-                     "sample fewer configurations (both rbf designs hold the n x n Gaussian matrix)"
-                     if family == "rbf" else "use smaller hidden layers, or trainer adam (no P x P matrix)")
+        check_memory(need, f"training {family} on {len(xy['train'][0]):,} samples", MEMORY_ADVICE[family])
     digest = file_sha256(data)
     with staged_outputs(out) as staging, mlflow_runs.start_model_run(
             robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
@@ -121,13 +127,25 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     return metrics
 
 
+def check_train_size(data: Path, family: str, n_train: int, needed: int) -> None:
+    """IkpipeError, before any run is created, unless dataset ``data``'s train split holds the
+    ``needed`` samples ``family`` learns from at least."""
+    if n_train < needed:
+        held = "an empty train split" if n_train == 0 else f"{n_train:,} sample(s) in its train split"
+        raise IkpipeError(f"dataset {data} has {held}; {family} needs at least {needed} training samples: "
+                          "sample more configurations (ikpipe sample --n)")
+
+
 def fit_memory_bytes(model: Model, robot: Robot, n_train: int) -> int:
     """A lower bound of the bytes fitting ``model`` on ``n_train`` samples allocates at once, for the
     families whose memory grows beyond the data: the MLP's P x P Gauss-Newton matrix (lm, br; three
     copies while it is permuted and factored) or its parameters and batch activations (adam), P
     parameters of the largest network; the RBF's n_train x n_train Gaussian matrix (incremental: plus
-    its basis). 0 for the others."""
+    its basis); the GA's population of chromosomes (fuzzy_ga: pygad's population and its copy of the
+    initial one, int64 genes, counted for a system of one input). 0 for the others."""
     h = model.hyper
+    if model.family == "fuzzy_ga":
+        return 2 * 8 * int(h["population"]) * n_bits(1, int(h["mf_bits"]))
     if model.family == "rbf":
         q = n_train
         s = min(int(h["max_neurons"]), q) + 1
