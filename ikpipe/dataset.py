@@ -33,7 +33,7 @@ import numpy as np
 
 from . import DEFAULT_DAMPING, __version__, taskspace
 from .errors import IkpipeError
-from .fileio import atomic_output
+from .fileio import atomic_output, check_hdf5_attributes, check_regular_file
 from .kinematics import WORKERS, Robot, check_damping, singular_values
 from .resources import check_memory
 
@@ -385,15 +385,18 @@ def _create_fields(group: h5py.Group, robot: Robot, size: int, chunk_rows: int |
 # -- reading ---------------------------------------------------------------------------------
 
 def _open(path: str | Path) -> h5py.File:
-    path = Path(path)
-    if path.is_dir():
-        raise IkpipeError(f"dataset {path} is a folder; give the HDF5 file `ikpipe sample` wrote")
-    if not path.is_file():
-        raise IkpipeError(f"dataset {path} does not exist; create it with `ikpipe sample`")
+    path = check_regular_file(path, "dataset", None, kind="the HDF5 file `ikpipe sample` wrote",
+                              missing="create it with `ikpipe sample`")
     try:
         h5 = h5py.File(path, "r")
     except OSError as exc:
         raise IkpipeError(f"dataset {path} is not a readable HDF5 file ({exc}); recreate it with `ikpipe sample`") from exc
+    try:
+        check_hdf5_attributes(h5, path, "dataset", "it is damaged or from another tool: resample it with "
+                                                   "`ikpipe sample`")
+    except BaseException:
+        h5.close()
+        raise
     if h5.attrs.get("format") != FORMAT:
         h5.close()
         raise IkpipeError(f"{path} is not an ikpipe dataset (no format={FORMAT!r} attribute); "

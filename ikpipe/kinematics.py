@@ -628,10 +628,6 @@ def load_robot(name_or_path: str | Path, *, base: str | None = None, tip: str | 
                           "only; a YAML robot file gives its task and unit itself")
     if path.suffix in (".yaml", ".yml") or path.exists() or "/" in text:
         missing = f"give a bundled name ({', '.join(bundled_robots())}) or a path to a YAML robot file"
-        if path.is_dir():
-            raise IkpipeError(f"robot file {path} is a folder; {missing}")
-        if not path.is_file():
-            raise IkpipeError(f"robot file {path} does not exist; {missing}")
         robot = Robot.from_yaml_text(read_yaml_text(path, "robot file", missing=missing), str(path))
         robot.source_path = path
         return robot

@@ -43,7 +43,7 @@ import numpy as np
 
 from . import __version__
 from .errors import IkpipeError
-from .fileio import host_name, process_alive, write_json_atomic
+from .fileio import host_name, load_json_bounded, process_alive, write_json_atomic
 
 RUN_FILE = "mlflow_run.json"
 MAX_PARAM_CHARS = 6000
@@ -555,12 +555,15 @@ def run_file(model_dir) -> Path:
 def read_run_id(model_dir) -> str | None:
     """The run id kept beside ``model_dir`` (:func:`run_file`), or None when there is none."""
     path = run_file(model_dir)
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))["run_id"]
-    except FileNotFoundError:
+    if not path.exists():
         return None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise RunUnavailable(f"{path} is damaged ({exc}); retrain the model with ikpipe train") from exc
+    advice = "retrain the model with ikpipe train"
+    try:
+        return load_json_bounded(path, "run file", advice)["run_id"]
+    except IkpipeError as exc:
+        raise RunUnavailable(str(exc)) from exc
+    except (KeyError, TypeError) as exc:
+        raise RunUnavailable(f"{path} is damaged (no run_id: {exc}); {advice}") from exc
 
 
 def find_model_run(model_dir) -> ModelRun:

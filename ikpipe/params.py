@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 from pathlib import Path
 
 from .errors import IkpipeError
@@ -49,7 +50,7 @@ def read_params(path: Path | None) -> dict:
     """
     if path is None:
         path = Path("params.yaml")
-        if not path.is_file():
+        if not path.exists():   # exists, not is_file: a folder or device there is refused, not skipped
             return {}
     doc = load_yaml_file(path, "params file", missing="give an existing --params file") or {}
     if not isinstance(doc, dict):
@@ -215,9 +216,9 @@ def preset_overrides(current: dict, preset: dict, prefix: str = "") -> list[str]
     preset lacks, ``+key=value`` adds what params.yaml lacks, ``key=value`` sets what differs.
     Mappings present in both are compared key by key; every other value is replaced whole. DVC
     keeps params.yaml's key order, added keys last (the values are the preset's)."""
-    out = [f"~{prefix}{key}" for key in current if key not in preset]
+    out = [f"~{_override_key(prefix, key, 'the params file')}" for key in current if key not in preset]
     for key, value in preset.items():
-        path, old = f"{prefix}{key}", current.get(key)
+        path, old = _override_key(prefix, key, "the preset"), current.get(key)
         if key not in current:
             out.append(f"+{path}={_hydra_value(value, path)}")
         elif isinstance(value, dict) and isinstance(old, dict):
@@ -228,6 +229,19 @@ def preset_overrides(current: dict, preset: dict, prefix: str = "") -> list[str]
         elif json.dumps(value) != json.dumps(old):     # strict: 1 and 1.0, 0 and false differ
             out.append(f"{path}={_hydra_value(value, path)}")
     return out
+
+
+_OVERRIDE_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_-]*|[0-9]+")
+"""A key an override may name: a key of Hydra's grammar, and nothing that could end or split an argument."""
+
+
+def _override_key(prefix: str, key, where: str) -> str:
+    """``prefix`` + ``key``, the dotted path of an override; IkpipeError for a key that an override
+    cannot name, or that would carry a line break or a grammar character into the printed arguments."""
+    if not _OVERRIDE_KEY.fullmatch(str(key)):
+        raise IkpipeError(f"preset: key {str(key)!r}{f' under {prefix[:-1]}' if prefix else ''} in {where} is "
+                          "not a name a --set-param override can give (letters, digits, _ and -); rename it")
+    return f"{prefix}{key}"
 
 
 def _hydra_value(value, path: str) -> str:
@@ -242,6 +256,12 @@ def _hydra_value(value, path: str) -> str:
         text = repr(value)        # Hydra reads 1e-06 as text, 1.0e-06 as a number
         return text.replace("e", ".0e") if "e" in text and "." not in text else text
     if isinstance(value, str):
+        if not value.isprintable():
+            # `ikpipe preset` prints one argument a line for `xargs -d '\n'`: a line break (or another
+            # control or format character) would hand dvc arguments of the preset's making
+            raise IkpipeError(f"preset: {path} holds {value!r}, text with a line break or another control "
+                              "character, which would split the `dvc exp run` arguments `ikpipe preset` prints "
+                              "one a line; write it on one line of printable characters")
         return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
     if isinstance(value, list):
         return "[" + ",".join(_hydra_value(v, path) for v in value) + "]"

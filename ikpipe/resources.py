@@ -1,4 +1,5 @@
-"""Resource bounds checked before allocating: free disk space and available memory.
+"""Resource bounds checked before allocating: free disk space and available memory (the machine's, or
+the room under the process's address-space limit, ``ulimit -v``, when that is smaller).
 
 A request that would not fit is refused with an IkpipeError giving both numbers, before any file
 or MLflow run is made. The estimates are lower bounds of what the work needs; when they are wrong
@@ -35,7 +36,7 @@ def human(nbytes: float) -> str:
 
 def available_memory() -> int | None:
     """Bytes the kernel can give without swapping (``MemAvailable`` of /proc/meminfo), or None
-    where that is unknown (then memory is not checked)."""
+    where that is unknown (then only an address-space limit is checked, :func:`address_space_room`)."""
     try:
         with open("/proc/meminfo", encoding="ascii") as fh:
             for line in fh:
@@ -46,12 +47,38 @@ def available_memory() -> int | None:
     return None
 
 
+def address_space_room() -> tuple[int, int] | None:
+    """(bytes this process may still map, its address-space limit) under ``RLIMIT_AS`` (``ulimit -v``),
+    or None when no such limit is set. The limit counts the process's whole virtual size (/proc/self/statm),
+    so the room is the limit minus that; where the size is unknown, the limit alone."""
+    try:
+        import resource
+    except ImportError:   # no such limits on this system
+        return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY or soft < 0:
+        return None
+    try:
+        with open("/proc/self/statm", encoding="ascii") as fh:
+            used = int(fh.read(200).split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        used = 0
+    return max(soft - used, 0), soft
+
+
 def check_memory(nbytes: float, what: str, fix: str) -> None:
-    """IkpipeError when ``what`` needs more than the available memory (``nbytes``); ``fix`` says
+    """IkpipeError when ``what`` needs more than the available memory (``nbytes``): the smaller of the
+    machine's available memory and the room under the process's address-space limit; ``fix`` says
     how to need less."""
-    free = available_memory()
-    if free is not None and nbytes > free and not _ignored():
-        raise IkpipeError(f"{what} needs about {human(nbytes)} of memory, but {human(free)} is available; "
+    if _ignored():
+        return
+    free, why = available_memory(), ""
+    room = address_space_room()
+    if room is not None and (free is None or room[0] < free):
+        # an allocation beyond the limit fails however much memory the machine has free
+        free, why = room[0], f" under this process's address-space limit (ulimit -v) of {human(room[1])}"
+    if free is not None and nbytes > free:
+        raise IkpipeError(f"{what} needs about {human(nbytes)} of memory, but {human(free)} is available{why}; "
                           f"{fix} (or set {OVERRIDE}=1 to try anyway)")
 
 

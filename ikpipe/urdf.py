@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import IkpipeError
+from .fileio import read_bounded
 
 MAX_URDF_BYTES = 20_000_000
 """Largest URDF read (bytes): kinematic URDFs are a few kB, ones with inline geometry a few MB."""
@@ -76,14 +77,8 @@ def rpy_of(rot: np.ndarray) -> tuple[float, float, float]:
 # -- reading ------------------------------------------------------------------------------------
 
 def _read(path: Path) -> ET.Element:
-    if path.is_dir():
-        raise IkpipeError(f"URDF {path} is a folder; give the path to a .urdf file")
-    if not path.is_file():
-        raise IkpipeError(f"URDF {path} does not exist; give the path to a .urdf file")
-    data = path.read_bytes()
-    if len(data) > MAX_URDF_BYTES:
-        raise IkpipeError(f"URDF {path} is {len(data):,} bytes, more than {MAX_URDF_BYTES:,}; "
-                          "give a URDF without inline geometry")
+    data = read_bounded(path, "URDF", MAX_URDF_BYTES, kind="a .urdf file (without inline geometry)",
+                        missing="give the path to a .urdf file")
     try:
         root = ET.fromstring(data)
     except ET.ParseError as exc:

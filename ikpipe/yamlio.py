@@ -17,6 +17,7 @@ import yaml
 from yaml.nodes import MappingNode, ScalarNode, SequenceNode
 
 from .errors import IkpipeError
+from .fileio import read_text_bounded
 
 MAX_BYTES = 1_000_000
 """Largest YAML text read (bytes); the bundled robot files are about 1 kB, params.yaml a few kB."""
@@ -154,23 +155,10 @@ def load_yaml(text: str, source: str):
 
 
 def read_yaml_text(path: str | Path, what: str, *, missing: str = "give an existing file") -> str:
-    """The text of the YAML file at ``path``, called ``what`` in messages (e.g. "params file"),
-    its size checked before it is read; ``missing`` is the advice when it does not exist."""
-    path = Path(path)
-    try:
-        size = path.stat().st_size
-        if size > MAX_BYTES:
-            raise IkpipeError(f"{what} {path}: {size:,} bytes, more than the {MAX_BYTES:,} allowed for YAML; "
-                              "give a smaller file")
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise IkpipeError(f"{what} {path} does not exist; {missing}") from None
-    except IsADirectoryError:
-        raise IkpipeError(f"{what} {path} is a folder; give a YAML file") from None
-    except UnicodeDecodeError:
-        raise IkpipeError(f"{what} {path} is not a text (UTF-8) file; give a YAML file") from None
-    except OSError as exc:
-        raise IkpipeError(f"cannot read {what} {path}: {exc.strerror}; give a readable YAML file") from None
+    """The text of the YAML file at ``path``, called ``what`` in messages (e.g. "params file"), at
+    most MAX_BYTES of it read (:func:`ikpipe.fileio.read_text_bounded`: a device or pipe is refused);
+    ``missing`` is the advice when it does not exist."""
+    return read_text_bounded(path, what, MAX_BYTES, kind="a YAML file", missing=missing)
 
 
 def load_yaml_file(path: str | Path, what: str, *, missing: str = "give an existing file"):

@@ -1,10 +1,12 @@
 """Faults survived with nothing lost or left behind: SIGTERM/SIGHUP and kill -9 during sample and
 train, a misconfigured or unreachable MLflow, a full disk during sample, requests larger than the
-disk or the memory. Each case checks the exit code, the message and what is on disk afterwards
-(the old output intact, no temporary file or staging folder, no MLflow run left RUNNING)."""
+disk or the memory (the machine's, or the room under an address-space limit). Each case checks the
+exit code, the message and what is on disk afterwards (the old output intact, no temporary file or
+staging folder, no MLflow run left RUNNING)."""
 
 import errno
 import os
+import re
 import resource
 import signal
 import sqlite3
@@ -460,3 +462,41 @@ def test_a_ga_population_that_would_not_fit_in_memory_is_refused_before_any_run(
     assert (f"training fuzzy_ga on 1,400 samples needs about {population_bytes / 1e9:.3g} GB of memory, but 1 GB "
             "is available; use a smaller population") in " ".join(result.output.split())
     assert runs(work[1]) == before
+
+
+def _address_space_limit():
+    resource.setrlimit(resource.RLIMIT_AS, (3 << 30, resource.getrlimit(resource.RLIMIT_AS)[1]))
+
+
+def test_the_memory_bound_respects_an_address_space_limit(work, monkeypatch):
+    # 5.4 GB needed: below most machines' free memory, above what `ulimit -v 3 GiB` lets the process map
+    folder, uri = work
+    before = runs(uri)
+    proc = subprocess.run([sys.executable, "-m", "ikpipe", "train", "planar3r", "mlp", "--data", folder / "d.h5",
+                           "--out", folder / "limited", "--set", "hidden=[1500]"], cwd=folder, capture_output=True,
+                          text=True, timeout=120, preexec_fn=_address_space_limit,
+                          env={**ENV, "MLFLOW_TRACKING_URI": uri})
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip()
+    assert "\n" not in line and "Traceback" not in proc.stderr, proc.stderr
+    assert re.fullmatch(r"error: training mlp on 1,400 samples needs about 5\.4 GB of memory, but [0-9.]+ [GM]B is "
+                        r"available under this process's address-space limit \(ulimit -v\) of 3\.22 GB; .*", line), line
+    assert not (folder / "limited").exists() and hidden_entries(folder, "limited") == [] and runs(uri) == before
+
+
+def test_check_memory_takes_the_smaller_of_free_memory_and_the_address_space_room():
+    code = ("import resource; from ikpipe import resources\n"
+            "resources.available_memory = lambda: 10**12\n"
+            "resource.setrlimit(resource.RLIMIT_AS, (3 << 30, resource.getrlimit(resource.RLIMIT_AS)[1]))\n"
+            "room, limit = resources.address_space_room()\n"
+            "used = int(open('/proc/self/statm').read().split()[0]) * resource.getpagesize()\n"
+            "print(limit == 3 << 30, abs(limit - used - room) < 64 << 20)\n"
+            "resources.check_memory(room // 2, 'half', 'x')\n"
+            "try:\n    resources.check_memory(room + (100 << 20), 'more', 'x')\n"
+            "except Exception as exc:\n    print(exc)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=ENV)
+    lines = proc.stdout.splitlines()
+    assert proc.returncode == 0 and lines[0] == "True True", proc.stdout + proc.stderr
+    assert re.fullmatch(r"more needs about [0-9.]+ [GM]B of memory, but [0-9.]+ [GM]B is available under this "
+                        r"process's address-space limit \(ulimit -v\) of 3\.22 GB; x \(or set "
+                        r"IKPIPE_IGNORE_RESOURCE_LIMITS=1 to try anyway\)", lines[1]), lines[1]

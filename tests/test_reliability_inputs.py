@@ -1,8 +1,11 @@
 """Bad inputs through the command line: each refused with its exit code and one line naming the
 problem, nothing new or partial on disk and the old outputs intact. Covers the robot identity (the
 kinematics hash), the validation of every dataset split, empty val/test splits, the one error path
-of the CLI (user error 2, bug 1, Ctrl-C 130) and the limits of the YAML loader and robot schema."""
+of the CLI (user error 2, bug 1, Ctrl-C 130), the limits of the YAML loader and robot schema, the
+size limit of every file read (devices, pipes, oversized JSON, HDF5 attributes, npz headers), the
+arguments `ikpipe preset` prints and the folder names `report --mlflow` makes experiments of."""
 
+import io
 import json
 import math
 import os
@@ -669,3 +672,194 @@ def test_eval_refuses_to_replace_a_folder_that_holds_more_than_an_evaluation(mad
     assert_refused(result, 2, f"--out {tmp_path} holds files that are no evaluation's (notes.txt)",
                    "give a new or empty folder")
     assert snapshot(tmp_path) == {"metrics.json": b"{}", "notes.txt": b"mine"}
+
+
+# -- every file read has a size limit ----------------------------------------------------------------
+
+def _endless_inputs(made, folder: Path, endless: Path) -> dict:
+    """name → (arguments of a command reading ``endless`` as that input, what the message calls it)."""
+    model = folder / "model"
+    model.mkdir()
+    (model / "arrays.npz").write_bytes((made / "planar" / "model" / "arrays.npz").read_bytes())
+    (model / "model.json").symlink_to(endless)
+    evaluation = folder / "root" / "planar3r" / "mlp" / "eval"
+    evaluation.mkdir(parents=True)
+    (evaluation / "metrics.json").symlink_to(endless)
+    (folder / "arm.yaml").symlink_to(endless)
+    (folder / "arm.urdf").symlink_to(endless)
+    out = folder / "out"
+    return {
+        "--params": (["sample", "planar3r", "--n", 10, "--params", endless, "--out", out], f"params file {endless}"),
+        "--space": (["sweep", "planar3r", "grnn", "--space", endless, "--trials", 1, "--data", made / "planar.h5",
+                     "--out", out], f"space file {endless}"),
+        "preset": (["preset", endless, "--params", Path(package.__file__).parent.parent / "params.yaml"],
+                   f"PRESET {endless}"),
+        "robot yaml": (["sample", folder / "arm.yaml", "--n", 10, "--out", out], f"robot file {folder / 'arm.yaml'}"),
+        "urdf": (["robot", folder / "arm.urdf", "--tip", "tool", "--out", out], f"URDF {folder / 'arm.urdf'}"),
+        "model.json": (["export", "planar3r", "mlp", "--model", model, "--format", "text", "--out", out],
+                       f"model file {model / 'model.json'}"),
+        "metrics.json": (["report", "--data-root", folder / "root", "--out", out],
+                         f"evaluation {evaluation / 'metrics.json'}"),
+    }
+
+
+ENDLESS = ["--params", "--space", "preset", "robot yaml", "urdf", "model.json", "metrics.json"]
+
+
+def _run_limited(args, cwd):
+    return subprocess.run([sys.executable, "-m", "ikpipe", *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                          timeout=60, preexec_fn=_memory_limit,
+                          env={**os.environ, "PYTHONPATH": str(Path(package.__file__).parent.parent)})
+
+
+@pytest.mark.parametrize("case", ENDLESS)
+def test_an_input_that_is_dev_zero_is_refused_naming_it_and_its_limit(case, made, tmp_path, store):
+    work = tmp_path / "work"
+    work.mkdir()
+    args, what = _endless_inputs(made, work, Path("/dev/zero"))[case]
+    before, runs = snapshot(work), run_count(store)
+    proc = _run_limited(args, tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[0].startswith(f"error: {what} is a character device, not a regular file"), lines[0]
+    assert re.search(r"of at most [0-9,]+ bytes$", lines[0]), lines[0]
+    assert snapshot(work) == before and not (work / "out").exists() and run_count(store) == runs
+
+
+def test_a_named_pipe_as_params_is_refused_at_once_not_waited_on(tmp_path, store):
+    fifo = tmp_path / "params.yaml"
+    os.mkfifo(fifo)
+    proc = _run_limited(["sample", "planar3r", "--n", 10, "--params", fifo, "--out", tmp_path / "d.h5"], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == (f"error: params file {fifo} is a named pipe, not a regular file (its reading "
+                                   "might never end); give a regular file of at most 1,000,000 bytes")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml"]
+
+
+def test_a_file_longer_than_its_stat_says_is_read_only_to_its_limit():
+    from ikpipe.fileio import read_bounded
+
+    status = Path("/proc/self/status")
+    assert status.stat().st_size == 0 and len(status.read_bytes()) > 100   # the kernel reports no size
+    with pytest.raises(IkpipeError, match=r"^status file /proc/self/status: more than 100 bytes, more than the "
+                                          r"100 allowed; give a smaller file$"):
+        read_bounded(status, "status file", 100, kind="a small file")
+
+
+def test_a_model_json_above_the_limit_is_refused_before_it_is_parsed(made, tmp_path, store, monkeypatch):
+    from ikpipe import fileio
+
+    model = made / "planar" / "model"
+    size = (model / "model.json").stat().st_size
+    monkeypatch.setattr(fileio, "MAX_JSON_BYTES", size - 1)
+    runs = run_count(store)
+    result = ikpipe("export", "planar3r", "mlp", "--model", model, "--format", "text", "--out", tmp_path / "out")
+    assert_refused(result, 2, f"model file {model / 'model.json'}: {size:,} bytes, more than the {size - 1:,} "
+                              "allowed; give a smaller file")
+    assert list(tmp_path.iterdir()) == [] and run_count(store) == runs
+
+
+def test_a_metrics_json_above_the_limit_is_refused_by_report(tmp_path, monkeypatch):
+    from ikpipe import fileio
+
+    evaluation = tmp_path / "root" / "planar3r" / "mlp" / "eval"
+    evaluation.mkdir(parents=True)
+    (evaluation / "metrics.json").write_text(json.dumps({"circle.open.pos_err_max": 0.01}) + " " * 5000)
+    monkeypatch.setattr(fileio, "MAX_JSON_BYTES", 4096)
+    result = ikpipe("report", "--data-root", tmp_path / "root", "--out", tmp_path / "reports")
+    size = (evaluation / "metrics.json").stat().st_size
+    assert_refused(result, 2, f"evaluation {evaluation / 'metrics.json'}: {size:,} bytes, more than the 4,096 allowed")
+    assert not (tmp_path / "reports").exists()
+
+
+def test_a_dataset_whose_attributes_hold_megabytes_is_refused_before_they_are_read(made, tmp_path, store):
+    data = tmp_path / "d.h5"
+    data.write_bytes((made / "planar.h5").read_bytes())
+    with h5py.File(data, "a") as h5:
+        h5.attrs["description"] = "x" * 5_000_000     # a variable-length string: HDF5 reports 16 bytes for it
+    before, runs = data.read_bytes(), run_count(store)
+    result = ikpipe("train", "planar3r", "mlp", "--data", data, "--out", tmp_path / "out", *TINY_MLP)
+    line = assert_refused(result, 2, f"dataset {data}: its attributes may hold", "more than the 4,000,000 allowed",
+                          "resample it with `ikpipe sample`")
+    held = int(re.search(r"may hold ([0-9,]+) bytes", line).group(1).replace(",", ""))
+    assert 5_000_000 <= held < 5_100_000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"] and data.read_bytes() == before
+    assert run_count(store) == runs
+
+
+def test_an_npz_member_whose_header_claims_terabytes_is_refused_before_allocating(made, tmp_path, store):
+    import zipfile
+
+    model = tmp_path / "model"
+    model.mkdir()
+    (model / "model.json").write_bytes((made / "planar" / "model" / "model.json").read_bytes())
+    with np.load(made / "planar" / "model" / "arrays.npz") as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    np.savez(model / "arrays.npz", **arrays)
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (10**6, 10**6)})
+    with zipfile.ZipFile(model / "arrays.npz", "a") as archive:    # 8 TB declared in a few hundred bytes
+        archive.writestr("huge.npy", header.getvalue() + bytes(64))
+    runs = run_count(store)
+    result = ikpipe("export", "planar3r", "mlp", "--model", model, "--format", "text", "--out", tmp_path / "out")
+    assert_refused(result, 2, f"model arrays {model / 'arrays.npz'}: member huge.npy claims an array of "
+                              "8,000,000,000,000 bytes (1000000, 1000000)", "retrain with ikpipe train")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model"] and run_count(store) == runs
+
+
+# -- `ikpipe preset` prints arguments that cannot be split --------------------------------------------
+
+SMOKE_PRESET = (Path(package.__file__).parent.parent / "params" / "smoke.yaml").read_text()
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (("trainer: lm", 'trainer: "lm\\n--temp\\n--set-param=sample.planar3r.n=999"'),
+     "preset: train.mlp.trainer holds 'lm\\n--temp\\n--set-param=sample.planar3r.n=999', text with a line break"),
+    (("trainer: lm", 'trainer: "lm\\r--temp"'), "preset: train.mlp.trainer holds 'lm\\r--temp', text with a line"),
+    (("trainer: lm", 'trainer: "lm\\u2028--temp"'), "preset: train.mlp.trainer holds 'lm\\u2028--temp'"),
+    (("hidden: [8]", 'hidden: [8]\n    "x\\n--temp": 1'),
+     "preset: key 'x\\n--temp' under train.mlp in the preset is not a name a --set-param override can give"),
+    (("hidden: [8]", 'hidden: [8]\n    "a=1,b": 1'), "preset: key 'a=1,b' under train.mlp in the preset is not"),
+], ids=["newline", "carriage return", "line separator", "key with a newline", "key with override grammar"])
+def test_a_preset_value_or_key_that_would_split_the_printed_arguments_is_refused(edit, needle, tmp_path):
+    old, new = edit
+    assert old in SMOKE_PRESET
+    preset = tmp_path / "p.yaml"
+    preset.write_text(SMOKE_PRESET.replace(old, new, 1))
+    result = ikpipe("preset", preset, "--params", Path(package.__file__).parent.parent / "params.yaml")
+    line = assert_refused(result, 2, needle)
+    assert "--set-param=" not in result.output.replace(line, "")      # no argument printed before the refusal
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.yaml"]
+
+
+def test_the_injection_repro_hands_xargs_nothing(tmp_path):
+    preset = tmp_path / "p.yaml"
+    preset.write_text(SMOKE_PRESET.replace("trainer: lm", 'trainer: "lm\\n--temp\\n--set-param=sample.planar3r.n=999"'))
+    env = {**os.environ, "PYTHONPATH": str(Path(package.__file__).parent.parent)}
+    shell = (f"{sys.executable} -m ikpipe preset {preset} --params {Path(package.__file__).parent.parent}/params.yaml "
+             "| xargs -r -d '\\n' printf '<%s>\\n'; echo \"status ${PIPESTATUS[0]}\"")
+    proc = subprocess.run(["bash", "-c", shell], capture_output=True, text=True, timeout=60, env=env)
+    assert proc.stdout == "status 2\n", proc.stdout          # xargs ran nothing: no argument reached it
+    assert proc.stderr.count("\n") == 1 and "train.mlp.trainer holds" in proc.stderr
+
+
+# -- report folder names as MLflow experiment names ---------------------------------------------------
+
+@pytest.mark.parametrize("folder", ["my arm", "arm'1", "-arm", "ärm", "a" * 65])
+def test_report_mlflow_refuses_a_robot_folder_that_is_no_robot_name(folder, tmp_path, store):
+    metrics = json.dumps({"circle.open.pos_err_max": 0.01, "circle.closed.pos_err_max": 0.001})
+    for robot in ("planar3r", folder):
+        evaluation = tmp_path / "data" / robot / "mlp" / "eval"
+        evaluation.mkdir(parents=True)
+        (evaluation / "metrics.json").write_text(metrics)
+    experiments = [e.name for e in MlflowClient(tracking_uri=store).search_experiments()]
+    runs = run_count(store)
+    result = ikpipe("report", "--data-root", tmp_path / "data", "--out", tmp_path / "reports", "--mlflow")
+    assert_refused(result, 2, f"--mlflow: folder {tmp_path / 'data' / folder} would name an MLflow experiment",
+                   f"{folder!r} is not a robot name", "rename the folder after its robot, or leave out --mlflow")
+    assert not (tmp_path / "reports").exists()
+    assert [e.name for e in MlflowClient(tracking_uri=store).search_experiments()] == experiments
+    assert run_count(store) == runs
+    result = ikpipe("report", "--data-root", tmp_path / "data", "--out", tmp_path / "reports")   # no MLflow: as ever
+    assert result.exit_code == 0, result.output

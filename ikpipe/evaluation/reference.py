@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 
 from ..errors import IkpipeError
-from ..fileio import atomic_output
+from ..fileio import atomic_output, check_hdf5_attributes
 from ..kinematics import Robot
 from ..region import Region
 from .rollout import Track
@@ -86,6 +86,8 @@ def load(path: Path, expected: str) -> Reference | None:
     IkpipeError when the file cannot be read as a reference."""
     try:
         with h5py.File(path, "r") as f:
+            check_hdf5_attributes(f, path, "DLS reference", "rerun `ikpipe eval ROBOT dls` to rewrite it, or "
+                                                            "leave out --reference")
             if "fingerprint" not in f.attrs or "named" not in f:
                 raise IkpipeError(f"{path} is not a DLS reference (the reference.h5 that `ikpipe eval ROBOT dls` "
                                   "writes); give that file as --reference, or leave it out")

@@ -6,7 +6,6 @@ byte-stable, so that DVC sees an unchanged model as unchanged.
 from __future__ import annotations
 
 import io
-import json
 import math
 import zipfile
 from pathlib import Path
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import IkpipeError
-from ..fileio import atomic_output, write_json_atomic
+from ..fileio import atomic_output, check_npz_members, load_json_bounded, write_json_atomic
 
 MODEL_FORMAT = "ikpipe-model"
 MODEL_FORMAT_VERSION = 2
@@ -31,12 +30,8 @@ def write_model_folder(folder: Path, family: str, fields: dict, arrays: dict[str
 def read_model_json(path) -> dict:
     """Parse and sanity-check ``path/model.json``; IkpipeError if missing or not an ikpipe model."""
     file = Path(path) / "model.json"
-    try:
-        doc = json.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise IkpipeError(f"{file} does not exist; give a model folder written by ikpipe train") from exc
-    except (OSError, ValueError) as exc:
-        raise IkpipeError(f"{file} is not readable JSON ({exc}); retrain with ikpipe train") from exc
+    doc = load_json_bounded(file, "model file", "retrain with ikpipe train",
+                            missing="give a model folder written by ikpipe train")
     if not isinstance(doc, dict) or doc.get("format") != MODEL_FORMAT or "family" not in doc:
         raise IkpipeError(f"{file} is not an ikpipe model file")
     version = doc.get("format_version", 0)
@@ -49,8 +44,10 @@ def read_model_json(path) -> dict:
 
 
 def read_arrays(path) -> dict[str, np.ndarray]:
-    """The arrays of ``path/arrays.npz`` by key (no pickle)."""
-    with np.load(Path(path) / "arrays.npz", allow_pickle=False) as npz:
+    """The arrays of ``path/arrays.npz`` by key (no pickle), their declared sizes checked first."""
+    file = Path(path) / "arrays.npz"
+    check_npz_members(file, "model arrays", "retrain with ikpipe train")
+    with np.load(file, allow_pickle=False) as npz:
         return {k: npz[k] for k in npz.files}
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from .. import mlflow_runs
 from ..dataset import dataset_region, read_attrs
 from ..errors import IkpipeError
-from ..fileio import check_can_create, staged_outputs
+from ..fileio import check_can_create, check_regular_file, staged_outputs
 from ..evaluation import dls_reference, evaluate, plan, write_outputs
 from ..evaluation.reference import fingerprint, load as load_reference, save as save_reference
 from ..kinematics import Robot
@@ -98,10 +98,9 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
             raise IkpipeError("family dls writes the reference (OUT/reference.h5): drop --reference")
         reference = dls_reference(robot, eval_plan, damping, region)
     elif reference_path is not None:
-        if not Path(reference_path).is_file():
-            state = "is a folder" if Path(reference_path).is_dir() else "does not exist"
-            raise IkpipeError(f"--reference {reference_path} {state}; give the reference.h5 that `ikpipe eval "
-                              f"{robot.name} dls --out DIR` writes in DIR, or leave out --reference")
+        wanted = (f"the reference.h5 that `ikpipe eval {robot.name} dls --out DIR` writes in DIR, or leave out "
+                  "--reference")
+        check_regular_file(reference_path, "--reference", None, kind=wanted, missing=f"give {wanted}")
         reference = load_reference(reference_path, fingerprint(robot, settings, damping, region))
         if reference is None:
             progress(f"{reference_path} was made for other inputs (robot file, damping, eval settings or "

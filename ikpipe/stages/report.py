@@ -7,14 +7,14 @@ comparing the families; with ``--mlflow`` the files are also logged to MLflow.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 from .. import mlflow_runs
 from ..errors import IkpipeError
 from ..evaluation import plots
-from ..fileio import staged_outputs, write_json_atomic, write_text_atomic
+from ..fileio import check_npz_members, load_json_bounded, staged_outputs, write_json_atomic, write_text_atomic
+from ..kinematics import NAME_PATTERN
 
 THESIS_TABLE_6_3 = {
     "anfis": (0.04, 1.9e-4, 3.3e-4, 0.030),
@@ -91,16 +91,17 @@ def collect(data_root: Path) -> list[dict]:
     found = []
     for path in sorted(Path(data_root).glob("*/*/eval/metrics.json")):
         robot, family = path.parts[-4], path.parts[-3]
-        try:
-            metrics = json.loads(path.read_text(encoding="utf-8"))
-            timing = path.with_name("timing.json")
-            if timing.exists():
-                metrics.update(json.loads(timing.read_text(encoding="utf-8")))
-            info_path = path.with_name("eval.json")
-            info = json.loads(info_path.read_text(encoding="utf-8")) if info_path.exists() else {}
-        except (OSError, ValueError) as exc:
-            raise IkpipeError(f"cannot read {path} ({exc}); rerun ikpipe eval for {robot} {family}") from exc
-        _check_metrics(path, metrics, info, f"rerun ikpipe eval for {robot} {family}")
+        advice = f"rerun ikpipe eval for {robot} {family}"
+        metrics = load_json_bounded(path, "evaluation", advice)
+        timing = path.with_name("timing.json")
+        if timing.exists():
+            timing_doc = load_json_bounded(timing, "evaluation timing", advice)
+            if not isinstance(metrics, dict) or not isinstance(timing_doc, dict):
+                raise IkpipeError(f"{path} or its timing.json is not a JSON object of metrics; {advice}")
+            metrics.update(timing_doc)
+        info_path = path.with_name("eval.json")
+        info = load_json_bounded(info_path, "evaluation settings", advice) if info_path.exists() else {}
+        _check_metrics(path, metrics, info, advice)
         found.append({"robot": robot, "family": family, "metrics": metrics, "info": info,
                       "model_dir": path.parent.parent / "model"})
     if not found:
@@ -340,11 +341,13 @@ def model_size(model_dir: Path) -> dict:
     size = {"values": None, "neurons": None, "systems": None}
     arrays = Path(model_dir) / "arrays.npz"
     if arrays.exists():
+        check_npz_members(arrays, "model arrays", "retrain with ikpipe train")
         with np.load(arrays, allow_pickle=False) as npz:
             size["values"] = int(sum(npz[k].size for k in npz.files))
     metrics_path = Path(model_dir).parent / "train_metrics.json"
     if metrics_path.exists():
-        groups = json.loads(metrics_path.read_text(encoding="utf-8")).get("groups") or []
+        doc = load_json_bounded(metrics_path, "train metrics", "retrain with ikpipe train")
+        groups = (doc.get("groups") if isinstance(doc, dict) else None) or []
         if any("neurons" in g for g in groups):
             size["neurons"] = int(sum(g.get("neurons", 0) for g in groups))
         if any("systems" in g for g in groups):
@@ -419,6 +422,8 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
     if mlflow:
         mlflow_runs.check_store(create=True)
     entries = collect(data_root)
+    if mlflow:
+        _check_experiment_names(data_root, sorted({e["robot"] for e in entries}))
     setup = None
     if thesis_setup_root is not None:
         if not Path(thesis_setup_root).is_dir():
@@ -432,6 +437,16 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
     if mlflow:
         mlflow_runs.log_report(sorted({e["robot"] for e in entries}), paths)
     return paths
+
+
+def _check_experiment_names(data_root: Path, robots: list[str]) -> None:
+    """IkpipeError unless every robot folder of ``data_root`` is named as a robot may be: the folder's name
+    becomes an MLflow experiment's name and its artifact location, so no path and no odd characters."""
+    for robot in robots:
+        if not NAME_PATTERN.fullmatch(robot):
+            raise IkpipeError(f"--mlflow: folder {Path(data_root) / robot} would name an MLflow experiment, but "
+                              f"{robot!r} is not a robot name (letters, digits, _ and -, starting with a letter, at "
+                              "most 64 characters); rename the folder after its robot, or leave out --mlflow")
 
 
 def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None) -> None:
