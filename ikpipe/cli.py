@@ -23,6 +23,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from . import DEFAULT_DAMPING
 from .errors import IkpipeError
+from .fileio import forced
 from .interrupts import install as install_signal_handlers, raise_if_interrupted
 
 RobotArgument = Annotated[str, typer.Argument(
@@ -35,6 +36,9 @@ ModelOption = Annotated[Path | None, typer.Option("--model", help="Model folder 
 FamilyOrDlsArgument = Annotated[str, typer.Argument(
     help="Model family of --model, or 'dls' for the exact DLS (eval: the reference; export: C).")]
 OutFolderOption = Annotated[Path, typer.Option("--out", help="Output folder (what it holds: see the command's help).")]
+ForceOption = Annotated[bool, typer.Option(
+    "--force", help="Overwrite an existing output that ikpipe did not write (a file without its mark); never a "
+                    "device, FIFO or socket.")]
 ParamsOption = Annotated[Path | None, typer.Option(
     "--params", help="params.yaml whose section for this command gives its settings (default: ./params.yaml if it exists).")]
 
@@ -60,7 +64,8 @@ def _one_line(text: str) -> str:
 
 
 def command(name: str | None = None):
-    """Decorator: register an ``ikpipe`` command with the one error path of every command: an
+    """Decorator: register an ``ikpipe`` command with the one error path of every command (and its
+    ``force`` parameter, ``--force``, applied to every output it writes: :func:`ikpipe.fileio.forced`): an
     IkpipeError → its message as one line on stderr, exit 2; KeyboardInterrupt → one line, exit 130;
     any other exception (a bug) → one line naming its type, message and the file its traceback was
     written to, exit 1 (with ``--debug`` the traceback on stderr instead)."""
@@ -68,7 +73,8 @@ def command(name: str | None = None):
         @functools.wraps(function)
         def wrapper(*args, **kwargs):
             try:
-                result = function(*args, **kwargs)
+                with forced(kwargs.get("force", False)):
+                    result = function(*args, **kwargs)
                 raise_if_interrupted()   # a signal whose exception Python discarded still ends the command
                 return result
             except IkpipeError as exc:
@@ -155,6 +161,7 @@ def sample(
     tip: TipOption = None,
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
 ):
     """Sample joint space (or a working region) and label it with DLS pseudo-inverses (HDF5)."""
     import time
@@ -189,6 +196,7 @@ def region_command(
     tip: TipOption = None,
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
 ):
     """Show what a working region holds before any training: how its configurations were generated and
     how many were kept, the joint ranges they span, sigma_min(J) and max|J†| quantiles, the nearest
@@ -220,6 +228,7 @@ def train(
     tip: TipOption = None,
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
 ):
     """Train a model family on a dataset (hyper-parameters: params.yaml's train.<family>), track it in
     MLflow (the model logged as an MLflow Model), write the model folder and train metrics."""
@@ -272,6 +281,7 @@ def eval_command(
     tip: TipOption = None,
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
 ):
     """Track the eval trajectories (params.yaml's eval section) with a model or the DLS reference; write
     OUT/metrics.json, eval.json, timing.json, curves/*.csv and plots/*.png (Table 6-3/6-4 metrics)."""
@@ -298,6 +308,7 @@ def report_command(
     data_root: Annotated[Path, typer.Option("--data-root", help="Folder holding <robot>/<family>/eval/metrics.json.")] = Path("data"),
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Also log the report to a run <robot>-report in each robot's MLflow experiment.")] = False,
     thesis_setup: Annotated[Path | None, typer.Option("--thesis-setup", help="Data root of a run of params/thesis.yaml: adds the thesis / its setup / ours tables.")] = None,
+    force: ForceOption = False,
 ):
     """Collect every robot × family evaluation into Table 6-3 / 6-4 style Markdown and a comparison figure."""
     from .stages.report import write_report
@@ -322,6 +333,7 @@ def export_command(
     tip: TipOption = None,
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
 ):
     """Export a trained model (weight files, C, ONNX) or the exact DLS (C) to OUT/<format>/, each
     verified against Python; params.yaml's export.<family> (formats, onnx_dtype, by_robot) gives
@@ -357,6 +369,7 @@ def robot_command(
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
     name: Annotated[str | None, typer.Option("--name", help="URDF only: the robot's name in the file (default: the URDF's robot name); the study's robot key for dvc.yaml's robot stage.")] = None,
+    force: ForceOption = False,
 ):
     """Write ROBOT (e.g. a URDF chain) as an ikpipe robot YAML file (standard DH with base and tool
     transforms), for params.yaml and pipelines that name robot files."""
@@ -365,7 +378,11 @@ def robot_command(
 
     arm = load_arm(robot, base, tip, task_rows, length_unit, name)
     check_output_apart(out, {"robot file": arm.source_path})
-    write_text_atomic(out, arm.source_text)
+    text = arm.source_text
+    if not text.startswith(("# converted by ikpipe", "# written by ikpipe")):   # the mark of a file ikpipe wrote
+        source = Path(arm.source_path).name if arm.source_path else arm.name
+        text = f"# written by ikpipe robot from {source!r}\n{text}"
+    write_text_atomic(out, text, "robot file")
     err_console.print(f"wrote {out}: {arm.name}, {arm.dof} joints, task {','.join(arm.task)}, "
                       f"{arm.length_unit}", highlight=False)
 
@@ -402,8 +419,9 @@ def promote_command(
     arm = load_arm(robot, base, tip, task_rows, length_unit)
     best = stage.run(arm, alias, name)
     err_console.print(f"models:/{name or arm.name}@{alias} is version {best['version']}: {arm.name} "
-                      f"{best['family']} (run {best['run_id']}), {best['metric']} {best['value']:.3g}",
-                      highlight=False)
+                      f"{best['family']} (run {best['run_id']}), {best['metric']} {best['value']:.3g}"
+                      + (f"; {best['skipped']} better run(s) of another {arm.name} robot file skipped"
+                         if best["skipped"] else ""), highlight=False)
 
 
 @command("sweep")
@@ -424,6 +442,7 @@ def sweep_command(
     tip: TipOption = None,
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
 ):
     """Search FAMILY's hyper-parameters on ROBOT's dataset with Ray Tune (Optuna; ASHA for the MLP),
     one child MLflow run per trial under one sweep run; writes the best values as a params file:

@@ -33,7 +33,7 @@ import numpy as np
 
 from . import DEFAULT_DAMPING, __version__, taskspace
 from .errors import IkpipeError
-from .fileio import atomic_output
+from .fileio import atomic_output, new_hdf5
 from .kinematics import WORKERS, Robot, check_damping, singular_values
 from .resources import check_memory
 
@@ -326,8 +326,8 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
         box = None if region is None else (region.joint_lower, region.joint_upper)
         stream = RegionStream(robot, JointSampler(robot, sampler, seed, corners, box), damping, region)
     out = Path(out)
-    with atomic_output(out) as tmp:
-        with h5py.File(tmp, "w", track_order=False) as h5:
+    with atomic_output(out, "dataset") as tmp:
+        with new_hdf5(tmp, track_order=False) as h5:
             attrs = {
                 "format": FORMAT, "format_version": FORMAT_VERSION, "robot": robot.name,
                 "robot_yaml": robot.source_text, "kinematics_hash": robot.kinematics_hash, "damping": float(damping), "inverse": "dls",
@@ -341,9 +341,13 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
             try:
                 batches = stream.batches([min(step, size - lo) for size in sizes for lo in range(0, size, step)],
                                          int(n), pool)
-                done = 0
+                done, dsets = 0, {}
                 for name, size in zip(SPLITS, sizes):
-                    dsets = _create_fields(h5.create_group(name), robot, size, chunk_rows, compression)
+                    written, dsets = dsets, _create_fields(h5.create_group(name), robot, size, chunk_rows,
+                                                           compression)
+                    for dset in written.values():   # a failed write here is raised, not lost in __del__
+                        dset.id.flush()
+                    del written
                     for lo in range(0, size, step):
                         fields = next(batches)
                         k = len(fields["q"])

@@ -8,6 +8,14 @@ Temporary files and staging folders are named after their owner,
 ``.<name>.ikpipe-<pid>@<host>.<random>``: a process killed before it could clean up
 (``kill -9``, a power cut) leaves them behind, and the next writer of the same path
 removes those whose process is gone (:func:`remove_stale`) and says so in one line.
+
+ikpipe replaces only what it wrote itself: an existing output must bear the mark of its kind
+(:data:`MARKS`, e.g. a dataset's HDF5 attribute ``format``), checked before any work
+(:func:`check_replaceable`); ``--force`` (:func:`forced`) waives the mark, never the rule that only a
+regular file (or, for a folder output, a folder) is replaced: a device, FIFO or socket never is.
+
+Moving the outputs into place is a command's last step (:mod:`ikpipe.interrupts`: signals are held
+during it and ignored after it).
 """
 
 from __future__ import annotations
@@ -18,14 +26,16 @@ import json
 import os
 import re
 import shutil
-import signal
 import socket
+import stat
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import NamedTuple
 
+from . import interrupts
 from .errors import IkpipeError
 from .interrupts import raise_if_interrupted
 
@@ -86,11 +96,12 @@ def remove_stale(folder: Path, name: str | None = None) -> list[Path]:
 
 def lack_of_space(exc: BaseException) -> int | None:
     """The errno of :data:`NO_SPACE` when ``exc`` (or an exception it was raised from) is a write
-    failing for lack of space, else None. h5py reports the C library's errno only in its message."""
+    failing for lack of space, else None. h5py reports the C library's errno only in its message (of
+    an OSError, or of a RuntimeError when a flush failed)."""
     while exc is not None:
-        if isinstance(exc, OSError):
+        if isinstance(exc, (OSError, RuntimeError)):
             for code in NO_SPACE:
-                if exc.errno == code or f"errno = {code}," in str(exc):
+                if getattr(exc, "errno", None) == code or f"errno = {code}," in str(exc):
                     return code
         exc = exc.__cause__ or exc.__context__
     return None
@@ -101,15 +112,144 @@ def _no_space_error(target: Path, code: int) -> IkpipeError:
                        f"limit); free space on {target.parent.absolute()} or write elsewhere; {target} was not changed")
 
 
+MARK_BYTES = 64 << 20
+"""Most bytes of an existing file read to find ikpipe's mark (a larger one bears none)."""
+
+
+def _head(path: Path, size: int) -> bytes:
+    with open(path, "rb") as fh:
+        return fh.read(size)
+
+
+def _json_object(path: Path) -> dict | None:
+    try:
+        if path.stat().st_size > MARK_BYTES:
+            return None
+        doc = json.loads(_head(path, MARK_BYTES))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _starts_with(*prefixes: bytes) -> Callable[[Path], bool]:
+    def test(path: Path) -> bool:
+        try:
+            return _head(path, max(map(len, prefixes))).startswith(prefixes)
+        except OSError:
+            return False
+    return test
+
+
+def _hdf5_format(path: Path) -> object:
+    if not _starts_with(b"\x89HDF\r\n\x1a\n")(path):
+        return None
+    import h5py
+    try:
+        with h5py.File(path, "r") as h5:
+            return h5.attrs.get("format")
+    except Exception:   # a damaged file bears no mark
+        return None
+
+
+def _has_keys(*keys: str) -> Callable[[Path], bool]:
+    return lambda path: (doc := _json_object(path)) is not None and all(k in doc for k in keys)
+
+
+def _model_folder(path: Path) -> bool:
+    return (_json_object(path / "model.json") or {}).get("format") == "ikpipe-model"
+
+
+def _export_folder(path: Path) -> bool:
+    doc = _json_object(path / "verification.json") or {}
+    return doc.get("format") == path.name and isinstance(doc.get("files"), list)
+
+
+def _evaluation_folder(path: Path) -> bool:
+    try:
+        if not any(path.iterdir()):
+            return True
+    except OSError:
+        return False
+    return _has_keys("robot", "family", "trajectories")(path / "eval.json")
+
+
+class Mark(NamedTuple):
+    """How an output ikpipe wrote is told from any other file: ``what`` it is (for messages), whether it
+    is a folder, and the ``test`` of an existing path."""
+    what: str
+    folder: bool
+    test: Callable[[Path], bool]
+
+
+MARKS = {
+    "dataset": Mark("an ikpipe dataset (HDF5 attribute format=ikpipe-dataset)", False,
+                    lambda path: _hdf5_format(path) == "ikpipe-dataset"),
+    "robot file": Mark("a robot file ikpipe wrote (first line '# converted by ikpipe' or '# written by ikpipe')",
+                       False, _starts_with(b"# converted by ikpipe", b"# written by ikpipe")),
+    "sweep result": Mark("a params file `ikpipe sweep` wrote (first line '# ikpipe sweep')", False,
+                         _starts_with(b"# ikpipe sweep ")),
+    "figure": Mark("a figure ikpipe wrote (a PNG image)", False, _starts_with(b"\x89PNG\r\n\x1a\n")),
+    "report": Mark("an ikpipe report (first line '# ikpipe evaluation report')", False,
+                   _starts_with(b"# ikpipe evaluation report")),
+    "report summary": Mark("an ikpipe report summary (a JSON object)", False, lambda path: _json_object(path) is not None),
+    "train metrics": Mark("train metrics ikpipe wrote (JSON with family, robot, dataset_hash)", False,
+                          _has_keys("family", "robot", "dataset_hash")),
+    "run record": Mark("an MLflow run record ikpipe wrote (JSON with run_id)", False, _has_keys("run_id")),
+    "model": Mark("a model folder ikpipe wrote (model.json of format ikpipe-model)", True, _model_folder),
+    "export": Mark("an export folder ikpipe wrote (verification.json naming its format)", True, _export_folder),
+    "evaluation": Mark("an evaluation folder ikpipe wrote (eval.json), or an empty folder", True, _evaluation_folder),
+}
+"""The kinds of output ikpipe replaces, each with its mark."""
+
+_force = {"on": False}
+
+
 @contextmanager
-def _signals_held() -> Iterator[None]:
-    """Hold SIGINT, SIGTERM and SIGHUP (delivered when the block ends), so that an interrupt never
-    leaves outputs half moved into place."""
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
+def forced(force: bool) -> Iterator[None]:
+    """Within the block, with ``force``, an existing output without ikpipe's mark is replaced too
+    (``--force``)."""
+    before, _force["on"] = _force["on"], bool(force)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        _force["on"] = before
+
+
+def _kind_of(mode: int) -> str:
+    for test, name in ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a folder")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_replaceable(path: str | os.PathLike, mark: str | None) -> None:
+    """IkpipeError unless ``path`` is new or may be replaced by an output of kind ``mark`` (a key of
+    :data:`MARKS`; None: any regular file): a regular file (a folder for a folder kind) bearing that
+    kind's mark, or without it under ``--force``. A device, FIFO or socket is never replaced."""
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode   # a symbolic link: what it points to (the link itself is replaced)
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    except OSError:
+        return   # what cannot be looked at is reported by the write itself
+    kind = MARKS[mark] if mark is not None else None
+    folder = kind is not None and kind.folder
+    if (stat.S_ISDIR(mode) if folder else stat.S_ISREG(mode)) is False:
+        if not folder and stat.S_ISDIR(mode):
+            raise IkpipeError(f"output path {path} is a folder; give a file name")
+        wanted = "folder" if folder else "regular file"
+        raise IkpipeError(f"output path {path} exists and is {_kind_of(mode)}; ikpipe replaces only a {wanted} "
+                          "it wrote: give another path")
+    if kind is None or _force["on"] or kind.test(path):
+        return
+    raise IkpipeError(f"output path {path} exists and is not {kind.what}; ikpipe replaces only what it wrote: "
+                      "give another path, remove it, or pass --force to overwrite it")
+
+
+_staging_depth = [0]
+"""How many :func:`staged_outputs` blocks are open: a file written inside one is not yet committed."""
 
 
 def ensure_writable_dir(directory: Path) -> Path:
@@ -137,16 +277,17 @@ def check_can_create(directory: Path) -> None:
 
 
 @contextmanager
-def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
+def atomic_output(path: str | os.PathLike, mark: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success.
 
     On any exception (including KeyboardInterrupt) the temporary file is removed
     and ``path`` is left as it was. The rename is atomic on POSIX because the
-    temporary file lives in the same folder.
+    temporary file lives in the same folder. An existing ``path`` is checked first
+    (:func:`check_replaceable` with ``mark``). Outside :func:`staged_outputs` the rename
+    commits the command's output (:func:`ikpipe.interrupts.finish`).
     """
     target = Path(path)
-    if target.is_dir():
-        raise IkpipeError(f"output path {target} is a folder; give a file name")
+    check_replaceable(target, mark)
     ensure_writable_dir(target.parent if str(target.parent) else Path("."))
     remove_stale(target.parent, target.name)
     try:
@@ -155,16 +296,49 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         raise IkpipeError(f"cannot write {target}: {exc.strerror}; choose a writable path") from exc
     os.close(fd)
     tmp = Path(tmp_name)
+    final = _staging_depth[0] == 0
     try:
         yield tmp
+        if final:
+            interrupts.hold()
         raise_if_interrupted()   # an interrupt whose exception was discarded must not commit the file
         os.chmod(tmp, 0o644)
         os.replace(tmp, target)
     except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if final:
+            interrupts.release()
         if code := lack_of_space(exc):
             raise _no_space_error(target, code) from exc
         raise
+    if final:
+        interrupts.finish()
+
+
+@contextmanager
+def new_hdf5(path: str | os.PathLike, **options) -> Iterator:
+    """``h5py.File(path, "w", **options)`` for a file :func:`atomic_output` commits or removes: its data
+    is flushed inside the block, where a failed write (disk full, ``ulimit -f``) is raised and caught.
+
+    On any exception the file is thrown away, so HDF5's descriptor is first pointed at /dev/null: the
+    flushes of its closing then succeed (an error of the closing is dropped, the block's is raised).
+    Otherwise they fail again, and HDF5 crashes (SIGSEGV) freeing a dataset whose close failed, after
+    one traceback per dataset."""
+    import h5py
+
+    h5 = h5py.File(path, "w", **options)
+    try:
+        yield h5
+        h5.flush()   # the same bytes as the flush of close(), but here a failure still reaches the caller
+    except BaseException:
+        with open(os.devnull, "wb") as sink:
+            os.dup2(sink.fileno(), h5.id.get_vfd_handle())
+        try:
+            h5.close()
+        except Exception:   # e.g. /dev/null cannot be truncated: the caller's exception is what counts
+            pass
+        raise
+    h5.close()
 
 
 def replace_path(src: Path, dst: Path) -> None:
@@ -180,7 +354,8 @@ def replace_path(src: Path, dst: Path) -> None:
 
 
 @contextmanager
-def staged_outputs(out: str | os.PathLike, *, whole: bool = False) -> Iterator[Path]:
+def staged_outputs(out: str | os.PathLike, *, whole: bool = False, marks: dict[str, str] | None = None,
+                   mark: str | None = None) -> Iterator[Path]:
     """Yield an empty staging folder beside ``out``; when the block succeeds, move each file and
     folder written into it onto ``out/<name>`` (creating ``out``). On any exception the staging
     folder is removed and nothing under ``out`` changes, so a failed stage leaves no artifacts.
@@ -189,9 +364,19 @@ def staged_outputs(out: str | os.PathLike, *, whole: bool = False) -> Iterator[P
     did not write is gone too (for a folder that is one stage's output as a whole, e.g. an
     evaluation: no old file may pass for part of the new result).
 
-    ``out`` (if it exists) and its parent are checked for writability on entry, before any work.
+    ``out`` (if it exists) and its parent are checked for writability on entry, before any work, and
+    so are what the block will replace (:func:`check_replaceable`): with ``whole``, ``out`` itself
+    (kind ``mark``), else each ``out/<name>`` of ``marks`` (name → kind).
+
+    The move is the command's last step (:func:`ikpipe.interrupts.finish`): signals are held from its
+    start (or from the end of the MLflow run just before it) and ignored once it is done.
     """
     out = Path(out)
+    if whole:
+        check_replaceable(out, mark)
+    else:
+        for name, kind in (marks or {}).items():
+            check_replaceable(out / name, kind)
     ensure_writable_dir(out.parent)
     if out.exists():
         ensure_writable_dir(out)
@@ -202,28 +387,34 @@ def staged_outputs(out: str | os.PathLike, *, whole: bool = False) -> Iterator[P
     except OSError as exc:   # e.g. a pseudo file system that allows no new entries
         raise IkpipeError(f"cannot create files in {out.parent}: {exc.strerror}; choose a writable path") from None
     try:
-        yield staging
+        _staging_depth[0] += 1
+        try:
+            yield staging
+        finally:
+            _staging_depth[0] -= 1
+        interrupts.hold()
         raise_if_interrupted()
         if whole:
             os.chmod(staging, 0o755)   # mkdtemp's 0700 would become the output folder's mode
-            with _signals_held():
-                replace_path(staging, out)
+            replace_path(staging, out)
         else:
             ensure_writable_dir(out)
-            with _signals_held():
-                for entry in sorted(staging.iterdir()):
-                    replace_path(entry, out / entry.name)
-    except OSError as exc:
-        if code := lack_of_space(exc):
+            for entry in sorted(staging.iterdir()):
+                replace_path(entry, out / entry.name)
+    except BaseException as exc:
+        interrupts.release()
+        if isinstance(exc, OSError) and (code := lack_of_space(exc)):
             raise _no_space_error(out, code) from exc
         raise
+    else:
+        interrupts.finish()
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_output(path) as tmp:
+def write_text_atomic(path: str | os.PathLike, text: str, mark: str | None = None) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically (an existing ``path``: see :func:`atomic_output`)."""
+    with atomic_output(path, mark) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 

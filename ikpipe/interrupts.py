@@ -6,6 +6,11 @@ The CLI installs the handlers once for every command (:func:`install`). Python d
 raised where it cannot propagate (a weakref callback or ``__del__``, e.g. during h5py's garbage
 collection), so the signal is also recorded: :func:`raise_if_interrupted` raises it again where outputs
 would be committed (:mod:`ikpipe.fileio`) and when the command returns.
+
+A command's last step, moving its outputs into place (and ending its MLflow run just before), runs
+with the signals held (:func:`hold`, :func:`release`, :func:`finish`); once it is done, the command's work is complete
+and a signal then, or one held until then, is ignored: the command exits 0 with its output in place
+and its run FINISHED, never 128 + the signal with both done.
 """
 
 from __future__ import annotations
@@ -34,13 +39,53 @@ _received: list[int] = []
 """The signals received so far (the first one counts)."""
 
 
+_state: dict = {"held": False, "pending": None, "done": False}
+"""``held``: a signal is recorded in ``pending`` (the first one), not raised; ``done``: the command's
+outputs are committed, a signal is ignored. Held in Python, not with a signal mask: a signal sent to
+the process may reach any of its threads, whose masks differ, but its handler runs in the main thread."""
+
+
+def hold() -> None:
+    """Hold the signals (SIGINT too) until :func:`release` or :func:`finish`."""
+    _state["held"] = True
+
+
+def release() -> None:
+    """Stop holding the signals; one that arrived meanwhile is raised now, as on its arrival."""
+    pending = _state["pending"]
+    _state.update(held=False, pending=None)
+    if pending is not None and not _state["done"]:
+        _handle(pending)
+
+
+def finish() -> None:
+    """The command's outputs are committed: from now on a signal is ignored (one held is dropped), so
+    that the command ends as done."""
+    _state.update(done=True, held=False, pending=None)
+
+
 def raise_if_interrupted() -> None:
     """Raise :class:`Interrupted` again if a signal arrived, even where its first raise was discarded."""
     if _received:
         raise Interrupted(_received[0])
 
 
+def _deferred(signum) -> bool:
+    """Whether the signal ``signum`` is held or ignored now (see :data:`_state`)."""
+    if _state["held"] and _state["pending"] is None:
+        _state["pending"] = signum
+    return _state["held"] or _state["done"]
+
+
+def _handle(signum) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    _raise(signum, None)
+
+
 def _raise(signum, frame):
+    if _deferred(signum):
+        return
     _received.append(signum)
     # a second signal during the cleanup must not interrupt the cleanup itself
     for sig in SIGNALS:
@@ -57,8 +102,17 @@ def _quiet_unraisable(unraisable, default=sys.unraisablehook) -> None:
         default(unraisable)
 
 
+def _ctrl_c(signum, frame):
+    if not _deferred(signum):
+        signal.default_int_handler(signum, frame)
+
+
 def install() -> None:
-    """Raise :class:`Interrupted` on SIGTERM and SIGHUP (main thread only, as Python requires)."""
+    """Raise :class:`Interrupted` on SIGTERM and SIGHUP, KeyboardInterrupt on SIGINT, each until the
+    command's outputs are committed (main thread only, as Python requires)."""
     sys.unraisablehook = _quiet_unraisable
+    _state.update(held=False, pending=None, done=False)
     for sig in SIGNALS:
         signal.signal(sig, _raise)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _ctrl_c)

@@ -41,8 +41,9 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from . import __version__
+from . import __version__, interrupts
 from .errors import IkpipeError
+from .interrupts import raise_if_interrupted
 from .fileio import host_name, process_alive, write_json_atomic
 
 RUN_FILE = "mlflow_run.json"
@@ -419,12 +420,14 @@ def headline_metric(length_unit: str) -> str:
     return f"suite_open_pos_err_max_p95_{unit_suffix(length_unit)}"
 
 
-def promote(robot: str, length_unit: str, alias: str, name: str) -> dict:
+def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash: str) -> dict:
     """Give the best model of ``robot`` the alias ``alias`` of the registered model ``name``: the
-    finished run of experiment ``robot`` (not the DLS) with a logged MLflow Model and the smallest
-    :func:`headline_metric`. Its model is registered as a new version of ``name`` unless a version
-    already comes from that run; ``models:/<name>@<alias>`` then loads it. Returns the run id, family,
-    version and metric value; IkpipeError when the experiment has no evaluated model."""
+    finished run of experiment ``robot`` (not the DLS) with a logged MLflow Model made for the robot
+    of ``kinematics_hash`` (its metadata's; a model of another robot file of the same name is no
+    candidate) and the smallest :func:`headline_metric`. Its model is registered as a new version of
+    ``name`` unless a version already comes from that run; ``models:/<name>@<alias>`` then loads it.
+    Returns the run id, family, version, metric value and how many better runs were of another robot
+    file (``skipped``); IkpipeError when the experiment has no evaluated model of this robot."""
     import mlflow
 
     check_model_name(name)
@@ -444,19 +447,41 @@ def promote(robot: str, length_unit: str, alias: str, name: str) -> dict:
     runs = [] if exp is None else client.search_runs(
         [exp.experiment_id], filter_string=f"attributes.status = 'FINISHED' and tags.family != 'dls' "
                                            f"and metrics.{metric} >= 0", order_by=[f"metrics.{metric} ASC"])
-    runs = [r for r in runs if client.search_logged_models([exp.experiment_id], filter_string=
-                                                           f"source_run_id = '{r.info.run_id}'", max_results=1)]
+    runs = [(r, logged[0]) for r in runs if (logged := client.search_logged_models(
+        [exp.experiment_id], filter_string=f"source_run_id = '{r.info.run_id}'", max_results=1))]
     if not runs:
         raise IkpipeError(f"no evaluated model of {robot} in {uri}: no finished run with a logged model and "
                           f"the metric {metric}; run `ikpipe train` and `ikpipe eval` first")
-    best = runs[0]
+    others = []   # better runs whose model was trained on another robot file of this name
+    for best, logged in runs:
+        theirs = _logged_kinematics_hash(logged)
+        if theirs == kinematics_hash:
+            break
+        others.append((best.info.run_id, theirs))
+    else:
+        run_id, theirs = others[0]
+        raise IkpipeError(f"no evaluated model of this {robot} in {uri}: the best run {run_id} has a model trained "
+                          f"on another robot file of that name (kinematics hash {str(theirs)[:12]}…, this robot "
+                          f"{kinematics_hash[:12]}…), and so have the other {len(others) - 1}; pass the robot "
+                          "file they were trained on, or train and evaluate models of this one")
     versions = [v for v in client.search_model_versions(f"name = '{name}'") if v.run_id == best.info.run_id]
     with _environment({"MLFLOW_TRACKING_URI": uri}):
         version = versions[0].version if versions else \
             mlflow.register_model(f"runs:/{best.info.run_id}/model", name).version
     client.set_registered_model_alias(name, alias, version)
     return {"run_id": best.info.run_id, "family": best.data.tags.get("family"), "version": str(version),
-            "metric": metric, "value": best.data.metrics[metric]}
+            "metric": metric, "value": best.data.metrics[metric], "skipped": len(others)}
+
+
+def _logged_kinematics_hash(logged) -> str | None:
+    """The robot kinematics hash in the metadata of the logged MLflow Model ``logged`` (None: none)."""
+    from mlflow.models import get_model_info
+
+    try:
+        metadata = get_model_info(logged.model_uri).metadata or {}
+    except Exception:   # an unreadable model is no candidate
+        return None
+    return metadata.get("kinematics_hash") if isinstance(metadata, dict) else None
 
 
 PYFUNC_CODE = """# An ikpipe model folder as an MLflow pyfunc, logged as code: nothing is pickled.
@@ -518,6 +543,9 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
         _log_params(client, run_id, params)
         yield ModelRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
                                         "family": family})
+        # the run ends FINISHED and the stage's outputs are committed as one step (ikpipe.interrupts)
+        interrupts.hold()
+        raise_if_interrupted()
     except BaseException as exc:
         # an interrupt (Ctrl-C, or SIGTERM/SIGHUP raised as SystemExit by ikpipe.interrupts): KILLED
         status = "KILLED" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "FAILED"

@@ -414,7 +414,7 @@ def write_figure(report: RegionReport, robot: Robot, path: Path) -> Path:
     _joint_bars(bottom, report, robot)
     fig.suptitle(f"{robot.name}: {len(report.draws.q):,} configurations of the working region "
                  f"({report.method}, {report.draws.drawn:,} draws)", fontsize=10)
-    with atomic_output(path) as tmp:
+    with atomic_output(path, "figure") as tmp:
         fig.savefig(tmp, format="png", dpi=100, metadata=_PNG_METADATA)
     return Path(path)
 

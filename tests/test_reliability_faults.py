@@ -279,6 +279,20 @@ def test_a_full_disk_during_sample_exits_2_and_keeps_the_old_dataset(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"] and out.read_bytes() == old
 
 
+@pytest.mark.parametrize("storage", [["--chunk-rows", 64], ["--compression", "gzip"], ["--compression", "lzf"]])
+def test_the_file_size_limit_during_a_chunked_sample_exits_2_without_a_crash(tmp_path, storage):
+    # HDF5 used to crash (SIGSEGV, exit 139) freeing the datasets whose flush had failed
+    out = tmp_path / "d.h5"
+    assert ikpipe_cli("sample", "planar3r", "--n", 100, "--out", out).exit_code == 0
+    old = out.read_bytes()
+    proc = start("sample", "planar3r", "--n", 20_000, *storage, "--out", out, cwd=tmp_path,
+                 preexec_fn=_file_size_limit)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2, err
+    assert len(err.splitlines()) == 1 and err.startswith(f"error: not enough space to write {out} (File too large")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"] and out.read_bytes() == old
+
+
 @pytest.mark.parametrize("exc", [OSError(errno.ENOSPC, "No space left on device"),
                                  OSError("Can't write data (file write failed: errno = 28, error message = ...)"),
                                  OSError(errno.EDQUOT, "Disk quota exceeded")])

@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 
 from ..errors import IkpipeError
-from ..fileio import atomic_output
+from ..fileio import atomic_output, new_hdf5
 from ..kinematics import Robot
 from ..region import Region
 from .rollout import Track
@@ -67,7 +67,7 @@ def _read_track(group: h5py.Group, mode: str) -> Track:
 def save(path: Path, ref: Reference) -> None:
     """Write ``ref`` to ``path`` (HDF5, atomically)."""
     with atomic_output(path) as tmp:
-        with h5py.File(tmp, "w") as f:
+        with new_hdf5(tmp) as f:
             f.attrs["fingerprint"] = ref.fingerprint
             f.attrs["format_version"] = FORMAT_VERSION
             for (name, mode), trk in ref.named.items():

@@ -12,7 +12,7 @@ from pathlib import Path
 from .. import mlflow_runs
 from ..dataset import dataset_region, read_attrs
 from ..errors import IkpipeError
-from ..fileio import check_can_create, staged_outputs
+from ..fileio import check_can_create, check_replaceable as check_replaceable_path, staged_outputs
 from ..evaluation import dls_reference, evaluate, plan, write_outputs
 from ..evaluation.reference import fingerprint, load as load_reference, save as save_reference
 from ..kinematics import Robot
@@ -29,6 +29,7 @@ def check_replaceable(out_dir: Path) -> None:
     """IkpipeError unless ``out_dir`` is new, empty or an evaluation's folder: eval replaces it whole, and
     must not remove what someone keeps beside an evaluation (``--out .``)."""
     if not out_dir.is_dir():
+        check_replaceable_path(out_dir, "evaluation")   # e.g. a device at --out
         return
     # owner-named entries are ikpipe's own temporary files, removed as leftovers (fileio)
     other = sorted(p.name for p in out_dir.iterdir() if p.name not in EVAL_OUTPUTS and ".ikpipe-" not in p.name)
@@ -36,6 +37,7 @@ def check_replaceable(out_dir: Path) -> None:
         raise IkpipeError(f"--out {out_dir} holds files that are no evaluation's ({', '.join(other[:5])}"
                           f"{', …' if len(other) > 5 else ''}); eval replaces its output folder whole: give a new "
                           "or empty folder, or one an earlier eval wrote")
+    check_replaceable_path(out_dir, "evaluation")
 
 
 def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = None, data: Path | None = None,
@@ -111,7 +113,7 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
                                 region_status=region_status, region=region, reference=reference)
     # the whole folder staged and swapped in at once: an interrupt or failure leaves the old
     # evaluation as it was, never some of its files beside the new metrics
-    with staged_outputs(out_dir, whole=True) as staging:
+    with staged_outputs(out_dir, whole=True, mark="evaluation") as staging:
         _write_and_log(staging, robot, family, damping, metrics, results, reference, plot=plot,
                        log=mlflow, model_run=model_run, data=data)
     return metrics

@@ -63,7 +63,8 @@ def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, 
             model_run = mlflow_runs.find_model_run(model_dir)
         except mlflow_runs.RunUnavailable as exc:
             progress(f"not logged to MLflow: {exc}")
-    with staged_outputs(out) as staging:
+    chosen_formats = ["c"] if family == "dls" else chosen
+    with staged_outputs(out, marks={fmt: "export" for fmt in chosen_formats}) as staging:
         if family == "dls":
             reports = {"c": export_dls(robot, damping, staging, n_verify=n_verify, seed=seed)}
         else:

@@ -14,6 +14,7 @@ import numpy as np
 
 from .. import DEFAULT_DAMPING
 from ..errors import IkpipeError
+from ..fileio import check_replaceable
 from ..kinematics import Robot
 from ..params import sample_entry, sample_region
 from ..region import Region, describe, full_region, region_from_spec
@@ -34,6 +35,7 @@ def run(robot: Robot, *, n: int, seed: int, damping: float | None = None, region
         for what, path in (("robot file", robot.source_path), ("params file", params_path)):
             if path is not None and Path(figure).resolve() == Path(path).resolve():
                 raise IkpipeError(f"--figure {figure} is the {what} this command reads; choose another path")
+        check_replaceable(figure, "figure")   # before the draws, not after them
     report = region_report(robot, region, n=n, seed=seed, damping=damping, max_steps=max_steps, progress=progress)
     if figure is not None:
         write_figure(report, robot, figure)

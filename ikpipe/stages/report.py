@@ -426,7 +426,8 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
                               "params/thesis.yaml (README: the thesis' setup), or leave the option out")
         setup = (Path(thesis_setup_root).as_posix(), collect(thesis_setup_root))
     out_dir = Path(out_dir)
-    with staged_outputs(out_dir) as staging:   # all three files or none
+    marks = {"report.md": "report", "summary.json": "report summary", "families.png": "figure"}
+    with staged_outputs(out_dir, marks=marks) as staging:   # all three files or none
         _write_report_files(entries, staging, setup)
     paths = [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]
     if mlflow:

@@ -43,7 +43,7 @@ from .. import mlflow_runs
 from ..dataset import check_seed, dataset_region, read_attrs
 from ..errors import IkpipeError
 from ..evaluation import EvalPlan, dls_reference, evaluate, plan
-from ..fileio import check_can_create, file_sha256, write_text_atomic
+from ..fileio import check_can_create, check_replaceable, file_sha256, write_text_atomic
 from ..kinematics import Robot
 from ..models import get_family
 from ..params import eval_settings, read_params, train_hyper
@@ -434,6 +434,7 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
     check_space(space, family, hyper, robot)
     uri = mlflow_runs.check_store(create=True)
     check_can_create(Path(out).resolve().parent)   # before the trials, not after them
+    check_replaceable(out, "sweep result")
     data = Path(data)
     attrs, xy = _sweep_data(data, robot, family, model.min_train_samples)
     asha = family == "mlp" and len(model.resolve_groups(robot.dof, robot.task_dim)) == 1
@@ -475,7 +476,8 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
                       f"{best['score']!r} (MLflow run {best['run_id']}, sweep {parent.run_id}).\n"
                       f"# Apply: ikpipe preset {out} | xargs -d '\\n' dvc exp run   (or ikpipe train --params {out})\n")
             write_text_atomic(out, header + yaml.safe_dump(best_params(doc, family, robot.name, best["values"]),
-                                                           sort_keys=False, default_flow_style=None))
+                                                           sort_keys=False, default_flow_style=None),
+                              "sweep result")
             parent.log_sweep_result(objective, best["score"], best["values"], best["run_id"], lines.outcomes)
     finally:
         if started:

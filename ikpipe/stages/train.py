@@ -28,6 +28,10 @@ from ..resources import check_memory
 from .inputs import check_made_for
 
 
+OUTPUT_MARKS = {"model": "model", "train_metrics.json": "train metrics", mlflow_runs.RUN_FILE: "run record"}
+"""What train replaces under ``OUT`` and the kind of each (:data:`ikpipe.fileio.MARKS`)."""
+
+
 MEMORY_ADVICE = {
     "rbf": "sample fewer configurations (both rbf designs hold the n x n Gaussian matrix)",
     "mlp": "use smaller hidden layers, or trainer adam (no P x P matrix)",
@@ -89,7 +93,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     if need:
         check_memory(need, f"training {family} on {len(xy['train'][0]):,} samples", MEMORY_ADVICE[family])
     digest = file_sha256(data)
-    with staged_outputs(out) as staging, mlflow_runs.start_model_run(
+    with staged_outputs(out, marks=OUTPUT_MARKS) as staging, mlflow_runs.start_model_run(
             robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
     ) as run:
         # one network: its error curves in MLflow; several (groups, ANFIS/GA systems): their steps in
