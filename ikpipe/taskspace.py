@@ -39,6 +39,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from scipy.special import ndtri
 
 from .errors import IkpipeError
@@ -198,29 +199,7 @@ def _waypoints(robot: Robot, region, rows: Rows) -> int:
 
 def _goal(ref_pose: np.ndarray, offset: np.ndarray, rotvec: np.ndarray, share: float):
     """The waypoint at ``share`` of the line: positions ``(k, 3)`` and rotations ``(k, 3, 3)``."""
-    return ref_pose[:3, 3] + share * offset, _exp(share * rotvec) @ ref_pose[:3, :3]
-
-
-def _exp(rotvec: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: rotation vectors ``(k, 3)`` → rotation matrices ``(k, 3, 3)``."""
-    angle = np.linalg.norm(rotvec, axis=1)
-    axis = rotvec / np.where(angle > 0, angle, 1.0)[:, None]
-    skew = np.zeros((len(rotvec), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
-    skew -= skew.transpose(0, 2, 1)
-    s, c = np.sin(angle)[:, None, None], (1 - np.cos(angle))[:, None, None]
-    return np.eye(3) + s * skew + c * (skew @ skew)
-
-
-def _log(rot: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(k, 3, 3)`` → rotation vectors ``(k, 3)`` (angles below π)."""
-    cos = np.clip((np.trace(rot, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
-    angle = np.arccos(cos)
-    vee = np.stack([rot[:, 2, 1] - rot[:, 1, 2], rot[:, 0, 2] - rot[:, 2, 0], rot[:, 1, 0] - rot[:, 0, 1]], axis=1)
-    sin = np.sin(angle)
-    # angle/(2 sin angle) → 1/2 as the angle → 0
-    factor = np.where(sin > 1e-12, angle / (2 * np.where(sin > 1e-12, sin, 1.0)), 0.5)
-    return vee * factor[:, None]
+    return ref_pose[:3, 3] + share * offset, Rotation.from_rotvec(share * rotvec).as_matrix() @ ref_pose[:3, :3]
 
 
 def _error(robot: Robot, rows: Rows, q: np.ndarray, goal) -> np.ndarray:
@@ -230,7 +209,8 @@ def _error(robot: Robot, rows: Rows, q: np.ndarray, goal) -> np.ndarray:
     if rows.lin:
         parts.append((goal[0] - pose[:, :3, 3])[:, list(rows.lin)])
     if rows.ang:
-        parts.append(_log(goal[1] @ pose[:, :3, :3].transpose(0, 2, 1))[:, list(rows.ang)])
+        to_goal = Rotation.from_matrix(goal[1] @ pose[:, :3, :3].transpose(0, 2, 1))
+        parts.append(to_goal.as_rotvec()[:, list(rows.ang)])
     return np.concatenate(parts, axis=1)
 
 
