@@ -95,6 +95,13 @@ def remove_stale(folder: Path, name: str | None = None) -> list[Path]:
     return removed
 
 
+def owned_folder(parent: Path, name: str) -> Path:
+    """A new folder ``parent/.<name>.ikpipe-<pid>@<host>.<random>`` of this process, once the folders
+    of that name that processes now gone left in ``parent`` are removed (:func:`remove_stale`)."""
+    remove_stale(parent, name)
+    return Path(tempfile.mkdtemp(prefix=_owned_prefix(name), dir=parent))
+
+
 # -- bounded reads ----------------------------------------------------------------------------------
 # Every input file is read through these, each kind with a size limit enforced while reading (a
 # stat alone would not do: /dev/zero and /proc files report size 0), so an endless or oversized input

@@ -64,6 +64,11 @@ def finish() -> None:
     _state.update(done=True, held=False, pending=None)
 
 
+def received() -> str | None:
+    """The name of the first signal of :data:`SIGNALS` received so far (``"SIGTERM"``), or None."""
+    return signal.Signals(_received[0]).name if _received else None
+
+
 def raise_if_interrupted() -> None:
     """Raise :class:`Interrupted` again if a signal arrived, even where its first raise was discarded."""
     if _received:

@@ -23,13 +23,19 @@ Every stage that logs calls :func:`check_store` (or :func:`find_model_run`) befo
 malformed ``MLFLOW_TRACKING_URI`` or an unreachable server is reported in seconds. A run ends
 FINISHED, FAILED on an error, KILLED on an interrupt (Ctrl-C, SIGTERM, SIGHUP); a run left
 RUNNING by a process that was killed outright is marked FAILED by the next run of the same robot
-and family on the same host.
+and family on the same host. MLflow's temporary files live in a folder of this process
+(:func:`_scratch_folder`), so that one a killed process left is found and removed by the next.
 """
 
 from __future__ import annotations
 
+import atexit
+import functools
+import importlib
 import json
+import logging
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -43,7 +49,7 @@ import numpy as np
 
 from . import __version__, interrupts
 from .errors import IkpipeError
-from .fileio import host_name, load_json_bounded, process_alive, write_json_atomic
+from .fileio import host_name, lack_of_space, load_json_bounded, owned_folder, process_alive, write_json_atomic
 from .interrupts import raise_if_interrupted
 
 RUN_FILE = "mlflow_run.json"
@@ -58,8 +64,12 @@ PREFLIGHT_TIMEOUT_S = 5
 
 
 def tracking_uri() -> str:
-    """``MLFLOW_TRACKING_URI`` if set, else ``sqlite:///<absolute cwd>/mlflow.db``."""
-    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd().resolve() / 'mlflow.db'}"
+    """``MLFLOW_TRACKING_URI`` if set, else ``sqlite:///<absolute cwd>/mlflow.db``; a relative SQLite path
+    (``sqlite:///mlflow.db``, relative to the working folder as in SQLAlchemy) is made absolute, so that the
+    store's artifact folder, Ray's workers and MLflow's Model logging all find the same database."""
+    uri = os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path.cwd().resolve() / 'mlflow.db'}"
+    database = _sqlite_path(uri)
+    return uri if database is None or database.is_absolute() else f"sqlite:///{Path.cwd().resolve() / database}"
 
 
 def git_commit(cwd: Path | None = None) -> str:
@@ -80,12 +90,50 @@ class RunUnavailable(IkpipeError):
         self.no_run_id = no_run_id
 
 
+def _scheme(uri: str) -> str:
+    """The store kind of a tracking ``uri``: its scheme without a ``+driver`` suffix, lower case."""
+    return "databricks" if uri == "databricks" else urlparse(uri).scheme.split("+")[0].lower()
+
+
 def _check_form(uri: str) -> None:
     """IkpipeError unless ``uri`` has the form of a store ikpipe accepts (:data:`SCHEMES`)."""
-    scheme = "databricks" if uri == "databricks" else urlparse(uri).scheme.split("+")[0].lower()
+    scheme = _scheme(uri)
     if scheme not in SCHEMES or (scheme in ("http", "https") and not urlparse(uri).hostname) or \
             (scheme == "sqlite" and not uri.startswith("sqlite:///")):
         raise IkpipeError(f"MLFLOW_TRACKING_URI={uri!r} is not a tracking store ikpipe can use; give {ACCEPTED}")
+
+
+DRIVER_PACKAGES = {"psycopg": "psycopg[binary]", "psycopg2": "psycopg2-binary", "pg8000": "pg8000",
+                   "MySQLdb": "mysqlclient", "pymysql": "PyMySQL", "mysql": "mysql-connector-python",
+                   "pyodbc": "pyodbc", "pymssql": "pymssql", "databricks": "databricks-sdk"}
+"""The pip package of each driver module a tracking store may need (others: the module's own name)."""
+
+
+def _check_driver(uri: str) -> None:
+    """IkpipeError naming the package to install when the Python driver of a database or Databricks
+    ``uri`` is missing (the database's default driver, or its ``+driver``, as SQLAlchemy resolves it).
+    The URI itself is not shown: it may hold a password."""
+    scheme = _scheme(uri)
+    if scheme in ("sqlite", "http", "https"):   # their drivers come with Python and MLflow
+        return
+    try:
+        if scheme == "databricks":
+            importlib.import_module("databricks.sdk")
+        else:
+            from sqlalchemy.engine import make_url
+            from sqlalchemy.exc import ArgumentError, NoSuchModuleError
+
+            try:
+                make_url(uri).get_dialect().import_dbapi()
+            except (ArgumentError, NoSuchModuleError) as exc:
+                raise IkpipeError(f"MLFLOW_TRACKING_URI is not a {scheme} database URL SQLAlchemy can open "
+                                  f"({' '.join(str(exc).split())[:200]}); give {ACCEPTED}") from None
+    except ImportError as exc:
+        module = exc.name or str(exc)
+        package = DRIVER_PACKAGES.get(module.split(".")[0], module)
+        raise IkpipeError(f"the {scheme} tracking store of MLFLOW_TRACKING_URI needs the Python module {module}, which "
+                          f"is not installed: pip install '{package}', or set MLFLOW_TRACKING_URI to another store "
+                          "(unset: sqlite:///<working folder>/mlflow.db)") from None
 
 
 @contextmanager
@@ -111,30 +159,62 @@ def _one_quick_attempt():
 
 
 def _check_reachable(uri: str) -> None:
-    """IkpipeError unless the tracking server of an http(s) ``uri`` answers within a few seconds."""
-    if urlparse(uri).scheme not in ("http", "https"):
+    """IkpipeError unless the tracking server of an http(s) ``uri`` answers within a few seconds, or
+    Databricks (``databricks``, ``databricks://PROFILE``) answers with the configured credentials."""
+    if _scheme(uri) not in ("http", "https", "databricks"):
         return
+    databricks = logging.getLogger("mlflow.utils.databricks_utils")
+    quiet = databricks.disabled
     try:
+        # MLflow's warning of missing Databricks credentials: the error below says it in one line
+        databricks.disabled = True
         with _one_quick_attempt():
             _client(uri).search_experiments(max_results=1)
     except Exception as exc:  # MlflowException wrapping the connection error or the HTTP status
         reason = " ".join(str(exc).split())
+        if _scheme(uri) == "databricks":
+            raise IkpipeError(f"the Databricks tracking store {uri} (MLFLOW_TRACKING_URI) cannot be used "
+                              f"({reason.split('. ')[0][:200]}); configure its authentication (e.g. DATABRICKS_HOST "
+                              "and DATABRICKS_TOKEN, or `databricks auth login`), or set MLFLOW_TRACKING_URI to "
+                              "another store") from None
         reason = "connection refused or no answer" if "NewConnectionError" in reason or "timed out" in reason \
             else reason[:200]
         raise IkpipeError(f"the MLflow tracking server {uri} (MLFLOW_TRACKING_URI) did not answer within "
                           f"{PREFLIGHT_TIMEOUT_S} s ({reason}); start it, or set MLFLOW_TRACKING_URI to a "
                           f"reachable server, or unset it to log to sqlite:///<working folder>/mlflow.db") from exc
+    finally:
+        databricks.disabled = quiet
+
+
+def _check_writable_folder(folder: Path, uri: str) -> None:
+    """IkpipeError unless files can be created in ``folder``, the folder of the SQLite store ``uri``
+    (SQLite writes its journal beside the database). A real attempt, not the permission bits: a
+    pseudo file system such as /proc lets root "write" yet creates nothing, and MLflow would retry
+    opening the database there for about 100 s."""
+    if not folder.is_dir():
+        reason = "does not exist" if not folder.exists() else "is not a folder"
+    else:
+        try:
+            tempfile.TemporaryFile(dir=folder).close()   # unnamed where the system allows: nothing left behind
+            return
+        except OSError as exc:
+            reason = f"is no folder where files can be created ({exc.strerror})"
+    raise IkpipeError(f"the folder {folder} of the MLflow store {uri} (MLFLOW_TRACKING_URI) {reason}; create "
+                      "it or set MLFLOW_TRACKING_URI to a store in a writable folder")
 
 
 def check_store(create: bool = False) -> str:
     """Check the tracking store before any work; returns its URI.
 
-    IkpipeError naming ``MLFLOW_TRACKING_URI`` when it is malformed, when a tracking server does
-    not answer within :data:`PREFLIGHT_TIMEOUT_S`, or (``create``: the stage may create the store)
-    when an SQLite database's folder does not exist or is not writable.
+    IkpipeError naming ``MLFLOW_TRACKING_URI`` when it is malformed, when the Python driver of its
+    database (or of Databricks) is not installed, when a tracking server (or Databricks) does not
+    answer within :data:`PREFLIGHT_TIMEOUT_S`, when an SQLite database is no SQLite file or its
+    folder is not one where files can be created (an existing database, or with ``create``: the
+    stage may create the store).
     """
     uri = tracking_uri()
     _check_form(uri)
+    _check_driver(uri)
     database = _sqlite_path(uri)
     if database is not None and database.exists():
         try:
@@ -146,11 +226,8 @@ def check_store(create: bool = False) -> str:
         if header and header != b"SQLite format 3\x00":   # an empty file: SQLite starts a database in it
             raise IkpipeError(f"the MLflow store {database} (MLFLOW_TRACKING_URI) is not an SQLite database; "
                               "point MLFLOW_TRACKING_URI at a new or existing mlflow.db")
-    if create and database is not None and not database.is_file():
-        folder = database.parent
-        if not folder.is_dir() or not os.access(folder, os.W_OK):
-            raise IkpipeError(f"the folder {folder} of the MLflow store {uri} (MLFLOW_TRACKING_URI) does not exist "
-                              "or is not writable; create it or set MLFLOW_TRACKING_URI to another store")
+    if database is not None and (create or database.exists()):
+        _check_writable_folder(database.parent, uri)
     _check_reachable(uri)
     return uri
 
@@ -160,11 +237,150 @@ def _sqlite_path(uri: str) -> Path | None:
     return Path(uri[len("sqlite:///"):]) if uri.startswith("sqlite:///") else None
 
 
-def _client(uri: str | None = None):
-    from mlflow.tracking import MlflowClient
+STORE_FULL = "database or disk is full"
+"""SQLite's message for SQLITE_FULL (no room left for the database), as SQLAlchemy and MLflow pass it on."""
 
+
+def _full_disk(exc: BaseException | None) -> str | None:
+    """What filled up when ``exc`` (or an exception it was raised from) is a write to the store failing for
+    lack of space: an artifact or temporary file (ENOSPC, EDQUOT, EFBIG; its path when known) or SQLite's
+    SQLITE_FULL. None for anything else."""
+    if code := lack_of_space(exc):
+        failed = next((e for e in _chain(exc) if isinstance(e, OSError) and e.filename), None)
+        return os.strerror(code) + ("" if failed is None else f" writing {failed.filename}")
+    return STORE_FULL if any(STORE_FULL in str(e) for e in _chain(exc)) else None
+
+
+def _chain(exc: BaseException | None) -> Iterator[BaseException]:
+    while exc is not None:
+        yield exc
+        exc = exc.__cause__ or exc.__context__
+
+
+def _store_place(uri: str) -> str:
+    """Where the store ``uri`` keeps its data: an SQLite database's folder (with ``mlartifacts/``), else the URI."""
+    database = _sqlite_path(uri)
+    return f"{database.parent} (MLFLOW_TRACKING_URI {uri})" if database is not None else f"{uri} (MLFLOW_TRACKING_URI)"
+
+
+def _outside_store(exc: BaseException, uri: str) -> Path | None:
+    """The folder of the file whose write failed for lack of space in ``exc`` when it is no part of the
+    store ``uri`` (MLflow's temporary files, :func:`_in_scratch`), else None."""
+    failed = next((e.filename for e in _chain(exc) if isinstance(e, OSError) and e.filename), None)
+    database = _sqlite_path(uri)
+    if failed is None or not lack_of_space(exc):
+        return None
+    folder = Path(os.fsdecode(failed)).absolute().parent
+    return None if database is not None and database.absolute().parent in (folder, *folder.parents) else folder
+
+
+@contextmanager
+def _full_disk_refused(uri: str) -> Iterator[None]:
+    """Raise a full disk of the store ``uri`` (or of MLflow's temporary files) met in the block as one
+    IkpipeError (the stages roll their outputs back on it, and a run being created is deleted: nothing
+    is recorded half)."""
+    try:
+        yield
+    except Exception as exc:
+        reason = _full_disk(exc)
+        if reason is None:
+            raise
+        outside = _outside_store(exc, uri)
+        if outside is not None:
+            raise IkpipeError(f"no space left for MLflow's temporary files ({reason}), so the run could not be "
+                              f"recorded: free space on the disk of {outside} (or set TMPDIR to a folder with room) "
+                              "and rerun; the command's outputs were left as they were") from exc
+        raise IkpipeError(f"the disk of the MLflow store is full ({reason}), so the run could not be recorded: "
+                          f"free space on the disk of {_store_place(uri)}, or set MLFLOW_TRACKING_URI to a store with "
+                          "room, and rerun; the command's outputs were left as they were") from exc
+
+
+SCRATCH = "mlflow"
+"""The name of this process's folder for MLflow's temporary files (:func:`_in_scratch`)."""
+
+_scratch: dict[int, tuple[Path, Path]] = {}
+"""pid → (the system's temporary folder, this process's scratch folder in it)."""
+
+
+def _scratch_folder() -> Path:
+    """This process's folder for MLflow's temporary files, ``<system temporary folder>/.mlflow.ikpipe-<pid>@<host>.<random>``
+    (created on first use, removed when the process ends). Those a killed process left (kill -9: MLflow's
+    copies of a model being logged, of artifacts) are removed when the next ikpipe process creates its own."""
+    pid = os.getpid()
+    base, folder = _scratch.get(pid) or (Path(tempfile.gettempdir()), None)
+    if folder is None or not folder.is_dir():
+        folder = owned_folder(base, SCRATCH)
+        if pid not in _scratch:
+            atexit.register(_remove_scratch, pid)
+        _scratch[pid] = base, folder
+    return folder
+
+
+def _remove_scratch(pid: int) -> None:
+    if os.getpid() == pid and pid in _scratch:   # a forked child's exit leaves its parent's folder alone
+        folder = _scratch.pop(pid)[1]
+        if tempfile.tempdir == str(folder):
+            tempfile.tempdir = None
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextmanager
+def _in_scratch() -> Iterator[None]:
+    """MLflow's temporary files and folders made in the block (Python's ``tempfile``) go to this process's
+    scratch folder (:func:`_scratch_folder`), never left behind in the system's temporary folder."""
+    saved = tempfile.tempdir
+    tempfile.tempdir = str(_scratch_folder())
+    try:
+        yield
+    finally:
+        tempfile.tempdir = saved
+
+
+class _QuietFullDisk(logging.Filter):
+    """Drops MLflow's traceback of a full SQLite database: ikpipe reports it as one line (:func:`_full_disk_refused`)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return STORE_FULL not in record.getMessage()
+
+
+_QUIET_FULL_DISK = _QuietFullDisk()
+
+HTTP_LIMITS = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_TIMEOUT": "30"}
+"""The bounds of MLflow's requests to a tracking server unless the user sets them: MLflow's own
+defaults (7 retries with doubling waits, 120 s each) keep a server that went away silent for many
+minutes; these give up within about two minutes."""
+
+
+class _Client:
+    """An ``MlflowClient`` of the store ``uri`` whose every call raises a full disk of the store as an
+    IkpipeError (:func:`_full_disk_refused`) and keeps its temporary files in this process's scratch
+    folder (:func:`_in_scratch`); everything else is the client's."""
+
+    def __init__(self, uri: str):
+        from mlflow.tracking import MlflowClient
+
+        self.uri = uri
+        with _full_disk_refused(uri), _in_scratch():
+            self._client = MlflowClient(tracking_uri=uri)
+
+    def __getattr__(self, name: str):
+        value = getattr(self._client, name)
+        if not callable(value):
+            return value
+
+        @functools.wraps(value)
+        def call(*args, **kwargs):
+            with _full_disk_refused(self.uri), _in_scratch():
+                return value(*args, **kwargs)
+        return call
+
+
+def _client(uri: str | None = None) -> _Client:
     serve_artifacts_locally()
-    return MlflowClient(tracking_uri=uri or tracking_uri())
+    logging.getLogger("mlflow.store.db.utils").addFilter(_QUIET_FULL_DISK)   # added once: a set of filters
+    for name, value in HTTP_LIMITS.items():
+        os.environ.setdefault(name, value)
+    return _Client(uri or tracking_uri())
 
 
 ARTIFACTS_FOLDER = "mlartifacts"
@@ -183,7 +399,8 @@ def _local_artifact_repository(artifact_uri: str, tracking_uri: str | None = Non
     database = _sqlite_path(tracking_uri or get_tracking_uri())
     if database is None:
         return MlflowArtifactsRepository(artifact_uri, tracking_uri=tracking_uri, registry_uri=registry_uri)
-    folder = database.parent / ARTIFACTS_FOLDER / urlparse(artifact_uri).path.lstrip("/")
+    # absolute: a relative sqlite:/// path is relative to the working folder (SQLAlchemy's reading)
+    folder = database.absolute().parent / ARTIFACTS_FOLDER / urlparse(artifact_uri).path.lstrip("/")
     return LocalArtifactRepository(folder.as_uri(), tracking_uri=tracking_uri, registry_uri=registry_uri)
 
 
@@ -353,7 +570,7 @@ class ModelRun:
         import mlflow.pyfunc
         from mlflow.models import Model
 
-        with tempfile.TemporaryDirectory() as tmp, self._logging_environment():
+        with self._logging_environment(), tempfile.TemporaryDirectory() as tmp:
             code = Path(tmp) / "ikpipe_pyfunc.py"
             code.write_text(PYFUNC_CODE, encoding="utf-8")
             # Model.log, not mlflow.pyfunc.log_model: it takes the run id, so no fluent run is started
@@ -383,11 +600,16 @@ class ModelRun:
                                                f"mlflow=={mlflow.__version__}"])
         return info.model_uri
 
-    def _logging_environment(self):
-        """The environment under which MLflow's Model.log writes into this run's store and experiment."""
+    @contextmanager
+    def _logging_environment(self) -> Iterator[None]:
+        """The environment under which MLflow's Model.log writes into this run's store and experiment; a
+        full disk of the store met there is an IkpipeError and the temporary files go to this process's
+        scratch folder (as for every call of the client; TMPDIR too, for any process MLflow starts)."""
         experiment_id = self.client.get_run(self.run_id).info.experiment_id
-        return _environment({"MLFLOW_TRACKING_URI": tracking_uri(), "MLFLOW_EXPERIMENT_ID": experiment_id,
-                             "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false"})
+        with _full_disk_refused(self.client.uri), _in_scratch(), _environment({
+                "MLFLOW_TRACKING_URI": self.client.uri, "MLFLOW_EXPERIMENT_ID": experiment_id,
+                "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false", "TMPDIR": str(_scratch_folder())}):
+            yield
 
 
 def _signature(robot, dtype):
@@ -465,7 +687,7 @@ def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash
                           f"{kinematics_hash[:12]}…), and so have the other {len(others) - 1}; pass the robot "
                           "file they were trained on, or train and evaluate models of this one")
     versions = [v for v in client.search_model_versions(f"name = '{name}'") if v.run_id == best.info.run_id]
-    with _environment({"MLFLOW_TRACKING_URI": uri}):
+    with _full_disk_refused(uri), _in_scratch(), _environment({"MLFLOW_TRACKING_URI": uri}):
         version = versions[0].version if versions else \
             mlflow.register_model(f"runs:/{best.info.run_id}/model", name).version
     client.set_registered_model_alias(name, alias, version)
@@ -546,6 +768,7 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
         # the run ends FINISHED and the stage's outputs are committed as one step (ikpipe.interrupts)
         interrupts.hold()
         raise_if_interrupted()
+        client.set_terminated(run_id, status="FINISHED")   # inside: a store that cannot record it fails the stage
     except BaseException as exc:
         # an interrupt (Ctrl-C, or SIGTERM/SIGHUP raised as SystemExit by ikpipe.interrupts): KILLED
         status = "KILLED" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "FAILED"
@@ -556,7 +779,6 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
         except Exception:  # the store went away: the run's own error matters more (the next run fails it)
             pass
         raise
-    client.set_terminated(run_id, status="FINISHED")
 
 
 def _fail_orphans(client, exp_id: str, robot: str, family: str) -> None:
@@ -598,8 +820,9 @@ def find_model_run(model_dir) -> ModelRun:
     """The MLflow run of the model in ``model_dir`` (its id kept beside the folder, :func:`run_file`).
 
     Raises :class:`RunUnavailable` saying why not: no run id, the tracking server does not answer
-    (within seconds), or the tracking store (an SQLite file that does not exist is never created
-    here) or the run in it does not exist; an IkpipeError when ``MLFLOW_TRACKING_URI`` is malformed.
+    (within seconds), the tracking store (an SQLite file that does not exist is never created
+    here) or the run in it does not exist, or an SQLite store's folder is not writable; an IkpipeError
+    when ``MLFLOW_TRACKING_URI`` is malformed or its driver is not installed.
     """
     run_id = read_run_id(model_dir)
     if run_id is None:
@@ -607,14 +830,17 @@ def find_model_run(model_dir) -> ModelRun:
                              no_run_id=True)
     uri = tracking_uri()
     _check_form(uri)
-    try:
-        _check_reachable(uri)
-    except IkpipeError as exc:
-        raise RunUnavailable(str(exc)) from exc
+    _check_driver(uri)
     database = _sqlite_path(uri)
     if database is not None and not database.is_file():
         raise RunUnavailable(f"the MLflow store {uri} holding run {run_id} of {model_dir} does not exist; "
                              "set MLFLOW_TRACKING_URI to the store the model was trained with")
+    try:
+        _check_reachable(uri)
+        if database is not None:   # the run is logged to: SQLite writes beside the database
+            _check_writable_folder(database.parent, uri)
+    except IkpipeError as exc:
+        raise RunUnavailable(str(exc)) from exc
     client = _client(uri)
     try:
         client.get_run(run_id)
@@ -842,10 +1068,10 @@ def start_sweep_run(robot: str, family: str, settings: dict, tags: dict | None =
         _log_params(client, run_id, settings)
         yield SweepRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
                                         "family": family, "robot": robot})
+        client.set_terminated(run_id, status="FINISHED")
     except BaseException as exc:
         _end_run(client, run_id, exc)
         raise
-    client.set_terminated(run_id, status="FINISHED")
 
 
 @contextmanager
@@ -861,23 +1087,24 @@ def start_trial_run(uri: str, parent: dict, name: str, params: dict) -> Iterator
     try:
         _log_params(client, run_id, params)
         yield ModelRun(client, run_id)
+        client.set_terminated(run_id, status="FINISHED")
     except BaseException as exc:
         _end_run(client, run_id, exc)
         raise
-    client.set_terminated(run_id, status="FINISHED")
 
 
-def close_trial_runs(uri: str, parent_id: str, outcomes: dict[str, tuple[str, str]]) -> list[str]:
+def close_trial_runs(uri: str, parent_id: str, outcomes: dict[str, tuple[str, str]],
+                     lost: tuple[str, str] = ("FAILED", "its trial ended without a result (worker lost)")) -> list[str]:
     """End the child runs of sweep run ``parent_id`` left RUNNING: a trial stopped early by the
-    scheduler (its worker stopped inside the fit) or lost with its worker. ``outcomes`` maps a run id
-    to (status, reason) as the sweep saw the trial; a run not in it ends FAILED. Returns the run ids
-    ended here."""
+    scheduler (its worker stopped inside the fit), lost with its worker, or stopped by an interrupt of
+    the sweep. ``outcomes`` maps a run id to (status, reason) as the sweep saw the trial; a run not in
+    it ends with ``lost`` (status, reason). Returns the run ids ended here."""
     client = _client(uri)
     run = client.get_run(parent_id)
     found = client.search_runs([run.info.experiment_id], max_results=10_000, filter_string=(
         f"tags.mlflow.parentRunId = '{parent_id}' and attributes.status = 'RUNNING'"))
     for child in found:
-        status, reason = outcomes.get(child.info.run_id, ("FAILED", "its trial ended without a result (worker lost)"))
+        status, reason = outcomes.get(child.info.run_id, lost)
         client.set_tag(child.info.run_id, "ikpipe.ended", reason or status.lower())
         client.set_terminated(child.info.run_id, status=status)
     return [child.info.run_id for child in found]

@@ -29,10 +29,13 @@ import copy
 import json
 import math
 import os
+import signal
 import socket
 import tempfile
+import threading
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from unittest.mock import patch
@@ -44,6 +47,7 @@ from ..dataset import check_seed, dataset_region, read_attrs
 from ..errors import IkpipeError
 from ..evaluation import EvalPlan, dls_reference, evaluate, plan
 from ..fileio import check_can_create, check_replaceable, file_sha256, write_text_atomic
+from ..interrupts import raise_if_interrupted, received
 from ..kinematics import Robot
 from ..models import get_family
 from ..params import eval_settings, read_params, train_hyper
@@ -363,14 +367,43 @@ def _start_ray(address: str | None) -> bool:
     options = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING,
                "configure_logging": True}
     try:
-        if address is None:
-            ray.init(num_cpus=os.cpu_count() or 1, **options)
-        else:
-            ray.init(address=address, **options)
+        with _own_signal_handlers():
+            if address is None:
+                ray.init(num_cpus=os.cpu_count() or 1, **options)
+            else:
+                ray.init(address=address, **options)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         raise IkpipeError(f"cannot connect to the Ray cluster at {address!r} ({' '.join(str(exc).split())[:200]}); "
                           "start it with `ray start --head`, or leave out --address to run here") from None
+    except BaseException:   # interrupted while Ray starts: the processes it started so far are stopped
+        ray.shutdown()
+        raise
     return True
+
+
+@contextmanager
+def _own_signal_handlers():
+    """Keep this process's handlers of SIGTERM, SIGHUP and SIGINT (ikpipe's: an interrupt ends the
+    command through its cleanup, exit 128 + signal) while Ray starts: ``ray.init`` replaces SIGTERM's
+    with ``sys.exit(15)`` and its core worker installs a handler that prints a stack dump and aborts
+    (exit 134), leaving the sweep's runs RUNNING."""
+    import ray._private.ray_constants
+    import ray._private.utils
+
+    main = threading.current_thread() is threading.main_thread()
+    signums = (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)
+    saved = {signum: signal.getsignal(signum) for signum in signums} if main else {}
+    # the core worker's handler is installed during ray.init (the driver's: the attribute; the
+    # workers': the environment they inherit), where a SIGTERM would still meet it
+    with patch.object(ray._private.utils, "set_sigterm_handler", lambda handler: None), \
+            patch.object(ray._private.ray_constants, "RAY_DISABLE_FAILURE_SIGNAL_HANDLER", True), \
+            patch.dict(os.environ, {"RAY_DISABLE_FAILURE_SIGNAL_HANDLER": "1"}):
+        try:
+            yield
+        finally:
+            for signum, handler in saved.items():
+                if handler is not None:   # None: a handler not set from Python, which cannot be restored
+                    signal.signal(signum, handler)
 
 
 def _check_counts(trials: int | None, size: int | None, seed: int, cpus_per_trial: int,
@@ -420,7 +453,9 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
 
     Bad input (space, dataset, counts, the MLflow store, a cluster that does not answer) is refused
     before any trial runs. Every trial is a child run of one parent MLflow run; each ends FINISHED
-    (ASHA's early stops too, tagged with the reason) or FAILED with its reason."""
+    (ASHA's early stops too, tagged with the reason) or FAILED with its reason. An interrupt (SIGTERM,
+    SIGHUP, Ctrl-C) stops the trials, ends the parent run and every unfinished trial's run KILLED and
+    exits as the other stages do (128 + signal, 130)."""
     if objective not in OBJECTIVES:
         raise IkpipeError(f"--objective {objective!r} is not available; choose "
                           + ", ".join(f"{k} ({v})" for k, v in OBJECTIVES.items()))
@@ -460,12 +495,20 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
                        "family": family, "xy": xy, "digest": digest, "uri": uri, "parent": parent.record,
                        "objective": objective, "asha": asha, "suite": suite}
             lines = _progress_callback(trials, space, objective, progress)
+            lost = ("FAILED", "its trial ended without a result (worker lost)")
             try:
                 _tune(payload, space, trials, size is not None, asha, max_concurrent, cpus_per_trial, seed, lines)
-            finally:   # what the trials could not close (ASHA's stops, lost workers)
+            except (KeyboardInterrupt, SystemExit) as exc:
+                how = received() or ("Ctrl-C" if isinstance(exc, KeyboardInterrupt) else f"exit {exc.code}")
+                lost = ("KILLED", f"the sweep was interrupted ({how})")
+                if started:   # the trials stopped first, so that no trial starts or ends a run once they are closed
+                    ray.shutdown()
+                raise_if_interrupted()   # Ray turns a signal's exception met while it waits into SystemExit(1)
+                raise
+            finally:   # what the trials could not close (ASHA's stops, lost workers, an interrupt)
                 closed = {o["run_id"]: (o["status"], o.get("reason", "")) for o in lines.outcomes.values()
                           if o.get("run_id")}
-                mlflow_runs.close_trial_runs(uri, parent.run_id, closed)
+                mlflow_runs.close_trial_runs(uri, parent.run_id, closed, lost)
             scored = [o for o in lines.outcomes.values() if o["score"] is not None]
             if not scored:
                 reasons = "; ".join(sorted({o.get("reason", "") for o in lines.outcomes.values()}))[:400]
@@ -488,7 +531,11 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
 
 def _tune(payload: dict, space: dict, trials: int, grid: bool, asha: bool, max_concurrent: int | None,
           cpus_per_trial: int, seed: int, lines) -> None:
-    """Run the trials on Ray Tune: Optuna's TPE (seeded) or the grid, ASHA on the per-epoch metric."""
+    """Run the trials on Ray Tune: Optuna's TPE (seeded) or the grid, ASHA on the per-epoch metric.
+
+    SIGTERM or SIGHUP ends it with :class:`~ikpipe.interrupts.Interrupted`: Ray discards the exception of
+    a signal handled while it waits (inside its C++ code), so Tune's loop also raises a recorded signal
+    again at each of its steps (a stopper), and never goes on with the sweep."""
     import optuna
     from ray import tune
     from ray.tune.schedulers import ASHAScheduler
@@ -501,6 +548,16 @@ def _tune(payload: dict, space: dict, trials: int, grid: bool, asha: bool, max_c
 
         def on_trial_result(self, trial_id: str, result: dict) -> None:
             pass
+
+    class RaiseInterrupt(tune.stopper.Stopper):
+        """Raises a signal recorded but discarded inside Ray (see above) at Tune's next step."""
+
+        def __call__(self, trial_id: str, result: dict) -> bool:
+            return False
+
+        def stop_all(self) -> bool:
+            raise_if_interrupted()
+            return False
 
     search = None if grid else FinalValues(metric=objective, mode="min", seed=seed)
     scheduler = None
@@ -517,12 +574,13 @@ def _tune(payload: dict, space: dict, trials: int, grid: bool, asha: bool, max_c
     trainable = tune.with_resources(tune.with_parameters(_trial, payload=payload), {"cpu": cpus_per_trial})
     # Tune's own tables would go to stdout: the lines of ``lines`` and MLflow hold what a sweep shows;
     # Tune's working files live in a temporary folder
-    quiet = {"RAY_AIR_NEW_OUTPUT": "0"}
+    # Tune's own Ctrl-C handler would end the sweep as if it had finished: ikpipe's (exit 130) applies
+    quiet = {"RAY_AIR_NEW_OUTPUT": "0", "TUNE_DISABLE_SIGINT_HANDLER": "1"}
     with tempfile.TemporaryDirectory(prefix="ikpipe-sweep-") as storage, patch.dict(os.environ, quiet):
         tuner = tune.Tuner(
             trainable, param_space=tune_space(space),
             tune_config=tune.TuneConfig(num_samples=1 if grid else trials, search_alg=search, scheduler=scheduler,
                                         max_concurrent_trials=max_concurrent, reuse_actors=not asha),
             run_config=tune.RunConfig(storage_path=storage, name="sweep", verbose=0, callbacks=[lines],
-                                      log_to_file=True))
+                                      log_to_file=True, stop=RaiseInterrupt()))
         tuner.fit()
