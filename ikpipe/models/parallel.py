@@ -57,8 +57,16 @@ def _worker_init(progress_queue) -> None:
     threading.Thread(target=exit_with_parent, daemon=True).start()
 
 
-def _run_in_worker(work: Callable[[dict, Report], Any], k: int, job: dict):
-    return work(job, lambda step, metrics: _progress_queue.put((k, step, metrics)))
+def _run_in_worker(work: Callable[[dict, Report], Any], k: int, job: dict) -> tuple[Any, int]:
+    """The job's result and how many progress reports it queued."""
+    sent = 0
+
+    def report(step: int, metrics: dict) -> None:
+        nonlocal sent
+        _progress_queue.put((k, step, metrics))
+        sent += 1
+
+    return work(job, report), sent
 
 
 def run_jobs(work: Callable[[dict, Report], Any], jobs: list[dict], workers: int,
@@ -78,12 +86,16 @@ def run_jobs(work: Callable[[dict, Report], Any], jobs: list[dict], workers: int
                                initializer=_worker_init, initargs=(progress,))
     try:
         futures = [pool.submit(_run_in_worker, work, k, job) for k, job in enumerate(jobs)]
-        while not all(f.done() for f in futures) or not progress.empty():
+        received = 0
+        # a worker's queue flushes in a thread of its own, so a job can finish before its last
+        # reports arrive: read until every finished job's count of reports is in
+        while not all(f.done() for f in futures) or received < sum(f.result()[1] for f in futures):
             try:
                 forward(*progress.get(timeout=0.2))
+                received += 1
             except queue_module.Empty:
                 pass
-        return [f.result() for f in futures]
+        return [f.result()[0] for f in futures]
     except BaseException:
         # stop the workers now instead of waiting for every queued job. Killing them first makes the
         # executor see a broken pool, so the shutdown below returns at once. (Python 3.14 has
