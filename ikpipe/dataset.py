@@ -495,7 +495,11 @@ def dataset_region(path: str | Path):
     from .region import Region
 
     text = read_attrs(path).get("region")
-    doc = json.loads(text) if text else None
+    try:
+        doc = json.loads(text) if text else None
+    except (TypeError, ValueError, RecursionError) as exc:
+        raise IkpipeError(f"dataset {path}: its stored region is damaged ({type(exc).__name__}); resample "
+                          "it with `ikpipe sample`") from None
     return None if doc is None else Region.from_dict(doc)
 
 

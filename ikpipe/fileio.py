@@ -302,7 +302,12 @@ MARK_BYTES = 64 << 20
 
 
 def _head(path: Path, size: int) -> bytes:
-    with open(path, "rb") as fh:
+    """The first ``size`` bytes of the regular file ``path``; OSError for any other kind (a named pipe
+    is opened without blocking and refused, not waited on)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(errno.EINVAL, "not a regular file", str(path))
         return fh.read(size)
 
 
@@ -311,7 +316,7 @@ def _json_object(path: Path) -> dict | None:
         if path.stat().st_size > MARK_BYTES:
             return None
         doc = json.loads(_head(path, MARK_BYTES))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return None
     return doc if isinstance(doc, dict) else None
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 
 SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
@@ -60,8 +61,12 @@ def release() -> None:
 
 def finish() -> None:
     """The command's outputs are committed: from now on a signal is ignored (one held is dropped), so
-    that the command ends as done."""
+    that the command ends as done. Ignored by the OS too: Python's shutdown puts the default action
+    (death by the signal) back in place of its handlers, but leaves SIG_IGN."""
     _state.update(done=True, held=False, pending=None)
+    if threading.current_thread() is threading.main_thread():
+        for sig in (*SIGNALS, signal.SIGINT):
+            signal.signal(sig, signal.SIG_IGN)
 
 
 def received() -> str | None:

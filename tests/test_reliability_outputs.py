@@ -213,7 +213,7 @@ def test_a_signal_as_sample_commits_its_dataset_does_not_fail_it(tmp_path):
     old = out.read_bytes()
     proc = term_after("replace", "d.h5", "sample", "planar3r", "--n", 100, "--seed", 1, "--out", out, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert "interrupted" not in proc.stderr and proc.stderr.startswith(f"wrote {out} ")
+    assert "interrupted by" not in proc.stderr and proc.stderr.startswith(f"wrote {out} ")
     assert out.read_bytes() != old and listing(tmp_path) == ["d.h5"]
 
 
@@ -224,11 +224,82 @@ def test_a_signal_as_train_ends_its_run_finishes_the_run_and_commits_the_model(t
     proc = term_after("end", "", "train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", out, *TINY_MLP,
                       cwd=tmp_path, env={**ENV, "MLFLOW_TRACKING_URI": uri})
     assert proc.returncode == 0, proc.stderr
-    assert "interrupted" not in proc.stderr and "Traceback" not in proc.stderr
+    assert "interrupted by" not in proc.stderr and "Traceback" not in proc.stderr
     new = {run_id: status for run_id, status in runs(uri).items() if run_id not in before}
     assert list(new.values()) == ["FINISHED"]
     assert listing(out) == ["mlflow_run.json", "model", "train_metrics.json"] and listing(tmp_path) == ["m"]
     assert json.loads((out / "mlflow_run.json").read_text())["run_id"] == next(iter(new))
+
+
+# a signal during the interpreter's shutdown, after every atexit handler: the default action (death
+# by the signal) is back in place of Python's handlers then, unless the signal is ignored
+LATE_IN_SHUTDOWN = """
+import atexit, os, subprocess, sys, time
+from ikpipe.cli import run
+
+class SlowTeardown:
+    def __del__(self):
+        time.sleep(1.0)
+
+keep = SlowTeardown()
+atexit.register(lambda: subprocess.Popen(["sh", "-c", f"sleep 0.3; kill -TERM {os.getpid()}"]))
+sys.argv = ["ikpipe", *sys.argv[1:]]
+run()
+"""
+
+
+def test_a_signal_in_the_interpreters_shutdown_after_a_commit_does_not_kill_the_command(tmp_path):
+    out = tmp_path / "d.h5"
+    proc = subprocess.run([sys.executable, "-c", LATE_IN_SHUTDOWN, "sample", "planar3r", "--n", "100", "--out",
+                           str(out)], cwd=tmp_path, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, (proc.returncode, proc.stderr)
+    assert proc.stderr.startswith(f"wrote {out} ") and listing(tmp_path) == ["d.h5"]
+
+
+@pytest.mark.parametrize("stage, inside", [("train", "model/model.json"), ("train", "train_metrics.json"),
+                                           ("eval", "eval.json")])
+@pytest.mark.parametrize("content", ["fifo", "nested json"])
+def test_a_mark_file_that_is_a_pipe_or_too_deep_to_parse_is_refused_at_once(trained, tmp_path, stage, inside,
+                                                                            content):
+    """The mark inside an existing output folder is read without blocking and parsed with its depth
+    caught: a FIFO there used to hang the command, JSON nested 100,000 deep to exit 1."""
+    folder, uri = trained
+    out = tmp_path / "o"
+    (out / inside).parent.mkdir(parents=True)
+    if content == "fifo":
+        os.mkfifo(out / inside)
+    else:
+        (out / inside).write_text("[" * 100_000 + "]" * 100_000)
+    (tmp_path / "short.yaml").write_text(SHORT_EVAL)
+    args = (["train", "planar3r", "mlp", "--data", folder / "d.h5", *TINY_MLP] if stage == "train" else
+            ["eval", "planar3r", "mlp", "--model", folder / "m" / "model", "--data", folder / "d.h5", "--params",
+             tmp_path / "short.yaml", "--no-plots"])
+    before = runs(uri)
+    proc = subprocess.run([sys.executable, "-m", "ikpipe", *map(str, args), "--out", str(out)], cwd=tmp_path,
+                          env={**ENV, "MLFLOW_TRACKING_URI": uri}, stdout=subprocess.DEVNULL,
+                          stderr=subprocess.PIPE, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.splitlines()) == 1 and f"output path {out}" in proc.stderr, proc.stderr
+    assert runs(uri) == before
+    kind = stat.S_ISFIFO if content == "fifo" else stat.S_ISREG
+    assert kind((out / inside).lstat().st_mode)
+
+
+@pytest.mark.parametrize("region", ['{"radius": "x"', "[" * 100_000 + "]" * 100_000])
+def test_a_dataset_whose_stored_region_is_no_json_is_refused_without_a_run(trained, tmp_path, monkeypatch, region):
+    import h5py
+
+    folder, uri = trained
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    data = tmp_path / "bad.h5"
+    data.write_bytes((folder / "d.h5").read_bytes())
+    with h5py.File(data, "a") as h5:
+        h5.attrs["region"] = region
+    before = runs(uri)
+    result = ikpipe_cli("train", "planar3r", "grnn", "--data", data, "--out", tmp_path / "o")
+    assert result.exit_code == 2 and f"dataset {data}: its stored region is damaged" in one_line(result)
+    assert runs(uri) == before and listing(tmp_path) == ["bad.h5"]
 
 
 # -- promote -------------------------------------------------------------------------------------

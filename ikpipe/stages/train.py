@@ -92,6 +92,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     need = fit_memory_bytes(model, robot, len(xy["train"][0]))
     if need:
         check_memory(need, f"training {family} on {len(xy['train'][0]):,} samples", MEMORY_ADVICE[family])
+    region = dataset_region(data)
     digest = file_sha256(data)
     with staged_outputs(out, marks=OUTPUT_MARKS) as staging, mlflow_runs.start_model_run(
             robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
@@ -111,7 +112,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
         start = time.perf_counter()
         val = xy["val"] if len(xy["val"][0]) else None
         model.fit(*xy["train"], val=val, callback=on_step, robot=robot, dataset_hash=digest,
-                  region=dataset_region(data))
+                  region=region)
         wall = time.perf_counter() - start
         metrics = split_metrics(model, xy)
         infos = model.fit_info_
