@@ -416,14 +416,16 @@ def _kind_of(mode: int) -> str:
 def check_replaceable(path: str | os.PathLike, mark: str | None) -> None:
     """IkpipeError unless ``path`` is new or may be replaced by an output of kind ``mark`` (a key of
     :data:`MARKS`; None: any regular file): a regular file (a folder for a folder kind) bearing that
-    kind's mark, or without it under ``--force``. A device, FIFO or socket is never replaced."""
+    kind's mark, an empty regular file, or either without the mark under ``--force``. A device, FIFO
+    or socket is never replaced."""
     path = Path(path)
     try:
-        mode = os.stat(path).st_mode   # a symbolic link: what it points to (the link itself is replaced)
+        info = os.stat(path)   # a symbolic link: what it points to (the link itself is replaced)
     except (FileNotFoundError, NotADirectoryError):
         return
     except OSError:
         return   # what cannot be looked at is reported by the write itself
+    mode = info.st_mode
     kind = MARKS[mark] if mark is not None else None
     folder = kind is not None and kind.folder
     if (stat.S_ISDIR(mode) if folder else stat.S_ISREG(mode)) is False:
@@ -432,7 +434,8 @@ def check_replaceable(path: str | os.PathLike, mark: str | None) -> None:
         wanted = "folder" if folder else "regular file"
         raise IkpipeError(f"output path {path} exists and is {_kind_of(mode)}; ikpipe replaces only a {wanted} "
                           "it wrote: give another path")
-    if kind is None or _force["on"] or kind.test(path):
+    # an empty file (e.g. made by mktemp to name the output) holds nothing to lose
+    if kind is None or _force["on"] or (not folder and info.st_size == 0) or kind.test(path):
         return
     raise IkpipeError(f"output path {path} exists and is not {kind.what}; ikpipe replaces only what it wrote: "
                       "give another path, remove it, or pass --force to overwrite it")

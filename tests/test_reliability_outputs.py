@@ -96,6 +96,16 @@ def test_a_file_ikpipe_did_not_write_is_refused_and_replaced_only_with_force(tmp
     assert listing(tmp_path) == ["params.yaml"]
 
 
+def test_an_empty_file_such_as_mktemp_makes_is_replaced_without_force(tmp_path):
+    out = tmp_path / "tmp.h5"
+    out.touch()
+    result = ikpipe_cli("sample", "planar3r", "--n", 100, "--out", out)
+    assert result.exit_code == 0, result.output
+    assert out.read_bytes().startswith(b"\x89HDF\r\n\x1a\n") and listing(tmp_path) == ["tmp.h5"]
+    out.write_bytes(b"x")   # one byte someone wrote: kept
+    assert ikpipe_cli("sample", "planar3r", "--n", 100, "--out", out).exit_code == 2 and out.read_bytes() == b"x"
+
+
 def test_robot_files_ikpipe_wrote_are_replaced_and_hand_written_ones_are_not(tmp_path):
     out = tmp_path / "arm.yaml"
     for _ in range(2):   # the second run replaces the first's file: it bears the mark
