@@ -158,6 +158,17 @@ def check_regular_file(path: str | os.PathLike, what: str, limit: int | None, *,
     return path
 
 
+def _open_nonblocking(path: Path) -> tuple[int, os.stat_result]:
+    """A read-only descriptor of ``path`` and its fstat, opened without blocking (a named pipe must
+    not wait for a writer; the caller refuses it by the stat)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    try:
+        return fd, os.fstat(fd)
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def read_bounded(path: str | os.PathLike, what: str, limit: int, *, kind: str,
                  missing: str = "give an existing file") -> bytes:
     """The bytes of the regular file ``path``, at most ``limit`` of them: opened without blocking and
@@ -166,14 +177,12 @@ def read_bounded(path: str | os.PathLike, what: str, limit: int, *, kind: str,
     IkpipeError as :func:`check_regular_file` says, or when longer than ``limit``."""
     path = Path(path)
     try:
-        # O_NONBLOCK: opening a named pipe must not wait for a writer; it is refused below
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+        fd, info = _open_nonblocking(path)
     except FileNotFoundError:
         raise IkpipeError(f"{what} {path} does not exist; {missing}") from None
     except OSError as exc:
         raise IkpipeError(f"cannot read {what} {path}: {exc.strerror}; give {kind} that can be read") from None
     try:
-        info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):   # checked before fdopen, which refuses a folder with its own error
             raise _not_regular(path, info.st_mode, what, kind, limit)
         if info.st_size > limit:
@@ -304,10 +313,11 @@ MARK_BYTES = 64 << 20
 def _head(path: Path, size: int) -> bytes:
     """The first ``size`` bytes of the regular file ``path``; OSError for any other kind (a named pipe
     is opened without blocking and refused, not waited on)."""
-    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_NOCTTY)
+    fd, info = _open_nonblocking(path)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise OSError(errno.EINVAL, "not a regular file", str(path))
     with os.fdopen(fd, "rb") as fh:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            raise OSError(errno.EINVAL, "not a regular file", str(path))
         return fh.read(size)
 
 
