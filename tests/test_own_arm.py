@@ -24,6 +24,7 @@ REFERENCE_DEG = [0, -60, 90, -120, -90, 0]
 pin = pytest.importorskip("pinocchio")
 
 
+@pytest.mark.slow
 def test_a_public_urdf_arm_runs_the_whole_study_through_dvc(tmp_path):
     project = tmp_path / "project"
     shutil.copytree(REPO / "ikpipe", project / "ikpipe", ignore=shutil.ignore_patterns("__pycache__"))

@@ -332,6 +332,7 @@ def test_databricks_without_credentials_is_one_line_before_any_work(work, tmp_pa
 
 # -- a sweep interrupted -------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_sigterm_during_a_sweep_exits_143_and_ends_the_sweep_and_its_trials_killed(work, tmp_path):
     # Ray replaced ikpipe's SIGTERM handler (a stack dump, exit 134, runs left RUNNING) and swallows
     # the exception of a signal met while it waits; the trials fit for hours unless stopped

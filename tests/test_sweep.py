@@ -122,6 +122,7 @@ def test_an_address_where_no_cluster_answers_is_refused_in_seconds(folder):
     assert "the Ray cluster at 127.0.0.1:9 does not answer" in " ".join(result.output.split())
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_two_node_cluster_finishes_every_trial_and_its_best_params_reproduce_it(folder, monkeypatch):
     import ray
     import ray._private.ray_constants
@@ -195,6 +196,7 @@ def test_asha_stops_mlp_trials_early_and_their_runs_end_finished(folder):
     assert sum("stopped early after" in line for line in lines) == len(stopped)
 
 
+@pytest.mark.slow
 def test_the_suite_objective_is_the_p95_that_ikpipe_eval_reports_for_the_best_values(folder):
     # the sweep scores each trial on the generalisation suite (open loop) and the best trial's score
     # is what the eval stage reports for a model trained with the written values
