@@ -11,6 +11,7 @@ import math
 import os
 import re
 import resource
+import shutil
 import subprocess
 import sys
 import time
@@ -662,6 +663,27 @@ def test_every_familys_arrays_are_checked_on_load_naming_the_damaged_one(family,
     with pytest.raises(IkpipeError, match=rf"damaged: array {re.escape(key)} of arrays.npz has shape "
                                           rf"{re.escape(str(arrays[key].shape))}, not the {re.escape(str(shape))}"):
         load_model(tmp_path / "model")
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_a_model_folder_whose_weights_hold_nan_is_refused_by_eval_and_export_alike(value, made, tmp_path, store):
+    # eval tracked every path with NaN joint rates (a "result") where export refused the same folder
+    model = tmp_path / "model"
+    shutil.copytree(made / "planar" / "model", model)
+    with np.load(model / "arrays.npz") as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    key = max(arrays, key=lambda k: arrays[k].size)
+    arrays[key] = arrays[key].copy()
+    arrays[key].flat[0] = value
+    np.savez(model / "arrays.npz", **arrays)
+    before = run_statuses(store)
+    for command, *data in (("eval", "--data", made / "planar.h5"), ("export",)):
+        out = tmp_path / command
+        result = ikpipe(command, "planar3r", "mlp", "--model", model, *data, "--out", out)
+        assert_refused(result, 2, f"model folder {model} is damaged: array {key} of arrays.npz holds NaN or infinite "
+                                  "values", "retrain with ikpipe train")
+        assert not out.exists()
+    assert run_statuses(store) == before
 
 
 def test_eval_refuses_to_replace_a_folder_that_holds_more_than_an_evaluation(made, tmp_path):

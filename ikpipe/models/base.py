@@ -298,15 +298,21 @@ class Model:
 
     def _check_arrays(self, path, submodels: list[dict]) -> None:
         """IkpipeError naming the first array of ``path/arrays.npz`` whose shape does not fit the model
-        (an edited or damaged file would otherwise fail deep inside a prediction, as a bug)."""
+        or that holds NaN or infinity (an edited or damaged file would otherwise fail deep inside a
+        prediction, as a bug, or predict NaN for every input)."""
         n_in = self.input_features(np.zeros((1, self.dof_))).shape[1]
         for g, (state, outputs) in enumerate(zip(submodels, self.groups_)):
             found = {}
             for key, value in state.items():
                 if isinstance(value, np.ndarray):
-                    found[key] = value.shape
+                    found[key] = value
                 elif isinstance(value, list) and value and all(isinstance(v, np.ndarray) for v in value):
-                    found.update((f"{key}.{i}", v.shape) for i, v in enumerate(value))
+                    found.update((f"{key}.{i}", v) for i, v in enumerate(value))
+            for key, value in found.items():
+                if value.dtype.kind in "fc" and not np.isfinite(value).all():
+                    raise IkpipeError(f"model folder {path} is damaged: array g{g}.{key} of arrays.npz holds NaN "
+                                      "or infinite values; retrain with ikpipe train")
+            found = {key: value.shape for key, value in found.items()}
             needed = self._array_shapes(state, g, n_in, len(outputs))
             for key, want in needed.items():   # the family's order: what others derive from first
                 shape = found.get(key)
