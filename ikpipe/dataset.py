@@ -489,9 +489,10 @@ def _checked(values: np.ndarray, where: str, redo: str) -> np.ndarray:
     return values
 
 
-def dataset_region(path: str | Path):
-    """The working region a dataset was drawn from (:class:`ikpipe.region.Region`), or None for the
-    whole joint box (and for datasets written before regions existed)."""
+def dataset_region(path: str | Path, dof: int):
+    """The working region a dataset of a ``dof``-joint robot was drawn from
+    (:class:`ikpipe.region.Region`), or None for the whole joint box (and for datasets written
+    before regions existed)."""
     from .region import Region
 
     text = read_attrs(path).get("region")
@@ -500,7 +501,11 @@ def dataset_region(path: str | Path):
     except (TypeError, ValueError, RecursionError) as exc:
         raise IkpipeError(f"dataset {path}: its stored region is damaged ({type(exc).__name__}); resample "
                           "it with `ikpipe sample`") from None
-    return None if doc is None else Region.from_dict(doc)
+    try:
+        return None if doc is None else Region.from_dict(doc, dof)
+    except ValueError as exc:
+        raise IkpipeError(f"dataset {path}: its stored region is damaged ({exc}); resample it with "
+                          "`ikpipe sample`") from None
 
 
 def dataset_robot(path: str | Path) -> Robot:

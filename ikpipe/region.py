@@ -140,21 +140,48 @@ class Region:
         return doc
 
     @classmethod
-    def from_dict(cls, doc: dict) -> "Region":
-        """Inverse of :meth:`to_dict`."""
+    def from_dict(cls, doc: dict, dof: int) -> "Region":
+        """Inverse of :meth:`to_dict` for a robot of ``dof`` joints. ValueError saying what is wrong
+        if the stored form is damaged (missing keys, wrong lengths, non-finite or out-of-range
+        values), since a region read back guards every prediction; callers name the file."""
+        if not isinstance(doc, dict):
+            raise ValueError(f"it is a {type(doc).__name__}, not a mapping")
         try:
-            return cls(np.asarray(doc["joint_lower"], np.float64), np.asarray(doc["joint_upper"], np.float64),
-                       np.asarray(doc["reference_q"], np.float64), _opt_float(doc.get("radius")),
-                       None if doc.get("box") is None else np.asarray(doc["box"], np.float64),
-                       _opt_float(doc.get("cone")), _opt_float(doc.get("min_sigma")),
-                       _method(doc.get("method", "rejection")), float(doc.get("self_motion", 0.0)),
-                       float(doc.get("jitter", 0.0)))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise IkpipeError(f"stored region is damaged ({exc}); resample the dataset and retrain") from exc
+            lower, upper, reference = (_stored_vector(doc[key], dof, key)
+                                       for key in ("joint_lower", "joint_upper", "reference_q"))
+            if np.any(lower > upper):
+                raise ValueError("joint_lower exceeds joint_upper")
+            box = None
+            if doc.get("box") is not None:
+                box = np.asarray(doc["box"], np.float64)
+                if box.shape != (3, 2) or not np.isfinite(box).all() or np.any(box[:, 0] > box[:, 1]):
+                    raise ValueError("box is not three finite [lower, upper] pairs")
+            return cls(lower, upper, reference, _stored_float(doc, "radius", math.inf, low_open=True), box,
+                       _stored_float(doc, "cone", math.pi, low_open=True), _stored_float(doc, "min_sigma", math.inf),
+                       _method(doc.get("method", "rejection")), _stored_float(doc, "self_motion", math.pi) or 0.0,
+                       _stored_float(doc, "jitter", math.pi) or 0.0)
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{type(exc).__name__}: {exc}") from exc
 
 
-def _opt_float(value) -> float | None:
-    return None if value is None else float(value)
+def _stored_vector(value, dof: int, key: str) -> np.ndarray:
+    vector = np.asarray(value, np.float64)
+    if vector.shape != (dof,) or not np.isfinite(vector).all():
+        raise ValueError(f"{key} is not {dof} finite numbers")
+    return vector
+
+
+def _stored_float(doc: dict, key: str, high: float, low_open: bool = False) -> float | None:
+    """``doc[key]`` as a finite float in [0, high] ((0, high] with ``low_open``), or None if absent."""
+    value = doc.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool):
+        raise ValueError(f"{key} is {value!r}, not a number")
+    number = float(value)
+    if not math.isfinite(number) or not (0 < number if low_open else 0 <= number) or not number <= high:
+        raise ValueError(f"{key} {number!r} is outside {'(' if low_open else '['}0, {high:g}]")
+    return number
 
 
 def _method(value) -> str:

@@ -80,7 +80,7 @@ def test_the_logged_model_carries_signature_example_and_robot_metadata(family, t
     meta = info.metadata
     assert meta["robot"] == "planar3r" and meta["family"] == family and meta["length_unit"] == "m"
     assert meta["kinematics_hash"] == PLANAR.kinematics_hash
-    assert meta["working_region"] == dataset_region(folder / "ds.h5").to_dict()
+    assert meta["working_region"] == dataset_region(folder / "ds.h5", PLANAR.dof).to_dict()
     inputs, outputs = info.signature.inputs.inputs[0], info.signature.outputs.inputs[0]
     assert (inputs.type, inputs.shape) == (np.dtype("float64"), (-1, 3))
     assert (outputs.type, outputs.shape) == (np.dtype("float64"), (-1, 6))
@@ -135,7 +135,7 @@ def test_the_mlp_export_logs_its_onnx_graph_as_an_onnx_flavor_model(trained, mon
     model_uri = f"runs:/{run_id(folder / 'mlp')}/onnx_model"
     info = mlflow.models.get_model_info(model_uri)
     assert "onnx" in info.flavors and info.metadata["kinematics_hash"] == PLANAR.kinematics_hash
-    assert info.metadata["working_region"] == dataset_region(folder / "ds.h5").to_dict()
+    assert info.metadata["working_region"] == dataset_region(folder / "ds.h5", PLANAR.dof).to_dict()
     inputs, outputs = info.signature.inputs.inputs[0], info.signature.outputs.inputs[0]
     assert (inputs.type, inputs.shape, outputs.shape) == (np.dtype("float64"), (-1, 3), (-1, 6))
     q = configurations(40, seed=12)

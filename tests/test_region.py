@@ -145,7 +145,7 @@ def test_a_model_records_its_region_and_inputs_and_reports_configurations_outsid
     path = ds.sample(robot, tmp_path / "t.h5", n=300, region=region)
     train = ds.read_split(path, "train")
     model = get_family("grnn")(spread=0.3, base_rotation=True).fit(
-        train["q"], train["pinv"].reshape(len(train["q"]), -1), robot=robot, region=ds.dataset_region(path))
+        train["q"], train["pinv"].reshape(len(train["q"]), -1), robot=robot, region=ds.dataset_region(path, robot.dof))
     assert model.input_joints_ == [1, 2, 3, 4] and model.invariant_joints_ == [5]
     model.save(tmp_path / "m")
     doc = json.loads((tmp_path / "m" / "model.json").read_text())

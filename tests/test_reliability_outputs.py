@@ -6,6 +6,7 @@ of the robot file it is given."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
@@ -309,6 +310,41 @@ def test_a_dataset_whose_stored_region_is_no_json_is_refused_without_a_run(train
     before = runs(uri)
     result = ikpipe_cli("train", "planar3r", "grnn", "--data", data, "--out", tmp_path / "o")
     assert result.exit_code == 2 and f"dataset {data}: its stored region is damaged" in one_line(result)
+    assert runs(uri) == before and listing(tmp_path) == ["bad.h5"]
+
+
+STORED_REGION = {"joint_lower": [-1.0, -1.0, -1.0], "joint_upper": [1.0, 1.0, 1.0], "reference_q": [0.0, 0.5, 0.5],
+                 "radius": 0.5, "box": None, "cone": 0.5, "min_sigma": None}
+
+
+@pytest.mark.parametrize("damage, named", [
+    ({"radius": math.nan}, "radius nan"),
+    ({"cone": -0.1}, "cone -0.1"),
+    ({"cone": 4.0}, "cone 4.0"),
+    ({"radius": True}, "radius is True"),
+    ({"joint_lower": [-1.0, -1.0]}, "joint_lower is not 3 finite numbers"),
+    ({"reference_q": [0.0, math.inf, 0.0]}, "reference_q is not 3 finite numbers"),
+    ({"joint_upper": [1.0, -2.0, 1.0]}, "joint_lower exceeds joint_upper"),
+    ({"box": [[0, 1], [0, 1]]}, "box is not three finite [lower, upper] pairs"),
+])
+def test_a_stored_region_of_wrong_length_or_values_is_refused_by_train_and_eval(trained, tmp_path, monkeypatch, damage,
+                                                                               named):
+    # a region read back guards every prediction: NaN there made every status "inside", a short joint
+    # box failed deep in numpy's broadcasting
+    import h5py
+
+    folder, uri = trained
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    data = tmp_path / "bad.h5"
+    data.write_bytes((folder / "d.h5").read_bytes())
+    with h5py.File(data, "a") as h5:
+        h5.attrs["region"] = json.dumps({**STORED_REGION, **damage})
+    before = runs(uri)
+    for args in (["train", "planar3r", "grnn"], ["eval", "planar3r", "mlp", "--model", folder / "m" / "model",
+                                                 "--no-plots"]):
+        result = ikpipe_cli(*args, "--data", data, "--out", tmp_path / "o")
+        line = one_line(result)
+        assert result.exit_code == 2 and f"dataset {data}: its stored region is damaged ({named}" in line, line
     assert runs(uri) == before and listing(tmp_path) == ["bad.h5"]
 
 

@@ -284,7 +284,8 @@ def status_from_files(files: dict, q: np.ndarray) -> np.ndarray:
         return np.zeros(len(q), np.int64)
     from ..kinematics import Robot
     from ..region import Region
-    return Region.from_dict(layout["region"]).status(Robot.from_yaml_text(layout["robot_yaml"], "layout.json"), q)
+    robot = Robot.from_yaml_text(layout["robot_yaml"], "layout.json")
+    return Region.from_dict(layout["region"], robot.dof).status(robot, q)
 
 
 def write(files: dict, folder: Path) -> list[Path]:

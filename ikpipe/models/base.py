@@ -376,7 +376,7 @@ class Model:
             model.region_ = None
             if model.robot_ is not None:
                 model.region_ = full_region(model.robot_) if doc.get("region") is None else Region.from_dict(
-                    doc["region"])
+                    doc["region"], model.robot_.dof)
             submodels = join_groups(doc["submodels"], arrays)
             model._check_arrays(path, submodels)
             model._set_groups(submodels)

@@ -74,7 +74,7 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
             raise IkpipeError(f"dataset {data}: its damping attribute is {damping!r}, not a number >= 0; it is "
                               "damaged: resample it with `ikpipe sample`")
         damping = float(damping)
-        region = dataset_region(data)
+        region = dataset_region(data, robot.dof)
     else:
         damping = eval_damping(doc, source)
     model_run = None

@@ -253,7 +253,7 @@ def _trial(config: dict, payload: dict) -> None:
 
     _threads(payload["cpus"])
     robot = Robot.from_yaml_text(payload["robot_yaml"], payload["robot_source"])
-    region = None if payload["region"] is None else Region.from_dict(payload["region"])
+    region = None if payload["region"] is None else Region.from_dict(payload["region"], robot.dof)
     values = trial_values(payload["space"], config)
     model = get_family(payload["family"])(**{**payload["hyper"], **values})
     xy = payload["xy"]
@@ -474,7 +474,7 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
     attrs, xy = _sweep_data(data, robot, family, model.min_train_samples)
     asha = family == "mlp" and len(model.resolve_groups(robot.dof, robot.task_dim)) == 1
     digest = file_sha256(data)
-    region = dataset_region(data)
+    region = dataset_region(data, robot.dof)
     suite = (_suite_inputs(robot, doc, float(attrs["damping"]), region, str(params_path or "params.yaml"))
              if objective == "suite_p95" else None)
     settings = {"family": family, "objective": objective, "trials": trials, "seed": seed,

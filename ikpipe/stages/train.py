@@ -92,7 +92,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     need = fit_memory_bytes(model, robot, len(xy["train"][0]))
     if need:
         check_memory(need, f"training {family} on {len(xy['train'][0]):,} samples", MEMORY_ADVICE[family])
-    region = dataset_region(data)
+    region = dataset_region(data, robot.dof)
     digest = file_sha256(data)
     with staged_outputs(out, marks=OUTPUT_MARKS) as staging, mlflow_runs.start_model_run(
             robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
