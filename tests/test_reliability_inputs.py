@@ -617,14 +617,30 @@ def test_a_dataset_of_a_newer_format_version_is_refused_with_upgrade_ikpipe(comm
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new.h5"] and run_statuses(store) == before
 
 
-@pytest.mark.parametrize("family, setting", [("anfis", "step_size=.inf"), ("anfis", "step_increase=.inf"),
-                                             ("anfis", "ridge=.nan")])
+@pytest.mark.parametrize("family, setting", [("anfis", "step_increase=.inf"), ("anfis", "ridge=.nan")])
 def test_a_non_finite_hyper_parameter_is_refused_naming_it(family, setting, made, tmp_path, store):
     before = run_statuses(store)
     result = ikpipe("train", "planar3r", family, "--data", made / "planar.h5", "--out", tmp_path / "out",
                     "--set", setting)
     key = setting.split("=")[0]
     assert_refused(result, 2, f"{family}: hyper-parameter {key} is", "give a finite number")
+    assert not (tmp_path / "out").exists() and run_statuses(store) == before
+
+
+@pytest.mark.parametrize("setting, needle", [
+    ("step_size=.inf", "step_size must be in (0, 2] (a step in the normalised input range [-1, 1]), got inf"),
+    ("step_size=1e308", "step_size must be in (0, 2] (a step in the normalised input range [-1, 1]), got 1e+308"),
+    ("step_size=true", "step_size must be a number, got True"),
+    ("fcm_exponent=true", "fcm_exponent must be a number, got True"),
+    ("step_decrease=1.5", "step_decrease must be in (0, 1] and step_increase >= 1, got 1.5 and 1.1"),
+    ("step_increase=0.5", "step_decrease must be in (0, 1] and step_increase >= 1, got 0.9 and 0.5"),
+])
+def test_anfis_step_settings_outside_their_range_are_refused_before_any_run(setting, needle, made, tmp_path, store):
+    # a step of 1e308 moved the premise out of every input (a 100 s fit of NaN warnings); true was taken as 1
+    before = run_statuses(store)
+    result = ikpipe("train", "planar3r", "anfis", "--data", made / "planar.h5", "--out", tmp_path / "out",
+                    "--set", setting)
+    assert_refused(result, 2, f"anfis: {needle}")
     assert not (tmp_path / "out").exists() and run_statuses(store) == before
 
 

@@ -448,12 +448,19 @@ class Anfis(Model):
         n_mfs = h["n_mfs"] if isinstance(h["n_mfs"], list) else [h["n_mfs"]]
         if not n_mfs or any(isinstance(m, bool) or not isinstance(m, int) or m < 2 for m in n_mfs):
             raise IkpipeError(f"anfis: n_mfs must be an integer >= 2 or a list of them, got {h['n_mfs']!r}")
-        for key in ("step_size", "step_decrease", "step_increase", "fcm_exponent"):
-            if not isinstance(h[key], (int, float)) or not h[key] > 0:
-                raise IkpipeError(f"anfis: {key} must be a positive number, got {h[key]!r}")
-        if h["fcm_exponent"] <= 1:
+        for key in ("step_size", "step_decrease", "step_increase", "fcm_exponent", "ridge"):
+            if isinstance(h[key], bool) or not isinstance(h[key], (int, float)):
+                raise IkpipeError(f"anfis: {key} must be a number, got {h[key]!r}")
+        # the premise lives in the normalised input range [-1, 1]: a longer first step leaves it
+        if not 0 < h["step_size"] <= 2:
+            raise IkpipeError(f"anfis: step_size must be in (0, 2] (a step in the normalised input range "
+                              f"[-1, 1]), got {h['step_size']!r}")
+        if not 0 < h["step_decrease"] <= 1 or not h["step_increase"] >= 1:
+            raise IkpipeError(f"anfis: step_decrease must be in (0, 1] and step_increase >= 1, got "
+                              f"{h['step_decrease']!r} and {h['step_increase']!r}")
+        if not h["fcm_exponent"] > 1:
             raise IkpipeError("anfis: fcm_exponent must be > 1 (fuzzy c-means exponent m)")
-        if not isinstance(h["ridge"], (int, float)) or h["ridge"] < 0:
+        if h["ridge"] < 0:
             raise IkpipeError(f"anfis: ridge must be a non-negative number, got {h['ridge']!r}")
 
     def _n_mfs(self, n_in: int) -> list[int]:
@@ -504,6 +511,12 @@ class Anfis(Model):
         rules = centres[1] if len(centres) == 3 else int(self.hyper["n_rules"])
         return {**shapes, "centres": (n_out, rules, n_in), "sigmas": (n_out, rules, n_in),
                 "consequents": (n_out, rules, n_in + 1)}
+
+    def _stored_values(self, state, key, value):
+        # a grid premise pads the inputs with fewer MFs with NaN rows (genfis1_trimf)
+        if key == "premise" and state["partition"] == "grid":
+            return np.concatenate([value[:, i, :int(m)].ravel() for i, m in enumerate(state["n_mfs"])])
+        return value
 
     def _predict_core(self, state, x):
         if state["partition"] == "grid":

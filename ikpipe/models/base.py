@@ -308,18 +308,22 @@ class Model:
                     found[key] = value
                 elif isinstance(value, list) and value and all(isinstance(v, np.ndarray) for v in value):
                     found.update((f"{key}.{i}", v) for i, v in enumerate(value))
-            for key, value in found.items():
-                if value.dtype.kind in "fc" and not np.isfinite(value).all():
-                    raise IkpipeError(f"model folder {path} is damaged: array g{g}.{key} of arrays.npz holds NaN "
-                                      "or infinite values; retrain with ikpipe train")
-            found = {key: value.shape for key, value in found.items()}
             needed = self._array_shapes(state, g, n_in, len(outputs))
             for key, want in needed.items():   # the family's order: what others derive from first
-                shape = found.get(key)
+                shape = found[key].shape if key in found else None
                 if shape != want:
                     held = "is missing" if shape is None else f"has shape {shape}, not the {want} the model needs"
                     raise IkpipeError(f"model folder {path} is damaged: array g{g}.{key} of arrays.npz {held}; "
                                       "retrain with ikpipe train")
+            for key, value in found.items():
+                if value.dtype.kind in "fc" and not np.isfinite(self._stored_values(state, key, value)).all():
+                    raise IkpipeError(f"model folder {path} is damaged: array g{g}.{key} of arrays.npz holds NaN "
+                                      "or infinite values; retrain with ikpipe train")
+
+    def _stored_values(self, state: dict, key: str, value: np.ndarray) -> np.ndarray:
+        """Family hook: the values of array ``key`` (shape already checked) that must be finite;
+        all of them unless the family pads the array."""
+        return value
 
     # -- persistence ----------------------------------------------------------------------------------
     def save(self, path) -> None:
