@@ -642,12 +642,31 @@ def headline_metric(length_unit: str) -> str:
     return f"suite_open_pos_err_max_p95_{unit_suffix(length_unit)}"
 
 
+def check_registered_robot(name: str, robot: str, kinematics_hash: str, option: str, client=None) -> list:
+    """The versions of the registered model ``name`` (none if it does not exist); IkpipeError if one
+    is a model of another robot file than ``kinematics_hash``'s, since ``models:/<name>@<alias>``
+    must fit the arm that loads it. ``option`` is the command's option that names the model."""
+    if client is None:
+        client = _client(check_store())
+    versions = client.search_model_versions(f"name = '{name}'")
+    for version in versions:
+        theirs = _kinematics_hash_of(version.source)
+        if theirs != kinematics_hash:
+            raise IkpipeError(f"the registered model {name} holds version {version.version}, a model of another "
+                              f"robot file (kinematics hash {str(theirs)[:12]}…, this {robot} "
+                              f"{kinematics_hash[:12]}…); give this robot file's models their own with {option}, "
+                              f"e.g. {option} {robot}-{kinematics_hash[:8]}")
+    return versions
+
+
 def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash: str) -> dict:
     """Give the best model of ``robot`` the alias ``alias`` of the registered model ``name``: the
     finished run of experiment ``robot`` (not the DLS) with a logged MLflow Model made for the robot
     of ``kinematics_hash`` (its metadata's; a model of another robot file of the same name is no
     candidate) and the smallest :func:`headline_metric`. Its model is registered as a new version of
     ``name`` unless a version already comes from that run; ``models:/<name>@<alias>`` then loads it.
+    A registered model holds the models of one robot file: IkpipeError if ``name`` has a version of
+    another.
     Returns the run id, family, version, metric value and how many better runs were of another robot
     file (``skipped``); IkpipeError when the experiment has no evaluated model of this robot."""
     import mlflow
@@ -676,7 +695,7 @@ def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash
                           f"the metric {metric}; run `ikpipe train` and `ikpipe eval` first")
     others = []   # better runs whose model was trained on another robot file of this name
     for best, logged in runs:
-        theirs = _logged_kinematics_hash(logged)
+        theirs = _kinematics_hash_of(logged.model_uri)
         if theirs == kinematics_hash:
             break
         others.append((best.info.run_id, theirs))
@@ -686,7 +705,8 @@ def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash
                           f"on another robot file of that name (kinematics hash {str(theirs)[:12]}…, this robot "
                           f"{kinematics_hash[:12]}…), and so have the other {len(others) - 1}; pass the robot "
                           "file they were trained on, or train and evaluate models of this one")
-    versions = [v for v in client.search_model_versions(f"name = '{name}'") if v.run_id == best.info.run_id]
+    versions = [v for v in check_registered_robot(name, robot, kinematics_hash, "--name", client)
+                if v.run_id == best.info.run_id]
     with _full_disk_refused(uri), _in_scratch(), _environment({"MLFLOW_TRACKING_URI": uri}):
         version = versions[0].version if versions else \
             mlflow.register_model(f"runs:/{best.info.run_id}/model", name).version
@@ -695,12 +715,12 @@ def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash
             "metric": metric, "value": best.data.metrics[metric], "skipped": len(others)}
 
 
-def _logged_kinematics_hash(logged) -> str | None:
-    """The robot kinematics hash in the metadata of the logged MLflow Model ``logged`` (None: none)."""
+def _kinematics_hash_of(model_uri: str) -> str | None:
+    """The robot kinematics hash in the metadata of the MLflow Model at ``model_uri`` (None: none)."""
     from mlflow.models import get_model_info
 
     try:
-        metadata = get_model_info(logged.model_uri).metadata or {}
+        metadata = get_model_info(model_uri).metadata or {}
     except Exception:   # an unreadable model is no candidate
         return None
     return metadata.get("kinematics_hash") if isinstance(metadata, dict) else None

@@ -376,3 +376,30 @@ def test_promote_never_gives_the_alias_to_a_model_of_another_robot_file_of_that_
     result = ikpipe_cli("promote", variant)   # the robot file it was trained on
     assert result.exit_code == 0, result.output
     assert MlflowClient(uri).get_model_version_by_alias("planar3r", "best").run_id == run_id
+    # the bundled arm's own model may not join the variant's registered model
+    assert ikpipe_cli("sample", "planar3r", "--n", 300, "--out", tmp_path / "b.h5").exit_code == 0
+    assert ikpipe_cli("train", "planar3r", "mlp", "--data", tmp_path / "b.h5", "--out", tmp_path / "bm",
+                      *TINY_MLP).exit_code == 0
+    assert ikpipe_cli("eval", "planar3r", "mlp", "--model", tmp_path / "bm" / "model", "--data", tmp_path / "b.h5",
+                      "--out", tmp_path / "be", "--params", tmp_path / "short.yaml", "--no-plots").exit_code == 0
+    bundled = load_robot("planar3r").kinematics_hash
+    result = ikpipe_cli("promote", "planar3r")
+    assert result.exit_code == 2
+    line = one_line(result)
+    assert "the registered model planar3r holds version 1, a model of another robot file" in line, line
+    assert f"give this robot file's models their own with --name, e.g. --name planar3r-{bundled[:8]}" in line
+    client = MlflowClient(uri)
+    assert client.get_model_version_by_alias("planar3r", "best").run_id == run_id
+    assert [int(v.version) for v in client.search_model_versions("name = 'planar3r'")] == [1]
+    result = ikpipe_cli("promote", "planar3r", "--name", f"planar3r-{bundled[:8]}")
+    assert result.exit_code == 0, result.output
+    bundled_run = json.loads((tmp_path / "bm" / "mlflow_run.json").read_text())["run_id"]
+    assert client.get_model_version_by_alias(f"planar3r-{bundled[:8]}", "best").run_id == bundled_run
+    # nor may train --register add it, refused before the fit
+    result = ikpipe_cli("train", "planar3r", "mlp", "--data", tmp_path / "b.h5", "--out", tmp_path / "bm2",
+                        "--register", "planar3r", *TINY_MLP)
+    assert result.exit_code == 2
+    assert "holds version 1, a model of another robot file" in one_line(result) and "with --register, e.g. " \
+        f"--register planar3r-{bundled[:8]}" in one_line(result)
+    assert not (tmp_path / "bm2").exists()
+    assert [int(v.version) for v in client.search_model_versions("name = 'planar3r'")] == [1]

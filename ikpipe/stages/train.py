@@ -73,6 +73,8 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     if register is not None:
         mlflow_runs.check_model_name(register)
     mlflow_runs.check_store(create=True)
+    if register is not None:   # before the fit, not after it
+        mlflow_runs.check_registered_robot(register, robot.name, robot.kinematics_hash, "--register")
     data = Path(data)
     attrs = read_attrs(data)
     check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"),
