@@ -466,6 +466,10 @@ def _read_stored(path: str | Path, split: str, fields: tuple[str, ...]) -> dict[
                     check_memory(8 * dset.size, f"reading {where} ({n:,} rows)",
                                  f"it declares more rows than this machine holds: it is damaged, or {redo} "
                                  "with fewer configurations")
+                if _unwritten(dset):   # HDF5 would read the fill value there: rows of zeros
+                    raise IkpipeError(f"{where} declares {n:,} rows, part of which were never written; it is "
+                                      f"incomplete or damaged: {redo}")
+                if key in fields:
                     out[key] = _checked(dset[()], where, redo)
                 else:
                     for start in range(0, n, CHECK_ROWS):
@@ -476,6 +480,16 @@ def _read_stored(path: str | Path, split: str, fields: tuple[str, ...]) -> dict[
                               f"it is incomplete or from another tool: {redo}") from exc
         except OSError as exc:
             raise IkpipeError(f"dataset {path} is corrupt ({exc}); {redo}") from exc
+
+
+def _unwritten(dset: h5py.Dataset) -> bool:
+    """Whether storage of ``dset`` was never allocated: chunks missing, or contiguous storage
+    smaller than the data (``ikpipe sample`` writes every row)."""
+    if dset.size == 0:
+        return False
+    if dset.chunks is None:
+        return dset.id.get_storage_size() < dset.nbytes
+    return dset.id.get_num_chunks() < math.prod(-(-size // chunk) for size, chunk in zip(dset.shape, dset.chunks))
 
 
 def _checked(values: np.ndarray, where: str, redo: str) -> np.ndarray:

@@ -603,6 +603,27 @@ def test_a_dataset_that_declares_1e11_rows_is_refused_before_reading(made, tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["huge.h5"] and run_statuses(store) == before
 
 
+@pytest.mark.parametrize("chunks", [True, False])
+def test_a_dataset_whose_rows_were_never_written_is_refused_before_reading(chunks, made, tmp_path, store):
+    # 3e7 rows fit in memory, so the bound above passes them; HDF5 would read its fill value, zeros
+    data = tmp_path / "empty.h5"
+    data.write_bytes((made / "planar.h5").read_bytes())
+    rows = 3 * 10**7
+    with h5py.File(data, "a") as h5:
+        for key, width in (("q", (3,)), ("pose", (4, 4)), ("jacobian", (2, 3)), ("pinv", (3, 2))):
+            del h5["train"][key]
+            h5["train"].create_dataset(key, shape=(rows, *width), dtype="f8",
+                                       chunks=(1024, *width) if chunks else None)
+        if chunks:
+            h5["train"]["q"][:1024] = 0.5   # one chunk of 29,297 written
+    assert data.stat().st_size < 1e6
+    before = run_statuses(store)
+    result = ikpipe("train", "planar3r", "mlp", "--data", data, "--out", tmp_path / "out", *TINY_MLP)
+    assert_refused(result, 2, f"dataset {data}: train/q declares {rows:,} rows, part of which were never "
+                              "written; it is incomplete or damaged: resample it with `ikpipe sample`")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.h5"] and run_statuses(store) == before
+
+
 @pytest.mark.parametrize("command", ["train", "eval"])
 def test_a_dataset_of_a_newer_format_version_is_refused_with_upgrade_ikpipe(command, made, tmp_path, store):
     data = tmp_path / "new.h5"
