@@ -355,6 +355,11 @@ def _has_keys(*keys: str) -> Callable[[Path], bool]:
     return lambda path: (doc := _json_object(path)) is not None and all(k in doc for k in keys)
 
 
+def _report_summary(path: Path) -> bool:
+    doc = _json_object(path)
+    return doc is not None and all(key.count("/") == 1 and isinstance(metrics, dict) for key, metrics in doc.items())
+
+
 def _model_folder(path: Path) -> bool:
     return (_json_object(path / "model.json") or {}).get("format") == "ikpipe-model"
 
@@ -391,7 +396,8 @@ MARKS = {
     "figure": Mark("a figure ikpipe wrote (a PNG image)", False, _starts_with(b"\x89PNG\r\n\x1a\n")),
     "report": Mark("an ikpipe report (first line '# ikpipe evaluation report')", False,
                    _starts_with(b"# ikpipe evaluation report")),
-    "report summary": Mark("an ikpipe report summary (a JSON object)", False, lambda path: _json_object(path) is not None),
+    "report summary": Mark("an ikpipe report summary (JSON mapping each robot/family to its metrics)", False,
+                           _report_summary),
     "train metrics": Mark("train metrics ikpipe wrote (JSON with family, robot, dataset_hash)", False,
                           _has_keys("family", "robot", "dataset_hash")),
     "run record": Mark("an MLflow run record ikpipe wrote (JSON with run_id)", False, _has_keys("run_id")),

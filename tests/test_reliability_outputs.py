@@ -183,6 +183,13 @@ def test_export_eval_and_report_refuse_folders_and_files_they_did_not_write(trai
     assert ikpipe_cli("report", "--data-root", tmp_path / "data", "--out", report, "--force").exit_code == 0
     assert ikpipe_cli("report", "--data-root", tmp_path / "data", "--out", report).exit_code == 0   # its own
     assert listing(report) == ["families.png", "report.md", "summary.json"]
+    foreign = tmp_path / "f"   # another tool's summary.json, a JSON object too
+    foreign.mkdir()
+    (foreign / "summary.json").write_text('{"accuracy": 0.93, "epochs": 12}')
+    result = ikpipe_cli("report", "--data-root", tmp_path / "data", "--out", foreign)
+    assert result.exit_code == 2 and f"output path {foreign / 'summary.json'} exists and is not an ikpipe report " \
+        "summary (JSON mapping each robot/family to its metrics)" in one_line(result)
+    assert tree_bytes(foreign) == {"summary.json": b'{"accuracy": 0.93, "epochs": 12}'}
 
 
 # -- a signal after the outputs are committed -----------------------------------------------------
