@@ -19,6 +19,8 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
@@ -57,6 +59,20 @@ def release() -> None:
     _state.update(held=False, pending=None)
     if pending is not None and not _state["done"]:
         _handle(pending)
+
+
+@contextmanager
+def held() -> Iterator[None]:
+    """Hold the signals within the block (:func:`hold`, then :func:`release`); inside a hold already
+    open, that hold goes on."""
+    if _state["held"]:
+        yield
+        return
+    hold()
+    try:
+        yield
+    finally:
+        release()
 
 
 def finish() -> None:

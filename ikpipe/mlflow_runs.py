@@ -208,14 +208,17 @@ def check_store(create: bool = False) -> str:
 
     IkpipeError naming ``MLFLOW_TRACKING_URI`` when it is malformed, when the Python driver of its
     database (or of Databricks) is not installed, when a tracking server (or Databricks) does not
-    answer within :data:`PREFLIGHT_TIMEOUT_S`, when an SQLite database is no SQLite file or its
-    folder is not one where files can be created (an existing database, or with ``create``: the
+    answer within :data:`PREFLIGHT_TIMEOUT_S`, when an SQLite database is no regular SQLite file or
+    its folder is not one where files can be created (an existing database, or with ``create``: the
     stage may create the store).
     """
     uri = tracking_uri()
     _check_form(uri)
     _check_driver(uri)
     database = _sqlite_path(uri)
+    if database is not None and database.exists() and not database.is_file():
+        raise IkpipeError(f"the MLflow store {database} (MLFLOW_TRACKING_URI) is not a regular file; point "
+                          "MLFLOW_TRACKING_URI at a new or existing mlflow.db")
     if database is not None and database.exists():
         try:
             with open(database, "rb") as file:
@@ -376,11 +379,21 @@ class _Client:
 
 
 def _client(uri: str | None = None) -> _Client:
+    """A client of the store ``uri`` (default: :func:`tracking_uri`). A new SQLite store gets its
+    tables here, with the signals held: MLflow's migrations stopped half-way leave a store no
+    command can open."""
     serve_artifacts_locally()
     logging.getLogger("mlflow.store.db.utils").addFilter(_QUIET_FULL_DISK)   # added once: a set of filters
     for name, value in HTTP_LIMITS.items():
         os.environ.setdefault(name, value)
-    return _Client(uri or tracking_uri())
+    uri = uri or tracking_uri()
+    database = _sqlite_path(uri)
+    if database is None or (database.exists() and database.stat().st_size > 0):
+        return _Client(uri)
+    with interrupts.held():
+        client = _Client(uri)
+        client.search_experiments(max_results=1)
+    return client
 
 
 ARTIFACTS_FOLDER = "mlartifacts"

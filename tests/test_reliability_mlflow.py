@@ -279,6 +279,54 @@ def test_a_store_on_a_pseudo_file_system_is_refused_in_seconds(work, monkeypatch
     assert not (folder / "new").exists() and not (folder / "new.yaml").exists() and hidden_entries(folder, "new") == []
 
 
+@pytest.mark.parametrize("kind", ["fifo", "folder"])
+def test_a_store_path_that_is_no_regular_file_is_refused_before_any_work(work, tmp_path, monkeypatch, kind):
+    # a device there made train exit 1 with "disk I/O error" and SQLite create <device>-journal beside it
+    folder, _ = work
+    store = tmp_path / "mlflow.db"
+    os.mkfifo(store) if kind == "fifo" else store.mkdir()
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{store}")
+    result = ikpipe_cli("train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", tmp_path / "m", *TINY)
+    assert result.exit_code == 2
+    assert one_line(result) == (f"error: the MLflow store {store} (MLFLOW_TRACKING_URI) is not a regular file; point "
+                                "MLFLOW_TRACKING_URI at a new or existing mlflow.db")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mlflow.db"]
+
+
+# `python -m ikpipe ARGS` that sends itself SIGTERM in the middle of the table migrations of a new
+# store: as the first statement on one of alembic's temporary batch tables runs
+TERM_IN_MIGRATIONS = """
+import os, signal, sys
+from sqlalchemy import event
+from sqlalchemy.engine import Engine
+from ikpipe.cli import run
+sent = []
+@event.listens_for(Engine, "before_cursor_execute")
+def term(conn, cursor, statement, parameters, context, executemany):
+    if "_alembic_tmp_" in statement and not sent:
+        sent.append(statement)
+        os.kill(os.getpid(), signal.SIGTERM)
+sys.argv = ["ikpipe", *sys.argv[1:]]
+run()
+"""
+
+
+def test_sigterm_while_a_new_store_creates_its_tables_leaves_a_store_the_next_command_uses(work, tmp_path):
+    # the migrations stopped half-way left tables no later command could open (exit 1, "duplicate column")
+    folder, _ = work
+    uri = f"sqlite:///{tmp_path / 'new.db'}"
+    env = {**ENV, "MLFLOW_TRACKING_URI": uri}
+    args = ["train", "planar3r", "mlp", "--data", folder / "d.h5", *TINY]
+    proc = subprocess.run([sys.executable, "-c", TERM_IN_MIGRATIONS, *map(str, args), "--out", tmp_path / "m1"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 143, proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "m1").exists()
+    proc = subprocess.run([sys.executable, "-m", "ikpipe", *map(str, args), "--out", tmp_path / "m2"], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert [status for status, _ in store_runs(uri).values()] == ["FINISHED"]
+
+
 POSTGRES_PACKAGES = {"psycopg2": "psycopg2-binary", "psycopg": "psycopg[binary]"}
 """The pip package of each PostgreSQL driver SQLAlchemy may choose by default."""
 
