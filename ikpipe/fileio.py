@@ -429,12 +429,33 @@ def _kind_of(mode: int) -> str:
     return "not a regular file"
 
 
+NAME_MAX, PATH_MAX = 255, 4096
+"""Linux's limits on one name and a whole path (bytes); beyond them every call fails with ENAMETOOLONG."""
+
+
+def check_path_length(path: str | os.PathLike) -> None:
+    """IkpipeError if the output ``path``, a name in it or the name of its temporary entry (a prefix of
+    this process's, :func:`_owned_prefix`, and a random suffix) is longer than the file system takes,
+    so that a long name is refused before any work rather than at the first write after it."""
+    absolute = os.path.abspath(path)
+    if len(os.fsencode(absolute)) >= PATH_MAX - NAME_MAX:
+        raise IkpipeError(f"output path {str(path)[:60]}… is {len(os.fsencode(absolute)):,} bytes long; give one "
+                          f"shorter than {PATH_MAX - NAME_MAX:,} bytes")
+    names = Path(absolute).parts[1:]
+    longest = max(names, key=lambda name: len(os.fsencode(name)), default="")
+    room = NAME_MAX - len(os.fsencode(_owned_prefix(""))) - 16
+    if names and len(os.fsencode(names[-1])) > room or len(os.fsencode(longest)) > NAME_MAX:
+        raise IkpipeError(f"output path {str(path)[:60]}… has a name of {len(os.fsencode(longest)):,} bytes; give "
+                          f"names of at most {room} bytes")
+
+
 def check_replaceable(path: str | os.PathLike, mark: str | None) -> None:
     """IkpipeError unless ``path`` is new or may be replaced by an output of kind ``mark`` (a key of
     :data:`MARKS`; None: any regular file): a regular file (a folder for a folder kind) bearing that
     kind's mark, an empty regular file, or either without the mark under ``--force``. A device, FIFO
     or socket is never replaced."""
     path = Path(path)
+    check_path_length(path)
     try:
         info = os.stat(path)   # a symbolic link: what it points to (the link itself is replaced)
     except (FileNotFoundError, NotADirectoryError):
@@ -477,6 +498,7 @@ def check_can_create(directory: Path) -> None:
     """IkpipeError unless ``directory`` is, or could be created as, a writable folder; creates
     nothing (for a check before any work)."""
     directory = Path(directory)
+    check_path_length(directory)
     if directory.exists() and not directory.is_dir():
         raise IkpipeError(f"output folder {directory} is a file; give a folder")
     existing = next(p for p in (directory, *directory.absolute().parents) if p.exists())

@@ -624,6 +624,29 @@ def test_a_dataset_whose_rows_were_never_written_is_refused_before_reading(chunk
     assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.h5"] and run_statuses(store) == before
 
 
+@pytest.mark.parametrize("too_long", ["name", "path"])
+@pytest.mark.parametrize("command", ["sample", "robot", "train", "eval", "export", "sweep", "region"])
+def test_an_output_name_or_path_too_long_for_the_file_system_is_refused_before_any_work(command, too_long, made,
+                                                                                        tmp_path, store):
+    # the first write failed with ENAMETOOLONG (exit 1), after the fit or the sampling
+    out = tmp_path / ("x" * 300) if too_long == "name" else tmp_path.joinpath(*["y" * 200] * 25)
+    (tmp_path / "space.yaml").write_text("spread: {kind: loguniform, low: 0.05, high: 0.5}\nspread_search: false\n")
+    args = {"sample": ["sample", "planar3r", "--n", 10, "--out", out],
+            "robot": ["robot", "planar3r", "--out", out],
+            "train": ["train", "planar3r", "mlp", "--data", made / "planar.h5", "--out", out, *TINY_MLP],
+            "eval": ["eval", "planar3r", "dls", "--data", made / "planar.h5", "--out", out],
+            "export": ["export", "planar3r", "mlp", "--model", made / "planar" / "model", "--out", out],
+            "sweep": ["sweep", "planar3r", "grnn", "--space", tmp_path / "space.yaml", "--trials", 2, "--data",
+                      made / "planar.h5", "--out", out],
+            "region": ["region", "planar3r", "--figure", out]}[command]
+    before = run_statuses(store)
+    result = ikpipe(*args)
+    needle = "has a name of 300 bytes; give names of at most" if too_long == "name" else \
+        " bytes long; give one shorter than 3,841 bytes"   # of --out or of the folder or file it holds
+    assert_refused(result, 2, "output path ", needle)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["space.yaml"] and run_statuses(store) == before
+
+
 @pytest.mark.parametrize("command", ["train", "eval"])
 def test_a_dataset_of_a_newer_format_version_is_refused_with_upgrade_ikpipe(command, made, tmp_path, store):
     data = tmp_path / "new.h5"

@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import IkpipeError
+from ..fileio import check_path_length
 from ..kinematics import Robot
 
 _MADE = {"dataset": ("sampled", "ikpipe sample", "resample"), "model": ("trained", "ikpipe train", "retrain")}
@@ -69,7 +70,9 @@ def open_model(model_dir: Path | None, family: str, robot: Robot):
 
 def check_output_apart(out, inputs: dict[str, Path | None]) -> None:
     """IkpipeError when the output path ``out`` is one of ``inputs`` (what → path; None skipped), lies
-    inside an input folder, or holds an input: a stage must never write over what it reads."""
+    inside an input folder, or holds an input: a stage must never write over what it reads; or when
+    ``out`` is too long a path (:func:`ikpipe.fileio.check_path_length`)."""
+    check_path_length(out)
     target = Path(out).resolve()
     for what, path in inputs.items():
         if path is None:
