@@ -725,23 +725,29 @@ def test_every_familys_arrays_are_checked_on_load_naming_the_damaged_one(family,
         load_model(tmp_path / "model")
 
 
-@pytest.mark.parametrize("value", [np.nan, np.inf])
+@pytest.mark.parametrize("value", [np.nan, np.inf, "U", "complex", "float16", "bool"])
 def test_a_model_folder_whose_weights_hold_nan_is_refused_by_eval_and_export_alike(value, made, tmp_path, store):
-    # eval tracked every path with NaN joint rates (a "result") where export refused the same folder
+    # eval tracked every path with NaN joint rates (a "result") where export refused the same folder;
+    # string weights failed in numpy's matmul (exit 1), complex, float16 and bool ones were used
     model = tmp_path / "model"
     shutil.copytree(made / "planar" / "model", model)
     with np.load(model / "arrays.npz") as npz:
         arrays = {k: npz[k] for k in npz.files}
     key = max(arrays, key=lambda k: arrays[k].size)
-    arrays[key] = arrays[key].copy()
-    arrays[key].flat[0] = value
+    if isinstance(value, str):
+        arrays[key] = arrays[key].astype(value)
+        fact = f"holds {arrays[key].dtype} values, not float64"
+    else:
+        arrays[key] = arrays[key].copy()
+        arrays[key].flat[0] = value
+        fact = "holds NaN or infinite values"
     np.savez(model / "arrays.npz", **arrays)
     before = run_statuses(store)
     for command, *data in (("eval", "--data", made / "planar.h5"), ("export",)):
         out = tmp_path / command
         result = ikpipe(command, "planar3r", "mlp", "--model", model, *data, "--out", out)
-        assert_refused(result, 2, f"model folder {model} is damaged: array {key} of arrays.npz holds NaN or infinite "
-                                  "values", "retrain with ikpipe train")
+        assert_refused(result, 2, f"model folder {model} is damaged: array {key} of arrays.npz {fact}",
+                       "retrain with ikpipe train")
         assert not out.exists()
     assert run_statuses(store) == before
 

@@ -298,8 +298,8 @@ class Model:
 
     def _check_arrays(self, path, submodels: list[dict]) -> None:
         """IkpipeError naming the first array of ``path/arrays.npz`` whose shape does not fit the model
-        or that holds NaN or infinity (an edited or damaged file would otherwise fail deep inside a
-        prediction, as a bug, or predict NaN for every input)."""
+        or type, or that holds NaN or infinity (an edited or damaged file would otherwise fail deep
+        inside a prediction, as a bug, or predict NaN for every input)."""
         n_in = self.input_features(np.zeros((1, self.dof_))).shape[1]
         for g, (state, outputs) in enumerate(zip(submodels, self.groups_)):
             found = {}
@@ -316,7 +316,10 @@ class Model:
                     raise IkpipeError(f"model folder {path} is damaged: array g{g}.{key} of arrays.npz {held}; "
                                       "retrain with ikpipe train")
             for key, value in found.items():
-                if value.dtype.kind in "fc" and not np.isfinite(self._stored_values(state, key, value)).all():
+                if value.dtype not in STORED_DTYPES:   # strings, objects, complex, float16: never written
+                    raise IkpipeError(f"model folder {path} is damaged: array g{g}.{key} of arrays.npz holds "
+                                      f"{value.dtype} values, not float64; retrain with ikpipe train")
+                if value.dtype.kind == "f" and not np.isfinite(self._stored_values(state, key, value)).all():
                     raise IkpipeError(f"model folder {path} is damaged: array g{g}.{key} of arrays.npz holds NaN "
                                       "or infinite values; retrain with ikpipe train")
 
@@ -387,6 +390,10 @@ class Model:
         except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
             raise IkpipeError(f"model folder {path} is damaged ({exc}); retrain with ikpipe train") from exc
         return model
+
+
+STORED_DTYPES = (np.dtype(np.float64), np.dtype(np.int64))
+"""The array types a model folder holds (int64: the GA's chromosomes)."""
 
 
 def _finite(value) -> bool:
