@@ -493,13 +493,19 @@ def _unwritten(dset: h5py.Dataset) -> bool:
 
 
 def _checked(values: np.ndarray, where: str, redo: str) -> np.ndarray:
-    """``values``, unless one is not finite or above :data:`MAX_MAGNITUDE` in size (IkpipeError)."""
-    bad = ~(np.abs(values) <= MAX_MAGNITUDE)   # NaN compares False: counted too
-    if bad.any():
-        first = float(values[bad].flat[0])
-        raise IkpipeError(f"{where} holds {int(np.count_nonzero(bad))} value(s) that are not finite "
-                          f"or larger than {MAX_MAGNITUDE:g} in size (e.g. {first!r}); the dataset is "
-                          f"corrupt: {redo}")
+    """``values`` ``(n, ...)``, unless one is not finite or above :data:`MAX_MAGNITUDE` in size
+    (IkpipeError). Checked in row blocks: the temporaries stay small beside the array the memory
+    bound counted."""
+    count, first = 0, None
+    for start in range(0, len(values), CHECK_ROWS):
+        block = values[start:start + CHECK_ROWS]
+        bad = ~(np.abs(block) <= MAX_MAGNITUDE)   # NaN compares False: counted too
+        if bad.any():
+            count += int(np.count_nonzero(bad))
+            first = float(block[bad].flat[0]) if first is None else first
+    if count:
+        raise IkpipeError(f"{where} holds {count} value(s) that are not finite or larger than "
+                          f"{MAX_MAGNITUDE:g} in size (e.g. {first!r}); the dataset is corrupt: {redo}")
     return values
 
 

@@ -603,6 +603,29 @@ def test_a_dataset_that_declares_1e11_rows_is_refused_before_reading(made, tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["huge.h5"] and run_statuses(store) == before
 
 
+def test_reading_a_split_needs_little_more_memory_than_its_arrays(made, tmp_path):
+    # the memory bound counts the arrays read; the finite check's whole-array temporaries (|x| and a
+    # mask, about 1.1x more) ran out of memory under a ulimit -v the bound had passed
+    from ikpipe.dataset import read_split
+
+    N = 1_000_000
+    data = tmp_path / "big.h5"
+    data.write_bytes((made / "planar.h5").read_bytes())
+    with h5py.File(data, "a") as h5:
+        for key in ("q", "pose", "jacobian", "pinv"):
+            rows = h5["train"][key][()]
+            del h5["train"][key]
+            h5["train"][key] = np.tile(rows, (N // len(rows) + 1,) + (1,) * (rows.ndim - 1))[:N]
+    tracemalloc.start()
+    arrays = read_split(data, "train", ("q", "pinv"))
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    kept = sum(a.nbytes for a in arrays.values())
+    # beyond the arrays: one row block of a field checked and dropped (pose: 2**16 rows of 16 values,
+    # its |x| and mask, 18 MB), however many rows the split has
+    assert kept == N * 9 * 8 and peak - kept < 24e6, (peak, kept)
+
+
 @pytest.mark.parametrize("chunks", [True, False])
 def test_a_dataset_whose_rows_were_never_written_is_refused_before_reading(chunks, made, tmp_path, store):
     # 3e7 rows fit in memory, so the bound above passes them; HDF5 would read its fill value, zeros
