@@ -498,6 +498,27 @@ def test_the_memory_bound_respects_an_address_space_limit(work, monkeypatch):
     assert not (folder / "limited").exists() and hidden_entries(folder, "limited") == [] and runs(uri) == before
 
 
+def test_a_ga_population_beyond_the_address_space_limit_is_one_line_and_no_run(work, monkeypatch):
+    # the estimate before the fit counts a one-input system (it passed); the 3-input one
+    # allocates 2.5 GB in pygad, which printed 6 tracebacks of its own and exited 1
+    folder, uri = work
+    before = runs(uri)
+    proc = subprocess.run([sys.executable, "-m", "ikpipe", "train", "planar3r", "fuzzy_ga", "--data", folder / "d.h5",
+                           "--out", folder / "limited", "--set", "population=3000000"], cwd=folder,
+                          capture_output=True, text=True, timeout=120, preexec_fn=_address_space_limit,
+                          env={**ENV, "MLFLOW_TRACKING_URI": uri})
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in proc.stderr and line.startswith(
+        "error: fuzzy_ga: a population of 3,000,000 chromosomes of 105 genes does not fit in memory ("), proc.stderr
+    assert line.endswith("; lower population")
+    assert not (folder / "limited").exists() and hidden_entries(folder, "limited") == []
+    with sqlite3.connect(uri[len("sqlite:///"):]) as db:   # the run the fit had started: deleted, as for any user error
+        started = [row[1:] for row in db.execute("SELECT run_uuid, status, lifecycle_stage FROM runs")
+                   if row[0] not in before]
+    assert started == [("FAILED", "deleted")]
+
+
 def test_check_memory_takes_the_smaller_of_free_memory_and_the_address_space_room():
     code = ("import resource; from ikpipe import resources\n"
             "resources.available_memory = lambda: 10**12\n"

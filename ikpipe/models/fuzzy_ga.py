@@ -77,6 +77,7 @@ the thesis' two n_mf bits.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from typing import Callable
@@ -384,13 +385,22 @@ def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, p
                                   "seconds": now - clock[0]})
         clock[0] = now
 
-    ga = pygad.GA(num_generations=generations, num_parents_mating=parents, fitness_func=fitness_func,
-                  sol_per_pop=population, num_genes=n_bits(n_in, mf_bits), gene_space=[0, 1], gene_type=int,
-                  parent_selection_type="rws", crossover_type="single_point", mutation_type="random",
-                  mutation_by_replacement=True, mutation_probability=mutation_probability,
-                  keep_elitism=elitism, random_seed=seed, on_generation=on_generation, suppress_warnings=True)
-    start = time.perf_counter()
-    ga.run()
+    # pygad logs each exception with its traceback before raising it: its own logger stays silent
+    quiet = logging.getLogger("ikpipe.pygad")
+    quiet.addHandler(logging.NullHandler())
+    quiet.propagate = False
+    try:
+        ga = pygad.GA(num_generations=generations, num_parents_mating=parents, fitness_func=fitness_func,
+                      sol_per_pop=population, num_genes=n_bits(n_in, mf_bits), gene_space=[0, 1], gene_type=int,
+                      parent_selection_type="rws", crossover_type="single_point", mutation_type="random",
+                      mutation_by_replacement=True, mutation_probability=mutation_probability,
+                      keep_elitism=elitism, random_seed=seed, on_generation=on_generation, suppress_warnings=True,
+                      logger=quiet)
+        start = time.perf_counter()
+        ga.run()
+    except MemoryError as exc:   # the estimate before the fit counts one input; this system has n_in
+        raise IkpipeError(f"fuzzy_ga: a population of {population:,} chromosomes of {n_bits(n_in, mf_bits)} genes "
+                          f"does not fit in memory ({exc}); lower population") from None
     per_generation = (time.perf_counter() - start) / max(generations, 1)
     best = ga.population[int(np.argmax(ga.last_generation_fitness))]
     return np.asarray(best, dtype=np.int64), history, per_generation
