@@ -24,7 +24,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from . import DEFAULT_DAMPING
 from .errors import IkpipeError
 from .fileio import forced
-from .interrupts import install as install_signal_handlers, raise_if_interrupted
+from .interrupts import Interrupted, exit_now, install as install_signal_handlers, raise_if_interrupted
 
 RobotArgument = Annotated[str, typer.Argument(
     help="Bundled robot name, path to a robot YAML file, or a URDF file (.urdf; see --base, --tip).")]
@@ -86,6 +86,9 @@ def command(name: str | None = None):
             except (typer.Exit, typer.Abort, typer.TyperException):
                 raise   # typer's own exits and usage errors
             except Exception as exc:
+                # after a signal, an error of the cleanup (e.g. MLflow removing a temporary folder its
+                # copying thread still fills) is the signal's: exit 128 + signal, not a bug
+                raise_if_interrupted()
                 _report_internal_error(exc)
                 raise typer.Exit(code=1) from None
         return app.command(name)(wrapper)
@@ -466,6 +469,8 @@ def run() -> None:
     other bad input."""
     try:
         code = app(prog_name="ikpipe", standalone_mode=False)
+    except Interrupted as exc:   # cleaned up: exit without waiting for library threads
+        exit_now(exc.code)
     except typer.TyperException as exc:
         message = (exc.format_message() if hasattr(exc, "format_message") else str(exc)).strip().rstrip(".")
         context = getattr(exc, "ctx", None)

@@ -15,12 +15,14 @@ and its run FINISHED, never 128 + the signal with both done.
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import NoReturn
 
 SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
@@ -73,6 +75,20 @@ def held() -> Iterator[None]:
         yield
     finally:
         release()
+
+
+def exit_now(code: int) -> NoReturn:
+    """End the process with ``code`` once an interrupted command has cleaned up: the exit handlers
+    run, no thread is waited for. A library's pool worker started as the signal arrived (the
+    exception cut ``ThreadPoolExecutor``'s registration of it short) never gets its stop message,
+    and Python's shutdown would wait for it forever."""
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # closed, or a broken pipe: nothing more to say
+            pass
+    os._exit(code)
 
 
 def finish() -> None:
@@ -138,6 +154,7 @@ def install() -> None:
     command's outputs are committed (main thread only, as Python requires)."""
     sys.unraisablehook = _quiet_unraisable
     _state.update(held=False, pending=None, done=False)
+    _received.clear()   # a command run in-process after another starts uninterrupted
     for sig in SIGNALS:
         signal.signal(sig, _raise)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:

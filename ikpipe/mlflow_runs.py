@@ -804,7 +804,7 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
         client.set_terminated(run_id, status="FINISHED")   # inside: a store that cannot record it fails the stage
     except BaseException as exc:
         # an interrupt (Ctrl-C, or SIGTERM/SIGHUP raised as SystemExit by ikpipe.interrupts): KILLED
-        status = "KILLED" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "FAILED"
+        status = "KILLED" if _interrupted(exc) else "FAILED"
         try:
             client.set_terminated(run_id, status=status)
             if isinstance(exc, IkpipeError):
@@ -1049,9 +1049,15 @@ def eval_note(robot: str, family: str, metrics: dict, length_unit: str) -> str:
 
 # -- sweeps: one parent run, a child run per trial (ikpipe.stages.sweep) ----------------------------
 
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` ends a run by an interrupt: Ctrl-C, a signal's exception, or an error raised
+    after a signal (by a cleanup it cut short)."""
+    return isinstance(exc, (KeyboardInterrupt, SystemExit)) or interrupts.received() is not None
+
+
 def _end_run(client, run_id: str, exc: BaseException) -> None:
     """End ``run_id`` after ``exc``: KILLED on an interrupt, else FAILED with the reason as a tag."""
-    status = "KILLED" if isinstance(exc, (KeyboardInterrupt, SystemExit)) else "FAILED"
+    status = "KILLED" if _interrupted(exc) else "FAILED"
     try:
         client.set_tag(run_id, "ikpipe.ended", " ".join(f"{type(exc).__name__}: {exc}".split())[:500])
         client.set_terminated(run_id, status=status)

@@ -498,6 +498,38 @@ def test_the_memory_bound_respects_an_address_space_limit(work, monkeypatch):
     assert not (folder / "limited").exists() and hidden_entries(folder, "limited") == [] and runs(uri) == before
 
 
+# `python -m ikpipe ARGS` that sends itself SIGTERM as MLflow's artifact pool starts its first worker
+# thread: the exception leaves Thread.start before ThreadPoolExecutor registers the worker, so
+# nothing ever gives it its stop message (a random SIGTERM near train's end hit this ~1 in 90)
+TERM_IN_THREAD_START = """
+import os, signal, sys, threading
+from ikpipe.cli import run
+real_start = threading.Thread.start
+def start(self):
+    real_start(self)
+    if self.name.startswith("MlflowLocalArtifactRepository"):
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(1000):   # the handler runs here, in the main thread
+            pass
+threading.Thread.start = start
+sys.argv = ["ikpipe", *sys.argv[1:]]
+run()
+"""
+
+
+def test_sigterm_as_a_library_pool_starts_a_worker_exits_143_without_waiting_for_it(work):
+    folder, uri = work
+    before = runs(uri)
+    proc = subprocess.run([sys.executable, "-c", TERM_IN_THREAD_START, "train", "planar3r", "mlp", "--data",
+                           folder / "d.h5", "--out", folder / "cut", "--set", "hidden=[5]", "--set", "epochs=1"],
+                          cwd=folder, capture_output=True,
+                          text=True, timeout=120, env={**ENV, "MLFLOW_TRACKING_URI": uri})
+    assert proc.returncode == 143, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == "interrupted by SIGTERM: removing partial outputs, exit code 143"
+    assert not (folder / "cut").exists() and hidden_entries(folder, "cut") == []
+    assert [status for run_id, status in runs(uri).items() if run_id not in before] == ["KILLED"]
+
+
 def test_a_ga_population_beyond_the_address_space_limit_is_one_line_and_no_run(work, monkeypatch):
     # the estimate before the fit counts a one-input system (it passed); the 3-input one
     # allocates 2.5 GB in pygad, which printed 6 tracebacks of its own and exited 1
