@@ -24,7 +24,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from . import DEFAULT_DAMPING
 from .errors import IkpipeError
 from .fileio import forced
-from .interrupts import Interrupted, exit_now, install as install_signal_handlers, raise_if_interrupted
+from .interrupts import Interrupted, exit_within, install as install_signal_handlers, raise_if_interrupted
 
 RobotArgument = Annotated[str, typer.Argument(
     help="Bundled robot name, path to a robot YAML file, or a URDF file (.urdf; see --base, --tip).")]
@@ -469,8 +469,9 @@ def run() -> None:
     other bad input."""
     try:
         code = app(prog_name="ikpipe", standalone_mode=False)
-    except Interrupted as exc:   # cleaned up: exit without waiting for library threads
-        exit_now(exc.code)
+    except Interrupted as exc:   # cleaned up: Python's shutdown may not wait for library threads forever
+        exit_within(exc.code)
+        raise
     except typer.TyperException as exc:
         message = (exc.format_message() if hasattr(exc, "format_message") else str(exc)).strip().rstrip(".")
         context = getattr(exc, "ctx", None)

@@ -15,14 +15,13 @@ and its run FINISHED, never 128 + the signal with both done.
 
 from __future__ import annotations
 
-import atexit
 import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import NoReturn
 
 SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
@@ -77,18 +76,25 @@ def held() -> Iterator[None]:
         release()
 
 
-def exit_now(code: int) -> NoReturn:
-    """End the process with ``code`` once an interrupted command has cleaned up: the exit handlers
-    run, no thread is waited for. A library's pool worker started as the signal arrived (the
-    exception cut ``ThreadPoolExecutor``'s registration of it short) never gets its stop message,
-    and Python's shutdown would wait for it forever."""
-    atexit._run_exitfuncs()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):   # closed, or a broken pipe: nothing more to say
-            pass
-    os._exit(code)
+EXIT_GRACE_S = 10.0
+"""How long Python's shutdown may take after an interrupted command before the process ends anyway."""
+
+
+def exit_within(code: int, seconds: float = EXIT_GRACE_S) -> None:
+    """End the process with ``code`` if it is still alive ``seconds`` from now (a daemon thread:
+    it runs on while Python's shutdown waits for the others). A library's pool worker started as
+    the signal arrived (the exception cut ``ThreadPoolExecutor``'s registration of it short) never
+    gets its stop message, and the shutdown would wait for it forever."""
+    def end() -> None:
+        time.sleep(seconds)
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):   # closed, or a broken pipe: nothing more to say
+                pass
+        os._exit(code)
+
+    threading.Thread(target=end, name="ikpipe-exit-grace", daemon=True).start()
 
 
 def finish() -> None:

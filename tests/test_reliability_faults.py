@@ -517,7 +517,7 @@ run()
 """
 
 
-def test_sigterm_as_a_library_pool_starts_a_worker_exits_143_without_waiting_for_it(work):
+def test_sigterm_as_a_library_pool_starts_a_worker_exits_143_without_waiting_for_it_for_ever(work):
     folder, uri = work
     before = runs(uri)
     proc = subprocess.run([sys.executable, "-c", TERM_IN_THREAD_START, "train", "planar3r", "mlp", "--data",
