@@ -216,10 +216,10 @@ def check_store(create: bool = False) -> str:
     _check_form(uri)
     _check_driver(uri)
     database = _sqlite_path(uri)
-    if database is not None and database.exists() and not database.is_file():
-        raise IkpipeError(f"the MLflow store {database} (MLFLOW_TRACKING_URI) is not a regular file; point "
-                          "MLFLOW_TRACKING_URI at a new or existing mlflow.db")
     if database is not None and database.exists():
+        if not database.is_file():
+            raise IkpipeError(f"the MLflow store {database} (MLFLOW_TRACKING_URI) is not a regular file; point "
+                              "MLFLOW_TRACKING_URI at a new or existing mlflow.db")
         try:
             with open(database, "rb") as file:
                 header = file.read(16)

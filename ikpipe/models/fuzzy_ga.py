@@ -352,6 +352,12 @@ def fitness(y: np.ndarray, y_hat: np.ndarray) -> float:
     return 1.0 / (1.0 + float(np.mean(np.abs(y - y_hat))))
 
 
+_PYGAD_LOGGER = logging.getLogger("ikpipe.pygad")
+"""pygad's logger: silent, since pygad logs each exception with its traceback before raising it."""
+_PYGAD_LOGGER.addHandler(logging.NullHandler())
+_PYGAD_LOGGER.propagate = False
+
+
 def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, parents: int,
            mutation_probability: float, elitism: int, consequents: str, seed: int, mf_bits: int = MF_BITS,
            smoothing: float = 0.0,
@@ -385,17 +391,13 @@ def evolve(x: np.ndarray, y: np.ndarray, *, generations: int, population: int, p
                                   "seconds": now - clock[0]})
         clock[0] = now
 
-    # pygad logs each exception with its traceback before raising it: its own logger stays silent
-    quiet = logging.getLogger("ikpipe.pygad")
-    quiet.addHandler(logging.NullHandler())
-    quiet.propagate = False
     try:
         ga = pygad.GA(num_generations=generations, num_parents_mating=parents, fitness_func=fitness_func,
                       sol_per_pop=population, num_genes=n_bits(n_in, mf_bits), gene_space=[0, 1], gene_type=int,
                       parent_selection_type="rws", crossover_type="single_point", mutation_type="random",
                       mutation_by_replacement=True, mutation_probability=mutation_probability,
                       keep_elitism=elitism, random_seed=seed, on_generation=on_generation, suppress_warnings=True,
-                      logger=quiet)
+                      logger=_PYGAD_LOGGER)
         start = time.perf_counter()
         ga.run()
     except MemoryError as exc:   # the estimate before the fit counts one input; this system has n_in
