@@ -40,6 +40,7 @@ stages:
         --sampler ${item.sampler} --split ${item.split} --params params.yaml --out data/${key}/dataset.h5
       deps:
         - ikpipe/robots/${key}.yaml
+        - ikpipe/robots/wam7.yaml   # the teleop master whose workspace declares titan2's region
         - ikpipe/__init__.py
         - ikpipe/cli.py
         - ikpipe/interrupts.py
@@ -53,6 +54,7 @@ stages:
         - ikpipe/region.py
         - ikpipe/dataset.py
         - ikpipe/taskspace.py
+        - ikpipe/teleop.py
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/sample.py
@@ -84,6 +86,7 @@ stages:
       - ikpipe/region.py
       - ikpipe/dataset.py
       - ikpipe/taskspace.py
+      - ikpipe/teleop.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/train.py
@@ -128,6 +131,7 @@ stages:
       - ikpipe/region.py
       - ikpipe/dataset.py
       - ikpipe/taskspace.py
+      - ikpipe/teleop.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/evaluate.py
@@ -172,6 +176,7 @@ stages:
         - ikpipe/region.py
         - ikpipe/dataset.py
         - ikpipe/taskspace.py
+        - ikpipe/teleop.py
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/evaluate.py
@@ -217,6 +222,7 @@ stages:
       - ikpipe/region.py
       - ikpipe/dataset.py
       - ikpipe/taskspace.py
+      - ikpipe/teleop.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/export.py
@@ -255,6 +261,7 @@ stages:
         - ikpipe/region.py
         - ikpipe/dataset.py
         - ikpipe/taskspace.py
+        - ikpipe/teleop.py
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/export.py
@@ -285,6 +292,7 @@ stages:
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/taskspace.py
+      - ikpipe/teleop.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/report.py
       - ikpipe/evaluation

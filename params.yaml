@@ -18,7 +18,7 @@ urdf_robots: {}
 # is the working region the dataset is drawn from and the models are trusted in
 # (ikpipe/region.py; degrees, the robot's length unit), defined from the task, not from any
 # evaluation path. A region is reached from its reference (method: task) unless it says
-# method: rejection, as these three do: their joint boxes pick the branch (README: Working regions).
+# method: rejection, as planar3r's does: its joint box picks the branch (README: Working regions).
 sample:
   # The planar arm's task: the thesis' circle (r = 0.3 m) and rectangle start at the home pose,
   # so they stay within 0.6 m of its TCP; the region is that reach plus a 0.2 m margin, on the
@@ -31,12 +31,12 @@ sample:
     sampler: uniform
     split: "0.7,0.15,0.15"
     region: {method: rejection, joints_deg: [null, [0, 130], [0, 130]], radius: 0.8}
-  # The Titan II's teleoperation workspace around the §6.4.3 start pose 0/60/-110/30/0/0 deg:
-  # TCP within 10 in of the start pose's TCP, tool within 20 deg of its orientation, on its
-  # elbow branch (q3 < 0; the wrist flip q5 = +-90 deg lies on the joint limits), plus a margin
-  # of 2 in and 5 deg so that the workspace's edge is not the data's edge. The cone bounds the
-  # tool axis, so it holds every configuration whose whole orientation is within 25 deg. In it
-  # sigma_min(J) >= 0.38 (the elbow singularity q3 = 0 lies far outside).
+  # The Titan II's teleoperation task around the §6.4.3 start pose 0/60/-110/30/0/0 deg, on that
+  # pose's branch (method task, the default: reached from it): the Cartesian workspace (TCP within
+  # 10 in, tool within 20 deg of the start pose's) and the WAM master's workspace (its joint box
+  # home + [0, amplitude_deg], the teleop path's, mapped to the Titan: TCP within 6.2 in, tool turned
+  # by up to 37 deg), whichever is larger, plus a margin of 2 in and 5 deg so that the workspace's
+  # edge is not the data's edge (ikpipe/region.py).
   titan2:
     n: 20000
     seed: 0
@@ -44,21 +44,17 @@ sample:
     sampler: uniform
     split: "0.7,0.15,0.15"
     region:
-      method: rejection
-      joints_deg: [null, null, [-180, 0], null, null, null]
       reference_deg: [0, 60, -110, 30, 0, 0]
-      radius: 12.0
-      cone_deg: 25.0
-  # The redundant WAM as the master arm (thesis §3.3, its future work): its own task is the
-  # Titan's teleoperation workspace at the same size around the home pose (the TCP within
-  # 10 in + 2 in = 0.3 m, the tool within 20 + 5 deg), on the home pose's side of the joint
-  # values where sigma_min(J) falls most often over the whole joint box (a scan of 400k
-  # configurations, README: redundant WAM): q2 near 0, q4 near 90 deg (the stretched elbow),
-  # q5 near 0 and q6 near +-90 deg, kept 15 deg away; and the upper-arm rotation q3, the joint
-  # the self-motion turns most (home's null-space direction: q3 1.0, q1 0.78, q5 0.71), within
-  # 30 deg of home's: the minimum-norm DLS never moves along the self-motion on purpose, so
-  # postures far along it are data that tracking from home does not reach.
-  # In it sigma_min(J) >= 0.022 (labels up to ~20).
+      radius: 10.0
+      cone_deg: 20.0
+      master_workspace: {robot: wam7, amplitude_deg: [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
+                         motion_scale: 1.0, base_rotation_deg: [0.0, 0.0, 0.0]}
+      margin: 2.0
+      margin_deg: 5.0
+  # The redundant WAM as the master arm (thesis §3.3, its future work): the Titan's task at the same
+  # size around the home pose (10 in = 0.254 m, 20 deg) and its own master workspace, plus the same
+  # margins (2 in = 0.0508 m, 5 deg); reached from home with the self-motion within 10 deg of the
+  # minimum-norm motion from home (the default self_motion_deg), where tracking from home goes.
   wam7:
     n: 20000
     seed: 0
@@ -66,10 +62,12 @@ sample:
     sampler: uniform
     split: "0.7,0.15,0.15"
     region:
-      method: rejection
-      joints_deg: [null, [15, 113], [-30, 30], [-50, 75], [15, 160], [-70, 70], null]
-      radius: 0.3
-      cone_deg: 25.0
+      radius: 0.254
+      cone_deg: 20.0
+      master_workspace: {robot: wam7, amplitude_deg: [10.0, 8.0, 10.0, 12.0, 8.0, 8.0, 10.0],
+                         motion_scale: 1.0, base_rotation_deg: [0.0, 0.0, 0.0]}
+      margin: 0.0508
+      margin_deg: 5.0
 
 train:
   mlp:          # LM (trainlm) on q2, q3 with the base rotation applied exactly

@@ -14,6 +14,13 @@ every squared-error fit. A :class:`Region` is the conjunction of
 - a **conditioning rule**: configurations whose smallest singular value σ_min(J) lies
   below ``min_sigma`` are dropped from the dataset.
 
+A teleoperated arm's task region can be declared by its master (thesis §3.3): ``master_workspace``
+names the master robot, its joint box home + [0, ``amplitude_deg``] and the map to this robot
+(``motion_scale``, ``base_rotation_deg``, as the teleop path declares them; :mod:`ikpipe.teleop`).
+The ball's radius is then the larger of ``radius`` and the largest TCP offset that box commands,
+and the cone the larger of ``cone_deg`` and its largest rotation; ``margin`` (length) and
+``margin_deg`` grow the ball and the cone, so the workspace's edge is not the data's edge.
+
 A region's ``method`` says how its configurations are generated (:mod:`ikpipe.dataset`):
 
 - ``task`` (the default): reached from the reference by continuation towards targets drawn in the
@@ -36,6 +43,10 @@ Spec (params.yaml ``sample.<robot>.region``; degrees and the robot file's length
     reference_deg: [0, 60, -110, 30, 0, 0]                            # default: home_deg
     radius: 10.0                  # or box: [[-5, 5], [-5, 5], [-2, 2]]
     cone_deg: 20.0
+    master_workspace: {robot: wam7, amplitude_deg: [10, 8, 10, 12, 8, 8, 10], motion_scale: 1.0,
+                       base_rotation_deg: [0, 0, 0]}
+    margin: 2.0                   # added to the radius (robot unit)
+    margin_deg: 5.0               # added to the cone
     min_sigma: 0.1
     self_motion_deg: 10.0         # method task only; redundant tasks
     jitter_deg: 1.0               # method task only
@@ -47,10 +58,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .errors import IkpipeError
-from .kinematics import Robot, _number
+from .kinematics import Robot, _number, load_robot
 from .taskspace import redundancy
+from .teleop import unit_factor, workspace_bounds
 
 OUTSIDE_JOINT_BOX = 1
 """Status bit: a joint value lies outside the region's joint box."""
@@ -58,8 +71,12 @@ OUTSIDE_JOINT_BOX = 1
 OUTSIDE_TASK_REGION = 2
 """Status bit: the TCP lies outside the position region or the tool axis outside the cone."""
 
-SPEC_KEYS = ("method", "joints_deg", "reference_deg", "radius", "box", "cone_deg", "min_sigma", "self_motion_deg",
-             "jitter_deg")
+SPEC_KEYS = ("method", "joints_deg", "reference_deg", "radius", "box", "cone_deg", "master_workspace", "margin",
+             "margin_deg", "min_sigma", "self_motion_deg", "jitter_deg")
+
+MASTER_WORKSPACE_KEYS = ("robot", "amplitude_deg", "motion_scale", "base_rotation_deg")
+"""The keys of a region's ``master_workspace``: the teleop master's joint box home + [0, amplitude_deg]
+and its map to the slave, as a teleop path declares them (:mod:`ikpipe.teleop`)."""
 
 METHODS = ("task", "rejection")
 """How a region's configurations are generated: ``task``, reached from the reference on its branch
@@ -231,6 +248,20 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
         radius = _number(radius, f"{where}.radius")
         if radius <= 0:
             raise IkpipeError(f"{where}.radius must be > 0 ({robot.length_unit}), got {radius}")
+    cone = spec.get("cone_deg")
+    if cone is not None:
+        cone = _number(cone, f"{where}.cone_deg")
+        if not 0 < cone <= 180:
+            raise IkpipeError(f"{where}.cone_deg must be in (0, 180], got {cone}")
+    if spec.get("master_workspace") is not None:
+        if spec.get("box") is not None:
+            raise IkpipeError(f"{where}: master_workspace bounds the TCP by a ball; give radius (or nothing) "
+                              "instead of box")
+        offset, angle = _master_workspace(robot, spec["master_workspace"], f"{where}.master_workspace")
+        radius, cone = max(radius or 0.0, offset), max(cone or 0.0, math.degrees(angle))
+    radius, cone = _with_margin(spec, radius, "margin", where), _with_margin(spec, cone, "margin_deg", where)
+    if cone is not None:
+        cone = math.radians(min(cone, 180.0))
     box = spec.get("box")
     if box is not None:
         try:
@@ -240,12 +271,6 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
         if box is None or box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 0] > box[:, 1]):
             raise IkpipeError(f"{where}.box must be [[x_lo, x_hi], [y_lo, y_hi], [z_lo, z_hi]] offsets from the "
                               f"reference TCP ({robot.length_unit}), each lo <= hi")
-    cone = spec.get("cone_deg")
-    if cone is not None:
-        cone = _number(cone, f"{where}.cone_deg")
-        if not 0 < cone <= 180:
-            raise IkpipeError(f"{where}.cone_deg must be in (0, 180], got {cone}")
-        cone = math.radians(cone)
     min_sigma = spec.get("min_sigma")
     if min_sigma is not None:
         min_sigma = _number(min_sigma, f"{where}.min_sigma")
@@ -270,6 +295,42 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
         raise IkpipeError(f"{where}: the reference configuration lies outside the region's joint box; "
                           "widen joints_deg or move reference_deg")
     return region
+
+
+def _master_workspace(robot: Robot, spec, where: str) -> tuple[float, float]:
+    """The largest TCP offset (robot unit) and rotation (rad) a teleop master's declared joint box
+    commands of ``robot`` (:func:`ikpipe.teleop.workspace_bounds`)."""
+    if not isinstance(spec, dict) or set(spec) != set(MASTER_WORKSPACE_KEYS):
+        raise IkpipeError(f"{where} must be a mapping with exactly the keys {', '.join(MASTER_WORKSPACE_KEYS)}, "
+                          f"got {spec!r}")
+    master = load_robot(spec["robot"])
+    amplitude = spec["amplitude_deg"]
+    if not isinstance(amplitude, list) or len(amplitude) != master.dof:
+        raise IkpipeError(f"{where}.amplitude_deg must list {master.dof} values, one per {master.name} joint")
+    amplitude = np.array([_to_internal(_number(v, f"{where}.amplitude_deg[{i}]", 360.0, "deg"), joint.revolute)
+                          for i, (v, joint) in enumerate(zip(amplitude, master.joints))])
+    scale = _number(spec["motion_scale"], f"{where}.motion_scale")
+    if scale <= 0:
+        raise IkpipeError(f"{where}.motion_scale must be > 0, got {spec['motion_scale']!r}")
+    angles = spec["base_rotation_deg"]
+    if not isinstance(angles, list) or len(angles) != 3:
+        raise IkpipeError(f"{where}.base_rotation_deg must list three angles (x, y, z), got {angles!r}")
+    angles = [_number(v, f"{where}.base_rotation_deg[{i}]", 360.0, "deg") for i, v in enumerate(angles)]
+    rotation = Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
+    return workspace_bounds(master, amplitude, scale * unit_factor(master, robot), rotation)
+
+
+def _with_margin(spec, bound: float | None, key: str, where: str) -> float | None:
+    """``bound`` grown by the spec's margin ``key`` (>= 0); a margin needs a bound to grow."""
+    if spec.get(key) is None:
+        return bound
+    margin = _number(spec[key], f"{where}.{key}")
+    if margin < 0:
+        raise IkpipeError(f"{where}.{key} must be >= 0, got {spec[key]!r}")
+    if bound is None:
+        what = "radius or master_workspace" if key == "margin" else "cone_deg or master_workspace"
+        raise IkpipeError(f"{where}.{key} grows the task region's bound; give {what} with it")
+    return bound + margin
 
 
 def _bounded(value, where: str, most: float) -> float:

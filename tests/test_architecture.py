@@ -39,10 +39,12 @@ TRACKED = sorted([p.relative_to(REPO).as_posix() for p in MODULES.values()] + RO
 OVER_APPROXIMATED = {
     ("eval@planar3r-*", "ikpipe/robots/wam7.yaml"): "the teleop master of the eval trajectories",
     ("eval-dls@planar3r", "ikpipe/robots/wam7.yaml"): "the teleop master of the eval trajectories",
+    ("sample@planar3r", "ikpipe/robots/wam7.yaml"): "the teleop master of titan2's region",
 }
 """(stage pattern, file) listed as a dep though that item never reads it. The eval trajectories
-(eval params, one section for every robot) give titan2 a WAM-driven teleop path; a DVC matrix
-cannot list a file for some of its items only, so every eval stage depends on the master's file."""
+(eval params, one section for every robot) give titan2 a WAM-driven teleop path, and its region is
+declared by the WAM's workspace; a DVC foreach or matrix cannot list a file for some of its items
+only, so every eval and sample stage depends on the master's file."""
 
 
 # -- the stages of dvc.yaml, every foreach/matrix item expanded ----------------------------------
@@ -277,7 +279,7 @@ from ikpipe.kinematics import Robot, load_robot
 read = []
 _parse = Robot.from_yaml_text.__func__
 Robot.from_yaml_text = classmethod(lambda cls, text, source="<robot file>": (read.append(source), _parse(cls, text, source))[1])
-lazy, robot, trajectories_from = json.loads(sys.argv[1])
+lazy, robot, trajectories_from, region_from = json.loads(sys.argv[1])
 for name in lazy:
     importlib.import_module(name)
 modules = {m: getattr(sys.modules[m], "__file__", None) for m in sys.modules if m.split(".")[0] == "ikpipe"}
@@ -287,14 +289,21 @@ if robot is not None:
         from ikpipe.evaluation.trajectories import build_all
         from ikpipe.params import eval_settings, read_params
         build_all(arm, eval_settings(read_params(trajectories_from)))
+    if region_from is not None:         # the stage declares its region from params: its robot files
+        from pathlib import Path
+        from ikpipe.params import sample_region
+        from ikpipe.region import region_from_spec
+        spec, where = sample_region(Path(region_from), arm.name, None)
+        if spec is not None:
+            region_from_spec(arm, spec, where)
 print(json.dumps({"modules": modules, "robot_sources": read}))
 """
 
 
 @functools.cache
-def _probe(lazy: tuple, robot: str | None, trajectories_from: str | None) -> dict:
+def _probe(lazy: tuple, robot: str | None, trajectories_from: str | None, region_from: str | None) -> dict:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
-    done = subprocess.run([sys.executable, "-c", _PROBE, json.dumps([list(lazy), robot, trajectories_from])],
+    done = subprocess.run([sys.executable, "-c", _PROBE, json.dumps([list(lazy), robot, trajectories_from, region_from])],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
@@ -307,8 +316,10 @@ def load_set(stage_name: str) -> dict[str, str]:
     function = cli_commands()[command][0]
     reached, lazy = code_path(function, arguments.get("family"))
     builds_trajectories = ("ikpipe.evaluation.trajectories", "build_all") in reached
-    probe = _probe(tuple(sorted(lazy)), arguments.get("robot"),
-                   options.get("--params", "params.yaml") if builds_trajectories else None)
+    declares_region = ("ikpipe.params", "sample_region") in reached
+    params = options.get("--params", "params.yaml")
+    probe = _probe(tuple(sorted(lazy)), arguments.get("robot"), params if builds_trajectories else None,
+                   params if declares_region else None)
     out = {}
     for module, file in probe["modules"].items():
         if file is not None:

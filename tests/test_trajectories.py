@@ -161,14 +161,6 @@ def test_the_wams_teleop_path_is_the_master_motion_through_its_own_kinematics():
     np.testing.assert_allclose(traj.xdot_d[1:-1, :3], central, atol=1e-5)
 
 
-def test_the_wams_study_paths_stay_in_its_task_ball():
-    # params.yaml's WAM region: the TCP within 0.3 m of the home pose's
-    radius = read_params(REPO / "params.yaml")["sample"]["wam7"]["region"]["radius"]
-    home_tcp = WAM.fk(WAM.home)[0, :3, 3]
-    for traj in build_all(WAM, eval_settings(read_params(REPO / "params.yaml"))):
-        assert np.linalg.norm(traj.x_d[:, :3] - home_tcp, axis=1).max() < radius, traj.name
-
-
 def test_a_null_trajectory_is_dropped_and_a_kind_may_differ_from_the_name():
     section = {"planar3r": {"circle": None, "slow": {**spec(PLANAR, "rectangle"), "kind": "rectangle", "duration": 20.0}}}
     (traj,) = build_all(PLANAR, {"trajectories": section})

@@ -37,9 +37,7 @@ from scipy.spatial.transform import Rotation
 from ..errors import IkpipeError
 from ..kinematics import NAME_PATTERN, Robot, load_robot
 from ..resources import check_memory
-
-LENGTH_TO_METRES = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "inch": 0.0254, "in": 0.0254}
-"""Length units a robot file may use, in metres (teleop converts the WAM's metres)."""
+from ..teleop import in_slave_frame, master_motion, unit_factor
 
 @dataclass(frozen=True)
 class Trajectory:
@@ -195,34 +193,20 @@ def _path3d(robot, spec, where, t, duration, pose0):
 
 def _teleop(robot, spec, where, t, duration, pose0):
     """WAM master motion q_w(t) = q_w,home + a ⊙ (1 − cos(2π n t / T))/2 (smooth, closed), through WAM FK
-    and Jacobian (§3.3) to the twist (v_w, ω_w), mapped to the slave: v = c·s·R v_w, ω = R ω_w with
-    c the m → slave-unit factor, s the motion scale and R the master-to-slave base rotation."""
+    and Jacobian (§3.3) to the twist (v_w, ω_w), mapped to the slave (:mod:`ikpipe.teleop`): v = c·s·R v_w,
+    ω = R ω_w with c the m → slave-unit factor, s the motion scale and R the master-to-slave base rotation."""
     master = load_robot(spec["master"])
     if tuple(master.task) != ("x", "y", "z", "wx", "wy", "wz"):
         raise IkpipeError(f"{where}.master: teleop master {master.name} must have the 6-D task x..wz")
     amp = _per_joint(spec, "amplitude_deg", master, where)
     harm = _per_joint(spec, "harmonics", master, where)
     qm, qm_dot = master_motion(master, amp, harm, t, duration)
-    scale = _positive(spec, "motion_scale", where) * _unit_factor(master, robot)
+    scale = _positive(spec, "motion_scale", where) * unit_factor(master, robot)
     rot = Rotation.from_euler("xyz", _vector3(spec, "base_rotation_deg", where), degrees=True).as_matrix()
-    pose_m = master.fk(qm)
     twist = np.einsum("kij,kj->ki", master.jacobian(qm, full=True), qm_dot)
-    pos = pose0[:3, 3] + scale * (pose_m[:, :3, 3] - pose_m[0, :3, 3]) @ rot.T
-    vel = scale * twist[:, :3] @ rot.T
+    offset, turned = in_slave_frame(master, qm, scale, rot)
     # R_d = R · (R_w R_w0ᵀ) · Rᵀ · R_0: the master's rotation since the start, seen in the slave base.
-    rel = pose_m[:, :3, :3] @ pose_m[0, :3, :3].T
-    orient = rot @ rel @ rot.T @ pose0[:3, :3]
-    return pos, vel, orient, twist[:, 3:] @ rot.T
-
-
-def master_motion(master: Robot, amplitude: np.ndarray, harmonics: np.ndarray, t: np.ndarray,
-                  duration: float) -> tuple[np.ndarray, np.ndarray]:
-    """Teleop master joint path from its home: q ``(K, dof)`` and q̇ ``(K, dof)`` (rad, rad/s);
-    amplitude in radians, harmonics integer cycles per ``duration``."""
-    w = 2 * math.pi * np.asarray(harmonics, dtype=np.float64) / duration
-    q = master.home + amplitude * 0.5 * (1 - np.cos(np.outer(t, w)))
-    qdot = amplitude * 0.5 * w * np.sin(np.outer(t, w))
-    return q, qdot
+    return pose0[:3, 3] + offset, scale * twist[:, :3] @ rot.T, turned @ pose0[:3, :3], twist[:, 3:] @ rot.T
 
 
 BUILDERS = {"circle": _circle, "rectangle": _rectangle, "path3d": _path3d, "teleop": _teleop}
@@ -335,11 +319,3 @@ def _start(robot: Robot, spec, where) -> np.ndarray:
     if not isinstance(vals, list) or len(vals) != robot.dof:
         raise IkpipeError(f"{where}: 'q0_deg' must list {robot.dof} values")
     return np.array([math.radians(v) if j.revolute else float(v) for v, j in zip(vals, robot.joints)])
-
-
-def _unit_factor(master: Robot, slave: Robot) -> float:
-    """Master length unit → slave length unit (e.g. m → inch = 39.37)."""
-    try:
-        return LENGTH_TO_METRES[master.length_unit] / LENGTH_TO_METRES[slave.length_unit]
-    except KeyError as exc:
-        raise IkpipeError(f"unknown length unit {exc.args[0]!r}; use one of {', '.join(LENGTH_TO_METRES)}") from exc
