@@ -70,19 +70,17 @@ sample:
       margin_deg: 5.0
 
 train:
-  mlp:          # LM (trainlm) on q2, q3 with the base rotation applied exactly
+  mlp:          # LM (trainlm), one 2x32 network per J† column, on sin/cos of q2..qn, base rotation exact:
+    # on titan2's task region the validation MSE was 1.5e-7 (J† units) against 5.3e-6 for two
+    # networks on columns 1-3 and 4-6 at 120 epochs, for 2.6x the training time
     trainer: lm
-    hidden: [20, 20, 20]
+    hidden: [32, 32]
+    features: sincos
+    group_columns: each
     base_rotation: true
-    epochs: 300
+    epochs: 60
     max_fail: 25
     seed: 0
-    by_robot:
-      # two networks, J† columns 1-3 (linear velocity, what moves the arm along a path) and 4-6: at
-      # 120 epochs the linear net's validation MSE (normalised) was 8.6e-7 against 2.0e-5 for one
-      # 2x24 net on all 36 elements at 150, and the pair costs less per LM epoch than that net
-      titan2: {features: sincos, group_columns: [[1, 2, 3], [4, 5, 6]], hidden: [[32, 32], [24, 24]], epochs: 120}
-      wam7: {features: sincos, group_columns: [[1, 2, 3], [4, 5, 6]], hidden: [[32, 32], [24, 24]], epochs: 120}
   rbf:          # newrbe; the thesis' spread 1.0 makes the 7,002² Gaussian matrix singular here
     design: exact
     base_rotation: true

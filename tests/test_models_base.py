@@ -11,7 +11,7 @@ from ikpipe.kinematics import Robot, load_robot
 from ikpipe.models import FAMILIES, get_family, load_model
 from ikpipe.models.base import Model
 from ikpipe.models.preprocessing import (check_base_rotation, check_groups, groups_from_columns, mapminmax,
-                                         mapminmax_reverse, minmax_range, task_rotation)
+                                         mapminmax_reverse, minmax_range, output_groups, task_rotation)
 
 
 class Affine(Model):
@@ -57,6 +57,15 @@ def test_groups_from_columns_builds_the_titan_groups_of_figure_6_17():
     assert groups[1] == [3, 9, 15, 21, 27, 33]            # J†[r, 3] = element 6r + 3
     pinv = np.arange(36.0).reshape(6, 6)
     np.testing.assert_array_equal(pinv.ravel()[groups[3]], pinv[:, 5])
+
+
+def test_each_column_is_its_own_group_whatever_the_task():
+    for dof, task in ((6, 6), (7, 6), (3, 2)):
+        groups = output_groups(None, "each", dof, task)
+        pinv = np.arange(dof * task, dtype=float).reshape(dof, task)      # J† is dof × task, row-major
+        assert len(groups) == task
+        for column, group in enumerate(groups):
+            np.testing.assert_array_equal(pinv.ravel()[group], pinv[:, column])
 
 
 COVER_COLUMNS = r"must cover every one of the J† column numbers 1\.\.3 exactly once"

@@ -97,19 +97,27 @@ def test_report_gives_robots_beyond_the_thesis_a_section_and_targets(tmp_path):
                **errors("teleop", 0.2, 0.01, 0.002, 0.0012, 0.0021, 12.5), "teleop.open.outside_steps": 1119,
                **suite(0.004, 2.5, 0.0003, 1.4)}
     write_eval(tmp_path, "wam7", "mlp", wam_mlp)
-    write_eval(tmp_path, "wam7", "dls", errors("circle", 0.0, 0.0, 1e-4, 0.00054, 2e-5, 1.0))
+    write_eval(tmp_path, "wam7", "dls", {**errors("circle", 0.0, 0.0, 1e-4, 0.00054, 2e-5, 1.0),
+                                         "circle.open.outside_steps": 0})
     text = build_report(collect(tmp_path))
     section = text[text.index("## wam7 (beyond the thesis' tables)"):text.index("## Model size")]
     assert "## planar3r (beyond" not in text and "## titan2 (beyond" not in text
     rows = [line for line in section.splitlines() if line.startswith("| ")]
     assert rows[0].startswith("| Family | Trajectory | open: max position (m) | open / DLS |")
-    assert rows[1] == "| dls | circle | 0.00054 | 1 | 2e-05 | — | — | 0/0 | —/— |"
+    assert rows[1] == "| dls | circle | 0.00054 | 1 | 2e-05 | — | — | 0/0 | 0/— |"
     assert rows[2] == "| mlp | circle | 0.0021 | 3.9 | 0.0004 | 1.7 | 0.002 | 0/0 | 5/0 |"
     assert rows[3] == "| mlp | teleop | 0.0012 | 12.5 | 0.0021 | — | — | 0/0 | 1119/— |"   # counts in full
     assert rows[4] == "| mlp | suite (24 paths, p95) | 0.004 | 2.5 | 0.0003 | 1.4 | — | 0/2 | 0/0 |"
     assert "| wam7 | mlp | circle open-loop position error / DLS's own (`circle.open.pos_err_max_ratio`) " \
-           "| ≤ 10 | 3.9 | met |" in text
-    assert "(`teleop.open.pos_err_max_ratio`) | ≤ 10 | 12.5 | missed by 2.5 (1.25× the bound) |" in text
+           "| ≤ 1.1 | 3.9 | missed by 2.8 (3.55× the bound) |" in text
+    assert "| wam7 | mlp | suite closed-loop p95 position error / DLS's (`suite.closed.pos_err_max_p95_ratio`) " \
+           "| ≤ 1.1 | 1.4 | missed by 0.3 (1.27× the bound) |" in text
+    assert "| wam7 | grnn | suite open-loop p95 position error / DLS's (`suite.open.pos_err_max_p95_ratio`) " \
+           "| ≤ 3 | — | not evaluated |" in text
+    assert "| wam7 | dls | circle steps of the exact DLS outside the region (`circle.open.outside_steps`) " \
+           "| ≤ 0 steps | 0 | met |" in text
+    assert "| wam7 | dls | teleop steps of the exact DLS outside the region (`teleop.open.outside_steps`) " \
+           "| ≤ 0 steps | — | not evaluated |" in text
     assert "(`teleop.closed.pos_err_max`) | ≤ 0.001 m | 0.0021 | missed by 0.0011 m (2.10× the bound) |" in text
     assert "| wam7 | mlp | path3d closed-loop position error (`path3d.closed.pos_err_max`) | ≤ 0.001 m | — " \
            "| not evaluated |" in text

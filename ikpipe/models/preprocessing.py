@@ -62,9 +62,15 @@ def mapminmax_reverse(y_n: np.ndarray, y_min: np.ndarray, y_max: np.ndarray) -> 
 
 # -- output groups ----------------------------------------------------------------------------------
 
+EACH_COLUMN = "each"
+"""``group_columns`` value for one group per J† column (one per task row), whatever the task."""
+
+
 def output_groups(groups, group_columns, dof: int, task_dim: int) -> list[list[int]]:
-    """Element groups from ``groups`` (element indices) or ``group_columns`` (J† columns);
-    default one group of all ``dof*task_dim`` elements."""
+    """Element groups from ``groups`` (element indices) or ``group_columns`` (J† columns, or
+    :data:`EACH_COLUMN`); default one group of all ``dof*task_dim`` elements."""
+    if group_columns == EACH_COLUMN:
+        return groups_from_columns([[c] for c in range(1, task_dim + 1)], dof, task_dim)
     if group_columns is not None:
         return groups_from_columns(group_columns, dof, task_dim)
     if groups is not None:
@@ -79,6 +85,9 @@ def groups_from_columns(cols, dof: int, task: int) -> list[list[int]]:
     every element ``r*task + (c-1)`` of its columns, sorted. The columns must cover
     1..task exactly once.
     """
+    if isinstance(cols, str):
+        raise IkpipeError(f"group_columns must be a non-empty list of lists of J† column numbers 1..{task} "
+                          f"or {EACH_COLUMN!r}, got {cols!r}")
     cols = _check_partition(cols, 1, task, "group_columns", "J† column numbers")
     return [sorted(r * task + (c - 1) for c in g for r in range(dof)) for g in cols]
 

@@ -64,18 +64,29 @@ TARGETS = (
     for family in ("rbf", "grnn", "anfis", "fuzzy_ga")
     for column, thesis, (name, unit) in zip(COLUMNS, THESIS_TABLE_6_3[family], COLUMN_NAMES)
 ) + tuple(
-    target
+    ("wam7", "mlp", f"{traj}.closed.pos_err_max", 0.001, f"{traj} closed-loop position error", "m")
     for traj in ("circle", "path3d", "teleop")
-    for target in (
-        ("wam7", "mlp", f"{traj}.open.pos_err_max_ratio", 10.0, f"{traj} open-loop position error / DLS's own", ""),
-        ("wam7", "mlp", f"{traj}.closed.pos_err_max", 0.001, f"{traj} closed-loop position error", "m"))
+) + tuple(
+    (robot, family, f"{traj}.open.pos_err_max_ratio", 1.1, f"{traj} open-loop position error / DLS's own", "")
+    for robot, trajs in (("titan2", ("teleop",)), ("wam7", ("circle", "path3d", "teleop")))
+    for family in ("mlp", "rbf") for traj in trajs
+) + tuple(
+    (robot, family, f"suite.{mode}.pos_err_max_p95_ratio", 1.1 if robot == "wam7" and family in ("mlp", "rbf") else 3.0,
+     f"suite {mode}-loop p95 position error / DLS's", "")
+    for robot in ("titan2", "wam7") for family in FAMILIES for mode in ("open", "closed")
+) + tuple(
+    (robot, "dls", f"{traj}.open.outside_steps", 0, f"{traj} steps of the exact DLS outside the region", "steps")
+    for robot, trajs in (("titan2", ("path3d", "circle", "rectangle", "teleop")), ("wam7", ("path3d", "circle", "teleop")))
+    for traj in trajs
 )
 """The project's acceptance targets: the MLP as good as the DLS it imitates (position error within 10 %
 of the DLS's own on the Titan II 3-D path, open and closed loop, on the suite's p95, and on the planar
 circle and rectangle), every Titan II family within 5× the DLS on the 3-D path, every planar family
-within 1 mm in closed loop, every Table 6-3 maximum of the other families ≤ 1/10 of the thesis', and on
-the redundant WAM (beyond the thesis) the MLP within 10× the DLS's open-loop drift and within 1 mm in
-closed loop on each of its paths: robot, family, metric, upper bound, meaning, unit."""
+within 1 mm in closed loop, every Table 6-3 maximum of the other families ≤ 1/10 of the thesis'; for
+the teleoperated pair, the task's region holding every named path (the exact DLS never leaves it), the
+MLP and the RBF within 10 % of the DLS on the teleop path (and on every WAM path and the WAM's suite),
+and every family's suite p95 within 3× the DLS; on the redundant WAM (beyond the thesis) the MLP within
+1 mm in closed loop on each of its paths: robot, family, metric, upper bound, meaning, unit."""
 
 THESIS_ROBOTS = ("planar3r", "titan2")
 """The robots of the thesis' result tables; every other robot evaluated gets a table of its own."""
@@ -319,7 +330,8 @@ def _targets_table(entries: list[dict]) -> list[str]:
         elif value <= bound:
             verdict = "met"
         else:
-            verdict = f"missed by {value - bound:.3g}{' ' + unit if unit else ''} ({value / bound:.2f}× the bound)"
+            verdict = f"missed by {value - bound:.3g}{' ' + unit if unit else ''}" + (
+                f" ({value / bound:.2f}× the bound)" if bound else "")
         suffix = f" {unit}" if unit else ""
         lines.append(f"| {robot} | {family} | {what} (`{key}`) | ≤ {bound:g}{suffix} | {_fmt(value)} | {verdict} |")
     lines.append("")
