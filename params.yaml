@@ -1,5 +1,5 @@
 # ikpipe study parameters (default preset: every family on planar3r, titan2 and wam7 in
-# ~32 minutes on a 2-core machine). Presets: params/thesis.yaml (the thesis' sizes),
+# ~30 minutes on a 2-core machine). Presets: params/thesis.yaml (the thesis' sizes),
 # params/smoke.yaml (tiny, for CI), run as DVC experiments over this file without copying them:
 #   ikpipe preset params/thesis.yaml | xargs -d '\n' dvc exp run --temp
 # Degrees in robot files and here, radians in the code.

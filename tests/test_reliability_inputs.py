@@ -573,14 +573,14 @@ def test_a_model_whose_weight_matrix_has_the_wrong_shape_is_refused_naming_the_a
         (model / name).write_bytes((made / "planar" / "model" / name).read_bytes())
     with np.load(model / "arrays.npz") as npz:
         arrays = {k: npz[k] for k in npz.files}
-    assert arrays["g0.weights.1"].shape == (6, 4)      # hidden=[4]: 4 neurons → 6 J† elements
-    arrays["g0.weights.1"] = np.zeros((6, 3))
+    assert arrays["g0.weights.1"].shape == (3, 4)      # hidden=[4]: 4 neurons → J† column 1's 3 elements
+    arrays["g0.weights.1"] = np.zeros((3, 3))
     np.savez(model / "arrays.npz", **arrays)
     before = run_statuses(store)
     extra = ["--data", made / "planar.h5"] if command == "eval" else []
     result = ikpipe(command, "planar3r", "mlp", "--model", model, "--out", tmp_path / "out", *extra)
     assert_refused(result, 2, f"model folder {model} is damaged", "array g0.weights.1 of arrays.npz",
-                   "(6, 3)", "(6, 4)", "retrain")
+                   "(3, 3)", "(3, 4)", "retrain")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model"] and run_statuses(store) == before
 
 
