@@ -260,6 +260,10 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
         offset, angle = _master_workspace(robot, spec["master_workspace"], f"{where}.master_workspace")
         radius, cone = max(radius or 0.0, offset), max(cone or 0.0, math.degrees(angle))
     radius, cone = _with_margin(spec, radius, "margin", where), _with_margin(spec, cone, "margin_deg", where)
+    for bound, what, given in ((radius, "TCP motion", "radius or margin"), (cone, "rotation", "cone_deg or margin_deg")):
+        if bound == 0:   # only a master workspace that commands no motion leaves a zero bound
+            raise IkpipeError(f"{where}.master_workspace commands no {what}, so the region would hold only the "
+                              f"reference; give {given}, or amplitude_deg that moves the master")
     if cone is not None:
         cone = math.radians(min(cone, 180.0))
     box = spec.get("box")

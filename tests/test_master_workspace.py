@@ -80,6 +80,8 @@ def test_the_bound_is_the_larger_of_the_declared_one_and_the_workspace_plus_the_
     ({"cone_deg": 20.0, "margin": 1.0}, "give radius or master_workspace"),
     ({"radius": 10.0, "margin_deg": 1.0}, "give cone_deg or master_workspace"),
     ({"radius": 10.0, "margin": -1.0}, "margin must be >= 0"),
+    ({"master_workspace": master_spec([0.0] * 7)}, r"commands no TCP motion, .* give radius or margin"),
+    ({"master_workspace": master_spec([0.0] * 7), "margin": 1.0}, r"commands no rotation, .* give cone_deg or margin_deg"),
 ])
 def test_bad_master_workspaces_and_margins_are_refused(spec, message):
     with pytest.raises(IkpipeError, match=message):
