@@ -74,6 +74,7 @@ train:
     # on titan2's task region the validation MSE was 1.5e-7 (J† units) against 5.3e-6 for two
     # networks on columns 1-3 and 4-6 at 120 epochs, for 2.6x the training time
     trainer: lm
+    loss: dls_cost   # errors weighed by what they add to the DLS cost of eq. 2.20 (README: the MLP's loss)
     hidden: [32, 32]
     features: sincos
     group_columns: each
@@ -87,47 +88,38 @@ train:
     regularization: 1.0e-4
     spread_search: true       # by the validation median: MSE is ruled by the few near-singular labels
     spread_metric: median_abs
-    spread_grid: [0.05, 0.07, 0.1, 0.12, 0.15, 0.2]
+    spread_unit: spacing      # spreads in units of the inputs' median nearest-neighbour distance
+    spread_grid: [1.5, 2, 3, 4, 5, 7]
     seed: 0
-    by_robot:
-      titan2: {spread_grid: [0.15, 0.2, 0.3, 0.5]}
-      wam7: {spread_grid: [0.3, 0.5, 0.7]}
   grnn:         # newgrnn with the spread chosen on the validation split
     base_rotation: true
     spread_search: true
     spread_metric: median_abs
-    spread_grid: [0.01, 0.02, 0.03, 0.05, 0.07, 0.1]
+    spread_unit: spacing
+    spread_grid: [0.5, 0.7, 1, 1.4, 2, 3]
     seed: 0
-    by_robot:
-      titan2: {spread_grid: [0.02, 0.03, 0.05, 0.07, 0.1, 0.2]}
-      wam7: {spread_grid: [0.05, 0.07, 0.1, 0.15, 0.2]}
-  anfis:        # beyond the thesis: learn on q2, q3 and rotate exactly (base_rotation), 29 MFs each
-    n_mfs: 29
+  anfis:        # beyond the thesis: learn on q2..qn, rotate exactly (base_rotation), 45 FCM rules (genfis3)
+    # chosen on validation MSE: planar3r 1.4e-7 against 2.3e-6 for a 29-MF grid; titan2 2.9e-7 against
+    # 1.4e-5 for 30 rules, 3 epochs and step 0.01 (README: settings)
+    partition: cluster
+    n_rules: 45
     base_rotation: true
-    epochs: 30
+    epochs: 10
+    step_size: 1.6
+    ridge: 1.0e-6
     seed: 0
-    by_robot:
-      # n_rules, epochs and step_size chosen on validation MSE within ~2x the training time (README):
-      # 2.9e-7 against 1.4e-5 for 30 rules, 3 epochs, step 0.01
-      titan2: {partition: cluster, n_rules: 45, n_mfs: 9, epochs: 10, step_size: 1.6, ridge: 1.0e-6}
-      wam7: {partition: cluster, n_rules: 45, n_mfs: 9, epochs: 10, step_size: 1.6, ridge: 1.0e-6}
   fuzzy_ga:     # GA designs the partition, least squares the rule outputs (README: reconstruction)
     consequents: least_squares
     base_rotation: true
-    mf_bits: 4    # 3…33 MFs per input (the thesis' 2 bits give 3…9): two inputs, up to 1,089 rules
-    population: 20
-    parents: 10
-    generations: 20
+    mf_bits: auto             # from the input count: 2 inputs 3…33 MFs, 4 inputs 3…9, 5 inputs 3 or 5
+    # one input partition for all of a group's J† elements; second-difference smoothing continues the
+    # rule tables linearly into the grid cells the working region leaves empty
+    shared_partition: true
+    smoothing: 1.0e-3
+    population: 16
+    parents: 8
+    generations: 16
     seed: 0
-    by_robot:
-      # one input partition for all 36 J† elements; second-difference smoothing continues the rule
-      # tables linearly into the grid cells the working region leaves empty (validation MSE 2.6e-6
-      # against 0.06 unsmoothed and 0.009 with the characteristic rule base; ~110 s)
-      titan2: {consequents: least_squares, shared_partition: true, smoothing: 1.0e-3, mf_bits: 2,
-               population: 16, parents: 8, generations: 16}
-      # five inputs: 1 bit per MF count (3 or 5 MFs, up to 3,125 rules) keeps the least squares small
-      wam7: {consequents: least_squares, shared_partition: true, smoothing: 1.0e-3, mf_bits: 1,
-             population: 16, parents: 8, generations: 16}
 
 eval:
   modes: [open, closed]

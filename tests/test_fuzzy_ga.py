@@ -10,7 +10,7 @@ import skfuzzy
 from ikpipe.errors import IkpipeError
 from ikpipe.models import get_family, load_model
 from ikpipe.models.fuzzy_ga import (MF_COUNTS, decode, encode, evolve, fitness, infer, least_squares_table,
-                                    memberships, mf_centres, n_bits, rule_table)
+                                    memberships, mf_centres, n_bits, resolve_mf_bits, rule_table)
 
 
 def test_chromosome_length_follows_table_6_2():
@@ -350,3 +350,25 @@ def test_bad_smoothing_and_shared_partition_are_refused(hyper, message):
 def test_smoothing_doubles_the_band_in_the_memory_check():
     with pytest.raises(IkpipeError, match="for 6 inputs with up to 9 MFs need up to 468 GiB"):
         get_family("fuzzy_ga")(consequents="least_squares", smoothing=1e-3).fit(np.zeros((10, 6)), np.zeros((10, 6)))
+
+
+@pytest.mark.parametrize("n_in, bits, rules", [(1, 4, 33), (2, 4, 33 ** 2), (3, 3, 17 ** 3), (4, 2, 9 ** 4),
+                                               (5, 1, 5 ** 5), (6, 1, 5 ** 6)])
+def test_auto_mf_bits_is_the_most_bits_whose_rule_table_fits_the_budget(n_in, bits, rules):
+    """The largest table of b bits has (2^(b+1) + 1)^n_in rules; auto keeps it within 10,000 (up to
+    4 bits) and falls back to 1 bit when even 5 MFs per input exceed it."""
+    assert resolve_mf_bits("auto", n_in) == bits
+    assert (2 ** (bits + 1) + 1) ** n_in == rules
+    assert rules <= 10_000 or bits == 1
+    assert bits == 4 or (2 ** (bits + 2) + 1) ** n_in > 10_000
+
+
+def test_auto_mf_bits_are_stored_resolved_in_the_model():
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, (200, 2))
+    y = np.c_[q[:, 0] * q[:, 1], np.sin(q[:, 0])]
+    model = get_family("fuzzy_ga")(mf_bits="auto", consequents="least_squares", population=4, parents=2,
+                                   generations=2, workers=1).fit(q, y)
+    assert [int(sub["mf_bits"]) for sub in model.submodels_] == [4]
+    with pytest.raises(IkpipeError, match="mf_bits must be an integer 1..6 .* or auto"):
+        get_family("fuzzy_ga")(mf_bits="many").check_hyper()

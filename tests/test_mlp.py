@@ -59,6 +59,42 @@ def test_chunked_jtj_equals_unchunked(sizes):
             assert sse == pytest.approx(float(r @ r), rel=1e-12)
 
 
+@pytest.mark.parametrize("sizes", [[3, 7, 5, 4], [2, 6, 1], [3, 4]])
+def test_gauss_newton_terms_with_an_output_map_are_those_of_the_mapped_jacobian(sizes):
+    """Residual L_n(net(x_n) − t_n): JᵀJ, Jᵀr and SSE against the explicit Jacobian's rows of
+    each sample multiplied by its L_n (K' = K + 2 rows, so L is not square)."""
+    rng = np.random.default_rng(5)
+    w, b = T.nguyen_widrow(sizes, rng)
+    n, k = 57, sizes[-1]
+    x, t = rng.uniform(-1, 1, (n, sizes[0])), rng.uniform(-1, 1, (n, k))
+    maps = rng.normal(size=(n, k + 2, k))
+    y, jac = T.network_jacobian(w, b, x)
+    mapped = np.einsum("nik,nkp->nip", maps, jac.reshape(n, k, -1)).reshape(n * (k + 2), -1)
+    r = np.einsum("nik,nk->ni", maps, y - t).ravel()
+    want_jtj, want_jtr = mapped.T @ mapped, mapped.T @ r
+    for chunk_samples in (1, 8, n):
+        jtj, jtr, sse = T.network_gauss_newton(w, b, x, t, chunk_samples, maps)
+        np.testing.assert_allclose(T.symmetric_from_upper(jtj), want_jtj, rtol=0, atol=1e-12 * np.abs(want_jtj).max())
+        np.testing.assert_allclose(jtr, want_jtr, rtol=0, atol=1e-12 * np.abs(want_jtr).max())
+        assert sse == pytest.approx(float(r @ r), rel=1e-12)
+    assert T.sse_of(T.pack(w, b), sizes, x, t, maps) == pytest.approx(float(r @ r), rel=1e-12)
+
+
+def test_one_lm_step_on_a_linear_network_with_an_output_map_lands_on_the_weighted_lstsq_solution():
+    """No hidden layer: net(x) = Wx + b is linear in θ = [vec W, b], so one Gauss–Newton step
+    minimises Σ‖L_n(Wx_n + b − t_n)‖², the least squares of the rows L_n·[I_K ⊗ x_nᵀ, I_K]."""
+    rng = np.random.default_rng(6)
+    n, n_in, k = 200, 3, 2
+    x, t = rng.uniform(-1, 1, (n, n_in)), rng.normal(size=(n, k))
+    maps = rng.normal(size=(n, k, k))
+    rows = np.stack([np.hstack([np.kron(np.eye(k), xi[None, :]), np.eye(k)]) for xi in x])   # (n, K, P)
+    a = np.einsum("nik,nkp->nip", maps, rows).reshape(n * k, -1)
+    want = np.linalg.lstsq(a, np.einsum("nik,nk->ni", maps, t).ravel(), rcond=None)[0]
+    problem = T.NetworkProblem([n_in, k], x, t, output_map=maps)
+    res = T.levenberg_marquardt(np.zeros(len(want)), problem, T.LMOptions(epochs=1, mu=1e-14))
+    np.testing.assert_allclose(res.theta, want, rtol=0, atol=1e-9)
+
+
 def test_analytic_network_jacobian_equals_central_differences():
     rng = np.random.default_rng(3)
     sizes = [4, 6, 5, 3]
@@ -249,8 +285,36 @@ HIDDEN = r"mlp: hidden must be a non-empty list of positive layer sizes \(or one
     ({"hidden": [[3], [3]]}, "mlp: hidden gives 2 layer lists but there are 1 output groups"),
     ({"hidden": [[3], []]}, HIDDEN + r", got \[\[3\], \[\]\]"),
     ({"trainer": "sgd"}, "mlp: trainer must be one of lm, br, adam, got 'sgd'"),
-    ({"mu": -1.0}, r"mlp: mu must be a positive number, got -1\.0"), ({"mu_inc": 0.5}, "mlp: need mu_dec < 1 < mu_inc")])
+    ({"mu": -1.0}, r"mlp: mu must be a positive number, got -1\.0"), ({"mu_inc": 0.5}, "mlp: need mu_dec < 1 < mu_inc"),
+    ({"loss": "mae"}, "mlp: loss must be one of mse, dls_cost, got 'mae'"),
+    ({"loss": "dls_cost", "trainer": "adam"}, "mlp: loss dls_cost needs trainer lm or br")])
 def test_invalid_hyper_parameters_raise(planar_data, hyper, message):
     robot, q, y = planar_data
     with pytest.raises(IkpipeError, match=message):
         MLP(**hyper).fit(q, y, robot=robot)
+
+
+def test_dls_cost_loss_needs_the_labels_damping(planar_data):
+    robot, q, y = planar_data
+    with pytest.raises(IkpipeError, match="loss dls_cost needs the robot and the labels' damping"):
+        MLP(loss="dls_cost", epochs=1).fit(q, y, robot=robot)
+
+
+def test_dls_cost_loss_lowers_the_excess_dls_cost_the_mse_fit_leaves(planar_data):
+    """Fitted on the same data and budget, the network trained on the DLS cost adds less to the
+    cost ‖ẋ − Jθ̇‖² + λ²‖θ̇‖² (eq. 2.20, summed over unit ẋ along each task row) on fresh
+    configurations than the MSE network; the excess is computed from J and λ directly."""
+    robot, q, y = planar_data
+    damping = 0.1
+    hyper = {"hidden": [8], "epochs": 40, "group_columns": "each", "max_fail": 40}
+    fresh = np.random.default_rng(9).uniform(robot.lower, robot.upper, (400, 3))
+    jac = robot.jacobian(fresh)
+
+    def excess(model):
+        err = model.predict_pinv(fresh) - robot.dls(fresh, damping)      # (N, dof, task)
+        return float(np.sum(np.einsum("nkj,njc->nkc", jac, err) ** 2) + damping ** 2 * np.sum(err ** 2))
+
+    mse = MLP(**hyper).fit(q, y, robot=robot, damping=damping)
+    cost = MLP(**hyper, loss="dls_cost").fit(q, y, robot=robot, damping=damping)
+    assert excess(cost) < 0.7 * excess(mse)
+

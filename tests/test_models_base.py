@@ -10,8 +10,9 @@ from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import Robot, load_robot
 from ikpipe.models import FAMILIES, get_family, load_model
 from ikpipe.models.base import Model
-from ikpipe.models.preprocessing import (check_base_rotation, check_groups, groups_from_columns, mapminmax,
-                                         mapminmax_reverse, minmax_range, output_groups, task_rotation)
+from ikpipe.models.preprocessing import (check_base_rotation, check_groups, dls_cost_metric, group_output_map,
+                                         groups_from_columns, mapminmax, mapminmax_reverse, minmax_range,
+                                         output_groups, self_motion_penalty, task_rotation)
 
 
 class Affine(Model):
@@ -287,3 +288,67 @@ def test_registry_lists_mlp_and_names_known_families_on_error():
     assert FAMILIES["mlp"].family == "mlp"
     with pytest.raises(IkpipeError, match="mlp"):
         get_family("svm")
+
+
+def test_the_dls_cost_metric_is_the_excess_of_eq_2_20_over_the_dls_solution():
+    """For θ̇ = θ̇* + e, ‖ẋ − Jθ̇‖² + λ²‖θ̇‖² − (the same at θ̇*) = eᵀ(JᵀJ + λ²I)e, with θ̇* the DLS
+    solution of eq. 2.24 (solved here from the normal equations 2.23)."""
+    rng = np.random.default_rng(3)
+    jac, xdot, e = rng.normal(size=(5, 3, 4)), rng.normal(size=(5, 3)), rng.normal(size=(5, 4))
+    damping = 0.3
+    best = np.linalg.solve(np.einsum("nki,nkj->nij", jac, jac) + damping ** 2 * np.eye(4),
+                           np.einsum("nki,nk->ni", jac, xdot)[..., None])[..., 0]
+
+    def cost(v):
+        return np.sum((xdot - np.einsum("nki,ni->nk", jac, v)) ** 2, axis=1) + damping ** 2 * np.sum(v ** 2, axis=1)
+
+    metric = dls_cost_metric(jac, damping)
+    np.testing.assert_allclose(cost(best + e) - cost(best), np.einsum("ni,nij,nj->n", e, metric, e), rtol=1e-10)
+
+
+def test_a_groups_output_map_weighs_each_column_by_the_metric_and_columns_apart():
+    """‖L·e‖² of a group mixing whole and partial columns, with the errors in mapminmax units, against
+    Σ over the group's columns of e_cᵀ·M·e_c on the rows the group holds (J† units)."""
+    rng = np.random.default_rng(4)
+    dof, task, n = 3, 2, 6
+    a = rng.normal(size=(n, dof, dof))
+    metric = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(dof)
+    outputs = [0, 1, 3, 5]                       # J†[0, 0], J†[0, 1], J†[1, 1], J†[2, 1]
+    scale = rng.uniform(0.5, 2.0, len(outputs))
+    e_norm = rng.normal(size=(n, len(outputs)))
+    e = e_norm * scale                           # J† units
+    want = np.zeros(n)
+    for c in range(task):
+        held = [(i, o // task) for i, o in enumerate(outputs) if o % task == c]
+        idx, rows = [i for i, _ in held], [r for _, r in held]
+        want += np.einsum("ni,nij,nj->n", e[:, idx], metric[:, rows][:, :, rows], e[:, idx])
+    mapped = np.einsum("nik,nk->ni", group_output_map(metric, outputs, task, scale), e_norm)
+    np.testing.assert_allclose(np.sum(mapped ** 2, axis=1), want, rtol=1e-10)
+
+
+def test_the_dls_cost_metric_is_unchanged_by_a_base_rotation():
+    """JᵀJ at q and at q with q₁ turned: the base rotation is orthogonal on the task rows, so the
+    metric of the regressor labels (learned at q₁ = 0) is that of the data's configurations."""
+    robot = load_robot("titan2")
+    q = np.random.default_rng(5).uniform(robot.lower, robot.upper, (20, robot.dof))
+    turned = q.copy()
+    turned[:, 0] = 0.0
+    np.testing.assert_allclose(dls_cost_metric(robot.jacobian(q), 0.01), dls_cost_metric(robot.jacobian(turned), 0.01),
+                               rtol=0, atol=1e-9)
+
+
+def test_the_self_motion_penalty_charges_null_space_errors_at_the_mean_squared_singular_value():
+    """For a 6 x 7 Jacobian (the WAM's shape): an error along J's null space (J·n = 0, found here by
+    solving J n = 0 with one free component) costs ν‖n‖², ν = Σσᵢ²/6 = ‖J‖²_F/6; an error in J's row
+    space (Jᵀu) costs nothing; a 6 x 6 Jacobian has no penalty at all."""
+    rng = np.random.default_rng(7)
+    jac = rng.normal(size=(3, 6, 7))
+    null = np.concatenate([np.linalg.solve(jac[:, :, :6], -jac[:, :, 6:])[..., 0], np.ones((3, 1))], axis=1)
+    penalty = self_motion_penalty(jac)
+    nu = np.sum(jac ** 2, axis=(1, 2)) / 6
+    np.testing.assert_allclose(np.einsum("ni,nij,nj->n", null, penalty, null), nu * np.sum(null ** 2, axis=1),
+                               rtol=1e-10)
+    row = np.einsum("nki,nk->ni", jac, rng.normal(size=(3, 6)))
+    np.testing.assert_allclose(np.einsum("ni,nij,nj->n", row, penalty, row), 0.0, atol=1e-9)
+    assert not self_motion_penalty(rng.normal(size=(2, 6, 6))).any()
+

@@ -234,3 +234,24 @@ def test_c_export_reproduces_predict(hyper):
     assert f"[{model.fit_info_[0]['neurons']}][" in export.files["k.c"]
     checks = c_export.verify(export, model, robot, n=200)
     assert all(c.max_error < 1e-12 for c in checks)
+
+
+@pytest.mark.parametrize("family", ["rbf", "grnn"])
+def test_spread_unit_spacing_counts_spreads_in_the_inputs_nearest_neighbour_distance(family):
+    """On a lattice of step 0.1 every input's nearest neighbour is 0.1 away: spread 1.5 in spacing
+    units is spread 0.15 in input units, for the one spread and for each grid entry."""
+    axis = np.arange(12) * 0.1
+    q = np.stack(np.meshgrid(axis, axis), axis=-1).reshape(-1, 2)
+    y = np.c_[np.sin(3 * q[:, 0]) * q[:, 1], np.cos(2 * q[:, 1])]
+    qv = np.random.default_rng(8).uniform(0.0, 1.1, (50, 2))
+    relative = get_family(family)(spread=1.5, spread_unit="spacing").fit(q, y)
+    absolute = get_family(family)(spread=0.15).fit(q, y)
+    assert relative.fit_info_[0]["input_spacing"] == pytest.approx(0.1, rel=1e-12)
+    np.testing.assert_allclose(relative.predict(qv), absolute.predict(qv), rtol=1e-9, atol=1e-12)
+    searched = get_family(family)(spread_search=True, spread_grid=[1.0, 1.5], spread_unit="spacing").fit(
+        q, y, val=(qv, absolute.predict(qv)))
+    assert [row["spread"] for row in searched.fit_info_[0]["spread_search"]] == pytest.approx([0.1, 0.15])
+    with pytest.raises(IkpipeError, match="most training inputs repeat"):
+        get_family(family)(spread_unit="spacing").fit(np.repeat(q[:3], 4, axis=0), np.repeat(y[:3], 4, axis=0))
+    with pytest.raises(IkpipeError, match="spread_unit must be one of input, spacing"):
+        get_family(family)(spread_unit="metres").check_hyper()

@@ -333,14 +333,14 @@ def test_the_override_skips_the_bounds(tmp_path, monkeypatch):
     resources.check_memory(1e18, "x", "y")
 
 
-def refused_train(work, monkeypatch, family: str, out: str, setting: str):
-    """``ikpipe train planar3r FAMILY --set SETTING`` into ``work``'s folder / ``out``: the result
+def refused_train(work, monkeypatch, family: str, out: str, *settings: str):
+    """``ikpipe train planar3r FAMILY --set SETTING …`` into ``work``'s folder / ``out``: the result
     (exit 2 asserted, nothing at ``out``, no hidden leftovers) and the store's runs before it."""
     folder, uri = work
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     before = runs(uri)
     result = ikpipe_cli("train", "planar3r", family, "--data", folder / "d.h5", "--out", folder / out,
-                        "--set", setting)
+                        *(a for setting in settings for a in ("--set", setting)))
     assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1
     assert not (folder / out).exists() and hidden_entries(folder, out) == []
     return result, before
@@ -394,7 +394,7 @@ def test_export_verification_and_eval_trajectories_have_bounds(work, monkeypatch
 
 
 def test_bad_input_found_during_the_fit_leaves_no_run_and_no_model(work, monkeypatch):
-    result, before = refused_train(work, monkeypatch, "anfis", "grid", "n_mfs=1000")
+    result, before = refused_train(work, monkeypatch, "anfis", "grid", "partition=grid", "n_mfs=1000")
     assert "rules exceeds max_rules 20000" in result.output
     with sqlite3.connect(work[1][len("sqlite:///"):]) as db:
         active = dict(db.execute("SELECT run_uuid, status FROM runs WHERE lifecycle_stage = 'active'"))

@@ -145,7 +145,8 @@ def test_a_retrain_with_identical_inputs_writes_a_byte_identical_model_folder(fa
     assert runs[0] != runs[1]                      # a new run each time, kept outside the model folder
     if family == "fuzzy_ga":                       # the wall-clock figures stay in train_metrics.json
         groups = json.loads((tmp_path / "first" / "train_metrics.json").read_text())["groups"]
-        assert all("seconds_per_generation" in s for s in groups[0]["systems"])
+        assert groups[0]["seconds_per_generation"] > 0        # the shared partition's GA
+        assert "seconds_per_generation" not in (tmp_path / "first" / "model" / "model.json").read_text()
 
 
 def corrupt(path):

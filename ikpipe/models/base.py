@@ -46,9 +46,9 @@ from ..fileio import ensure_writable_dir
 from ..kinematics import Robot, joint_batch
 from ..region import Region, full_region
 from .persistence import jsonable, join_groups, read_arrays, read_model_json, split_groups, write_model_folder
-from .preprocessing import (FEATURES, apply_base_rotation, check_base_rotation, input_features, mapminmax,
-                            mapminmax_reverse, output_groups, regressor_joints, remove_base_rotation,
-                            scaling_range)
+from .preprocessing import (FEATURES, apply_base_rotation, check_base_rotation, dls_cost_metric,
+                            group_output_map, input_features, mapminmax, mapminmax_reverse, output_groups,
+                            regressor_joints, remove_base_rotation, scaling_range, self_motion_penalty)
 
 COMMON_DEFAULTS: dict[str, Any] = {
     "features": "angles",      # "angles" (thesis §6.2.1), "sincos", or "jacobian" (Figure 5-4)
@@ -137,6 +137,12 @@ class Model:
     def _check_family_hyper(self) -> None:
         """Family hook: raise IkpipeError on invalid family hyper-parameters."""
 
+    def learns_dls_cost(self) -> bool:
+        """Family hook: whether the fit weighs errors by the DLS cost
+        (:func:`~.preprocessing.dls_cost_metric`); then ``_fit_core`` also gets
+        ``output_map = (L_train (N, K, K), L_val or None)``, the group's residual maps."""
+        return False
+
     def resolve_groups(self, dof: int, task_dim: int) -> list[list[int]]:
         """Element groups from ``groups`` / ``group_columns`` (default: one group of all elements)."""
         return output_groups(self.hyper["groups"], self.hyper["group_columns"], dof, task_dim)
@@ -164,14 +170,15 @@ class Model:
 
     # -- fit / predict --------------------------------------------------------------------------------
     def fit(self, q, y, *, val=None, callback: Callback | None = None, robot=None,
-            dataset_hash: str | None = None, region=None) -> "Model":
+            dataset_hash: str | None = None, region=None, damping: float | None = None) -> "Model":
         """Learn J† from ``q (N, dof)`` and ``y (N, dof*task)``; ``val = (q_val, y_val)`` optional.
 
         ``robot`` (a kinematics.Robot) gives the name, task rows and joint kinds; without
         it task_dim = y.shape[1] / dof and all joints count as revolute. ``callback(step,
         metrics)`` receives the family's progress; ``metrics["group"]`` is the group index.
         ``region`` (an :class:`ikpipe.region.Region`, with ``robot``) is where the data were
-        drawn; default the robot's whole joint box.
+        drawn; default the robot's whole joint box. ``damping`` is the labels' λ, which a family
+        whose loss is the DLS cost (:meth:`learns_dls_cost`) needs, with the robot.
         """
         q = np.asarray(q, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
@@ -192,6 +199,9 @@ class Model:
         if not (np.isfinite(q).all() and np.isfinite(y).all()):
             raise IkpipeError("training data contain NaN or infinite values; regenerate the dataset")
         self.check_hyper(dof, len(task), robot)
+        if self.learns_dls_cost() and (robot is None or damping is None):
+            raise IkpipeError(f"{self.family}: loss dls_cost needs the robot and the labels' damping λ; "
+                              "pass robot= and damping=")
         if self.hyper["base_rotation"] and robot is None:
             raise IkpipeError("base_rotation needs the robot (its task rows); pass robot=")
         if not isinstance(self.hyper["drop_invariant_inputs"], bool):
@@ -219,14 +229,22 @@ class Model:
         x_min, x_max = scaling_range(x, self.normalise_inputs)
         xn = mapminmax(x, x_min, x_max)
         xvn = mapminmax(xv, x_min, x_max) if val is not None else None
+        if self.learns_dls_cost():
+            metric = loss_metric(robot, q, damping)
+            metric_val = None if val is None else loss_metric(robot, qv, damping)
         submodels, infos = [], []
         for g, outputs in enumerate(self.groups_):
             yg = y[:, outputs]
             y_min, y_max = scaling_range(yg, self.normalise_outputs)
             vg = None if val is None else (xvn, mapminmax(yv[:, outputs], y_min, y_max))
             cb = None if callback is None else _group_callback(callback, g)
+            extra = {}
+            if self.learns_dls_cost():
+                scale = (y_max - y_min) / 2.0
+                extra["output_map"] = (group_output_map(metric, outputs, len(task), scale),
+                                       None if val is None else group_output_map(metric_val, outputs, len(task), scale))
             state, info = self._fit_core(xn, mapminmax(yg, y_min, y_max), val=vg, callback=cb,
-                                         seed=int(self.hyper["seed"]) + g, group=g)
+                                         seed=int(self.hyper["seed"]) + g, group=g, **extra)
             submodels.append({**state, "x_min": x_min, "x_max": x_max, "y_min": y_min, "y_max": y_max,
                               "outputs": list(outputs)})
             infos.append(info)
@@ -394,6 +412,13 @@ class Model:
 
 STORED_DTYPES = (np.dtype(np.float64), np.dtype(np.int64))
 """The array types a model folder holds (int64: the GA's chromosomes)."""
+
+
+def loss_metric(robot: Robot, q: np.ndarray, damping: float) -> np.ndarray:
+    """The metric ``(N, dof, dof)`` of loss dls_cost at ``q (N, dof)``: the DLS cost's JᵀJ + λ²I plus
+    the self-motion penalty (:func:`~.preprocessing.self_motion_penalty`; none for dof ≤ task rows)."""
+    jac = robot.jacobian(q)
+    return dls_cost_metric(jac, damping) + self_motion_penalty(jac)
 
 
 def _finite(value) -> bool:

@@ -96,6 +96,10 @@ INPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1 + ANGLE_BITS     # 29 (with
 OUTPUT_BITS = 2 + SPACING_BITS + 1 + SPACING_BITS + 1                 # 18 (with MF_BITS)
 _FEW_CORNERS = 4096                # N·2^d up to which interpolation_weights forms all corners at once
 MAX_RULES = 600_000                # the largest rule table a system may have
+AUTO_MAX_RULES, AUTO_MAX_BITS = 10_000, 4
+"""``mf_bits: auto``: the most bits (at most 4: 3…33 MFs) whose largest rule table has at most
+10,000 rules for the system's inputs (2 inputs: 4 bits, 33² rules; 4: 2 bits, 9⁴; 5: 1 bit, 5⁵),
+which keeps a fitness evaluation's least squares to a few thousand unknowns."""
 LEAST_SQUARES_MAX_BYTES = 4 * 2**30   # banded normal equations of the largest possible table
 _SPACING_MAX = 2**SPACING_BITS - 1
 _ANGLES = 2**ANGLE_BITS
@@ -416,6 +420,15 @@ def _evolve_job(job: dict, report):
 
 # -- the model family ----------------------------------------------------------------------------------
 
+def resolve_mf_bits(mf_bits: int | str, n_in: int) -> int:
+    """The bits per MF count for ``n_in`` inputs: ``mf_bits`` itself, or for ``auto`` the most bits
+    up to :data:`AUTO_MAX_BITS` whose largest rule table stays within :data:`AUTO_MAX_RULES` (1 if none)."""
+    if mf_bits != "auto":
+        return int(mf_bits)
+    fitting = [b for b in range(1, AUTO_MAX_BITS + 1) if mf_counts(b)[-1] ** n_in <= AUTO_MAX_RULES]
+    return max(fitting, default=1)
+
+
 @register_family
 class FuzzyGA(Model):
     """GA-designed fuzzy systems, one per J† element (thesis §5.2.2, §6.2.2, Table 6-2).
@@ -423,7 +436,8 @@ class FuzzyGA(Model):
     Hyper-parameters: ``generations`` (thesis: 100), ``population``, ``parents``
     (mating pool size), ``mutation_probability`` (per bit), ``elitism`` (kept best
     individuals, ≥ 1), ``consequents`` "characteristic" (thesis) or "least_squares",
-    ``mf_bits`` (bits per MF count: 2 as the thesis gives 3…9 MFs, 4 gives 3…33);
+    ``mf_bits`` (bits per MF count: 2 as the thesis gives 3…9 MFs, 4 gives 3…33; ``auto``:
+    from the number of inputs, :data:`AUTO_MAX_RULES`);
     with least-squares consequents also ``smoothing`` (weight of the second-difference
     penalty on the rule tables relative to mean(diag AᵀA); 0: none) and
     ``shared_partition`` (one GA and one input partition per output group); ``workers``
@@ -462,8 +476,9 @@ class FuzzyGA(Model):
         if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0 <= p <= 1:
             raise IkpipeError(f"fuzzy_ga: mutation_probability must be in [0, 1], got {p!r}")
         m = h["mf_bits"]
-        if isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= 6:
-            raise IkpipeError(f"fuzzy_ga: mf_bits must be an integer 1..6 (3 to 2^(b+1) + 1 MFs), got {m!r}")
+        if m != "auto" and (isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= 6):
+            raise IkpipeError(f"fuzzy_ga: mf_bits must be an integer 1..6 (3 to 2^(b+1) + 1 MFs) or auto, "
+                              f"got {m!r}")
         if h["consequents"] not in ("characteristic", "least_squares"):
             raise IkpipeError(f"fuzzy_ga: consequents must be characteristic or least_squares, "
                               f"got {h['consequents']!r}")
@@ -484,7 +499,8 @@ class FuzzyGA(Model):
         from threadpoolctl import threadpool_limits
 
         h = self.hyper
-        most, d = mf_counts(h["mf_bits"])[-1], x.shape[1]
+        mf_bits = resolve_mf_bits(h["mf_bits"], x.shape[1])
+        most, d = mf_counts(mf_bits)[-1], x.shape[1]
         if most ** d > MAX_RULES:
             raise IkpipeError(f"fuzzy_ga: {d} inputs with up to {most} MFs each would need up to "
                               f"{most}^{d} rules (limit {MAX_RULES:,}); lower mf_bits, or use "
@@ -503,7 +519,7 @@ class FuzzyGA(Model):
         jobs = [{"x": x, "y": y[:, pick], "generations": h["generations"], "population": h["population"],
                  "parents": h["parents"], "mutation_probability": float(h["mutation_probability"]),
                  "elitism": h["elitism"], "consequents": h["consequents"], "seed": seed * 1000 + cols[0],
-                 "mf_bits": h["mf_bits"], "smoothing": float(h["smoothing"])} for cols, pick in zip(designs, picks)]
+                 "mf_bits": mf_bits, "smoothing": float(h["smoothing"])} for cols, pick in zip(designs, picks)]
 
         def forward(k, generation, metrics):
             # keys s<k>.best_fitness etc.: one curve per system in MLflow (one per group if shared)
@@ -523,7 +539,7 @@ class FuzzyGA(Model):
             for cols, pick, (bits, history, per_gen) in zip(designs, picks, runs):
                 target = y[:, pick]
                 universe = None if shared else output_universe(target)
-                c, table = build_system(decode(bits, x.shape[1], h["mf_bits"]), x, target, universe,
+                c, table = build_system(decode(bits, x.shape[1], mf_bits), x, target, universe,
                                         h["consequents"], float(h["smoothing"]))
                 fit, clock = {"best_fitness": history}, {"seconds_per_generation": per_gen}
                 if shared:
@@ -543,7 +559,7 @@ class FuzzyGA(Model):
                     info.append(entry)
                     timing.append({} if shared else clock)
         state = {"chromosomes": np.stack(chromosomes), "universes": np.array(universes),
-                 "centres": centres, "tables": tables, "mf_bits": h["mf_bits"]}
+                 "centres": centres, "tables": tables, "mf_bits": mf_bits}
         self.fit_timing_.append({**group_timing, "systems": timing})
         return state, {"epochs": h["generations"], **group_info, "systems": info}
 

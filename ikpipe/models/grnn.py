@@ -57,7 +57,7 @@ class GRNN(KernelModel):
     """Generalized regression network q ↦ J† (thesis §4.2.4, §6.3.2).
 
     Hyper-parameters: ``spread`` (default 0.2 as the thesis), ``spread_search`` /
-    ``spread_grid`` / ``spread_metric``, ``input_scaling`` none | minmax. Learned state per group:
+    ``spread_grid`` / ``spread_metric`` / ``spread_unit`` (as rbf), ``input_scaling`` none | minmax. Learned state per group:
     ``centres (Q, n_in)`` (the training inputs), ``targets (Q, n_out)``, ``b``, ``spread``.
     The validation split's fallbacks are ``fit_info_[g]["val_fallbacks"]`` (the training
     samples never fall back: each is a centre at distance 0); :meth:`count_fallbacks`
@@ -72,7 +72,7 @@ class GRNN(KernelModel):
             return {"centres": x.copy(), "targets": y.copy(), "b": kernel_b(spread), "spread": spread}
 
         info: dict = {}
-        spreads = self._spreads(val)
+        spreads = self._spreads(x, val, info)
         if len(spreads) == 1:
             state = fit(spreads[0])
         else:

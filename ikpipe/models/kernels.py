@@ -14,6 +14,12 @@ picks the spread from ``spread_grid`` by the validation-split MSE, or with
 labels (|J†| up to 1/(2λ)) dominate any mean of squares and pull the choice to
 spreads that are poor on every well-conditioned configuration (on planar3r the
 MSE picks 0.05, whose circle J† error is 300× that of the median's 0.12).
+
+With ``spread_unit: spacing`` the spread and the grid count in units of the training
+inputs' median nearest-neighbour distance h (:func:`median_spacing`) rather than in input
+units: a Gaussian's width relative to the sample spacing is what sets both the exact design's
+conditioning and the estimate's smoothness, and h follows the robot's input count, its
+region's size and the number of samples, so one grid serves every robot.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import math
 from collections.abc import Callable, Iterator
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from ..errors import IkpipeError
@@ -36,6 +43,7 @@ blocks that stay in cache ran ~2x faster than 32 MB ones (planar3r grnn, 10,002 
 
 DEFAULT_SPREAD_GRID = (0.05, 0.07, 0.1, 0.14, 0.2, 0.28, 0.4, 0.56, 0.8, 1.0, 1.4, 2.0)
 INPUT_SCALINGS = ("none", "minmax")
+SPREAD_UNITS = ("input", "spacing")
 
 
 class IllConditionedError(IkpipeError):
@@ -72,6 +80,19 @@ def row_blocks(n_rows: int, n_cols: int) -> Iterator[slice]:
     step = max(1, CHUNK_ELEMENTS // max(1, n_cols))
     for start in range(0, n_rows, step):
         yield slice(start, min(start + step, n_rows))
+
+
+def median_spacing(x: np.ndarray) -> float:
+    """Median over the rows of ``x (N, d)`` of the distance to the nearest other row (input units).
+
+    IkpipeError if it is 0 (more than half the inputs repeat), which leaves no spacing to count in.
+    """
+    distance = cKDTree(x).query(x, k=2)[0][:, 1]
+    spacing = float(np.median(distance))
+    if not spacing > 0:
+        raise IkpipeError("spread_unit spacing: most training inputs repeat (median nearest-neighbour "
+                          "distance 0); sample a dataset without duplicates or set spread_unit: input")
+    return spacing
 
 
 # -- spread search -------------------------------------------------------------------------------------
@@ -121,7 +142,7 @@ class KernelModel(Model):
 
     normalise_outputs = False    # affine output maps commute with both output layers
     kernel_defaults = {"spread": 1.0, "spread_search": False, "spread_grid": list(DEFAULT_SPREAD_GRID),
-                       "spread_metric": "mse", "input_scaling": "none"}
+                       "spread_metric": "mse", "spread_unit": "input", "input_scaling": "none"}
 
     @property
     def normalise_inputs(self) -> bool:
@@ -135,6 +156,9 @@ class KernelModel(Model):
         check_positive(self.family, "spread", h["spread"])
         if not isinstance(h["spread_search"], bool):
             raise IkpipeError(f"{self.family}: spread_search must be true or false, got {h['spread_search']!r}")
+        if h["spread_unit"] not in SPREAD_UNITS:
+            raise IkpipeError(f"{self.family}: spread_unit must be one of {', '.join(SPREAD_UNITS)}, "
+                              f"got {h['spread_unit']!r}")
         if h["spread_metric"] not in SPREAD_METRICS:
             raise IkpipeError(f"{self.family}: spread_metric must be one of {', '.join(SPREAD_METRICS)}, "
                               f"got {h['spread_metric']!r}")
@@ -144,14 +168,19 @@ class KernelModel(Model):
         for s in grid:
             check_positive(self.family, "spread_grid entry", s)
 
-    def _spreads(self, val) -> list[float]:
-        """The spreads to try: the grid when searching (needs a validation split), else the one spread."""
+    def _spreads(self, x: np.ndarray, val, info: dict) -> list[float]:
+        """The spreads to try, in input units, for training inputs ``x (N, n_in)``: the grid when
+        searching (needs a validation split), else the one spread; with ``spread_unit: spacing``
+        both are multiples of :func:`median_spacing` (recorded as ``info["input_spacing"]``)."""
+        unit = 1.0
+        if self.hyper["spread_unit"] == "spacing":
+            unit = info["input_spacing"] = median_spacing(x)
         if not self.hyper["spread_search"]:
-            return [float(self.hyper["spread"])]
+            return [unit * float(self.hyper["spread"])]
         if val is None:
             raise IkpipeError(f"{self.family}: spread_search needs a validation split; sample the dataset "
                               "with a non-zero val fraction or set spread_search: false")
-        return [float(s) for s in self.hyper["spread_grid"]]
+        return [unit * float(s) for s in self.hyper["spread_grid"]]
 
     def _search(self, spreads, fit, predict, val):
         """search_spread scoring ``predict(state, x_val)`` against ``val = (x_val, y_val)`` by ``spread_metric``."""

@@ -19,6 +19,7 @@ from . import train_lm
 from .base import Model, register_family
 
 TRAINERS = ("lm", "br", "adam")
+LOSSES = ("mse", "dls_cost")
 TRAINER_MU = {"lm": 1e-3, "br": 5e-3}   # MATLAB trainlm / trainbr defaults
 
 
@@ -34,14 +35,18 @@ class MLP(Model):
     trainer default), ``max_fail`` (validation failures; Adam: patience), ``max_time``
     seconds (None = no limit), ``chunk_rows`` (residual rows = samples × outputs per
     chunk, MATLAB's mem_reduc; None = 2,048 samples), Adam's ``lr`` and ``batch_size``.
-    Performance is the MSE of the normalised outputs, as trainlm on mapminmax'd targets.
+    ``loss``: ``mse``, the MSE of the normalised outputs, as trainlm on mapminmax'd targets;
+    or (LM and BR) ``dls_cost``, each sample's error weighed by what it adds to the DLS cost
+    ‖ẋ − Jθ̇‖² + λ²‖θ̇‖² (thesis eq. 2.20): ‖J·e‖² + λ²‖e‖² per J† column, so that errors the
+    tool's motion does not see (along near-singular directions) cost little; a redundant arm's
+    self-motion error is charged as a typical task error (:func:`.base.loss_metric`).
     """
 
     family = "mlp"
     hyper_defaults = {
         "hidden": [30, 30, 30, 30], "trainer": "lm", "epochs": 1000, "goal": 0.0, "min_grad": 1e-7,
         "mu": None, "mu_dec": 0.1, "mu_inc": 10.0, "mu_max": 1e10, "max_fail": 6, "max_time": None,
-        "chunk_rows": None, "lr": 1e-3, "batch_size": 256,
+        "chunk_rows": None, "lr": 1e-3, "batch_size": 256, "loss": "mse",
     }
 
     @property
@@ -71,6 +76,10 @@ class MLP(Model):
                                   f"list per output group), got {hidden!r}")
         if h["trainer"] not in TRAINERS:
             raise IkpipeError(f"mlp: trainer must be one of {', '.join(TRAINERS)}, got {h['trainer']!r}")
+        if h["loss"] not in LOSSES:
+            raise IkpipeError(f"mlp: loss must be one of {', '.join(LOSSES)}, got {h['loss']!r}")
+        if h["loss"] == "dls_cost" and h["trainer"] == "adam":
+            raise IkpipeError("mlp: loss dls_cost needs trainer lm or br (adam minimises the MSE)")
         _positive_int(h, "epochs")
         _positive_int(h, "max_fail")
         _positive_int(h, "batch_size")
@@ -86,7 +95,10 @@ class MLP(Model):
         if not h["mu_dec"] < 1 < h["mu_inc"]:
             raise IkpipeError("mlp: need mu_dec < 1 < mu_inc")
 
-    def _fit_core(self, x, y, *, val, callback, seed, group):
+    def learns_dls_cost(self) -> bool:
+        return self.hyper["loss"] == "dls_cost"
+
+    def _fit_core(self, x, y, *, val, callback, seed, group, output_map=(None, None)):
         h = self.hyper
         hidden = h["hidden"][group] if _per_group(h["hidden"]) else h["hidden"]
         sizes = train_lm.layer_sizes(x.shape[1], list(hidden), y.shape[1])
@@ -102,8 +114,9 @@ class MLP(Model):
                 mu=TRAINER_MU[h["trainer"]] if h["mu"] is None else float(h["mu"]), mu_dec=h["mu_dec"],
                 mu_inc=h["mu_inc"], mu_max=h["mu_max"], max_fail=h["max_fail"], max_time=max_time,
                 bayes=h["trainer"] == "br")
-            problem = train_lm.NetworkProblem(sizes, x, y, h["chunk_rows"])
-            val_sse = None if val is None else (lambda th: train_lm.sse_of(th, sizes, *val))
+            train_map, val_map = output_map
+            problem = train_lm.NetworkProblem(sizes, x, y, h["chunk_rows"], train_map)
+            val_sse = None if val is None else (lambda th: train_lm.sse_of(th, sizes, *val, val_map))
             res = train_lm.levenberg_marquardt(train_lm.pack(weights, biases), problem, opts, val_sse=val_sse,
                                                n_val=0 if val is None else val[1].size, callback=callback)
         w, b = train_lm.unpack(res.theta, sizes)

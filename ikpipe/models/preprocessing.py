@@ -202,3 +202,49 @@ def input_features(q: np.ndarray, features: str, input_joints: list[int], revolu
         else:
             parts.append(q[:, j])
     return np.stack(parts, axis=1)
+
+
+def dls_cost_metric(jacobian: np.ndarray, damping: float) -> np.ndarray:
+    """JᵀJ + λ²I ``(N, dof, dof)`` from the task Jacobian ``(N, task, dof)`` and λ.
+
+    The DLS joint velocity θ̇* minimises ‖ẋ − Jθ̇‖² + λ²‖θ̇‖² (thesis §2.5.3, eq. 2.20); any other
+    θ̇* + e costs eᵀ(JᵀJ + λ²I)e more. A J† column's error e, for a unit velocity along that task
+    row, is thus weighed by what it adds to the DLS's own cost: its task-space error ‖Je‖²
+    plus λ² times its joint-space size. The metric is unchanged by a base rotation (an orthogonal
+    map of the task rows), so it holds for the regressor labels of base_rotation too.
+    """
+    return np.einsum("nki,nkj->nij", jacobian, jacobian) + damping ** 2 * np.eye(jacobian.shape[2])
+
+
+def self_motion_penalty(jacobian: np.ndarray) -> np.ndarray:
+    """ν·P_N ``(N, dof, dof)``: the projector onto the null space of J ``(N, task, dof)`` (a redundant
+    arm's self-motion; zero when dof ≤ task rows) weighed by ν = tr(JᵀJ)/task, the mean squared
+    singular value of J at the sample.
+
+    The DLS labels have no self-motion component, and eq. 2.20 charges one only λ²: a J† error
+    there leaves the tool in place but drifts the arm along its self-motion, which neither the
+    open nor the closed loop corrects, and a drifted arm tracks with another J. The penalty
+    makes a unit of self-motion error cost what a unit of typical task-space error costs.
+    """
+    n, task, dof = jacobian.shape
+    if dof <= task:
+        return np.zeros((n, dof, dof))
+    _, _, vt = np.linalg.svd(jacobian)          # rows task.. of Vᵀ span the null space
+    null = vt[:, task:, :]
+    nu = np.einsum("nki,nki->n", jacobian, jacobian) / task
+    return nu[:, None, None] * np.einsum("nki,nkj->nij", null, null)
+
+
+def group_output_map(metric: np.ndarray, outputs: list[int], task_dim: int, scale: np.ndarray) -> np.ndarray:
+    """Residual map L ``(N, K, K)`` of one output group, K = len(outputs), such that
+    ‖L·e_n‖² = Σ_columns e_cᵀ·metric·e_c over the group's elements, for an error e_n in the
+    group's mapminmax units (``scale (K,)`` = (y_max − y_min)/2 turns them into J† units).
+
+    ``outputs`` are flattened J† indices r·task + c: two elements interact through
+    ``metric[n, r, r']`` when they share the column c, and not otherwise.
+    """
+    rows, cols = np.divmod(np.asarray(outputs), task_dim)
+    block = metric[:, rows[:, None], rows[None, :]] * (cols[:, None] == cols[None, :])
+    upper = np.linalg.cholesky(block).transpose(0, 2, 1)    # UᵀU = block
+    return upper * scale
+

@@ -196,7 +196,8 @@ class RBF(KernelModel):
 
     Hyper-parameters: ``design`` exact | incremental; ``spread`` (thesis 1.0);
     ``spread_search`` / ``spread_grid`` / ``spread_metric`` mse | median_abs (pick the
-    spread with the lowest validation error); ``input_scaling`` none | minmax; exact: ``regularization`` λ (0 = exact
+    spread with the lowest validation error); ``spread_unit`` input | spacing (spreads in input
+    units or in the inputs' median nearest-neighbour distance); ``input_scaling`` none | minmax; exact: ``regularization`` λ (0 = exact
     interpolation), ``max_condition``; incremental: ``goal`` (training SSE, J†
     units), ``max_neurons``. Learned state per group: ``centres (S, n_in)``,
     ``weights (S, n_out)``, ``bias (n_out,)``, ``b`` (= 0.8326/spread), ``spread``.
@@ -239,7 +240,7 @@ class RBF(KernelModel):
                 info_s = {"sse_history": history, "epochs": len(picks), "stop_reason": reason}
             return {"centres": centres, "weights": weights, "bias": bias, "b": b, "spread": spread, "_info": info_s}
 
-        spreads = self._spreads(val)
+        spreads = self._spreads(x, val, info)
         if len(spreads) == 1:
             state = fit(spreads[0])
         else:

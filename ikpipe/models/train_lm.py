@@ -152,10 +152,13 @@ def _extended_order(sizes: list[int]) -> np.ndarray:
     return np.concatenate(perm)
 
 
-def network_gauss_newton(weights, biases, x: np.ndarray, t: np.ndarray, chunk_samples: int):
+def network_gauss_newton(weights, biases, x: np.ndarray, t: np.ndarray, chunk_samples: int,
+                         output_map: np.ndarray | None = None):
     """JᵀJ, Jᵀr and rᵀr of r = net(x) − t without forming J (module docstring).
 
-    ``x (N, n_in)``, ``t (N, K)``. Returns ``(jtj (P, P) F-ordered, upper blocks filled;
+    ``x (N, n_in)``, ``t (N, K)``; ``output_map (N, K', K)``, if given, makes sample n's
+    residual L_n(net(x_n) − t_n): the error is measured in the metric L_nᵀL_n (backprop is
+    seeded with D_L = L_n instead of I). Returns ``(jtj (P, P) F-ordered, upper blocks filled;
     jtr (P,); sse)`` in :func:`pack` order, equal to :func:`accumulate_gauss_newton` on
     :func:`network_jacobian` up to rounding.
 
@@ -167,6 +170,8 @@ def network_gauss_newton(weights, biases, x: np.ndarray, t: np.ndarray, chunk_sa
     sizes = [x.shape[1]] + [w.shape[0] for w in weights]
     n_layers = len(weights)
     out = n_layers - 1
+    # with an output map the output layer's D_L is no longer I: it takes the general branches
+    identity_out = out if output_map is None else -1
     ext_sizes = [h_out * (h_in + 1) for h_in, h_out in zip(sizes[:-1], sizes[1:])]
     offsets = np.concatenate([[0], np.cumsum(ext_sizes)])
     hidden_pairs = [np.triu_indices(sizes[l + 1]) for l in range(n_layers)]   # (i <= p) of G_n
@@ -179,27 +184,32 @@ def network_gauss_newton(weights, biases, x: np.ndarray, t: np.ndarray, chunk_sa
         y, acts = forward(weights, biases, xs)
         r = y - ts
         n, k = y.shape
+        deltas: list[np.ndarray | None] = [None] * n_layers          # D_l = ∂(L y)/∂z_l (n, K', h_l)
+        if output_map is not None:
+            seed = output_map[lo:lo + chunk_samples]
+            r = np.einsum("nik,nk->ni", seed, r)
+            deltas[out] = seed
         sse += float(np.sum(r * r))
         ext = [np.hstack([a, np.ones((n, 1))]) for a in acts]      # layer inputs with the bias "1"
-        deltas: list[np.ndarray | None] = [None] * n_layers          # D_l = ∂y/∂z_l (n, K, h_l); D_L = I
         if out:
-            d = weights[out][None] * (1.0 - acts[out] ** 2)[:, None, :]
+            w_out = weights[out][None] if output_map is None else seed @ weights[out]
+            d = w_out * (1.0 - acts[out] ** 2)[:, None, :]
             for layer in range(out - 1, -1, -1):
                 deltas[layer] = d
                 if layer:
                     d = (d @ weights[layer]) * (1.0 - acts[layer] ** 2)[:, None, :]
         for l in range(n_layers):
-            g_r = r if l == out else np.einsum("nk,nki->ni", r, deltas[l])
+            g_r = r if l == identity_out else np.einsum("nk,nki->ni", r, deltas[l])
             jtr[offsets[l]:offsets[l + 1]] += (g_r.T @ ext[l]).ravel()
             for m in range(l, n_layers):
-                if l == m == out:
+                if l == m == identity_out:
                     prod = ext[l].T @ ext[l]
                 elif l == m:
                     (i, p), (j, q) = hidden_pairs[l], input_pairs[l]
                     g = (deltas[l].transpose(0, 2, 1) @ deltas[l])[:, i, p]
                     prod = g.T @ (ext[l][:, j] * ext[l][:, q])
                 else:
-                    g = deltas[l].transpose(0, 2, 1) if m == out else deltas[l].transpose(0, 2, 1) @ deltas[m]
+                    g = deltas[l].transpose(0, 2, 1) if m == identity_out else deltas[l].transpose(0, 2, 1) @ deltas[m]
                     a = (ext[l][:, :, None] * ext[m][:, None, :]).reshape(n, -1)
                     prod = g.reshape(n, -1).T @ a
                 if (l, m) in sums:
@@ -210,7 +220,7 @@ def network_gauss_newton(weights, biases, x: np.ndarray, t: np.ndarray, chunk_sa
     jtj = np.zeros((p_total, p_total))
     for (l, m), prod in sums.items():
         h_l, e_l, h_m, e_m = sizes[l + 1], sizes[l] + 1, sizes[m + 1], sizes[m] + 1
-        if l == m == out:
+        if l == m == identity_out:
             block = np.kron(np.eye(h_l), prod)
         elif l == m:
             # K[(i, j), (p, q)] = G[i, p]·A[j, q] from the (i <= p, j <= q) sums
@@ -265,23 +275,28 @@ class NetworkProblem:
     ``chunk_rows``: residual rows (samples × outputs) per chunk; None = CHUNK_SAMPLES samples.
     """
 
-    def __init__(self, sizes: list[int], x: np.ndarray, t: np.ndarray, chunk_rows: int | None = None):
-        self.sizes, self.x, self.t = sizes, x, t
+    def __init__(self, sizes: list[int], x: np.ndarray, t: np.ndarray, chunk_rows: int | None = None,
+                 output_map: np.ndarray | None = None):
+        self.sizes, self.x, self.t, self.output_map = sizes, x, t, output_map
         self.n_par = n_params(sizes)
         self.n_errors = t.size
         self.chunk_samples = CHUNK_SAMPLES if chunk_rows is None else max(1, chunk_rows // t.shape[1])
 
     def terms(self, theta):
         """(JᵀJ upper blocks, Jᵀr, SSE) at ``theta``."""
-        return network_gauss_newton(*unpack(theta, self.sizes), self.x, self.t, self.chunk_samples)
+        return network_gauss_newton(*unpack(theta, self.sizes), self.x, self.t, self.chunk_samples,
+                                    self.output_map)
 
     def sse(self, theta) -> float:
-        return sse_of(theta, self.sizes, self.x, self.t)
+        return sse_of(theta, self.sizes, self.x, self.t, self.output_map)
 
 
-def sse_of(theta, sizes, x, t) -> float:
+def sse_of(theta, sizes, x, t, output_map: np.ndarray | None = None) -> float:
+    """Σ_n ‖L_n(net(x_n) − t_n)‖² (L_n = I without ``output_map (N, K', K)``)."""
     w, b = unpack(theta, sizes)
     r = forward(w, b, x)[0] - t
+    if output_map is not None:
+        r = np.einsum("nik,nk->ni", output_map, r)
     return float(np.sum(r * r))
 
 

@@ -273,7 +273,7 @@ def _trial(config: dict, payload: dict) -> None:
         start = time.perf_counter()
         try:
             model.fit(*xy["train"], val=xy["val"], callback=on_step, robot=robot, dataset_hash=payload["digest"],
-                      region=region)
+                      region=region, damping=payload["damping"])
         except SystemExit:   # how Tune's report ends a trial its scheduler stops: a finished, shorter fit
             run.describe(f"stopped early by Tune's scheduler (ASHA) after {seen['epochs']} epoch(s), validation "
                          f"MSE (normalised) {seen['val']:.4g}")
@@ -492,7 +492,8 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
                                                                        "dataset": str(data)}) as parent:
             payload = {"cpus": cpus_per_trial, "robot_yaml": robot.source_text, "robot_source": str(robot.name),
                        "region": None if region is None else region.to_dict(), "space": space, "hyper": hyper,
-                       "family": family, "xy": xy, "digest": digest, "uri": uri, "parent": parent.record,
+                       "family": family, "xy": xy, "digest": digest, "damping": float(attrs["damping"]), "uri": uri,
+                       "parent": parent.record,
                        "objective": objective, "asha": asha, "suite": suite}
             lines = _progress_callback(trials, space, objective, progress)
             lost = ("FAILED", "its trial ended without a result (worker lost)")

@@ -20,7 +20,7 @@ from ..errors import IkpipeError
 from ..fileio import file_sha256, staged_outputs, write_json_atomic
 from ..kinematics import Robot
 from ..models import Model, get_family
-from ..models.fuzzy_ga import n_bits
+from ..models.fuzzy_ga import n_bits, resolve_mf_bits
 from ..models.train_lm import layer_sizes, n_params
 from ..params import read_params, train_hyper
 from . import to_stderr
@@ -114,7 +114,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
         start = time.perf_counter()
         val = xy["val"] if len(xy["val"][0]) else None
         model.fit(*xy["train"], val=val, callback=on_step, robot=robot, dataset_hash=digest,
-                  region=region)
+                  region=region, damping=float(attrs["damping"]))
         wall = time.perf_counter() - start
         metrics = split_metrics(model, xy)
         infos = model.fit_info_
@@ -152,7 +152,7 @@ def fit_memory_bytes(model: Model, robot: Robot, n_train: int) -> int:
     initial one, int64 genes, counted for a system of one input). 0 for the others."""
     h = model.hyper
     if model.family == "fuzzy_ga":
-        return 2 * 8 * int(h["population"]) * n_bits(1, int(h["mf_bits"]))
+        return 2 * 8 * int(h["population"]) * n_bits(1, resolve_mf_bits(h["mf_bits"], 1))
     if model.family == "rbf":
         q = n_train
         s = min(int(h["max_neurons"]), q) + 1
