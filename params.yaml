@@ -74,7 +74,7 @@ train:
     # on titan2's task region the validation MSE was 1.5e-7 (J† units) against 5.3e-6 for two
     # networks on columns 1-3 and 4-6 at 120 epochs, for 2.6x the training time
     trainer: lm
-    loss: dls_cost   # errors weighed by what they add to the DLS cost of eq. 2.20 (README: the MLP's loss)
+    loss: mse        # the thesis' trainlm; dls_cost weighs errors by the DLS cost (README: the MLP's loss)
     hidden: [32, 32]
     features: sincos
     group_columns: each
