@@ -186,13 +186,13 @@ def network_gauss_newton(weights, biases, x: np.ndarray, t: np.ndarray, chunk_sa
         n, k = y.shape
         deltas: list[np.ndarray | None] = [None] * n_layers          # D_l = ∂(L y)/∂z_l (n, K', h_l)
         if output_map is not None:
-            seed = output_map[lo:lo + chunk_samples]
-            r = np.einsum("nik,nk->ni", seed, r)
-            deltas[out] = seed
+            chunk_map = output_map[lo:lo + chunk_samples]
+            r = np.einsum("nik,nk->ni", chunk_map, r)
+            deltas[out] = chunk_map
         sse += float(np.sum(r * r))
         ext = [np.hstack([a, np.ones((n, 1))]) for a in acts]      # layer inputs with the bias "1"
         if out:
-            w_out = weights[out][None] if output_map is None else seed @ weights[out]
+            w_out = weights[out][None] if output_map is None else chunk_map @ weights[out]
             d = w_out * (1.0 - acts[out] ** 2)[:, None, :]
             for layer in range(out - 1, -1, -1):
                 deltas[layer] = d

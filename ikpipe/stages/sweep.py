@@ -280,8 +280,8 @@ def _trial(config: dict, payload: dict) -> None:
             return
         metrics = {**split_metrics(model, xy), "wall_time_s": time.perf_counter() - start}
         if payload["suite"] is not None:
-            suite_plan, reference, damping = payload["suite"]
-            found, _ = evaluate(robot, model.predict, suite_plan, damping, timing=False, region=region,
+            suite_plan, reference = payload["suite"]
+            found, _ = evaluate(robot, model.predict, suite_plan, payload["damping"], timing=False, region=region,
                                 reference=reference)
             metrics["suite_p95"] = found["suite.open.pos_err_max_p95"]
         run.log_metrics(mlflow_runs.train_summary(metrics))
@@ -294,14 +294,14 @@ def _trial(config: dict, payload: dict) -> None:
 
 def _suite_inputs(robot: Robot, doc: dict, damping: float, region: Region | None, source: str) -> tuple:
     """What a trial needs to score ``suite_p95``: the params' eval plan for ``robot`` reduced to the
-    suite in open loop (no named trajectories), the exact DLS's reference tracks (computed here, once)
-    and λ. IkpipeError when the params give the robot no suite."""
+    suite in open loop (no named trajectories) and the exact DLS's reference tracks (computed here, once).
+    IkpipeError when the params give the robot no suite."""
     full = plan(robot, eval_settings(doc, source), source)
     if full.suite is None:
         raise IkpipeError(f"--objective suite_p95 needs the generalisation suite: {source} gives "
                           f"eval.suite.count 0 for {robot.name}; set a count > 0 or use --objective val_mse")
     suite_plan = EvalPlan(full.settings, ["open"], full.gain, [], full.suite, full.dls_null_space)
-    return suite_plan, dls_reference(robot, suite_plan, damping, region), damping
+    return suite_plan, dls_reference(robot, suite_plan, damping, region)
 
 
 def _progress_callback(total: int, space: dict, objective: str, progress: Callable[[str], None]):
@@ -475,7 +475,8 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
     asha = family == "mlp" and len(model.resolve_groups(robot.dof, robot.task_dim)) == 1
     digest = file_sha256(data)
     region = dataset_region(data, robot.dof)
-    suite = (_suite_inputs(robot, doc, float(attrs["damping"]), region, str(params_path or "params.yaml"))
+    damping = float(attrs["damping"])
+    suite = (_suite_inputs(robot, doc, damping, region, str(params_path or "params.yaml"))
              if objective == "suite_p95" else None)
     settings = {"family": family, "objective": objective, "trials": trials, "seed": seed,
                 "cpus_per_trial": cpus_per_trial, "max_concurrent": max_concurrent, "asha": asha,
@@ -492,7 +493,7 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
                                                                        "dataset": str(data)}) as parent:
             payload = {"cpus": cpus_per_trial, "robot_yaml": robot.source_text, "robot_source": str(robot.name),
                        "region": None if region is None else region.to_dict(), "space": space, "hyper": hyper,
-                       "family": family, "xy": xy, "digest": digest, "damping": float(attrs["damping"]), "uri": uri,
+                       "family": family, "xy": xy, "digest": digest, "damping": damping, "uri": uri,
                        "parent": parent.record,
                        "objective": objective, "asha": asha, "suite": suite}
             lines = _progress_callback(trials, space, objective, progress)
