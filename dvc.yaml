@@ -23,8 +23,8 @@ stages:
         - ikpipe/cli.py
         - ikpipe/interrupts.py
         - ikpipe/errors.py
-        - ikpipe/fileio.py
-        - ikpipe/kinematics.py
+        - ikpipe/fileio
+        - ikpipe/kinematics
         - ikpipe/urdf.py
         - ikpipe/yamlio.py
         - ikpipe/stages/__init__.py
@@ -46,13 +46,14 @@ stages:
         - ikpipe/interrupts.py
         - ikpipe/resources.py
         - ikpipe/errors.py
-        - ikpipe/fileio.py
+        - ikpipe/fileio
         - ikpipe/params.py
-        - ikpipe/kinematics.py
+        - ikpipe/kinematics
         - ikpipe/urdf.py
         - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
+        - ikpipe/sampling.py
         - ikpipe/taskspace.py
         - ikpipe/teleop.py
         - ikpipe/stages/__init__.py
@@ -78,19 +79,20 @@ stages:
       - ikpipe/interrupts.py
       - ikpipe/resources.py
       - ikpipe/errors.py
-      - ikpipe/fileio.py
+      - ikpipe/fileio
       - ikpipe/params.py
-      - ikpipe/kinematics.py
+      - ikpipe/kinematics
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
+      - ikpipe/sampling.py
       - ikpipe/taskspace.py
       - ikpipe/teleop.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/train.py
-      - ikpipe/mlflow_runs.py
+      - ikpipe/mlflow_runs
       - ikpipe/models
     params:
       - train.${item.family}
@@ -123,19 +125,20 @@ stages:
       - ikpipe/interrupts.py
       - ikpipe/resources.py
       - ikpipe/errors.py
-      - ikpipe/fileio.py
+      - ikpipe/fileio
       - ikpipe/params.py
-      - ikpipe/kinematics.py
+      - ikpipe/kinematics
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py
       - ikpipe/dataset.py
+      - ikpipe/sampling.py
       - ikpipe/taskspace.py
       - ikpipe/teleop.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/evaluate.py
-      - ikpipe/mlflow_runs.py
+      - ikpipe/mlflow_runs
       - ikpipe/models
       - ikpipe/evaluation
     params:
@@ -168,19 +171,20 @@ stages:
         - ikpipe/interrupts.py
         - ikpipe/resources.py
         - ikpipe/errors.py
-        - ikpipe/fileio.py
+        - ikpipe/fileio
         - ikpipe/params.py
-        - ikpipe/kinematics.py
+        - ikpipe/kinematics
         - ikpipe/urdf.py
         - ikpipe/yamlio.py
         - ikpipe/region.py
         - ikpipe/dataset.py
+        - ikpipe/sampling.py
         - ikpipe/taskspace.py
         - ikpipe/teleop.py
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/evaluate.py
-        - ikpipe/mlflow_runs.py
+        - ikpipe/mlflow_runs
         - ikpipe/evaluation
       params:
         - eval
@@ -213,20 +217,20 @@ stages:
       - ikpipe/cli.py
       - ikpipe/interrupts.py
       - ikpipe/errors.py
-      - ikpipe/fileio.py
+      - ikpipe/fileio
       - ikpipe/resources.py
       - ikpipe/params.py
-      - ikpipe/kinematics.py
+      - ikpipe/kinematics
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py
-      - ikpipe/dataset.py
+      - ikpipe/sampling.py
       - ikpipe/taskspace.py
       - ikpipe/teleop.py
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/export.py
-      - ikpipe/mlflow_runs.py
+      - ikpipe/mlflow_runs
       - ikpipe/models
       - ikpipe/export/__init__.py
       - ikpipe/export/verify.py
@@ -252,20 +256,19 @@ stages:
         - ikpipe/cli.py
         - ikpipe/interrupts.py
         - ikpipe/errors.py
-        - ikpipe/fileio.py
-        - ikpipe/resources.py
+        - ikpipe/fileio
         - ikpipe/params.py
-        - ikpipe/kinematics.py
+        - ikpipe/kinematics
         - ikpipe/urdf.py
         - ikpipe/yamlio.py
         - ikpipe/region.py
-        - ikpipe/dataset.py
+        - ikpipe/sampling.py
         - ikpipe/taskspace.py
         - ikpipe/teleop.py
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/export.py
-        - ikpipe/mlflow_runs.py
+        - ikpipe/mlflow_runs
         - ikpipe/export/__init__.py
         - ikpipe/export/verify.py
         - ikpipe/export/cbuild.py
@@ -279,15 +282,15 @@ stages:
     cmd: ikpipe report --data-root data --thesis-setup runs/thesis --out reports --mlflow
     deps:
       - data
-      - runs/thesis   # the evaluations of a params/thesis.yaml run, committed (README: the thesis' setup)
+      - runs/thesis   # the evaluations of a params/thesis.yaml run, committed (docs/results.md: the thesis at its own setup)
       - ikpipe/__init__.py
       - ikpipe/cli.py
       - ikpipe/interrupts.py
-      - ikpipe/mlflow_runs.py
+      - ikpipe/mlflow_runs
       - ikpipe/resources.py
       - ikpipe/errors.py
-      - ikpipe/fileio.py
-      - ikpipe/kinematics.py
+      - ikpipe/fileio
+      - ikpipe/kinematics
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
       - ikpipe/region.py

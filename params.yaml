@@ -18,7 +18,7 @@ urdf_robots: {}
 # is the working region the dataset is drawn from and the models are trusted in
 # (ikpipe/region.py; degrees, the robot's length unit), defined from the task, not from any
 # evaluation path. A region is reached from its reference (method: task) unless it says
-# method: rejection, as planar3r's does: its joint box picks the branch (README: Working regions).
+# method: rejection, as planar3r's does: its joint box picks the branch (docs/robots.md: Working regions).
 sample:
   # The planar arm's task: the thesis' circle (r = 0.3 m) and rectangle start at the home pose,
   # so they stay within 0.6 m of its TCP; the region is that reach plus a 0.2 m margin, on the
@@ -74,7 +74,7 @@ train:
     # on titan2's task region the validation MSE was 1.5e-7 (J† units) against 5.3e-6 for two
     # networks on columns 1-3 and 4-6 at 120 epochs, for 2.6x the training time
     trainer: lm
-    loss: mse        # the thesis' trainlm; dls_cost weighs errors by the DLS cost (README: the MLP's loss)
+    loss: mse        # the thesis' trainlm; dls_cost weighs errors by the DLS cost (docs/families.md: the MLP's loss)
     hidden: [32, 32]
     features: sincos
     group_columns: each
@@ -100,7 +100,7 @@ train:
     seed: 0
   anfis:        # beyond the thesis: learn on q2..qn, rotate exactly (base_rotation), 45 FCM rules (genfis3)
     # chosen on validation MSE: planar3r 1.4e-7 against 2.3e-6 for a 29-MF grid; titan2 2.9e-7 against
-    # 1.4e-5 for 30 rules, 3 epochs and step 0.01 (README: settings)
+    # 1.4e-5 for 30 rules, 3 epochs and step 0.01 (docs/families.md)
     partition: cluster
     n_rules: 45
     base_rotation: true
@@ -108,7 +108,7 @@ train:
     step_size: 1.6
     ridge: 1.0e-6
     seed: 0
-  fuzzy_ga:     # GA designs the partition, least squares the rule outputs (README: reconstruction)
+  fuzzy_ga:     # GA designs the partition, least squares the rule outputs (docs/families.md: the GA reconstruction)
     consequents: least_squares
     base_rotation: true
     mf_bits: auto             # from the input count: 2 inputs 3…33 MFs, 4 inputs 3…9, 5 inputs 3 or 5
@@ -125,7 +125,7 @@ eval:
   modes: [open, closed]
   closed_loop_gain: 10.0
   # The DLS reference is the minimum-norm solution (the thesis); k > 0 adds the joint-limit null-space
-  # term (I - J†J)(-k grad H) (rad²/s; README: redundant arms), which only a redundant arm's self-motion feels.
+  # term (I - J†J)(-k grad H) (rad²/s; docs/evaluation.md: the DLS of a redundant arm), which only a redundant arm's self-motion feels.
   dls_null_space_gain: 0.0
   timing_repeats: 5
   timing_steps: 200      # per repeat, spread along the path: medians of 5 × 200 calls

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,9 +34,11 @@ import numpy as np
 from ikpipe.export import c as c_export
 from ikpipe.export import dls_c
 from ikpipe.export.cbuild import CFLAGS, build, run_harness
-from ikpipe.export.thesis import thesis_titan_mlp
 from ikpipe.export.verify import check, configurations
 from ikpipe.kinematics import load_robot
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))   # the thesis network is a test helper
+from thesis_titan import thesis_titan_mlp  # noqa: E402
 
 FAST = ("-std=c99", "-O3", "-march=native", "-ffast-math", "-Wall", "-Wextra", "-Werror", "-pedantic")
 FAST_TOLERANCE = 1e-8

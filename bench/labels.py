@@ -4,7 +4,7 @@
 Times ikpipe's vectorised path on 10⁶ configurations and, in the same run,
 roboticstoolbox-python's fastest path (its compiled ETS ``jacob0`` and ``eval``
 per configuration, plus a numpy DLS) on a subset; then the dataset rows chunk by chunk
-(``ikpipe.dataset.label``), the singular values of J that ``read_split`` derives on request
+(``ikpipe.sampling.label``), the singular values of J that ``read_split`` derives on request
 (for information: the file does not store them), and ``ikpipe.dataset.sample`` writing a real HDF5 file of the 10⁶ configurations
 (full joint box, no region) into ``--dir``; and, for information, ``sample`` in
 params.yaml's titan2 working region (rejection sampling). Prints one table with
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ikpipe import dataset
+from ikpipe import dataset, sampling
 from ikpipe.kinematics import load_robot, singular_values
 from ikpipe.params import read_params
 from ikpipe.region import region_from_spec
@@ -112,9 +112,9 @@ def main() -> None:
         np.testing.assert_allclose(label(q_rtb[:200], args.damping), robot.dls(q_rtb[:200], args.damping), atol=1e-8)
         rows.append((RTB, args.n_rtb, *best_of(max(1, args.repeats - 1), lambda: label(q_rtb, args.damping))))
 
-    chunks = [q[lo:lo + dataset.WRITE_CHUNK] for lo in range(0, args.n, dataset.WRITE_CHUNK)]
-    rows.append(("ikpipe dataset rows (dataset.label), chunk by chunk", args.n,
-                 *best_of(args.repeats, lambda: [dataset.label(robot, c, args.damping) for c in chunks])))
+    chunks = [q[lo:lo + sampling.WRITE_CHUNK] for lo in range(0, args.n, sampling.WRITE_CHUNK)]
+    rows.append(("ikpipe dataset rows (sampling.label), chunk by chunk", args.n,
+                 *best_of(args.repeats, lambda: [sampling.label(robot, c, args.damping) for c in chunks])))
     jacobians = [robot.jacobian(c) for c in chunks]
     rows.append(("σ(J) on reading (not stored), chunk by chunk", args.n,
                  *best_of(args.repeats, lambda: [singular_values(j) for j in jacobians])))

@@ -27,8 +27,8 @@ import numpy as np
 
 from ikpipe.dataset import read_split, sample
 from ikpipe.kinematics import load_robot
+from ikpipe.models import train_adam
 from ikpipe.models import train_lm as T
-from ikpipe.models.mlp import MLP
 
 HIDDEN = [30, 30, 30, 30]
 
@@ -83,7 +83,7 @@ def bench_iter(n: int, iters: int) -> None:
     per_iter = np.diff([0.0, *stamps])[1:]     # the first includes the initial JᵀJ
     median = statistics.median(per_iter)
     floor = min(floors.values())
-    print(f"\n| quantity | seconds |\n|---|---|")
+    print("\n| quantity | seconds |\n|---|---|")
     for name, sec in floors.items():
         print(f"| floor: {name} (full J, one call) | {sec:.2f} |")
     print(f"| chunked explicit analytic J + dsyrk JᵀJ + Jᵀe (one pass) | {explicit_s:.2f} |")
@@ -133,7 +133,7 @@ def bench_race(n: int, budgets: list[float], seed: int, trainers: list[str]) -> 
 
         wall0, cpu0 = time.perf_counter(), time.process_time()
         if trainer == "adam":
-            res = T.train_adam(weights, biases, *norm["train"], T.AdamOptions(
+            res = train_adam.train_adam(weights, biases, *norm["train"], train_adam.AdamOptions(
                 epochs=10**9, max_fail=10**9, max_time=horizon, clock=time.process_time),
                 val=norm["val"], seed=seed, on_best=on_best)
         else:

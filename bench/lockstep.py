@@ -85,7 +85,7 @@ def main() -> None:
 
 
 def _anfis_predict(model, robot) -> None:
-    from ikpipe.models.anfis import ClusterPremise, system_predict
+    from ikpipe.models.anfis_system import ClusterPremise, system_predict
 
     rng = np.random.default_rng(0)
     print("| ANFIS predict rows | per system (ms) | all systems at once (ms) | ratio |\n|---|---|---|---|")

@@ -1,6 +1,6 @@
 """Per-call time of the exact DLS in Python, one configuration per call (thesis Table 6-4's Python
 columns): the per-configuration path that ``Robot.dls`` takes for batches of at most
-``kinematics.SMALL_BATCH`` configurations, beside the vectorised structure-of-arrays path forced
+``ikpipe.kinematics.robot.SMALL_BATCH`` configurations, beside the vectorised structure-of-arrays path forced
 for the same single configurations, in the same run; and the largest difference between the two.
 
 Usage: python bench/per_call.py [--calls 2000]
@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from ikpipe import kinematics
+from ikpipe.kinematics import robot as kinematics
 from ikpipe.kinematics import load_robot
 
 DAMPING = 0.01

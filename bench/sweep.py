@@ -57,7 +57,7 @@ def main() -> None:
                       f"{result['best']['spread']}, val_mse {result['score']:.6g}", flush=True)
         finally:
             ray.shutdown()
-    print(f"\n| trials at once | trials | wall (s) | speed-up |\n|---|---|---|---|")
+    print("\n| trials at once | trials | wall (s) | speed-up |\n|---|---|---|---|")
     for concurrent, wall in walls.items():
         print(f"| {concurrent} | {args.trials} | {wall:.1f} | {walls[1] / wall:.2f}x |")
 

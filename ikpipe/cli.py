@@ -431,7 +431,7 @@ def promote_command(
 def sweep_command(
     robot: RobotArgument,
     family: Annotated[str, typer.Argument(help="Model family (mlp, rbf, grnn, anfis, fuzzy_ga).")],
-    space: Annotated[Path, typer.Option("--space", help="Search space YAML: hyper-parameter → {kind: choice|grid|uniform|loguniform|int, ...} or a fixed value (README: Sweeps).")],
+    space: Annotated[Path, typer.Option("--space", help="Search space YAML: hyper-parameter → {kind: choice|grid|uniform|loguniform|int, ...} or a fixed value (docs/pipeline.md: Sweeps).")],
     trials: Annotated[int | None, typer.Option("--trials", help="Number of trials (a grid-only space: its size, the default).")] = None,
     data: Annotated[Path | None, typer.Option("--data", help="Dataset HDF5 file from `ikpipe sample` (default data/ROBOT/dataset.h5).")] = None,
     params: ParamsOption = None,

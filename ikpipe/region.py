@@ -61,7 +61,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .errors import IkpipeError
-from .kinematics import Robot, _number, load_robot
+from .kinematics import Robot, load_robot, number_field
 from .taskspace import redundancy
 from .teleop import unit_factor, workspace_bounds
 
@@ -229,7 +229,7 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
                 continue
             if not (isinstance(entry, list) and len(entry) == 2):
                 raise IkpipeError(f"{where}.joints_deg[{i}] must be [min, max] or null, got {entry!r}")
-            lo, hi = (_to_internal(_number(v, f"{where}.joints_deg[{i}]"), joint.revolute) for v in entry)
+            lo, hi = (_to_internal(number_field(v, f"{where}.joints_deg[{i}]"), joint.revolute) for v in entry)
             if not lo < hi:
                 raise IkpipeError(f"{where}.joints_deg[{i}]: the minimum must be below the maximum")
             if not joint.continuous and (lo < joint.lower - 1e-12 or hi > joint.upper + 1e-12):
@@ -241,16 +241,16 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
         ref = spec["reference_deg"]
         if not isinstance(ref, list) or len(ref) != robot.dof:
             raise IkpipeError(f"{where}.reference_deg must list {robot.dof} joint values")
-        reference = np.array([_to_internal(_number(v, f"{where}.reference_deg[{i}]"), j.revolute)
+        reference = np.array([_to_internal(number_field(v, f"{where}.reference_deg[{i}]"), j.revolute)
                               for i, (v, j) in enumerate(zip(ref, robot.joints))])
     radius = spec.get("radius")
     if radius is not None:
-        radius = _number(radius, f"{where}.radius")
+        radius = number_field(radius, f"{where}.radius")
         if radius <= 0:
             raise IkpipeError(f"{where}.radius must be > 0 ({robot.length_unit}), got {radius}")
     cone = spec.get("cone_deg")
     if cone is not None:
-        cone = _number(cone, f"{where}.cone_deg")
+        cone = number_field(cone, f"{where}.cone_deg")
         if not 0 < cone <= 180:
             raise IkpipeError(f"{where}.cone_deg must be in (0, 180], got {cone}")
     if spec.get("master_workspace") is not None:
@@ -277,7 +277,7 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
                               f"reference TCP ({robot.length_unit}), each lo <= hi")
     min_sigma = spec.get("min_sigma")
     if min_sigma is not None:
-        min_sigma = _number(min_sigma, f"{where}.min_sigma")
+        min_sigma = number_field(min_sigma, f"{where}.min_sigma")
         if min_sigma < 0:
             raise IkpipeError(f"{where}.min_sigma must be >= 0, got {min_sigma}")
     method = spec.get("method", "task")
@@ -311,15 +311,15 @@ def _master_workspace(robot: Robot, spec, where: str) -> tuple[float, float]:
     amplitude = spec["amplitude_deg"]
     if not isinstance(amplitude, list) or len(amplitude) != master.dof:
         raise IkpipeError(f"{where}.amplitude_deg must list {master.dof} values, one per {master.name} joint")
-    amplitude = np.array([_to_internal(_number(v, f"{where}.amplitude_deg[{i}]", 360.0, "deg"), joint.revolute)
+    amplitude = np.array([_to_internal(number_field(v, f"{where}.amplitude_deg[{i}]", 360.0, "deg"), joint.revolute)
                           for i, (v, joint) in enumerate(zip(amplitude, master.joints))])
-    scale = _number(spec["motion_scale"], f"{where}.motion_scale")
+    scale = number_field(spec["motion_scale"], f"{where}.motion_scale")
     if scale <= 0:
         raise IkpipeError(f"{where}.motion_scale must be > 0, got {spec['motion_scale']!r}")
     angles = spec["base_rotation_deg"]
     if not isinstance(angles, list) or len(angles) != 3:
         raise IkpipeError(f"{where}.base_rotation_deg must list three angles (x, y, z), got {angles!r}")
-    angles = [_number(v, f"{where}.base_rotation_deg[{i}]", 360.0, "deg") for i, v in enumerate(angles)]
+    angles = [number_field(v, f"{where}.base_rotation_deg[{i}]", 360.0, "deg") for i, v in enumerate(angles)]
     rotation = Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
     return workspace_bounds(master, amplitude, scale * unit_factor(master, robot), rotation)
 
@@ -328,7 +328,7 @@ def _with_margin(spec, bound: float | None, key: str, where: str) -> float | Non
     """``bound`` grown by the spec's margin ``key`` (>= 0); a margin needs a bound to grow."""
     if spec.get(key) is None:
         return bound
-    margin = _number(spec[key], f"{where}.{key}")
+    margin = number_field(spec[key], f"{where}.{key}")
     if margin < 0:
         raise IkpipeError(f"{where}.{key} must be >= 0, got {spec[key]!r}")
     if bound is None:
@@ -338,7 +338,7 @@ def _with_margin(spec, bound: float | None, key: str, where: str) -> float | Non
 
 
 def _bounded(value, where: str, most: float) -> float:
-    number = _number(value, where)
+    number = number_field(value, where)
     if not 0 <= number <= most:
         raise IkpipeError(f"{where} must be from 0 to {most:g} deg, got {value!r}")
     return number

@@ -6,9 +6,9 @@ import pytest
 import skfuzzy
 
 from ikpipe.models import get_family, load_model
-from ikpipe.models.anfis import (ClusterPremise, GridPremise, cluster_premise, design_matrix, genfis1_trimf,
-                                 lse_consequents, rule_outputs, step_size_change, train_system, trimf,
-                                 trimf_grad)
+from ikpipe.models.anfis import step_size_change, train_system
+from ikpipe.models.anfis_system import (ClusterPremise, GridPremise, cluster_premise, design_matrix, genfis1_trimf,
+                                        lse_consequents, rule_outputs, trimf, trimf_grad)
 
 
 def _dense_grid_wbar(x, params, n_mfs):

@@ -143,13 +143,17 @@ def parse_cmd(cmd: str) -> tuple[str, dict[str, str], dict[str, str]]:
 # -- the code path of a command: functions reached by name, and the imports inside them ---------
 
 class Source:
-    """One module's top-level functions and classes ("units") and its module-level import bindings."""
+    """One module's top-level functions, classes and assigned names ("units": a registry such as
+    ``EXPORTERS = {"c": _c, ...}`` reaches what it maps to) and its module-level import bindings."""
 
     def __init__(self, name: str, path: Path):
         self.name, self.path = name, path
         tree = ast.parse(path.read_text(encoding="utf-8"))
         self.units: dict[str, ast.AST] = {node.name: node for node in tree.body if isinstance(
             node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
+        for node in tree.body:
+            if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+                self.units.setdefault(node.targets[0].id, node)
         self.bindings: dict[str, tuple[str, str | None]] = {}
         for node in _imports_outside_defs(tree):
             self.bindings.update(bindings(path, node))
@@ -383,8 +387,8 @@ def test_every_stage_runs_the_cli_and_names_its_stage_module():
 
 # -- 2. the import graph -------------------------------------------------------------------------
 
-LIBRARY = ["kinematics.py", "region.py", "dataset.py", "models", "evaluation", "export", "fileio.py", "errors.py",
-           "params.py"]
+LIBRARY = ["kinematics", "region.py", "sampling.py", "dataset.py", "models", "evaluation", "export", "fileio",
+           "errors.py", "search_space.py", "params.py"]
 ABOVE_THE_LIBRARY = ("ikpipe.stages", "ikpipe.cli", "ikpipe.mlflow_runs", "mlflow")
 ABOVE_THE_CORE = ("ikpipe.params",)
 """Only the stages read the parameters: the library below params never imports it."""

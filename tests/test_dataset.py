@@ -9,9 +9,16 @@ import numpy as np
 import pytest
 
 import ikpipe.dataset as ds
+from ikpipe import sampling
 from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import load_robot
 from ikpipe.region import region_from_spec
+
+
+def set_write_chunk(monkeypatch, rows: int) -> None:
+    """Configurations per write step, in the dataset writer and in the streams that feed it."""
+    monkeypatch.setattr(ds, "WRITE_CHUNK", rows)
+    monkeypatch.setattr(sampling, "WRITE_CHUNK", rows)
 
 
 def test_schema_attributes_and_split_sizes(tmp_path):
@@ -70,7 +77,7 @@ def test_chunked_writes_give_the_same_bytes_as_one_chunk(tmp_path, monkeypatch):
     robot = load_robot("titan2")
     for sampler in ("uniform", "sobol"):
         whole = ds.sample(robot, tmp_path / "whole.h5", n=2500, sampler=sampler).read_bytes()
-        monkeypatch.setattr(ds, "WRITE_CHUNK", 97)
+        set_write_chunk(monkeypatch, 97)
         chunked = ds.sample(robot, tmp_path / "chunked.h5", n=2500, sampler=sampler).read_bytes()
         monkeypatch.undo()
         assert whole == chunked
@@ -103,7 +110,7 @@ def test_an_interrupted_rewrite_keeps_the_previous_file(tmp_path):
 
 
 def test_progress_reaches_n(tmp_path, monkeypatch):
-    monkeypatch.setattr(ds, "WRITE_CHUNK", 100)
+    set_write_chunk(monkeypatch, 100)
     seen = []
     ds.sample(load_robot("planar3r"), tmp_path / "p.h5", n=1000, progress=lambda d, t: seen.append((d, t)))
     assert seen[-1] == (1000, 1000) and len(seen) >= 10
@@ -164,7 +171,7 @@ def test_labelling_ahead_on_threads_gives_the_serial_bytes(tmp_path, monkeypatch
     counts and so the file must be those of labelling each chunk in turn in one thread."""
     robot = load_robot(robot_name)
     working = None if region is None else region_from_spec(robot, region)
-    monkeypatch.setattr(ds, "WRITE_CHUNK", chunk)
+    set_write_chunk(monkeypatch, chunk)
     args = {"n": 30_000, "seed": 5, "region": working}
     pooled = ds.sample(robot, tmp_path / "pooled.h5", **args).read_bytes()
     monkeypatch.setattr(ds, "ThreadPoolExecutor", lambda *a, **k: SerialExecutor())
@@ -177,7 +184,7 @@ def test_labelling_ahead_on_threads_gives_the_serial_bytes(tmp_path, monkeypatch
 
 def test_the_stored_arrays_are_the_one_thread_labels_of_the_seeded_stream(tmp_path, monkeypatch):
     robot = load_robot("titan2")
-    monkeypatch.setattr(ds, "WRITE_CHUNK", 1_000)   # many chunks in flight at once
+    set_write_chunk(monkeypatch, 1_000)   # many chunks in flight at once
     path = ds.sample(robot, tmp_path / "t.h5", n=12_000, seed=7, split=(0.5, 0.25, 0.25))
     unit = np.random.default_rng(7).random((12_000 - 2, robot.dof))
     q = np.concatenate([robot.lower[None], robot.upper[None], robot.lower + unit * (robot.upper - robot.lower)])
@@ -204,7 +211,7 @@ def test_a_failing_write_is_raised_once_the_pool_has_stopped_and_leaves_nothing(
             raise OSError(errno.ENOSPC, "No space left on device")
         real(self, key, value)
 
-    monkeypatch.setattr(ds, "WRITE_CHUNK", 2_000)
+    set_write_chunk(monkeypatch, 2_000)
     monkeypatch.setattr(h5py.Dataset, "__setitem__", fail_third_chunk)
     with pytest.raises(IkpipeError, match=r"not enough space to write .*t\.h5 \(No space left on device"):
         ds.sample(load_robot("titan2"), tmp_path / "t.h5", n=40_000)
@@ -212,7 +219,7 @@ def test_a_failing_write_is_raised_once_the_pool_has_stopped_and_leaves_nothing(
 
 
 def test_an_error_while_labelling_on_the_pool_reaches_the_caller_and_leaves_nothing(tmp_path, monkeypatch):
-    real, calls = ds.label, []
+    real, calls = sampling.label, []
 
     def fail_fourth_chunk(robot, q, damping):
         calls.append(len(q))
@@ -220,16 +227,16 @@ def test_an_error_while_labelling_on_the_pool_reaches_the_caller_and_leaves_noth
             raise IkpipeError("labelling failed")
         return real(robot, q, damping)
 
-    monkeypatch.setattr(ds, "WRITE_CHUNK", 2_000)
-    monkeypatch.setattr(ds, "label", fail_fourth_chunk)
+    set_write_chunk(monkeypatch, 2_000)
+    monkeypatch.setattr(sampling, "label", fail_fourth_chunk)
     with pytest.raises(IkpipeError, match="^labelling failed$"):
         ds.sample(load_robot("titan2"), tmp_path / "t.h5", n=40_000)
     assert list(tmp_path.iterdir()) == [] and _label_threads() == []
-    assert len(calls) <= 4 + ds.LOOKAHEAD   # labelled at most LOOKAHEAD chunks ahead, the rest never drawn
+    assert len(calls) <= 4 + sampling.LOOKAHEAD   # labelled at most LOOKAHEAD chunks ahead, the rest never drawn
 
 
 def test_an_interrupt_stops_the_labelling_threads(tmp_path, monkeypatch):
-    monkeypatch.setattr(ds, "WRITE_CHUNK", 2_000)
+    set_write_chunk(monkeypatch, 2_000)
 
     def interrupt(done, total):
         raise KeyboardInterrupt

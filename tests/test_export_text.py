@@ -11,7 +11,7 @@ import pytest
 from test_models_base import flipped_titan_text
 
 from ikpipe.export import export_model, text
-from ikpipe.export.thesis import TITAN_BIASES, TITAN_WEIGHTS, thesis_titan_mlp
+from thesis_titan import TITAN_BIASES, TITAN_WEIGHTS, thesis_titan_mlp
 from ikpipe.kinematics import load_robot
 from ikpipe.models import get_family
 

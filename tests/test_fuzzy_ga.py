@@ -9,8 +9,8 @@ import skfuzzy
 
 from ikpipe.errors import IkpipeError
 from ikpipe.models import get_family, load_model
-from ikpipe.models.fuzzy_ga import (MF_COUNTS, decode, encode, evolve, fitness, infer, least_squares_table,
-                                    memberships, mf_centres, n_bits, resolve_mf_bits, rule_table)
+from ikpipe.models.fuzzy_ga import MF_COUNTS, decode, encode, evolve, n_bits, resolve_mf_bits
+from ikpipe.models.fuzzy_system import fitness, infer, least_squares_table, memberships, mf_centres, rule_table
 
 
 def test_chromosome_length_follows_table_6_2():

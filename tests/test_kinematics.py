@@ -159,7 +159,7 @@ def test_single_configuration_and_bad_shapes():
 
 def test_chunked_and_threaded_evaluation_is_exact(monkeypatch):
     """Results must not depend on the chunk size or thread count (DVC byte-identity)."""
-    import ikpipe.kinematics as kin
+    import ikpipe.kinematics.soa as kin
 
     robot = load_robot("titan2")
     q = random_q(robot, 5000, seed=10)

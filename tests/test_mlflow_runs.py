@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from conftest import STUDY_TRAJECTORIES, trajectories
 from ikpipe import __version__, mlflow_runs
+from ikpipe.mlflow_runs.store import check_form
 from ikpipe.cli import app
 from ikpipe.errors import IkpipeError
 
@@ -97,11 +98,14 @@ def test_an_interrupted_run_is_marked_killed_and_records_its_process(uri, tmp_pa
     assert got.info.status == "KILLED" and got.data.tags["ikpipe.pid"] == str(os.getpid())
 
 
-@pytest.mark.parametrize("good", ["sqlite:////abs/mlflow.db", "http://localhost:5000", "https://mlflow.example.org",
-                                  "postgresql+psycopg2://u:p@db/mlflow", "mysql://db/m", "databricks"])
-def test_the_accepted_tracking_uris_pass_the_form_check(good, monkeypatch):
-    monkeypatch.setenv("MLFLOW_TRACKING_URI", good)
-    mlflow_runs._check_form(good)
+@pytest.mark.parametrize("good, near_miss", [
+    ("sqlite:////abs/mlflow.db", "sqlite://abs/mlflow.db"), ("http://localhost:5000", "http://"),
+    ("https://mlflow.example.org", "https:///mlflow"), ("postgresql+psycopg2://u:p@db/mlflow", "postgres://u:p@db/m"),
+    ("mysql://db/m", "mysq://db/m"), ("databricks", "databrick")])
+def test_the_accepted_tracking_uris_pass_the_form_check_and_their_near_misses_do_not(good, near_miss):
+    check_form(good)
+    with pytest.raises(IkpipeError, match=f"MLFLOW_TRACKING_URI={re.escape(repr(near_miss))} is not a tracking store"):
+        check_form(near_miss)
 
 
 @pytest.mark.parametrize("bad", ["nonsense://x", "mlflow.db", "sqlite://relative.db", "http://", "file:///tmp/mlruns"])
@@ -125,13 +129,15 @@ def test_flatten_params_truncates_long_values():
     assert len(flat["a.b"]) == mlflow_runs.MAX_PARAM_CHARS and flat["c"] == "null" and flat["d"] == "true"
 
 
-def test_mlflow_runs_is_the_only_module_importing_mlflow_and_only_stages_import_it():
-    root = Path(mlflow_runs.__file__).parent
-    sources = {str(p.relative_to(root)): p.read_text() for p in root.rglob("*.py")}
+def test_mlflow_runs_is_the_only_package_importing_mlflow_and_only_stages_import_it():
+    package = Path(mlflow_runs.__file__).parent
+    root = package.parent
+    sources = {p.relative_to(root).as_posix(): p.read_text() for p in root.rglob("*.py")}
     importers = sorted(name for name, text in sources.items()
                        if re.search(r"^\s*(import|from) mlflow(\.|\s|$)", text, re.MULTILINE))
-    assert importers == ["mlflow_runs.py"]
-    users = sorted(name for name, text in sources.items() if "mlflow_runs" in text and name != "mlflow_runs.py")
+    assert importers and all(name.startswith("mlflow_runs/") for name in importers), importers
+    users = sorted(name for name, text in sources.items()
+                   if "mlflow_runs" in text and not name.startswith("mlflow_runs/"))
     assert users and all(name.startswith("stages/") for name in users), users
 
 

@@ -7,6 +7,7 @@ import pytest
 from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import load_robot
 from ikpipe.models import load_model
+from ikpipe.models import train_adam
 from ikpipe.models import train_lm as T
 from ikpipe.models.mlp import MLP
 
@@ -174,8 +175,8 @@ def test_on_best_sees_every_new_best_validation_and_max_time_uses_the_given_cloc
     t = np.sin(x[:, :1] * 2)
     w, bias = T.nguyen_widrow([2, 6, 1], np.random.default_rng(0))
     adam_bests = []
-    res = T.train_adam(w, bias, x, t, T.AdamOptions(epochs=30, batch_size=16, max_fail=10**6), val=(x, t),
-                       on_best=lambda epoch, th: adam_bests.append((epoch, th.copy())))
+    res = train_adam.train_adam(w, bias, x, t, train_adam.AdamOptions(epochs=30, batch_size=16, max_fail=10**6),
+                                val=(x, t), on_best=lambda epoch, th: adam_bests.append((epoch, th.copy())))
     assert adam_bests[-1][0] == res.best_epoch
     np.testing.assert_array_equal(adam_bests[-1][1], res.theta)
 

@@ -2,6 +2,7 @@
 after `dvc repro` on params/smoke.yaml; deselected from the ordinary suite)."""
 
 import json
+import math
 import os
 import subprocess
 from pathlib import Path
@@ -31,8 +32,10 @@ def test_dvc_exp_show_lists_every_robot_family_metric():
             path = f"data/{robot}/{family}/eval/metrics.json"
             assert path in metrics, f"{path} missing from dvc exp show"
             values = metrics[path]["data"]
+            # DVC reports what the stage wrote, every metric of it, not a stale or partial copy
+            assert values == json.loads((ROOT / path).read_text()), f"dvc exp show differs from {path}"
             key = f"{FIRST_TRAJECTORY[robot]}.open.pos_err_max"
-            assert isinstance(values[key], float) and values[key] >= 0
+            assert 0 < values[key] < math.inf
 
 
 def test_mlflow_holds_one_run_per_robot_family_with_eval_metrics_and_plots():

@@ -2,7 +2,6 @@
 that turn params.yaml into a preset file, checked by applying them with DVC's own override code."""
 
 import json
-import shutil
 
 import pytest
 import yaml

@@ -859,11 +859,11 @@ def test_a_file_longer_than_its_stat_says_is_read_only_to_its_limit():
 
 
 def test_a_model_json_above_the_limit_is_refused_before_it_is_parsed(made, tmp_path, store, monkeypatch):
-    from ikpipe import fileio
+    from ikpipe.fileio import bounded
 
     model = made / "planar" / "model"
     size = (model / "model.json").stat().st_size
-    monkeypatch.setattr(fileio, "MAX_JSON_BYTES", size - 1)
+    monkeypatch.setattr(bounded, "MAX_JSON_BYTES", size - 1)
     runs = run_count(store)
     result = ikpipe("export", "planar3r", "mlp", "--model", model, "--format", "text", "--out", tmp_path / "out")
     assert_refused(result, 2, f"model file {model / 'model.json'}: {size:,} bytes, more than the {size - 1:,} "
@@ -872,12 +872,12 @@ def test_a_model_json_above_the_limit_is_refused_before_it_is_parsed(made, tmp_p
 
 
 def test_a_metrics_json_above_the_limit_is_refused_by_report(tmp_path, monkeypatch):
-    from ikpipe import fileio
+    from ikpipe.fileio import bounded
 
     evaluation = tmp_path / "root" / "planar3r" / "mlp" / "eval"
     evaluation.mkdir(parents=True)
     (evaluation / "metrics.json").write_text(json.dumps({"circle.open.pos_err_max": 0.01}) + " " * 5000)
-    monkeypatch.setattr(fileio, "MAX_JSON_BYTES", 4096)
+    monkeypatch.setattr(bounded, "MAX_JSON_BYTES", 4096)
     result = ikpipe("report", "--data-root", tmp_path / "root", "--out", tmp_path / "reports")
     size = (evaluation / "metrics.json").stat().st_size
     assert_refused(result, 2, f"evaluation {evaluation / 'metrics.json'}: {size:,} bytes, more than the 4,096 allowed")

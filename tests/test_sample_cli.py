@@ -48,7 +48,7 @@ def test_unknown_robot_lists_the_known_ones(tmp_path):
 
 
 MALFORMED = {
-    "missing field": (f"name: a\ntask: [x]\njoints:\n  - {{type: revolute, a: 1, alpha_deg: 0, min_deg: -1, max_deg: 1}}\n",
+    "missing field": ("name: a\ntask: [x]\njoints:\n  - {type: revolute, a: 1, alpha_deg: 0, min_deg: -1, max_deg: 1}\n",
                       "missing field 'd'"),
     "min not below max": ("name: a\ntask: [x]\njoints:\n  - {type: revolute, a: 1, alpha_deg: 0, d: 0, min_deg: 5, max_deg: 5}\n",
                           "minimum must be below the maximum"),

@@ -15,7 +15,7 @@ from ikpipe.cli import app
 from ikpipe.dataset import sample
 from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import load_robot
-from ikpipe.stages.sweep import Dimension, best_params, check_space, grid_size, parse_space, trial_values, tune_space
+from ikpipe.search_space import Dimension, best_params, check_space, grid_size, parse_space, trial_values, tune_space
 
 runner = CliRunner()
 PLANAR = load_robot("planar3r")

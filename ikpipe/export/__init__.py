@@ -40,44 +40,56 @@ def _finish(folder: Path, fmt: str, paths: list[Path], checks, extra: dict) -> d
     return report
 
 
+def _text(model, robot, folder: Path, n_verify: int, seed: int, prefix: str, onnx_dtype: str) -> tuple:
+    from . import text
+    files = text.build(model)
+    checks = text.verify(files, model, robot, n_verify, seed)
+    return text.write(files, ensure_writable_dir(folder)), checks, {}
+
+
+def _c(model, robot, folder: Path, n_verify: int, seed: int, prefix: str, onnx_dtype: str) -> tuple:
+    from . import c
+    from .cbuild import CFLAGS, compiler_version
+    export = c.generate(model, prefix)
+    checks = c.verify(export, model, robot, n_verify, seed)
+    paths = export.write(ensure_writable_dir(folder))
+    return paths, checks, {"cflags": " ".join(CFLAGS), "compiler": compiler_version()}
+
+
+def _onnx(model, robot, folder: Path, n_verify: int, seed: int, prefix: str, onnx_dtype: str) -> tuple:
+    from . import onnx as onnx_export
+    data = onnx_export.build(model, onnx_dtype)
+    checks = onnx_export.verify(data, model, robot, n_verify, seed, onnx_dtype)
+    with atomic_output(ensure_writable_dir(folder) / onnx_export.FILE) as tmp:
+        tmp.write_bytes(data)
+    return [folder / onnx_export.FILE], checks, {"opset": onnx_export.OPSET, "dtype": onnx_dtype}
+
+
+EXPORTERS = {"text": _text, "c": _c, "onnx": _onnx}
+"""Format → exporter ``(model, robot, folder, n_verify, seed, prefix, onnx_dtype) -> (paths, checks,
+extra)``: it builds the artifacts, verifies them against ``model.predict`` and only then writes
+them into ``folder``; ``extra`` goes into the verification report."""
+
+
 def export_model(model, robot, formats, out, *, n_verify: int = N_VERIFY, seed: int = 0, prefix: str = "ikpipe",
                  onnx_dtype: str = "float32") -> dict[str, dict]:
     """Export ``model`` (trained for ``robot``: the caller checks) in ``formats`` under ``out/<format>/``.
 
     Every artifact is built and verified in memory or a temporary folder first and
     written only once it reproduces ``model.predict`` (VerificationError otherwise,
-    nothing written for that format). Returns ``{format: verification report}``.
+    nothing written for that format; :data:`EXPORTERS`). Returns ``{format: verification report}``.
     """
+    unknown = [fmt for fmt in formats if fmt not in EXPORTERS]
+    if unknown:
+        raise IkpipeError(f"unknown export format {unknown[0]!r}; choose from {', '.join(FORMATS)}")
     if "onnx" in formats:   # refused before the other formats' verification work, not after it
         from . import onnx as onnx_export
         onnx_export.check_supported(model)
     out = ensure_writable_dir(Path(out))
     reports = {}
     for fmt in formats:
-        folder = out / fmt
-        if fmt == "text":
-            from . import text
-            files = text.build(model)
-            checks = text.verify(files, model, robot, n_verify, seed)
-            ensure_writable_dir(folder)
-            paths, extra = text.write(files, folder), {}
-        elif fmt == "c":
-            from . import c
-            from .cbuild import CFLAGS, compiler_version
-            export = c.generate(model, prefix)
-            checks = c.verify(export, model, robot, n_verify, seed)
-            paths = export.write(ensure_writable_dir(folder))
-            extra = {"cflags": " ".join(CFLAGS), "compiler": compiler_version()}
-        elif fmt == "onnx":
-            from . import onnx as onnx_export
-            data = onnx_export.build(model, onnx_dtype)
-            checks = onnx_export.verify(data, model, robot, n_verify, seed, onnx_dtype)
-            with atomic_output(ensure_writable_dir(folder) / onnx_export.FILE) as tmp:
-                tmp.write_bytes(data)
-            paths, extra = [folder / onnx_export.FILE], {"opset": onnx_export.OPSET, "dtype": onnx_dtype}
-        else:
-            raise IkpipeError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
-        reports[fmt] = _finish(folder, fmt, paths, checks, {"seed": seed, **extra})
+        paths, checks, extra = EXPORTERS[fmt](model, robot, out / fmt, n_verify, seed, prefix, onnx_dtype)
+        reports[fmt] = _finish(out / fmt, fmt, paths, checks, {"seed": seed, **extra})
     return reports
 
 

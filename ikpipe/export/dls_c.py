@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kinematics import Robot, _folded_cos_sin, check_damping, singular_values
+from ..kinematics import Robot, check_damping, folded_cos_sin, singular_values
 from ..region import Region
 from .cbuild import EXACT_STATUS, CExport, c_double, check_prefix, header, interface_source, run_harness
 from .verify import (C_TOLERANCE, N_VERIFY, Check, check, configurations, pinv_element_name, status_check,
@@ -155,10 +155,10 @@ def _chain(robot: Robot, prog: Program):
             ct, st = prog.call(f"c{k}", "cos", arg), prog.call(f"s{k}", "sin", arg)
             d = const(joint.d)
         else:
-            ct, st = (const(v) for v in _folded_cos_sin(joint.theta))
+            ct, st = (const(v) for v in folded_cos_sin(joint.theta))
             d = Sym(expr=f"q[{i}]") if not joint.offset else prog.let(
                 f"d{k}", add(Sym(expr=f"q[{i}]"), const(joint.offset)))
-        ca, sa = (const(v) for v in _folded_cos_sin(joint.alpha))
+        ca, sa = (const(v) for v in folded_cos_sin(joint.alpha))
         prev = rot[i]
         x_prev, y_prev, z_prev = ([prev[r][c] for r in range(3)] for c in range(3))
         # Same operation order as Robot._chain_soa: R_prev · Rz(θ) · Rx(α) column by column.
@@ -276,7 +276,7 @@ def region_status_c(robot: Robot, region: Region, name: str, up: str) -> tuple[s
 
 
 def _cholesky_solve(prog: Program, gram, rhs) -> list[list[Sym]]:
-    """Solve G X = B (G k×k SPD, lower triangle; B k×r) as kinematics._cholesky_solve_soa does."""
+    """Solve G X = B (G k×k SPD, lower triangle; B k×r) as kinematics.soa.cholesky_solve_soa does."""
     k, r = len(gram), len(rhs[0])
     low = [[None] * k for _ in range(k)]
     inv = [None] * k

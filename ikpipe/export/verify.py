@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..dataset import JointSampler
+from ..sampling import JointSampler
 from ..kinematics import Robot
 from ..region import OUTSIDE_JOINT_BOX, OUTSIDE_TASK_REGION
 

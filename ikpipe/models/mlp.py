@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from ..errors import IkpipeError
-from . import train_lm
+from . import train_adam, train_lm
 from .base import Model, register_family
 
 TRAINERS = ("lm", "br", "adam")
@@ -105,7 +105,7 @@ class MLP(Model):
         weights, biases = train_lm.nguyen_widrow(sizes, np.random.default_rng(seed))
         max_time = math.inf if h["max_time"] is None else float(h["max_time"])
         if h["trainer"] == "adam":
-            res = train_lm.train_adam(weights, biases, x, y, train_lm.AdamOptions(
+            res = train_adam.train_adam(weights, biases, x, y, train_adam.AdamOptions(
                 epochs=h["epochs"], lr=h["lr"], batch_size=h["batch_size"], max_fail=h["max_fail"],
                 max_time=max_time, goal=h["goal"]), val=val, seed=seed, callback=callback)
         else:

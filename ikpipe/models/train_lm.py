@@ -1,5 +1,5 @@
-"""Trainers for the tansig/purelin MLP: Levenberg–Marquardt (MATLAB trainlm),
-Bayesian regularisation (trainbr, Foresee–Hagan) and an Adam baseline.
+"""Trainers for the tansig/purelin MLP: Levenberg–Marquardt (MATLAB trainlm) and
+Bayesian regularisation (trainbr, Foresee–Hagan); the Adam baseline is :mod:`.train_adam`.
 
 Thesis §4.2.2 eq. 4.4: Δx = −[μI + JᵀJ]⁻¹ Jᵀe. JᵀJ and Jᵀe are accumulated over
 sample chunks (MATLAB's mem_reduc, thesis §6.3.1) so memory stays bounded at any N.
@@ -16,8 +16,7 @@ remains the reference the tests and the benchmark's floor use.
 Layout: a network is ``weights = [W_1 (h1, n_in), …, W_L (n_out, h_{L-1})]`` and
 ``biases = [b_1 (h1,), …, b_L (n_out,)]``; the parameter vector is
 [vec(W_1), b_1, vec(W_2), b_2, …] with W row-major. Residual rows are ordered
-sample-major: row n·n_out + k is output k of sample n. Everything is float64
-except Adam, which runs in float32 (it says so in its info).
+sample-major: row n·n_out + k is output k of sample n. Everything is float64.
 """
 
 from __future__ import annotations
@@ -428,85 +427,3 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
     else:
         best_epoch, train_mse = epoch, sse / n
     return LMResult(theta, epoch, reason, best_epoch, train_mse, vmse, gamma, history)
-
-
-# -- Adam baseline ------------------------------------------------------------------------------------
-
-@dataclass
-class AdamOptions:
-    epochs: int = 1000
-    lr: float = 1e-3
-    batch_size: int = 256
-    max_fail: int = 50
-    max_time: float = math.inf
-    goal: float = 0.0
-    clock: Callable[[], float] = time.perf_counter   # for max_time and the "time" metric
-
-
-def train_adam(weights, biases, x, t, opts: AdamOptions, *, val=None, seed: int = 0, callback=None,
-               on_best=None) -> LMResult:
-    """Minibatch Adam on the MSE in float32 (torch); same stops as LM where they apply.
-
-    ``max_fail`` counts epochs without a new best validation MSE (patience); the
-    best-validation parameters are returned; ``on_best(epoch, θ)`` sees each of them.
-    """
-    import torch
-
-    torch.manual_seed(seed)
-    params = [torch.tensor(a, dtype=torch.float32, requires_grad=True) for wb in zip(weights, biases) for a in wb]
-    xt, tt = torch.tensor(x, dtype=torch.float32), torch.tensor(t, dtype=torch.float32)
-    xv, tv = (None, None) if val is None else (torch.tensor(val[0], dtype=torch.float32),
-                                               torch.tensor(val[1], dtype=torch.float32))
-    optim = torch.optim.Adam(params, lr=opts.lr)
-    gen = torch.Generator().manual_seed(seed)
-
-    def net(inp):
-        h = inp
-        for i in range(0, len(params) - 2, 2):
-            h = torch.tanh(h @ params[i].T + params[i + 1])
-        return h @ params[-2].T + params[-1]
-
-    def snapshot():
-        return [p.detach().double().numpy().copy() for p in params]
-
-    start = opts.clock()
-    best = (math.inf, snapshot(), 0)
-    fails, epoch, reason, history = 0, 0, "epochs", []
-    while epoch < opts.epochs:
-        if opts.clock() - start >= opts.max_time:
-            reason = "max_time"
-            break
-        for idx in torch.randperm(len(xt), generator=gen).split(opts.batch_size):
-            optim.zero_grad()
-            loss = torch.mean((net(xt[idx]) - tt[idx]) ** 2)
-            loss.backward()
-            optim.step()
-        epoch += 1
-        with torch.no_grad():
-            mse = float(torch.mean((net(xt) - tt) ** 2))
-            metrics = {"epoch": epoch, "train_mse": mse, "time": opts.clock() - start}
-            score = mse
-            if xv is not None:
-                score = metrics["val_mse"] = float(torch.mean((net(xv) - tv) ** 2))
-        if score < best[0]:
-            best, fails = (score, snapshot(), epoch), 0
-            if on_best:
-                flat = best[1]
-                on_best(epoch, pack(flat[0::2], flat[1::2]))
-        else:
-            fails += 1
-        history.append(metrics)
-        if callback:
-            callback(epoch, metrics)
-        if mse <= opts.goal:
-            reason = "goal"
-            break
-        if fails >= opts.max_fail:
-            reason = "max_fail"
-            break
-    flat = best[1]
-    theta = pack(flat[0::2], flat[1::2])
-    sizes = [weights[0].shape[1]] + [w.shape[0] for w in weights]
-    train_mse = sse_of(theta, sizes, x, t) / t.size
-    val_mse = None if val is None else sse_of(theta, sizes, *val) / val[1].size
-    return LMResult(theta, epoch, reason, best[2], train_mse, val_mse, None, history)

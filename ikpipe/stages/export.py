@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .. import mlflow_runs
-from ..dataset import check_seed
+from ..sampling import check_seed
 from ..errors import IkpipeError
 from ..export import FORMATS, export_dls, export_model, parse_formats
 from ..export.verify import MAX_VERIFY

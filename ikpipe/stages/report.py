@@ -440,7 +440,7 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
     if thesis_setup_root is not None:
         if not Path(thesis_setup_root).is_dir():
             raise IkpipeError(f"--thesis-setup {thesis_setup_root} is not a folder; give the data root of a run of "
-                              "params/thesis.yaml (README: the thesis' setup), or leave the option out")
+                              "params/thesis.yaml (docs/results.md: the thesis at its own setup), or leave the option out")
         setup = (Path(thesis_setup_root).as_posix(), collect(thesis_setup_root))
     out_dir = Path(out_dir)
     marks = {"report.md": "report", "summary.json": "report summary", "families.png": "figure"}

@@ -1,6 +1,6 @@
 """The thesis' Titan II network architecture as an mlp model (one LM epoch, i.e.
-practically untrained), for counting its weights and timing its export (thesis
-§6.4.2, Figures 6-17/6-18, Appendix E).
+practically untrained), for counting its weights and timing its export: a helper of
+tests/ and bench/, not of the pipeline (thesis §6.4.2, Figures 6-17/6-18, Appendix E).
 
 Group 1 (J† columns 1-3, 18 outputs): 6→18→18→18→18, three tansig hidden layers
 of 18 — the ``pmW[0..3]`` of Appendix E's loader; groups 2-4 (columns 4, 5, 6):
@@ -10,10 +10,10 @@ of 18 — the ``pmW[0..3]`` of Appendix E's loader; groups 2-4 (columns 4, 5, 6)
 
 from __future__ import annotations
 
-from .. import DEFAULT_DAMPING
-from ..kinematics import Robot
-from ..models import get_family
-from .verify import configurations
+from ikpipe import DEFAULT_DAMPING
+from ikpipe.export.verify import configurations
+from ikpipe.kinematics import Robot
+from ikpipe.models import get_family
 
 TITAN_GROUP_COLUMNS = [[1, 2, 3], [4], [5], [6]]
 TITAN_HIDDEN = [[18, 18, 18], [30, 30, 30, 30], [30, 30, 30, 30], [30, 30, 30, 30]]

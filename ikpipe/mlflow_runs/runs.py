@@ -1,0 +1,462 @@
+"""Runs of a robot's experiment: one per robot × family (train creates it, eval and export resume it from
+``OUT/mlflow_run.json``), the DLS reference's and the report's; what each shows (headline metrics,
+description, artifacts, the MLflow Model as a pyfunc logged from code) and how each ends (FINISHED,
+FAILED, KILLED; a dead process's RUNNING runs marked FAILED)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__, interrupts
+from ..errors import IkpipeError
+from ..fileio import host_name, load_json_bounded, process_alive, write_json_atomic
+from ..interrupts import raise_if_interrupted
+from .store import (RunUnavailable, check_driver, check_form, check_reachable, check_writable_folder,
+                    full_disk_refused, git_commit, in_scratch, mlflow_environment, scratch_folder, sqlite_path,
+                    store_client, tracking_uri)
+from .summaries import (eval_note, eval_summary, headline_metric, is_number, train_note, train_summary, trajectory_names,
+                        unit_suffix)
+
+
+RUN_FILE = "mlflow_run.json"
+
+
+MAX_PARAM_CHARS = 6000
+
+
+EXPERIMENT_KIND = "custom_model_development"
+"""The ``mlflow.experimentKind`` tag of ikpipe's experiments: MLflow's UI opens them on the model-training
+view (runs table, charts, logged models) instead of the GenAI view (traces)."""
+
+
+def robot_experiment(client, name: str, uri: str) -> str:
+    exp = client.get_experiment_by_name(name)
+    if exp is not None:
+        if exp.lifecycle_stage != "active":
+            client.restore_experiment(exp.experiment_id)
+        if "mlflow.experimentKind" not in exp.tags:   # a kind chosen in the UI is kept
+            client.set_experiment_tag(exp.experiment_id, "mlflow.experimentKind", EXPERIMENT_KIND)
+        return exp.experiment_id
+    # An SQLite store's experiments keep their artifacts in the proxied store of MLflow's tracking server,
+    # a location relative to the server's --artifacts-destination: copying or moving the project (database
+    # and mlartifacts/ together) keeps them readable, where an absolute file:// location would not.
+    # A tracking server gives its own default (its proxied store when it serves artifacts).
+    location = f"mlflow-artifacts:/{name}" if sqlite_path(uri) is not None else None
+    note = (f"Learned inverse kinematics of {name}: one run per model family (ikpipe train, eval, export) and "
+            "one for the exact DLS reference (family dls). Sort the runs by the suite's open-loop p95 position "
+            "error, suite_open_pos_err_max_p95 in the robot's length unit (e.g. _m, _inch), as the saved view "
+            "ikpipe does; each run's description holds its result.")   # no <...>: the UI renders it as markup
+    return client.create_experiment(name, artifact_location=location, tags={
+        "mlflow.experimentKind": EXPERIMENT_KIND, "mlflow.note.content": note})
+
+
+RUNS_VIEW = "ikpipe"
+"""The key of the runs-table view ikpipe keeps in each experiment: the MLflow UI opens it at
+``#/experiments/<id>/runs?viewStateShareKey=ikpipe`` (MLflow's shared views, an experiment tag)."""
+
+
+def runs_view(length_unit: str, trajectories: list[str]) -> dict:
+    """The runs-table view of an experiment whose robot measures lengths in ``length_unit``: sorted by
+    :func:`headline_metric` (best first) with the headline metrics as columns: the suite's p95 open and
+    closed loop and their ratios to the DLS, the largest open and closed-loop error on each of the
+    named ``trajectories``, µs per step and the test error. In the form of MLflow's shared view state
+    (search facets and UI state in one JSON object; columns named ``metrics.`<name>```)."""
+    unit = unit_suffix(length_unit)
+    names = [headline_metric(length_unit), "suite_open_pos_err_max_p95_ratio_to_dls",
+             f"suite_closed_pos_err_max_p95_{unit}", "suite_closed_pos_err_max_p95_ratio_to_dls",
+             *(f"{name}_{loop}_pos_err_max_{unit}" for name in trajectories for loop in ("open", "closed")),
+             "step_time_us", "step_time_ratio_to_dls", "test_mse_label_units"]
+    columns = ["attributes.`Models`", *(f"metrics.`{name}`" for name in names)]
+    return {"orderByKey": f"metrics.`{names[0]}`", "orderByAsc": True, "selectedColumns": columns,
+            "columnOrder": columns,   # wide enough (pixels) for each metric's name in full
+            "columnWidths": {f"metrics.`{name}`": 6 * len(name) + 40 for name in names}}
+
+
+def flatten_params(params: dict, prefix: str = "") -> dict[str, str]:
+    """Nested dict → flat ``{"a.b": "value"}``; lists as JSON; long values truncated (MLflow limit)."""
+    flat = {}
+    for key, value in params.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(flatten_params(value, f"{name}."))
+        else:
+            text = json.dumps(value) if isinstance(value, (list, tuple, bool)) or value is None else str(value)
+            flat[name] = text[:MAX_PARAM_CHARS]
+    return flat
+
+
+class ModelRun:
+    """Handle on an MLflow run: ``run_id``, and logging that goes straight to the tracking store.
+    ``record`` is what :meth:`save_id` writes (the run id, its experiment and family)."""
+
+    def __init__(self, client, run_id: str, record: dict | None = None):
+        self.client, self.run_id = client, run_id
+        self.record = record or {"run_id": run_id}
+
+    def save_id(self, folder) -> Path:
+        """Write ``folder/mlflow_run.json`` (give the folder that holds ``model/``); returns its path."""
+        path = Path(folder) / RUN_FILE
+        write_json_atomic(path, self.record)
+        return path
+
+    def log_metrics(self, metrics: dict, step: int | None = None) -> None:
+        """Log finite numeric ``metrics`` (others skipped) at ``step``."""
+        from mlflow.entities import Metric
+
+        stamp = int(time.time() * 1000)
+        batch = [Metric(k, float(v), stamp, step or 0) for k, v in metrics.items() if is_number(v)]
+        if batch:
+            self.client.log_batch(self.run_id, metrics=batch)
+
+    def log_artifacts(self, paths: Iterable, artifact_path: str | None = None) -> None:
+        """Upload files or folders (a folder's contents land under ``artifact_path/<folder name>``)."""
+        for path in map(Path, paths):
+            if path.is_dir():
+                sub = path.name if artifact_path is None else f"{artifact_path}/{path.name}"
+                self.client.log_artifacts(self.run_id, str(path), sub)
+            elif path.is_file():
+                self.client.log_artifact(self.run_id, str(path), artifact_path)
+
+    def log_json(self, value, artifact_file: str) -> None:
+        """Upload ``value`` as the JSON artifact ``artifact_file`` (e.g. ``train/fit_history.json``)."""
+        self.client.log_text(self.run_id, json.dumps(value, indent=1, default=float), artifact_file)
+
+    def describe(self, text: str) -> None:
+        """Set the run's one-line description (the ``mlflow.note.content`` tag the UI shows)."""
+        self.client.set_tag(self.run_id, "mlflow.note.content", text)
+
+    def log_train(self, metrics: dict, history: list[dict], metrics_file: Path) -> None:
+        """Log a training's headline metrics (:func:`train_summary` of ``metrics``, train_metrics.json's
+        content), its description, ``history`` (every fit step of every sub-model) as
+        ``train/fit_history.json`` and ``metrics_file`` under ``train/``."""
+        self.log_metrics(train_summary(metrics))
+        self.log_json(history, "train/fit_history.json")
+        self.log_artifacts([metrics_file], "train")
+        self.describe(train_note(metrics))
+
+    def log_eval(self, robot: str, family: str, metrics: dict, length_unit: str, artifacts: list,
+                 note_extra: str = "") -> None:
+        """Log an evaluation's headline metrics (:func:`eval_summary`), its files under ``eval/`` and a
+        description of its result (followed by ``note_extra``)."""
+        self.log_metrics(eval_summary(metrics, length_unit, dls=family == "dls"))
+        self.log_artifacts(artifacts, "eval")
+        self.log_key_plots(artifacts)
+        self.describe(eval_note(robot, family, metrics, length_unit) + note_extra)
+        experiment_id = self.client.get_run(self.run_id).info.experiment_id
+        self.client.set_experiment_tag(experiment_id, f"mlflow.sharedViewState.{RUNS_VIEW}",
+                                       json.dumps(runs_view(length_unit, trajectory_names(metrics))))
+
+    def log_key_plots(self, artifacts: Iterable) -> None:
+        """Log the position-error plots (``*_pos_err.png``) of the ``plots`` folders among ``artifacts`` as
+        MLflow images keyed by their names (``circle_open_pos_err``, step 0): flat in ``images/``, so the
+        UI's chart view shows each key's plot of every run side by side (an image grid)."""
+        from PIL import Image
+
+        for folder in (Path(p) for p in artifacts):
+            if folder.name == "plots" and folder.is_dir():
+                for path in sorted(folder.glob("*_pos_err.png")):
+                    with Image.open(path) as image:
+                        self.client.log_image(self.run_id, image.convert("RGB"), key=path.stem, step=0)
+
+    def training_note(self) -> str:
+        """The training's part of the run's description ("" when the run has no test error)."""
+        value = self.client.get_run(self.run_id).data.metrics.get("test_mse_label_units")
+        return "" if value is None else f"; test MSE {value:.3g} (label units)"
+
+    def log_model(self, model_dir, robot, family: str, region, example_q, register: str | None = None) -> str:
+        """Log the ikpipe model folder ``model_dir`` as the MLflow Model ``model`` of this run (a pyfunc,
+        see :func:`pyfunc_model`; loadable as ``runs:/<run id>/model``) and, with ``register``, register
+        it as a new version of the registered model of that name. Returns the logged model's URI.
+
+        ``robot`` is the training :class:`~ikpipe.kinematics.Robot`, ``region`` the model's working
+        region (:class:`~ikpipe.region.Region`, or None), ``example_q (n, dof)`` float64 the input
+        example. The signature is q (N, dof) float64 → J† (N, dof·task_dim) float64, each row J†(q)
+        flattened row-major (``row.reshape(dof, task_dim)`` gives the matrix), exactly what
+        ``Model.predict`` returns; the metadata holds the robot name, its kinematics hash and length
+        unit, the family, the working region (JSON form) and that layout. The pip requirements are
+        given (this ikpipe version and MLflow), so nothing is inferred: the model needs the ikpipe
+        package installed where it is loaded, as its code lives there (``pyfunc_model``).
+        """
+        import mlflow.pyfunc
+        from mlflow.models import Model
+
+        with self._logging_environment(), tempfile.TemporaryDirectory() as tmp:
+            code = Path(tmp) / "ikpipe_pyfunc.py"
+            code.write_text(PYFUNC_CODE, encoding="utf-8")
+            # Model.log, not mlflow.pyfunc.log_model: it takes the run id, so no fluent run is started
+            # (whose end would mark the run FINISHED before the stage is done)
+            info = Model.log(None, mlflow.pyfunc, name="model", run_id=self.run_id, python_model=str(code),
+                             artifacts={"model": str(model_dir)}, signature=_signature(robot, np.float64),
+                             input_example=np.asarray(example_q, dtype=np.float64),
+                             metadata=_model_metadata(robot, family, region),
+                             pip_requirements=[f"ikpipe=={__version__}", f"mlflow=={mlflow.__version__}"],
+                             registered_model_name=register)
+        return info.model_uri
+
+    def log_onnx_model(self, onnx_path, robot, family: str, region, dtype: str) -> str:
+        """Log the exported ONNX graph ``onnx_path`` (input ``q`` (N, dof), output ``pinv`` (N, dof·task), in
+        ``dtype`` float32 or float64) as the MLflow Model ``onnx_model`` of this run, MLflow's onnx flavor
+        (its pyfunc runs onnxruntime; nothing of ikpipe is needed to load it), with :meth:`log_model`'s
+        signature layout and metadata. Returns its URI."""
+        import mlflow.onnx
+        import onnx
+        from mlflow.models import Model
+
+        with self._logging_environment():
+            info = Model.log(None, mlflow.onnx, name="onnx_model", run_id=self.run_id,
+                             onnx_model=onnx.load(str(onnx_path)), signature=_signature(robot, np.dtype(dtype)),
+                             metadata={**_model_metadata(robot, family, region), "exported_from": "ikpipe export"},
+                             pip_requirements=[f"onnx=={onnx.__version__}", "onnxruntime",
+                                               f"mlflow=={mlflow.__version__}"])
+        return info.model_uri
+
+    @contextmanager
+    def _logging_environment(self) -> Iterator[None]:
+        """The environment under which MLflow's Model.log writes into this run's store and experiment; a
+        full disk of the store met there is an IkpipeError and the temporary files go to this process's
+        scratch folder (as for every call of the client; TMPDIR too, for any process MLflow starts)."""
+        experiment_id = self.client.get_run(self.run_id).info.experiment_id
+        with full_disk_refused(self.client.uri), in_scratch(), mlflow_environment({
+                "MLFLOW_TRACKING_URI": self.client.uri, "MLFLOW_EXPERIMENT_ID": experiment_id,
+                "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false", "TMPDIR": str(scratch_folder())}):
+            yield
+
+
+def _signature(robot, dtype):
+    """q (N, dof) → J† (N, dof·task_dim), both of ``dtype``."""
+    from mlflow.models import ModelSignature
+    from mlflow.types import Schema, TensorSpec
+
+    dtype = np.dtype(dtype)
+    return ModelSignature(inputs=Schema([TensorSpec(dtype, (-1, robot.dof))]),
+                          outputs=Schema([TensorSpec(dtype, (-1, robot.label_dim))]))
+
+
+def _model_metadata(robot, family: str, region) -> dict:
+    """An MLflow Model's metadata: robot, kinematics identity, length unit, family, working region, layout."""
+    return {"robot": robot.name, "kinematics_hash": robot.kinematics_hash, "family": family,
+            "length_unit": robot.length_unit, "working_region": None if region is None else region.to_dict(),
+            "output": f"J+ (N, {robot.label_dim}): row n is J+(q[n]) of shape ({robot.dof}, {robot.task_dim}) "
+                      "flattened row-major"}
+
+
+PYFUNC_CODE = """# An ikpipe model folder as an MLflow pyfunc, logged as code: nothing is pickled.
+import mlflow.models
+
+from ikpipe.mlflow_runs import pyfunc_model
+
+mlflow.models.set_model(pyfunc_model())
+"""
+"""The model code of :meth:`ModelRun.log_model` (MLflow "models from code")."""
+
+
+def pyfunc_model():
+    """An ``mlflow.pyfunc.PythonModel`` over an ikpipe model folder (the artifact ``model``:
+    ``model.json`` + ``arrays.npz``): ``load_context`` loads it with :func:`ikpipe.models.load_model`;
+    ``predict(q (N, dof))`` returns ``Model.predict(q)``, J† as (N, dof·task_dim) float64."""
+    from mlflow.pyfunc import PythonModel
+
+    from ..models import load_model
+
+    class JacobianPinv(PythonModel):
+        def load_context(self, context):
+            self.model = load_model(context.artifacts["model"])
+
+        # an ndarray hint: MLflow checks q against the signature's tensor spec, not against the hint
+        def predict(self, context, model_input: np.ndarray, params=None) -> np.ndarray:
+            return self.model.predict(np.asarray(model_input, dtype=np.float64))
+
+    return JacobianPinv()
+
+
+def run_tags(robot: str, family: str, tags: dict | None = None, *, process: bool = True) -> dict[str, str]:
+    """The tags of an ikpipe run of ``robot`` × ``family``: git commit, ikpipe version, robot and family,
+    then ``tags`` (values as strings), then with ``process`` this process's pid and host (what
+    :func:`_fail_orphans` reads to find a run whose process is gone)."""
+    out = {"git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family,
+           **{k: str(v) for k, v in (tags or {}).items()}}
+    if process:
+        out.update({"ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name()})
+    return out
+
+
+@contextmanager
+def start_model_run(robot: str, family: str, params: dict, tags: dict | None = None) -> Iterator[ModelRun]:
+    """Create the run for ``robot`` × ``family`` in experiment ``robot`` and yield a :class:`ModelRun`.
+
+    Logs ``params`` (flattened) and tags (git commit, ikpipe version, plus ``tags``, e.g.
+    the dataset hash). The run ends FINISHED, KILLED on an interrupt, FAILED on a bug. Validate the
+    user's input *before* entering where possible; bad input found only during the fit (an
+    IkpipeError, e.g. a rule grid too large for the inputs the data gives) deletes the run, so
+    bad input never leaves a run behind.
+    """
+    uri = tracking_uri()
+    client = store_client(uri)
+    exp_id = robot_experiment(client, robot, uri)
+    _fail_orphans(client, exp_id, robot, family)
+    run_id = client.create_run(exp_id, tags=run_tags(robot, family, tags), run_name=f"{robot}-{family}").info.run_id
+    try:
+        log_params(client, run_id, params)
+        yield ModelRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
+                                        "family": family})
+        # the run ends FINISHED and the stage's outputs are committed as one step (ikpipe.interrupts)
+        interrupts.hold()
+        raise_if_interrupted()
+        client.set_terminated(run_id, status="FINISHED")   # inside: a store that cannot record it fails the stage
+    except BaseException as exc:
+        # an interrupt (Ctrl-C, or SIGTERM/SIGHUP raised as SystemExit by ikpipe.interrupts): KILLED
+        status = "KILLED" if _interrupted(exc) else "FAILED"
+        try:
+            client.set_terminated(run_id, status=status)
+            if isinstance(exc, IkpipeError):
+                client.delete_run(run_id)
+        except Exception:  # the store went away: the run's own error matters more (the next run fails it)
+            pass
+        raise
+
+
+def _fail_orphans(client, exp_id: str, robot: str, family: str) -> None:
+    """Mark FAILED the RUNNING runs of ``robot`` × ``family`` whose ikpipe process (on this host) is
+    gone, e.g. killed with SIGKILL or by the OOM killer; one line on stderr names them."""
+    found = client.search_runs([exp_id], filter_string=f"tags.family = '{family}' and attributes.status = 'RUNNING'",
+                               max_results=100)
+    orphans = [r.info.run_id for r in found
+               if r.data.tags.get("ikpipe.host") == host_name() and r.data.tags.get("ikpipe.pid", "").isdigit()
+               and not process_alive(int(r.data.tags["ikpipe.pid"]))]
+    for run_id in orphans:
+        client.set_terminated(run_id, status="FAILED")
+        client.set_tag(run_id, "ikpipe.ended", "its process was gone; marked FAILED by a later run")
+    if orphans:
+        sys.stderr.write(f"marked FAILED {len(orphans)} MLflow run(s) of {robot}-{family} left RUNNING by a "
+                         f"process that no longer runs: {', '.join(orphans)}\n")
+
+
+def run_file(model_dir) -> Path:
+    """Where the run id of the model in ``model_dir`` is kept: ``mlflow_run.json`` beside the folder."""
+    return Path(model_dir).parent / RUN_FILE
+
+
+def read_run_id(model_dir) -> str | None:
+    """The run id kept beside ``model_dir`` (:func:`run_file`), or None when there is none."""
+    path = run_file(model_dir)
+    if not path.exists():
+        return None
+    advice = "retrain the model with ikpipe train"
+    try:
+        return load_json_bounded(path, "run file", advice)["run_id"]
+    except IkpipeError as exc:
+        raise RunUnavailable(str(exc)) from exc
+    except (KeyError, TypeError) as exc:
+        raise RunUnavailable(f"{path} is damaged (no run_id: {exc}); {advice}") from exc
+
+
+def find_model_run(model_dir) -> ModelRun:
+    """The MLflow run of the model in ``model_dir`` (its id kept beside the folder, :func:`run_file`).
+
+    Raises :class:`RunUnavailable` saying why not: no run id, the tracking server does not answer
+    (within seconds), the tracking store (an SQLite file that does not exist is never created
+    here) or the run in it does not exist, or an SQLite store's folder is not writable; an IkpipeError
+    when ``MLFLOW_TRACKING_URI`` is malformed or its driver is not installed.
+    """
+    run_id = read_run_id(model_dir)
+    if run_id is None:
+        raise RunUnavailable(f"no {run_file(model_dir)} beside the model folder (`ikpipe train` writes it)",
+                             no_run_id=True)
+    uri = tracking_uri()
+    check_form(uri)
+    check_driver(uri)
+    database = sqlite_path(uri)
+    if database is not None and not database.is_file():
+        raise RunUnavailable(f"the MLflow store {uri} holding run {run_id} of {model_dir} does not exist; "
+                             "set MLFLOW_TRACKING_URI to the store the model was trained with")
+    try:
+        check_reachable(uri)
+        if database is not None:   # the run is logged to: SQLite writes beside the database
+            check_writable_folder(database.parent, uri)
+    except IkpipeError as exc:
+        raise RunUnavailable(str(exc)) from exc
+    client = store_client(uri)
+    try:
+        client.get_run(run_id)
+    except Exception as exc:  # mlflow raises MlflowException (or a REST error) for unknown runs
+        raise RunUnavailable(f"MLflow run {run_id} of {model_dir} is not in {uri} ({exc}); "
+                             "set MLFLOW_TRACKING_URI to the store the model was trained with") from exc
+    return ModelRun(client, run_id)
+
+
+def log_dls_reference(robot: str, metrics: dict, length_unit: str, artifacts: list,
+                      tags: dict | None = None) -> str:
+    """Log the exact-DLS reference evaluation of ``robot`` (its ``metrics``, lengths in ``length_unit``)
+    to its one run (experiment ``robot``, tag family=dls), creating it on first use, as
+    :meth:`ModelRun.log_eval` does; returns the run id."""
+    client, run_id = _robot_run(robot, "dls")
+    for key, value in (tags or {}).items():
+        client.set_tag(run_id, key, str(value))
+    ModelRun(client, run_id).log_eval(robot, "dls", metrics, length_unit, artifacts)
+    return run_id
+
+
+def _robot_run(robot: str, family: str) -> tuple:
+    """The client and the one run of ``robot`` tagged ``family`` (the DLS reference, the report): the
+    latest such run of experiment ``robot``, created FINISHED on first use."""
+    uri = tracking_uri()
+    client = store_client(uri)
+    exp_id = robot_experiment(client, robot, uri)
+    found = client.search_runs([exp_id], filter_string=f"tags.family = '{family}'", max_results=1,
+                               order_by=["attributes.start_time DESC"])
+    if found:
+        return client, found[0].info.run_id
+    run_id = client.create_run(exp_id, run_name=f"{robot}-{family}",
+                               tags=run_tags(robot, family, process=False)).info.run_id
+    client.set_terminated(run_id, status="FINISHED")
+    return client, run_id
+
+
+def log_report(robots: Iterable[str], paths: Iterable) -> list[str]:
+    """Log the study report's files ``paths`` (report.md, families.png, summary.json) under ``report/`` of
+    one run per robot (run ``<robot>-report``, tag family=report, in experiment ``robot``), each with a
+    one-line description; returns the run ids. The report covers every robot, so each robot's
+    experiment holds the same files."""
+    paths = list(paths)
+    run_ids = []
+    for robot in robots:
+        client, run_id = _robot_run(robot, "report")
+        ModelRun(client, run_id).log_artifacts(paths, "report")
+        client.set_tag(run_id, "mlflow.note.content", "the study report of every robot and family: "
+                       + ", ".join(f"report/{Path(p).name}" for p in paths))
+        run_ids.append(run_id)
+    return run_ids
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` ends a run by an interrupt: Ctrl-C, a signal's exception, or an error raised
+    after a signal (by a cleanup it cut short)."""
+    return isinstance(exc, (KeyboardInterrupt, SystemExit)) or interrupts.received() is not None
+
+
+def end_run(client, run_id: str, exc: BaseException) -> None:
+    """End ``run_id`` after ``exc``: KILLED on an interrupt, else FAILED with the reason as a tag."""
+    status = "KILLED" if _interrupted(exc) else "FAILED"
+    try:
+        client.set_tag(run_id, "ikpipe.ended", " ".join(f"{type(exc).__name__}: {exc}".split())[:500])
+        client.set_terminated(run_id, status=status)
+    except Exception:  # the store went away: the run's own error matters more
+        pass
+
+
+def log_params(client, run_id: str, params: dict) -> None:
+    """Log ``params`` (flattened) to ``run_id``, at most 100 per batch (MLflow's limit)."""
+    from mlflow.entities import Param
+
+    items = [Param(k, v) for k, v in sorted(flatten_params(params).items())]
+    for lo in range(0, len(items), 100):
+        client.log_batch(run_id, params=items[lo:lo + 100])
