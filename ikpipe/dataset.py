@@ -79,6 +79,19 @@ def check_storage(chunk_rows, compression, names=("chunk_rows", "compression")) 
         raise IkpipeError(f"{names[1]} must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
 
 
+def _stream(robot: Robot, sampler: str, seed: int, damping: float, region, corners: bool) -> RegionStream:
+    """The labelled configurations of the dataset: a ``task`` region's reached from its reference,
+    else the joint stream (within the region's joint box) kept where it lies in the region."""
+    if region is not None and region.method == "task":
+        if sampler != "uniform":
+            raise IkpipeError(f"sampler {sampler!r} draws joint configurations, but a task region (method: task) "
+                              "reaches targets drawn uniformly in the task region; use sampler uniform, or "
+                              "method: rejection")
+        return TaskRegionStream(robot, seed, damping, region)
+    box = None if region is None else (region.joint_lower, region.joint_upper)
+    return RegionStream(robot, JointSampler(robot, sampler, seed, corners, box), damping, region)
+
+
 def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: float = DEFAULT_DAMPING,
            sampler: str = "uniform", split=(0.7, 0.15, 0.15), corners: bool = True, region=None,
            chunk_rows: int | None = None, compression: str = "none",
@@ -113,15 +126,7 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
         chunk_rows = COMPRESSED_CHUNK_ROWS
     # a write step of whole chunks: each chunk is compressed and written once
     step = WRITE_CHUNK if chunk_rows is None else max(1, WRITE_CHUNK // chunk_rows) * chunk_rows
-    if region is not None and region.method == "task":
-        if sampler != "uniform":
-            raise IkpipeError(f"sampler {sampler!r} draws joint configurations, but a task region (method: task) "
-                              "reaches targets drawn uniformly in the task region; use sampler uniform, or "
-                              "method: rejection")
-        stream = TaskRegionStream(robot, seed, damping, region)
-    else:
-        box = None if region is None else (region.joint_lower, region.joint_upper)
-        stream = RegionStream(robot, JointSampler(robot, sampler, seed, corners, box), damping, region)
+    stream = _stream(robot, sampler, seed, damping, region, corners)
     out = Path(out)
     with atomic_output(out, "dataset") as tmp:
         with new_hdf5(tmp, track_order=False) as h5:

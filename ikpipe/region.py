@@ -212,6 +212,51 @@ def full_region(robot: Robot) -> Region:
     return Region(robot.lower.copy(), robot.upper.copy(), robot.home.copy())
 
 
+def _joint_box(robot: Robot, joints, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The region's joint bounds ``(dof,)`` each: ``joints_deg`` ([min, max] or null per joint, inside
+    the joint limits) over the robot's limits."""
+    lower, upper = robot.lower.copy(), robot.upper.copy()
+    if joints is None:
+        return lower, upper
+    if not isinstance(joints, list) or len(joints) != robot.dof:
+        raise IkpipeError(f"{where}.joints_deg must list {robot.dof} entries, [min, max] or null per joint")
+    for i, (entry, joint) in enumerate(zip(joints, robot.joints)):
+        if entry is None:
+            continue
+        if not (isinstance(entry, list) and len(entry) == 2):
+            raise IkpipeError(f"{where}.joints_deg[{i}] must be [min, max] or null, got {entry!r}")
+        lo, hi = (_to_internal(number_field(v, f"{where}.joints_deg[{i}]"), joint.revolute) for v in entry)
+        if not lo < hi:
+            raise IkpipeError(f"{where}.joints_deg[{i}]: the minimum must be below the maximum")
+        if not joint.continuous and (lo < joint.lower - 1e-12 or hi > joint.upper + 1e-12):
+            raise IkpipeError(f"{where}.joints_deg[{i}] = {entry} leaves joint {i + 1}'s limits; "
+                              "keep the box inside them")
+        lower[i], upper[i] = lo, hi
+    return lower, upper
+
+
+def _reference(robot: Robot, ref, where: str) -> np.ndarray:
+    """The reference configuration ``(dof,)`` (rad or length unit): ``reference_deg``, else home."""
+    if ref is None:
+        return robot.home.copy()
+    if not isinstance(ref, list) or len(ref) != robot.dof:
+        raise IkpipeError(f"{where}.reference_deg must list {robot.dof} joint values")
+    return np.array([_to_internal(number_field(v, f"{where}.reference_deg[{i}]"), j.revolute)
+                     for i, (v, j) in enumerate(zip(ref, robot.joints))])
+
+
+def _tcp_box(robot: Robot, box, where: str) -> np.ndarray:
+    """The TCP box ``(3, 2)``: [lo, hi] offsets from the reference TCP per axis (length unit)."""
+    try:
+        box = np.asarray(box, dtype=np.float64)
+    except (TypeError, ValueError):
+        box = None
+    if box is None or box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 0] > box[:, 1]):
+        raise IkpipeError(f"{where}.box must be [[x_lo, x_hi], [y_lo, y_hi], [z_lo, z_hi]] offsets from the "
+                          f"reference TCP ({robot.length_unit}), each lo <= hi")
+    return box
+
+
 def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
     """Validate a region spec (module docstring; degrees for revolute joints) for ``robot``."""
     if not isinstance(spec, dict):
@@ -219,30 +264,8 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
     unknown = sorted(set(spec) - set(SPEC_KEYS))
     if unknown:
         raise IkpipeError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(SPEC_KEYS)}")
-    lower, upper = robot.lower.copy(), robot.upper.copy()
-    joints = spec.get("joints_deg")
-    if joints is not None:
-        if not isinstance(joints, list) or len(joints) != robot.dof:
-            raise IkpipeError(f"{where}.joints_deg must list {robot.dof} entries, [min, max] or null per joint")
-        for i, (entry, joint) in enumerate(zip(joints, robot.joints)):
-            if entry is None:
-                continue
-            if not (isinstance(entry, list) and len(entry) == 2):
-                raise IkpipeError(f"{where}.joints_deg[{i}] must be [min, max] or null, got {entry!r}")
-            lo, hi = (_to_internal(number_field(v, f"{where}.joints_deg[{i}]"), joint.revolute) for v in entry)
-            if not lo < hi:
-                raise IkpipeError(f"{where}.joints_deg[{i}]: the minimum must be below the maximum")
-            if not joint.continuous and (lo < joint.lower - 1e-12 or hi > joint.upper + 1e-12):
-                raise IkpipeError(f"{where}.joints_deg[{i}] = {entry} leaves joint {i + 1}'s limits; "
-                                  "keep the box inside them")
-            lower[i], upper[i] = lo, hi
-    reference = robot.home.copy()
-    if spec.get("reference_deg") is not None:
-        ref = spec["reference_deg"]
-        if not isinstance(ref, list) or len(ref) != robot.dof:
-            raise IkpipeError(f"{where}.reference_deg must list {robot.dof} joint values")
-        reference = np.array([_to_internal(number_field(v, f"{where}.reference_deg[{i}]"), j.revolute)
-                              for i, (v, j) in enumerate(zip(ref, robot.joints))])
+    lower, upper = _joint_box(robot, spec.get("joints_deg"), where)
+    reference = _reference(robot, spec.get("reference_deg"), where)
     radius = spec.get("radius")
     if radius is not None:
         radius = number_field(radius, f"{where}.radius")
@@ -266,15 +289,7 @@ def region_from_spec(robot: Robot, spec, where: str = "region") -> Region:
                               f"reference; give {given}, or amplitude_deg that moves the master")
     if cone is not None:
         cone = math.radians(min(cone, 180.0))
-    box = spec.get("box")
-    if box is not None:
-        try:
-            box = np.asarray(box, dtype=np.float64)
-        except (TypeError, ValueError):
-            box = None
-        if box is None or box.shape != (3, 2) or not np.all(np.isfinite(box)) or np.any(box[:, 0] > box[:, 1]):
-            raise IkpipeError(f"{where}.box must be [[x_lo, x_hi], [y_lo, y_hi], [z_lo, z_hi]] offsets from the "
-                              f"reference TCP ({robot.length_unit}), each lo <= hi")
+    box = None if spec.get("box") is None else _tcp_box(robot, spec["box"], where)
     min_sigma = spec.get("min_sigma")
     if min_sigma is not None:
         min_sigma = number_field(min_sigma, f"{where}.min_sigma")

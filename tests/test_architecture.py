@@ -455,3 +455,22 @@ def test_the_cycle_check_sees_a_submodule_importing_its_package():
     graph = {"p": {"p.a"}, "p.a": {"p"}}       # p/__init__ imports a, a imports p's names
     assert find_cycle(graph) == ["p", "p.a", "p"]
     assert find_cycle({"p": {"p.a", "p.b"}, "p.a": {"p.b"}, "p.b": set()}) is None
+
+
+# -- 3. sizes a reader can hold ----------------------------------------------------------------
+
+MAX_MODULE_LINES, MAX_FUNCTION_LINES = 500, 80
+
+
+def test_no_module_over_500_lines_and_no_function_over_80():
+    too_long = []
+    for path in sorted(ROOT.rglob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        if len(text.splitlines()) > MAX_MODULE_LINES:
+            too_long.append(f"{path.relative_to(REPO)}: {len(text.splitlines())} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                if length > MAX_FUNCTION_LINES:
+                    too_long.append(f"{path.relative_to(REPO)}: {node.name} is {length} lines")
+    assert not too_long, "split these: " + "; ".join(too_long)

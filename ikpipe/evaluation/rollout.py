@@ -116,6 +116,34 @@ def track(robot: Robot, predictor: Predictor, traj: Trajectory, *, mode: str = "
     return track_batch(robot, predictor, [traj], mode=mode, gain=gain, null_space=null_space)[0]
 
 
+def _predicted_pinv(robot: Robot, predictor: Predictor, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The predictor's J† at q ``(P, dof)`` as ``(P, dof, task)``, and which rows were not finite
+    ``(P,)`` (those rows zeroed: the path halts); IkpipeError for a predictor of another shape."""
+    live, dof, task = len(q), robot.dof, robot.task_dim
+    out = np.asarray(predictor(q), dtype=np.float64)
+    if out.shape != (live, dof * task):
+        raise IkpipeError(f"predictor returned shape {out.shape} for {live} configuration(s); {robot.name} "
+                          f"needs ({live}, {dof * task}) (dof {dof} × task {task}) — was it trained for "
+                          "another robot?")
+    broken = ~np.all(np.isfinite(out), axis=1)
+    if broken.any():
+        out = np.where(broken[:, None], 0.0, out)
+    return out.reshape(live, dof, task), broken
+
+
+def _clamped_step(q: np.ndarray, qdot: np.ndarray, dt: np.ndarray, lower: np.ndarray,
+                  upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """θ + θ̇·dt ``(P, dof)`` clamped to the joint limits, and which joints were clamped ``(P, dof)``;
+    where a path was clamped its θ̇ (a view, updated in place) becomes the step actually taken."""
+    nxt = q + qdot * dt
+    clamped = (nxt < lower) | (nxt > upper)
+    hit = np.flatnonzero(clamped.any(axis=1))
+    if hit.size:
+        nxt[hit] = np.clip(nxt[hit], lower, upper)
+        qdot[hit] = (nxt[hit] - q[hit]) / dt[hit]
+    return nxt, clamped
+
+
 def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
                 mode: str | Sequence[str] = "open", gain: float = 10.0,
                 null_space: NullSpace | None = None) -> list[Track]:
@@ -163,16 +191,8 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
         q[p, 0] = traj.q0
     for k in range(horizon):
         live = int(running[k])
-        out = np.asarray(predictor(q[:live, k]), dtype=np.float64)
-        if out.shape != (live, dof * task):
-            raise IkpipeError(f"predictor returned shape {out.shape} for {live} configuration(s); {robot.name} "
-                              f"needs ({live}, {dof * task}) (dof {dof} × task {task}) — was it trained for "
-                              "another robot?")
-        broken = ~np.all(np.isfinite(out), axis=1)
-        if broken.any():
-            out = np.where(broken[:, None], 0.0, out)
-            halted[:live, k] = broken
-        pinv[:live, k] = out.reshape(live, dof, task)
+        pinv[:live, k], halted[:live, k] = _predicted_pinv(robot, predictor, q[:live, k])
+        broken = halted[:live, k]
         loop = np.flatnonzero(closed[:live])
         if loop.size:
             pose = robot.fk(q[loop, k])
@@ -186,13 +206,7 @@ def track_batch(robot: Robot, predictor: Predictor, trajs: list[Trajectory], *,
             qdot[:live, k][broken] = 0.0                             # halted: no null-space motion either
         going = int(running[k + 1])                                   # paths that take step k → k+1
         if going:
-            nxt = q[:going, k] + qdot[:going, k] * dt[:going]
-            clamped[:going, k] = (nxt < lower) | (nxt > upper)
-            hit = np.flatnonzero(clamped[:going, k].any(axis=1))
-            if hit.size:
-                nxt[hit] = np.clip(nxt[hit], lower, upper)
-                qdot[hit, k] = (nxt[hit] - q[hit, k]) / dt[hit]
-            q[:going, k + 1] = nxt
+            q[:going, k + 1], clamped[:going, k] = _clamped_step(q[:going, k], qdot[:going, k], dt[:going], lower, upper)
     tracks = [None] * n
     for p, (traj, index) in enumerate(zip(paths, order)):
         K = traj.steps

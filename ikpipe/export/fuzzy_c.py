@@ -39,13 +39,9 @@ def _function(p: str, n_in: int, n_sys: int, lines: list[str]) -> str:
             + "\n".join(lines) + "\n}\n")
 
 
-def anfis_c_source(model, name: str) -> str:
-    """C for an ``anfis`` model (thesis §5.2.1): one function per group, one system per output."""
-    n_in = len(model.submodels_[0]["x_min"])
-    max_m = max((max(s["n_mfs"]) for s in model.submodels_ if s["partition"] == "grid"), default=1)
-    max_r = max(np.asarray(s["consequents"]).shape[1] for s in model.submodels_)
-    kinds = {s["partition"] for s in model.submodels_}
-    helpers = f"""
+def _anfis_shared_c(name: str, n_in: int, max_m: int, max_r: int) -> str:
+    """The size macros and the linear consequent every ANFIS system's C uses."""
+    return f"""
 #define {name.upper()}_MAX_MF {max_m}
 #define {name.upper()}_MAX_RULES {max_r}
 
@@ -60,7 +56,11 @@ static double {name}_linear(const double *u, const double *p)
 }}
 
 """
-    grid_helper = f"""
+
+
+def _anfis_grid_c(name: str, n_in: int) -> str:
+    """C of a grid system: triangular MFs, the fired rules by an odometer over each input's range."""
+    return f"""
 /* triangular MF [a, b, c] as ikpipe.models.anfis.trimf */
 static double {name}_trimf(double x, const double *p)
 {{
@@ -119,7 +119,11 @@ static double {name}_grid(const double *u, const int *n_mfs, const double *mf, c
 }}
 
 """
-    cluster_helper = f"""
+
+
+def _anfis_cluster_c(name: str, n_in: int) -> str:
+    """C of a cluster system: Gaussian MFs, the softmax of the rules' log strengths."""
+    return f"""
 /* cluster system: Gaussian MFs centre[r][i], sigma[r][i]; softmax of the log strengths */
 static double {name}_cluster(const double *u, int n_rules, const double *centre, const double *sigma,
                              const double *cons)
@@ -145,7 +149,17 @@ static double {name}_cluster(const double *u, int n_rules, const double *centre,
     return out;
 }}
 """
-    helpers += (grid_helper if "grid" in kinds else "") + (cluster_helper if "cluster" in kinds else "")
+
+
+def anfis_c_source(model, name: str) -> str:
+    """C for an ``anfis`` model (thesis §5.2.1): one function per group, one system per output."""
+    n_in = len(model.submodels_[0]["x_min"])
+    max_m = max((max(s["n_mfs"]) for s in model.submodels_ if s["partition"] == "grid"), default=1)
+    max_r = max(np.asarray(s["consequents"]).shape[1] for s in model.submodels_)
+    kinds = {s["partition"] for s in model.submodels_}
+    helpers = _anfis_shared_c(name, n_in, max_m, max_r)
+    helpers += (_anfis_grid_c(name, n_in) if "grid" in kinds else "") + (
+        _anfis_cluster_c(name, n_in) if "cluster" in kinds else "")
     groups = []
     for g, sub in enumerate(model.submodels_):
         p = f"{name}_g{g}"

@@ -180,34 +180,8 @@ class Model:
         drawn; default the robot's whole joint box. ``damping`` is the labels' λ, which a family
         whose loss is the DLS cost (:meth:`learns_dls_cost`) needs, with the robot.
         """
-        q = np.asarray(q, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
-        if q.ndim != 2 or y.ndim != 2 or len(q) != len(y) or len(q) < self.min_train_samples:
-            raise IkpipeError(f"fit needs q (N, dof) and y (N, dof*task) with the same N >= "
-                              f"{self.min_train_samples} (the fewest samples {self.family} learns from), "
-                              f"got {q.shape} and {y.shape}")
+        q, y, task, revolute, name = self._checked_fit_data(q, y, robot, damping)
         dof = q.shape[1]
-        if robot is not None:
-            if robot.dof != dof or robot.label_dim != y.shape[1]:
-                raise IkpipeError(f"data shapes {q.shape}, {y.shape} do not match robot {robot.name} "
-                                  f"(dof {robot.dof}, {robot.label_dim} J† elements)")
-            task, revolute, name = tuple(robot.task), [j.revolute for j in robot.joints], robot.name
-        else:
-            if y.shape[1] % dof:
-                raise IkpipeError(f"y has {y.shape[1]} columns, not a multiple of dof = {dof}")
-            task, revolute, name = tuple(f"t{i}" for i in range(y.shape[1] // dof)), [True] * dof, ""
-        if not (np.isfinite(q).all() and np.isfinite(y).all()):
-            raise IkpipeError("training data contain NaN or infinite values; regenerate the dataset")
-        self.check_hyper(dof, len(task), robot)
-        if self.learns_dls_cost() and (robot is None or damping is None):
-            raise IkpipeError(f"{self.family}: loss dls_cost needs the robot and the labels' damping λ; "
-                              "pass robot= and damping=")
-        if self.hyper["base_rotation"] and robot is None:
-            raise IkpipeError("base_rotation needs the robot (its task rows); pass robot=")
-        if not isinstance(self.hyper["drop_invariant_inputs"], bool):
-            raise IkpipeError(f"drop_invariant_inputs must be true or false, got {self.hyper['drop_invariant_inputs']!r}")
-        if self.hyper["features"] == "jacobian" and robot is None:
-            raise IkpipeError("features: jacobian needs the robot (its kinematics); pass robot=")
         self.feature_robot_ = robot if self.hyper["features"] == "jacobian" else None
         self.robot_ = robot
         self.kinematics_hash_ = None if robot is None else robot.kinematics_hash
@@ -251,6 +225,39 @@ class Model:
         self._set_groups(submodels)
         self.fit_info_ = infos
         return self
+
+    def _checked_fit_data(self, q, y, robot, damping) -> tuple[np.ndarray, np.ndarray, tuple, list, str]:
+        """q ``(N, dof)`` and y ``(N, dof*task)`` as float64, checked against each other, the robot and
+        the hyper-parameters; with the task rows, the joints' kinds and the robot's name."""
+        q = np.asarray(q, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        if q.ndim != 2 or y.ndim != 2 or len(q) != len(y) or len(q) < self.min_train_samples:
+            raise IkpipeError(f"fit needs q (N, dof) and y (N, dof*task) with the same N >= "
+                              f"{self.min_train_samples} (the fewest samples {self.family} learns from), "
+                              f"got {q.shape} and {y.shape}")
+        dof = q.shape[1]
+        if robot is not None:
+            if robot.dof != dof or robot.label_dim != y.shape[1]:
+                raise IkpipeError(f"data shapes {q.shape}, {y.shape} do not match robot {robot.name} "
+                                  f"(dof {robot.dof}, {robot.label_dim} J† elements)")
+            task, revolute, name = tuple(robot.task), [j.revolute for j in robot.joints], robot.name
+        else:
+            if y.shape[1] % dof:
+                raise IkpipeError(f"y has {y.shape[1]} columns, not a multiple of dof = {dof}")
+            task, revolute, name = tuple(f"t{i}" for i in range(y.shape[1] // dof)), [True] * dof, ""
+        if not (np.isfinite(q).all() and np.isfinite(y).all()):
+            raise IkpipeError("training data contain NaN or infinite values; regenerate the dataset")
+        self.check_hyper(dof, len(task), robot)
+        if self.learns_dls_cost() and (robot is None or damping is None):
+            raise IkpipeError(f"{self.family}: loss dls_cost needs the robot and the labels' damping λ; "
+                              "pass robot= and damping=")
+        if self.hyper["base_rotation"] and robot is None:
+            raise IkpipeError("base_rotation needs the robot (its task rows); pass robot=")
+        if not isinstance(self.hyper["drop_invariant_inputs"], bool):
+            raise IkpipeError(f"drop_invariant_inputs must be true or false, got {self.hyper['drop_invariant_inputs']!r}")
+        if self.hyper["features"] == "jacobian" and robot is None:
+            raise IkpipeError("features: jacobian needs the robot (its kinematics); pass robot=")
+        return q, y, task, revolute, name
 
     def _to_regressor_labels(self, q: np.ndarray, y: np.ndarray) -> np.ndarray:
         """With base_rotation the regressor learns J†(q₁=0) = J†(q)·R(s·q₁)."""

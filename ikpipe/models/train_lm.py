@@ -330,6 +330,35 @@ class LMResult:
     history: list = field(default_factory=list)
 
 
+def _stop_reason(opts: LMOptions, epoch: int, mse: float, grad: np.ndarray, elapsed: float) -> str | None:
+    """Why training stops before this epoch's step (trainlm's order of checks), or None."""
+    if epoch >= opts.epochs:
+        return "epochs"
+    if mse <= opts.goal:
+        return "goal"
+    if float(np.linalg.norm(grad)) < opts.min_grad:
+        return "min_grad"
+    if elapsed >= opts.max_time:
+        return "max_time"
+    return None
+
+
+def _damped_step(problem, opts: LMOptions, theta: np.ndarray, sse: float, jtj: np.ndarray, rhs: np.ndarray,
+                 mu: float, alpha: float, score) -> tuple[np.ndarray, float, float, bool]:
+    """One LM step: raise μ until (JᵀJ + (μ+α)I)Δθ = rhs lowers ``score`` or μ passes μ_max.
+    Returns (θ, its SSE, the next μ, whether a step was accepted)."""
+    perf = score(sse, theta)
+    while mu <= opts.mu_max:
+        step = solve_damped(jtj, rhs, mu + alpha)
+        if step is not None:
+            trial = theta + step
+            trial_sse = problem.sse(trial)
+            if score(trial_sse, trial) < perf:
+                return trial, trial_sse, max(mu * opts.mu_dec, 1e-20), True
+        mu *= opts.mu_inc
+    return theta, sse, mu, False
+
+
 def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse=None,
                         n_val: int = 0, callback=None, on_best=None) -> LMResult:
     """Minimise the problem's SSE (or βE_D + αE_W when ``opts.bayes``) from ``theta0``.
@@ -352,7 +381,7 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
     alpha, beta, gamma = 0.0, 1.0, (float(p) if opts.bayes else None)
     start = opts.clock()
     best = (math.inf, theta.copy(), 0)
-    fails, epoch, reason = 0, 0, "epochs"
+    fails, epoch = 0, 0
     history = []
 
     def score(sse, th):
@@ -365,33 +394,11 @@ def levenberg_marquardt(theta0: np.ndarray, problem, opts: LMOptions, *, val_sse
         if on_best:
             on_best(0, theta)
     while True:
-        grad = 2.0 * (beta * jtr + alpha * theta)
-        mse = sse / n
-        if epoch >= opts.epochs:
-            reason = "epochs"
+        reason = _stop_reason(opts, epoch, sse / n, 2.0 * (beta * jtr + alpha * theta), opts.clock() - start)
+        if reason:
             break
-        if mse <= opts.goal:
-            reason = "goal"
-            break
-        if float(np.linalg.norm(grad)) < opts.min_grad:
-            reason = "min_grad"
-            break
-        if opts.clock() - start >= opts.max_time:
-            reason = "max_time"
-            break
-        perf = score(sse, theta)
-        rhs = -(beta * jtr + alpha * theta)
-        accepted = False
-        while mu <= opts.mu_max:
-            step = solve_damped(beta * jtj if opts.bayes else jtj, rhs, mu + alpha)
-            if step is not None:
-                trial = theta + step
-                trial_sse = problem.sse(trial)
-                if score(trial_sse, trial) < perf:
-                    theta, sse, accepted = trial, trial_sse, True
-                    mu = max(mu * opts.mu_dec, 1e-20)
-                    break
-            mu *= opts.mu_inc
+        theta, sse, mu, accepted = _damped_step(problem, opts, theta, sse, beta * jtj if opts.bayes else jtj,
+                                                -(beta * jtr + alpha * theta), mu, alpha, score)
         if not accepted:
             reason = "mu_max"
             break

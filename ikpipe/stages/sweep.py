@@ -334,24 +334,32 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
                 closed = {o["run_id"]: (o["status"], o.get("reason", "")) for o in lines.outcomes.values()
                           if o.get("run_id")}
                 mlflow_runs.close_trial_runs(uri, parent.run_id, closed, lost)
-            scored = [o for o in lines.outcomes.values() if o["score"] is not None]
-            if not scored:
-                reasons = "; ".join(sorted({o.get("reason", "") for o in lines.outcomes.values()}))[:400]
-                raise IkpipeError(f"no trial of the sweep finished ({reasons or 'none ran'}); check the space "
-                                  "and the family's hyper-parameters")
-            best = min(scored, key=lambda o: o["score"])
-            header = (f"# ikpipe sweep {robot.name} {family}: the best of {trials} trials, {objective} "
-                      f"{best['score']!r} (MLflow run {best['run_id']}, sweep {parent.run_id}).\n"
-                      f"# Apply: ikpipe preset {out} | xargs -d '\\n' dvc exp run   (or ikpipe train --params {out})\n")
-            write_text_atomic(out, header + yaml.safe_dump(best_params(doc, family, robot.name, best["values"]),
-                                                           sort_keys=False, default_flow_style=None),
-                              "sweep result")
+            best = _write_best(out, doc, robot.name, family, objective, trials, lines.outcomes, parent.run_id)
             parent.log_sweep_result(objective, best["score"], best["values"], best["run_id"], lines.outcomes)
     finally:
         if started:
             ray.shutdown()
     return {"best": best["values"], "score": best["score"], "trials": lines.outcomes,
             "parent_run_id": parent.run_id, "out": out}
+
+
+def _write_best(out: Path, doc: dict, robot: str, family: str, objective: str, trials: int, outcomes: dict,
+                parent_run_id: str) -> dict:
+    """Write the best scored trial's params file to ``out`` (:func:`best_params`, with a header saying
+    how to apply it) and return that trial's outcome; IkpipeError when no trial finished."""
+    scored = [o for o in outcomes.values() if o["score"] is not None]
+    if not scored:
+        reasons = "; ".join(sorted({o.get("reason", "") for o in outcomes.values()}))[:400]
+        raise IkpipeError(f"no trial of the sweep finished ({reasons or 'none ran'}); check the space "
+                          "and the family's hyper-parameters")
+    best = min(scored, key=lambda o: o["score"])
+    header = (f"# ikpipe sweep {robot} {family}: the best of {trials} trials, {objective} "
+              f"{best['score']!r} (MLflow run {best['run_id']}, sweep {parent_run_id}).\n"
+              f"# Apply: ikpipe preset {out} | xargs -d '\\n' dvc exp run   (or ikpipe train --params {out})\n")
+    write_text_atomic(out, header + yaml.safe_dump(best_params(doc, family, robot, best["values"]),
+                                                   sort_keys=False, default_flow_style=None),
+                      "sweep result")
+    return best
 
 
 def _tune(payload: dict, space: dict, trials: int, grid: bool, asha: bool, max_concurrent: int | None,

@@ -49,6 +49,36 @@ def run(robot: Robot, family: str, data: Path, out: Path, *, params_path: Path |
     return train_and_save(robot, family, data, out, hyper, callback=callback, register=register)
 
 
+def _note_empty_splits(model, xy: dict, data: Path, progress: Callable[[str], None]) -> None:
+    """One line each for an empty val split (no early stopping; a spread search, which scores spreads
+    on that split, is turned off and the given spread used) and an empty test split (no test metrics)."""
+    if len(xy["val"][0]) == 0:
+        searched = model.hyper.get("spread_search") is True
+        if searched:
+            model.hyper["spread_search"] = False
+        note = f", no spread search (spread {model.hyper['spread']})" if searched else ""
+        progress(f"dataset {data} has an empty val split: no early stopping{note}; sample with a val "
+                 "fraction > 0 for them")
+    if len(xy["test"][0]) == 0:
+        progress(f"dataset {data} has an empty test split: no test metrics")
+
+
+def _train_metrics(model, xy: dict, family: str, robot: Robot, wall: float, digest: str) -> dict:
+    """train_metrics.json of a fitted model: the split metrics, the fit's epochs and stop reasons,
+    each group's figures, the input and invariant joints (1-based), the wall time."""
+    metrics = split_metrics(model, xy)
+    infos = model.fit_info_
+    reasons = sorted({str(i.get("stop_reason", "done")) for i in infos})
+    # a family's wall-clock figures (fuzzy_ga: seconds per GA generation) are no part of the
+    # model, whose folder keeps the same bytes for the same inputs: they go to the metrics only
+    timing = getattr(model, "fit_timing_", None) or [{} for _ in infos]
+    metrics.update(family=family, robot=robot.name, wall_time_s=wall, dataset_hash=digest,
+                   epochs=max(int(i.get("epochs", 0) or 0) for i in infos), stop_reason=",".join(reasons),
+                   groups=_merged(infos, timing), input_joints=[j + 1 for j in model.input_joints_],
+                   invariant_joints=[j + 1 for j in model.invariant_joints_])
+    return metrics
+
+
 def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict, *,
                    callback: Callable[[int, dict], None] | None = None,
                    progress: Callable[[str], None] = to_stderr, register: str | None = None) -> dict:
@@ -82,15 +112,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     model.check_hyper(robot=robot)
     xy = split_arrays(data, robot)
     check_train_size(data, family, len(xy["train"][0]), model.min_train_samples)
-    if len(xy["val"][0]) == 0:
-        searched = model.hyper.get("spread_search") is True
-        if searched:   # the search scores spreads on the val split; the given spread is used instead
-            model.hyper["spread_search"] = False
-        note = f", no spread search (spread {model.hyper['spread']})" if searched else ""
-        progress(f"dataset {data} has an empty val split: no early stopping{note}; sample with a val "
-                 "fraction > 0 for them")
-    if len(xy["test"][0]) == 0:
-        progress(f"dataset {data} has an empty test split: no test metrics")
+    _note_empty_splits(model, xy, data, progress)
     need = fit_memory_bytes(model, robot, len(xy["train"][0]))
     if need:
         check_memory(need, f"training {family} on {len(xy['train'][0]):,} samples", MEMORY_ADVICE[family])
@@ -116,16 +138,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
         model.fit(*xy["train"], val=val, callback=on_step, robot=robot, dataset_hash=digest,
                   region=region, damping=float(attrs["damping"]))
         wall = time.perf_counter() - start
-        metrics = split_metrics(model, xy)
-        infos = model.fit_info_
-        reasons = sorted({str(i.get("stop_reason", "done")) for i in infos})
-        # a family's wall-clock figures (fuzzy_ga: seconds per GA generation) are no part of the
-        # model, whose folder keeps the same bytes for the same inputs: they go to the metrics only
-        timing = getattr(model, "fit_timing_", None) or [{} for _ in infos]
-        metrics.update(family=family, robot=robot.name, wall_time_s=wall, dataset_hash=digest,
-                       epochs=max(int(i.get("epochs", 0) or 0) for i in infos), stop_reason=",".join(reasons),
-                       groups=_merged(infos, timing), input_joints=[j + 1 for j in model.input_joints_],
-                       invariant_joints=[j + 1 for j in model.invariant_joints_])
+        metrics = _train_metrics(model, xy, family, robot, wall, digest)
         model.save(staging / "model")
         write_json_atomic(staging / "train_metrics.json", metrics)
         run.save_id(staging)
