@@ -279,10 +279,10 @@ stages:
         - data/${key}/dls/export
 
   report:
-    cmd: ikpipe report --data-root data --thesis-setup runs/thesis --out reports --mlflow
+    cmd: ikpipe report --data-root data --thesis-setup runs/thesis --out reports --docs docs/results --mlflow
     deps:
       - data
-      - runs/thesis   # the evaluations of a params/thesis.yaml run, committed (docs/results.md: the thesis at its own setup)
+      - runs/thesis   # the evaluations of a params/thesis.yaml run, committed (docs/discussion.md: the thesis at its own setup)
       - ikpipe/__init__.py
       - ikpipe/cli.py
       - ikpipe/interrupts.py
@@ -301,3 +301,5 @@ stages:
       - ikpipe/evaluation
     outs:
       - reports
+      - docs/results:   # the docs site's results page, committed with the dvc.lock it comes from
+          cache: false

@@ -31,7 +31,8 @@ nav:
   - Evaluation: evaluation.md
   - MLflow: mlflow.md
   - Export and C API: export.md
-  - Results: results.md
+  - Results: results/index.md
+  - Reading the results: discussion.md
   - Performance: performance.md
   - Guarantees and tests: guarantees.md
   - Architecture: architecture.md

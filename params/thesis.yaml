@@ -1,6 +1,6 @@
 # The thesis' sizes (chapters 5 and 6): run with
 #   ikpipe preset params/thesis.yaml | xargs -d '\n' dvc exp run --temp
-# Hours on a 2-core machine, dominated by LM on the Titan's four networks (docs/results.md).
+# Hours on a 2-core machine, dominated by LM on the Titan's four networks (docs/discussion.md).
 families: [mlp, rbf, grnn, anfis, fuzzy_ga]
 urdf_robots: {}   # no robot declared by its URDF (params.yaml: urdf_robots)
 

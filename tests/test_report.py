@@ -182,3 +182,41 @@ def test_model_size_counts_stored_numbers_neurons_and_systems(tmp_path):
     fuzzy.mkdir(parents=True)
     (tmp_path / "anfis" / "train_metrics.json").write_text(json.dumps({"groups": [{"systems": [{}, {}, {}]}]}))
     assert model_size(fuzzy) == {"values": None, "neurons": None, "systems": 3}
+
+
+def table_rows(page: str, heading: str) -> dict[str, dict[str, str]]:
+    """The Markdown table under ``heading`` of ``page``: family → column header → cell."""
+    lines = page[page.index(heading):].splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| "))
+    header = [cell.strip() for cell in lines[start].strip("|").split("|")]
+    rows = {}
+    for line in lines[start + 2:]:
+        if not line.startswith("| "):
+            break
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        rows[cells[0]] = dict(zip(header, cells))
+    return rows
+
+
+def test_the_docs_results_page_is_the_report_and_its_figures_are_the_evaluations(tmp_path):
+    make_data(tmp_path / "data")
+    paths = write_report(tmp_path / "data", tmp_path / "reports", docs_dir=tmp_path / "docs" / "results")
+    page = tmp_path / "docs" / "results" / "index.md"
+    assert paths[-2:] == [page, tmp_path / "docs" / "results" / "families.png"]
+    assert page.read_text() == (tmp_path / "reports" / "report.md").read_text()
+    assert "![families](families.png)" in page.read_text()   # the figure beside the page
+    metrics = json.loads((tmp_path / "data" / "titan2" / "mlp" / "eval" / "metrics.json").read_text())
+    titan = table_rows(page.read_text(), "## §6.4.3 — Titan II, 3-D path")["mlp"]
+    assert float(titan["Cartesian position (in) ours"]) == metrics["path3d.open.pos_err_max"]
+    assert float(titan["position / DLS"]) == metrics["path3d.open.pos_err_max_ratio"]
+    assert float(titan["open / DLS"]) == metrics["suite.open.pos_err_max_p95_ratio"]
+
+
+def test_the_docs_page_may_not_overlap_the_report_or_the_data(tmp_path):
+    make_data(tmp_path / "data")
+    for docs in (tmp_path / "reports", tmp_path / "data" / "results"):
+        res = CliRunner().invoke(app, ["report", "--data-root", str(tmp_path / "data"), "--out",
+                                       str(tmp_path / "reports"), "--docs", str(docs)])
+        assert res.exit_code == 2, res.output
+        assert "overlaps" in res.output and "--docs" in res.output
+    assert not (tmp_path / "reports").exists()

@@ -8,6 +8,7 @@ comparing the families; with ``--mlflow`` the files are also logged to MLflow.
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 from .. import mlflow_runs
@@ -426,11 +427,18 @@ def build_report(entries: list[dict], thesis_setup: tuple[str, list[dict]] | Non
     return "\n".join(lines)
 
 
-def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_setup_root: Path | None = None) -> list[Path]:
+PAGE_MARKS = {"index.md": "report", "families.png": "figure"}
+"""The docs site's results page (``--docs``): the report and its figure, what replaces them there."""
+
+
+def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_setup_root: Path | None = None,
+                 docs_dir: Path | None = None) -> list[Path]:
     """Write ``report.md``, ``summary.json`` (every collected metric) and ``families.png`` into ``out_dir``;
     with ``thesis_setup_root`` (the evaluations of a run of ``params/thesis.yaml``, laid out as the data
-    root) the report compares the thesis, that run and ours; with ``mlflow``, also log the files to a
-    report run in each reported robot's MLflow experiment (:func:`ikpipe.mlflow_runs.log_report`)."""
+    root) the report compares the thesis, that run and ours; with ``docs_dir``, the same report and
+    figure are also the docs site's results page (``index.md``, ``families.png``); with ``mlflow``, also
+    log the files to a report run in each reported robot's MLflow experiment
+    (:func:`ikpipe.mlflow_runs.log_report`)."""
     if mlflow:
         mlflow_runs.check_store(create=True)
     entries = collect(data_root)
@@ -440,16 +448,32 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
     if thesis_setup_root is not None:
         if not Path(thesis_setup_root).is_dir():
             raise IkpipeError(f"--thesis-setup {thesis_setup_root} is not a folder; give the data root of a run of "
-                              "params/thesis.yaml (docs/results.md: the thesis at its own setup), or leave the option out")
+                              "params/thesis.yaml (docs/discussion.md: the thesis at its own setup), or leave the option out")
         setup = (Path(thesis_setup_root).as_posix(), collect(thesis_setup_root))
     out_dir = Path(out_dir)
+    if docs_dir is not None:
+        _check_apart(Path(docs_dir), {"--out": out_dir, "--data-root": Path(data_root)})
     marks = {"report.md": "report", "summary.json": "report summary", "families.png": "figure"}
     with staged_outputs(out_dir, marks=marks) as staging:   # all three files or none
         _write_report_files(entries, staging, setup)
     paths = [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]
+    if docs_dir is not None:
+        with staged_outputs(docs_dir, marks=PAGE_MARKS) as page:
+            shutil.copyfile(out_dir / "report.md", page / "index.md")
+            shutil.copyfile(out_dir / "families.png", page / "families.png")
+        paths += [Path(docs_dir) / name for name in PAGE_MARKS]
     if mlflow:
         mlflow_runs.log_report(sorted({e["robot"] for e in entries}), paths)
     return paths
+
+
+def _check_apart(docs_dir: Path, others: dict[str, Path]) -> None:
+    """IkpipeError when the ``--docs`` folder is, holds or lies in the folder of another option."""
+    target = docs_dir.resolve()
+    for option, path in others.items():
+        other = path.resolve()
+        if target == other or other in target.parents or target in other.parents:
+            raise IkpipeError(f"--docs {docs_dir} overlaps {option} {path}; give a folder of its own, e.g. docs/results")
 
 
 def _check_experiment_names(data_root: Path, robots: list[str]) -> None:
