@@ -58,7 +58,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .errors import IkpipeError
 from .kinematics import Robot, load_robot, number_field
@@ -335,6 +334,7 @@ def _master_workspace(robot: Robot, spec, where: str) -> tuple[float, float]:
     if not isinstance(angles, list) or len(angles) != 3:
         raise IkpipeError(f"{where}.base_rotation_deg must list three angles (x, y, z), got {angles!r}")
     angles = [number_field(v, f"{where}.base_rotation_deg[{i}]", 360.0, "deg") for i, v in enumerate(angles)]
+    from scipy.spatial.transform import Rotation   # lazily: its import costs 0.4 s
     rotation = Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
     return workspace_bounds(master, amplitude, scale * unit_factor(master, robot), rotation)
 

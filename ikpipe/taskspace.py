@@ -39,8 +39,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
-from scipy.special import ndtri
 
 from .errors import IkpipeError
 from .kinematics import Robot, dls, singular_values
@@ -179,11 +177,18 @@ def _targets(region, rows: Rows, u: np.ndarray, robot: Robot) -> tuple[np.ndarra
     return offset, rotvec
 
 
+def _gaussian(u: np.ndarray) -> np.ndarray:
+    """Standard normal draws from uniform ones (the inverse CDF, so a Sobol' stream stays one)."""
+    from scipy.special import ndtri   # lazily: its import costs 0.25 s
+
+    return ndtri(np.clip(u, 1e-300, 1 - 1e-16))
+
+
 def _in_ball(direction_u: np.ndarray, length_u: np.ndarray, radius: float) -> np.ndarray:
     """Points uniform in the ball of ``radius`` in ``d = direction_u.shape[1]`` dimensions: a Gaussian
-    direction (inverse CDF of the uniforms) and a length ∝ U^(1/d)."""
+    direction (:func:`_gaussian`) and a length ∝ U^(1/d)."""
     d = direction_u.shape[1]
-    gauss = ndtri(np.clip(direction_u, 1e-300, 1 - 1e-16))
+    gauss = _gaussian(direction_u)
     norm = np.linalg.norm(gauss, axis=1, keepdims=True)
     unit = np.where(norm > 0, gauss / np.where(norm > 0, norm, 1.0), 0.0)
     return unit * (radius * length_u ** (1.0 / d))[:, None]
@@ -199,11 +204,13 @@ def _waypoints(robot: Robot, region, rows: Rows) -> int:
 
 def _goal(ref_pose: np.ndarray, offset: np.ndarray, rotvec: np.ndarray, share: float):
     """The waypoint at ``share`` of the line: positions ``(k, 3)`` and rotations ``(k, 3, 3)``."""
+    from scipy.spatial.transform import Rotation   # lazily: its import costs 0.4 s
     return ref_pose[:3, 3] + share * offset, Rotation.from_rotvec(share * rotvec).as_matrix() @ ref_pose[:3, :3]
 
 
 def _error(robot: Robot, rows: Rows, q: np.ndarray, goal) -> np.ndarray:
     """Errors of the bounded rows ``(k, rows.count)``: position, then the rotation vector of R_goal·Rᵀ."""
+    from scipy.spatial.transform import Rotation   # lazily: its import costs 0.4 s
     pose = robot.fk(q)
     parts = []
     if rows.lin:
@@ -248,7 +255,7 @@ def _self_motion(robot: Robot, region, rows: Rows, q: np.ndarray, goal, u: np.nd
     :data:`SELF_MOTION_STEPS` steps: the direction (first a random one projected onto the null space)
     is re-projected onto each step's null space, so it turns continuously, and one Newton step keeps
     the task."""
-    direction = ndtri(np.clip(u[:, 8:8 + robot.dof], 1e-300, 1 - 1e-16))
+    direction = _gaussian(u[:, 8:8 + robot.dof])
     length = region.self_motion * u[:, 8 + robot.dof]
     for _ in range(SELF_MOTION_STEPS):
         jac = _bounded_jacobian(robot, rows, q)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .errors import IkpipeError
 from .kinematics import Robot
@@ -61,6 +60,7 @@ def workspace_bounds(master: Robot, amplitude: np.ndarray, scale: float,
                      rotation: np.ndarray) -> tuple[float, float]:
     """The largest TCP offset (slave unit) and rotation angle (rad) the master's joint box
     home + [0, amplitude] (rad) commands, over a grid of :data:`WORKSPACE_GRID_POINTS` per joint."""
+    from scipy.spatial.transform import Rotation   # lazily: its import costs 0.4 s
     axes = [np.linspace(0.0, a, WORKSPACE_GRID_POINTS if a else 1) for a in amplitude]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, master.dof)
     offset, turned = in_slave_frame(master, master.home + grid, scale, rotation)
