@@ -27,7 +27,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import DEFAULT_DAMPING, __version__
+from . import DEFAULT_DAMPING, __version__, sampling
 from .errors import IkpipeError
 from .fileio import atomic_output, check_hdf5_attributes, check_regular_file, new_hdf5
 from .kinematics import WORKERS, Robot, check_damping, singular_values
@@ -125,7 +125,8 @@ def sample(robot: Robot, out: str | Path, *, n: int, seed: int = 0, damping: flo
     if chunk_rows is None and compression != "none":
         chunk_rows = COMPRESSED_CHUNK_ROWS
     # a write step of whole chunks: each chunk is compressed and written once
-    step = WRITE_CHUNK if chunk_rows is None else max(1, WRITE_CHUNK // chunk_rows) * chunk_rows
+    chunk = sampling.WRITE_CHUNK   # read here: the streams and the writer step together
+    step = chunk if chunk_rows is None else max(1, chunk // chunk_rows) * chunk_rows
     stream = _stream(robot, sampler, seed, damping, region, corners)
     out = Path(out)
     with atomic_output(out, "dataset") as tmp:

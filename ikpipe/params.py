@@ -25,7 +25,7 @@ EVAL_DEFAULTS: dict = {
     # as the thesis; it only moves a redundant arm's self-motion: ikpipe/evaluation/rollout.py)
     "dls_null_space_gain": 0.0,
     "timing_repeats": 5,
-    "timing_steps": 500,             # configurations per timing repeat (taken along the path)
+    "timing_steps": 200,             # configurations per timing repeat (taken along the path)
     # generalisation suite (ikpipe/evaluation/suite.py): random smooth closed paths in the working region;
     # dt, amplitude (largest offset, length unit) and speed (peak linear speed, unit/s) per robot
     "suite": {
@@ -186,14 +186,13 @@ def _merge(base: dict, extra: dict) -> None:
 
 
 def eval_damping(doc: dict, source: str = "params.yaml") -> float:
-    """The DLS damping λ (robot length unit) of the reference when no dataset gives it:
-    ``eval.damping``, else ``sample.damping`` (IkpipeError naming ``source``, the params file)."""
-    for section in ("eval", "sample"):
-        value = doc[section].get("damping") if isinstance(doc.get(section), dict) else None
-        if value is not None:
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-                raise IkpipeError(f"{source}: {section}.damping must be a number >= 0, got {value!r}")
-            return float(value)
+    """The DLS damping λ (robot length unit) of the reference when no dataset gives it (a dataset
+    carries the λ it was labelled with): ``eval.damping`` (IkpipeError naming ``source``, the params file)."""
+    value = doc["eval"].get("damping") if isinstance(doc.get("eval"), dict) else None
+    if value is not None:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+            raise IkpipeError(f"{source}: eval.damping must be a number >= 0, got {value!r}")
+        return float(value)
     raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
                       f"or set eval.damping in {source}")
 

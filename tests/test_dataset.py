@@ -16,8 +16,7 @@ from ikpipe.region import region_from_spec
 
 
 def set_write_chunk(monkeypatch, rows: int) -> None:
-    """Configurations per write step, in the dataset writer and in the streams that feed it."""
-    monkeypatch.setattr(ds, "WRITE_CHUNK", rows)
+    """Configurations per write step, in the dataset writer and in the streams that feed it (one setting)."""
     monkeypatch.setattr(sampling, "WRITE_CHUNK", rows)
 
 

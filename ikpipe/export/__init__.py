@@ -17,12 +17,10 @@ from ..errors import IkpipeError
 from ..fileio import atomic_output, ensure_writable_dir, write_json_atomic
 from .verify import N_VERIFY, VerificationError
 
-FORMATS = ("text", "c", "onnx")
-"""Formats of a learned model, in the order they are produced."""
-
-
-def parse_formats(text: str, allowed=FORMATS) -> list[str]:
-    """``"text,c"`` → ["text", "c"] (deduplicated, in the order given); IkpipeError otherwise."""
+def parse_formats(text: str, allowed: tuple[str, ...] | None = None) -> list[str]:
+    """``"text,c"`` → ["text", "c"] (deduplicated, in the order given; ``allowed`` None: :data:`FORMATS`);
+    IkpipeError otherwise."""
+    allowed = FORMATS if allowed is None else allowed
     out = []
     for part in (p.strip() for p in text.split(",")):
         if part not in allowed:
@@ -69,6 +67,9 @@ EXPORTERS = {"text": _text, "c": _c, "onnx": _onnx}
 """Format → exporter ``(model, robot, folder, n_verify, seed, prefix, onnx_dtype) -> (paths, checks,
 extra)``: it builds the artifacts, verifies them against ``model.predict`` and only then writes
 them into ``folder``; ``extra`` goes into the verification report."""
+
+FORMATS = tuple(EXPORTERS)
+"""Formats of a learned model, in the order they are produced."""
 
 
 def export_model(model, robot, formats, out, *, n_verify: int = N_VERIFY, seed: int = 0, prefix: str = "ikpipe",

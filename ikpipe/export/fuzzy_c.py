@@ -61,7 +61,7 @@ static double {name}_linear(const double *u, const double *p)
 def _anfis_grid_c(name: str, n_in: int) -> str:
     """C of a grid system: triangular MFs, the fired rules by an odometer over each input's range."""
     return f"""
-/* triangular MF [a, b, c] as ikpipe.models.anfis.trimf */
+/* triangular MF [a, b, c] as ikpipe.models.anfis_system.trimf */
 static double {name}_trimf(double x, const double *p)
 {{
     const double left = p[1] > p[0] ? (x - p[0]) / (p[1] - p[0]) : (x >= p[1] ? 1.0 : 0.0);
