@@ -21,6 +21,7 @@ stages:
         - ${item.urdf}
         - ikpipe/__init__.py
         - ikpipe/cli.py
+        - ikpipe/commandline.py
         - ikpipe/interrupts.py
         - ikpipe/errors.py
         - ikpipe/fileio
@@ -43,6 +44,7 @@ stages:
         - ikpipe/robots/wam7.yaml   # the teleop master whose workspace declares titan2's region
         - ikpipe/__init__.py
         - ikpipe/cli.py
+        - ikpipe/commandline.py
         - ikpipe/interrupts.py
         - ikpipe/resources.py
         - ikpipe/errors.py
@@ -76,6 +78,7 @@ stages:
       - ikpipe/robots/${item.robot}.yaml
       - ikpipe/__init__.py
       - ikpipe/cli.py
+      - ikpipe/commandline.py
       - ikpipe/interrupts.py
       - ikpipe/resources.py
       - ikpipe/errors.py
@@ -94,6 +97,7 @@ stages:
       - ikpipe/stages/train.py
       - ikpipe/mlflow_runs
       - ikpipe/models
+      - ikpipe/fitting.py
     params:
       - train.${item.family}
     outs:
@@ -122,6 +126,7 @@ stages:
       - ikpipe/robots/wam7.yaml   # the teleop master of the eval trajectories (titan2's)
       - ikpipe/__init__.py
       - ikpipe/cli.py
+      - ikpipe/commandline.py
       - ikpipe/interrupts.py
       - ikpipe/resources.py
       - ikpipe/errors.py
@@ -161,13 +166,14 @@ stages:
     foreach: ${sample}
     do:
       cmd: >-
-        ikpipe eval ${key} dls --data data/${key}/dataset.h5 --out data/${key}/dls/eval --params params.yaml
+        ikpipe eval-dls ${key} --data data/${key}/dataset.h5 --out data/${key}/dls/eval --params params.yaml
       deps:
         - data/${key}/dataset.h5
         - ikpipe/robots/${key}.yaml
         - ikpipe/robots/wam7.yaml   # the teleop master of the eval trajectories (titan2's)
         - ikpipe/__init__.py
         - ikpipe/cli.py
+        - ikpipe/commandline.py
         - ikpipe/interrupts.py
         - ikpipe/resources.py
         - ikpipe/errors.py
@@ -184,6 +190,7 @@ stages:
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/evaluate.py
+        - ikpipe/stages/reference.py
         - ikpipe/mlflow_runs
         - ikpipe/evaluation
       params:
@@ -215,6 +222,7 @@ stages:
       - ikpipe/robots/${item.robot}.yaml
       - ikpipe/__init__.py
       - ikpipe/cli.py
+      - ikpipe/commandline.py
       - ikpipe/interrupts.py
       - ikpipe/errors.py
       - ikpipe/fileio
@@ -249,11 +257,12 @@ stages:
   export-dls:
     foreach: ${sample}
     do:
-      cmd: ikpipe export ${key} dls --format c --damping ${item.damping} --out data/${key}/dls/export
+      cmd: ikpipe export-dls ${key} --damping ${item.damping} --out data/${key}/dls/export
       deps:
         - ikpipe/robots/${key}.yaml
         - ikpipe/__init__.py
         - ikpipe/cli.py
+        - ikpipe/commandline.py
         - ikpipe/interrupts.py
         - ikpipe/errors.py
         - ikpipe/fileio
@@ -285,6 +294,7 @@ stages:
       - runs/thesis   # the evaluations of a params/thesis.yaml run, committed (docs/discussion.md: the thesis at its own setup)
       - ikpipe/__init__.py
       - ikpipe/cli.py
+      - ikpipe/commandline.py
       - ikpipe/interrupts.py
       - ikpipe/mlflow_runs
       - ikpipe/resources.py
@@ -297,6 +307,7 @@ stages:
       - ikpipe/taskspace.py
       - ikpipe/teleop.py
       - ikpipe/stages/__init__.py
+      - ikpipe/stages/inputs.py
       - ikpipe/stages/report.py
       - ikpipe/evaluation
     outs:

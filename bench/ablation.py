@@ -164,7 +164,7 @@ def sample_step(runner: Runner, work: Path, data: Dataset, params: Path) -> Path
 
 def dls_step(runner: Runner, work: Path, damping: float, dataset: Path, params: Path) -> Path:
     out = work / "dls" / f"l{damping:g}" / "eval"
-    args = ["eval", ROBOT, "dls", "--data", str(dataset), "--out", str(out), "--params", str(params),
+    args = ["eval-dls", ROBOT, "--data", str(dataset), "--out", str(out), "--params", str(params),
             "--no-plots", "--no-mlflow"]
     runner.run(f"eval-dls-l{damping:g}", args, out / "eval.json")
     return out

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ikpipe.evaluation import evaluate, plan
+from ikpipe.evaluation import DLSReference, evaluate, plan
 from ikpipe.evaluation.trajectories import trajectory_specs
 from ikpipe.kinematics import load_robot
 from ikpipe.params import eval_settings, read_params
@@ -56,7 +56,7 @@ def tracking_stats(robot, settings: dict, damping: float) -> dict[str, dict[str,
     """Per named trajectory and mode: the exact DLS's drift, max-abs position error and clamp count."""
     names = list(trajectory_specs(robot, settings))
     modes = settings.get("modes", ["open", "closed"])
-    metrics, _ = evaluate(robot, None, plan(robot, settings), damping, timing=False)
+    metrics, _ = evaluate(None, plan(robot, settings), DLSReference(robot, damping), timing=False)
     out = {}
     for name in names:
         for mode in modes:

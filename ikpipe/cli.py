@@ -9,141 +9,19 @@ whose path the line gives, or shown in full with ``ikpipe --debug <command>``.
 
 from __future__ import annotations
 
-import functools
 import sys
-import tempfile
-import traceback
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import Progress, TextColumn
 
 from . import DEFAULT_DAMPING
-from .errors import IkpipeError
-from .fileio import forced
-from .interrupts import Interrupted, exit_within, install as install_signal_handlers, raise_if_interrupted
-
-RobotArgument = Annotated[str, typer.Argument(
-    help="Bundled robot name, path to a robot YAML file, or a URDF file (.urdf; see --base, --tip).")]
-BaseOption = Annotated[str | None, typer.Option("--base", help="URDF only: the chain's base link (default: the root link).")]
-TipOption = Annotated[str | None, typer.Option("--tip", help="URDF only: the chain's tip link (default: the only leaf link).")]
-TaskOption = Annotated[str | None, typer.Option("--task", help="URDF only: task rows, comma-separated from x,y,z,wx,wy,wz (default: all six).")]
-LengthUnitOption = Annotated[str | None, typer.Option("--length-unit", help="URDF only: the robot's length unit, m, cm, mm, inch or ft (URDF lengths are metres; default m).")]
-ModelOption = Annotated[Path | None, typer.Option("--model", help="Model folder written by `ikpipe train` (OUT/model).")]
-FamilyOrDlsArgument = Annotated[str, typer.Argument(
-    help="Model family of --model, or 'dls' for the exact DLS (eval: the reference; export: C).")]
-OutFolderOption = Annotated[Path, typer.Option("--out", help="Output folder (what it holds: see the command's help).")]
-ForceOption = Annotated[bool, typer.Option(
-    "--force", help="Overwrite an existing output that ikpipe did not write (a file without its mark); never a "
-                    "device, FIFO or socket.")]
-ParamsOption = Annotated[Path | None, typer.Option(
-    "--params", help="params.yaml whose section for this command gives its settings (default: ./params.yaml if it exists).")]
-
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Learned inverse kinematics: sample, train, eval, export, report.")
-err_console = Console(stderr=True)
-
-
-_debug = {"traceback": False}
-"""Set by ``--debug``: an internal error shows its traceback instead of writing it to a file."""
-
-
-@app.callback()
-def main(debug: Annotated[bool, typer.Option("--debug", help="On an internal error (a bug) show the full "
-                                             "traceback instead of writing it to a file.")] = False) -> None:
-    """Learned inverse kinematics: sample, train, eval, export, report."""
-    _debug["traceback"] = debug
-    install_signal_handlers()   # SIGTERM/SIGHUP end every command through its cleanup, exit 128 + signal
-
-
-def _one_line(text: str) -> str:
-    return escape(" ".join(str(text).split()))
-
-
-def command(name: str | None = None):
-    """Decorator: register an ``ikpipe`` command with the one error path of every command (and its
-    ``force`` parameter, ``--force``, applied to every output it writes: :func:`ikpipe.fileio.forced`): an
-    IkpipeError → its message as one line on stderr, exit 2; KeyboardInterrupt → one line, exit 130;
-    any other exception (a bug) → one line naming its type, message and the file its traceback was
-    written to, exit 1 (with ``--debug`` the traceback on stderr instead)."""
-    def register(function):
-        @functools.wraps(function)
-        def wrapper(*args, **kwargs):
-            try:
-                with forced(kwargs.get("force", False)):
-                    result = function(*args, **kwargs)
-                raise_if_interrupted()   # a signal whose exception Python discarded still ends the command
-                return result
-            except IkpipeError as exc:
-                err_console.print(f"[bold red]error:[/] {_one_line(exc)}", highlight=False, soft_wrap=True)
-                raise typer.Exit(code=2) from None
-            except KeyboardInterrupt:
-                err_console.print("[bold red]interrupted[/] (Ctrl-C)", highlight=False, soft_wrap=True)
-                raise typer.Exit(code=130) from None
-            except (typer.Exit, typer.Abort, typer.TyperException):
-                raise   # typer's own exits and usage errors
-            except Exception as exc:
-                # after a signal, an error of the cleanup (e.g. MLflow removing a temporary folder its
-                # copying thread still fills) is the signal's: exit 128 + signal, not a bug
-                raise_if_interrupted()
-                _report_internal_error(exc)
-                raise typer.Exit(code=1) from None
-        return app.command(name)(wrapper)
-    return register
-
-
-def _report_internal_error(exc: Exception) -> None:
-    """The line (and the traceback file, or with --debug the traceback) of a bug."""
-    text = "".join(traceback.format_exception(exc))
-    what = f"internal error (a bug): {type(exc).__name__}: {exc}"
-    if _debug["traceback"]:
-        sys.stderr.write(text)
-        err_console.print(f"[bold red]{_one_line(what)}[/]", highlight=False, soft_wrap=True)
-        return
-    try:
-        with tempfile.NamedTemporaryFile("w", encoding="utf-8", prefix="ikpipe-traceback-", suffix=".txt",
-                                         delete=False) as file:
-            file.write(text)
-        where = f"traceback written to {file.name} (or rerun with ikpipe --debug)"
-    except OSError as write_error:   # nowhere to write it: show it
-        sys.stderr.write(text)
-        where = f"traceback above (it could not be written to a file: {write_error})"
-    err_console.print(f"[bold red]{_one_line(what)}[/]; {escape(where)}", highlight=False, soft_wrap=True)
-
-
-def progress_bar(description: str) -> Progress:
-    """A rich progress bar on stderr (stdout stays clean for pipes); hidden when not a terminal."""
-    return Progress(TextColumn(description), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                    console=err_console, transient=True, disable=not sys.stderr.isatty())
-
-
-def stage_lines(prefix: str):
-    """A stage's ``progress``: each line on stderr after ``prefix``."""
-    return lambda text: err_console.print(f"{prefix}: {text}", highlight=False)
-
-
-def parse_fractions(text: str, what: str) -> tuple[float, ...]:
-    """``"0.7,0.15,0.15"`` → (0.7, 0.15, 0.15); IkpipeError on anything else."""
-    try:
-        return tuple(float(part) for part in text.split(","))
-    except ValueError:
-        raise IkpipeError(f"{what} must be comma-separated numbers such as 0.7,0.15,0.15, got {text!r}") from None
-
-
-
-def load_arm(robot: str, base: str | None = None, tip: str | None = None, task: str | None = None,
-             length_unit: str | None = None, name: str | None = None):
-    """The robot of a command's ROBOT argument and URDF options (:func:`ikpipe.kinematics.load_robot`)."""
-    from .kinematics import load_robot
-
-    options = {key: value for key, value in (("base", base), ("tip", tip), ("length_unit", length_unit),
-                                             ("name", name)) if value is not None}
-    if task is not None:
-        options["task"] = [row.strip() for row in task.split(",")]
-    return load_robot(robot, **options)
+from .commandline import (BaseOption, FamilyArgument, ForceOption, LengthUnitOption, ModelOption, OutFolderOption,
+                          ParamsOption, RobotArgument, TaskOption, TipOption, app, command, err_console, load_arm,
+                          one_line, parse_fractions, progress_bar, stage_lines)
+from .interrupts import Interrupted, exit_within
 
 
 @command()
@@ -272,27 +150,57 @@ def train(
 @command("eval")
 def eval_command(
     robot: RobotArgument,
-    family: FamilyOrDlsArgument,
+    family: FamilyArgument,
     out: OutFolderOption,
     model: ModelOption = None,
     params: ParamsOption = None,
     data: Annotated[Path | None, typer.Option("--data", help="Dataset HDF5: the reference DLS damping comes from its attributes.")] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG figures.")] = True,
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Log metrics and outputs to MLflow.")] = True,
-    reference: Annotated[Path | None, typer.Option("--reference", help="The DLS's tracks written by `ikpipe eval ROBOT dls` (OUT/reference.h5), used instead of tracking the DLS again when made for the same robot, damping, eval settings and region.")] = None,
+    reference: Annotated[Path | None, typer.Option("--reference", help="The DLS's tracks written by `ikpipe eval-dls ROBOT` (OUT/reference.h5), used instead of tracking the DLS again when made for the same robot, damping, eval settings and region.")] = None,
     base: BaseOption = None,
     tip: TipOption = None,
     task_rows: TaskOption = None,
     length_unit: LengthUnitOption = None,
     force: ForceOption = False,
 ):
-    """Track the eval trajectories (params.yaml's eval section) with a model or the DLS reference; write
-    OUT/metrics.json, eval.json, timing.json, curves/*.csv and plots/*.png (Table 6-3/6-4 metrics)."""
+    """Track the eval trajectories (params.yaml's eval section) with a model beside the exact DLS reference;
+    write OUT/metrics.json, eval.json, timing.json, curves/*.csv and plots/*.png (Table 6-3/6-4 metrics)."""
     from .stages import evaluate as stage
 
     arm = load_arm(robot, base, tip, task_rows, length_unit)
     metrics = stage.run(arm, family, out, model_dir=model, data=data, params_path=params, plot=plots,
                         mlflow=mlflow, reference_path=reference, progress=stage_lines(f"{arm.name} {family}"))
+    report_evaluation(out, arm, metrics)
+
+
+@command("eval-dls")
+def eval_dls_command(
+    robot: RobotArgument,
+    out: OutFolderOption,
+    params: ParamsOption = None,
+    data: Annotated[Path | None, typer.Option("--data", help="Dataset HDF5: the DLS damping and working region come from its attributes (default: params.yaml's eval.damping, no region).")] = None,
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG figures.")] = True,
+    mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Log metrics and outputs to the robot's DLS run in MLflow.")] = True,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
+):
+    """Track the eval trajectories with the exact DLS reference the families are judged by; write what
+    `ikpipe eval` writes and OUT/reference.h5, its tracks, which `ikpipe eval --reference` reuses."""
+    from .stages import reference as stage
+
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
+    metrics = stage.evaluate(arm, out, data=data, params_path=params, plot=plots, mlflow=mlflow,
+                             progress=stage_lines(f"{arm.name} dls"))
+    report_evaluation(out, arm, metrics)
+
+
+def report_evaluation(out: Path, arm, metrics: dict) -> None:
+    """An evaluation's lines on stderr: where it wrote, each path's open-loop maximum position error,
+    and a warning where the arm was halted on a non-finite J†."""
     trajs = sorted({k.split(".")[0] for k in metrics if k.endswith(".open.pos_err_max")})
     summary = "  ".join(f"{t} {metrics[f'{t}.open.pos_err_max']:.3g}" for t in trajs)
     err_console.print(f"wrote {out / 'metrics.json'}; open-loop max position error ({arm.length_unit}): {summary}",
@@ -324,12 +232,11 @@ def report_command(
 @command("export")
 def export_command(
     robot: RobotArgument,
-    family: FamilyOrDlsArgument,
+    family: FamilyArgument,
     out: OutFolderOption,
-    format_: Annotated[str | None, typer.Option("--format", help="text, c, onnx, comma-separated (default: all; dls: c only).")] = None,
+    format_: Annotated[str | None, typer.Option("--format", help="text, c, onnx, comma-separated (default: params.yaml's export.<family>.formats, else all).")] = None,
     model: ModelOption = None,
     params: ParamsOption = None,
-    damping: Annotated[float | None, typer.Option(help=f"DLS damping λ for family 'dls' only (length unit of the robot; default {DEFAULT_DAMPING}).")] = None,
     n_verify: Annotated[int, typer.Option("--n-verify", help="Random in-limit configurations each export is verified on.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the verification configurations.")] = 0,
     onnx_dtype: Annotated[str | None, typer.Option("--onnx-dtype", help="float32 (verified to 1e-5) or float64 (1e-10); default float32.")] = None,
@@ -339,9 +246,9 @@ def export_command(
     length_unit: LengthUnitOption = None,
     force: ForceOption = False,
 ):
-    """Export a trained model (weight files, C, ONNX) or the exact DLS (C) to OUT/<format>/, each
-    verified against Python; params.yaml's export.<family> (formats, onnx_dtype, by_robot) gives
-    the defaults of --format and --onnx-dtype.
+    """Export a trained model (weight files, C, ONNX) to OUT/<format>/, each verified against Python;
+    params.yaml's export.<family> (formats, onnx_dtype, by_robot) gives the defaults of --format and
+    --onnx-dtype.
 
     A verification failure prints where the export differs and exits 1.
     """
@@ -350,12 +257,51 @@ def export_command(
 
     arm = load_arm(robot, base, tip, task_rows, length_unit)
     try:
-        reports = stage.run(arm, family, out, model_dir=model, formats=format_, damping=damping, n_verify=n_verify,
+        reports = stage.run(arm, family, out, model_dir=model, formats=format_, n_verify=n_verify,
                             seed=seed, onnx_dtype=onnx_dtype, params_path=params,
                             progress=stage_lines(f"{arm.name} {family}"))
     except VerificationError as exc:
-        err_console.print(f"[bold red]verification failed:[/] {exc}", highlight=False, soft_wrap=True)
-        raise typer.Exit(code=1) from None
+        verification_failed(exc)
+    report_exports(out, reports, n_verify)
+
+
+@command("export-dls")
+def export_dls_command(
+    robot: RobotArgument,
+    out: OutFolderOption,
+    damping: Annotated[float, typer.Option(help="DLS damping λ (length unit of the robot; the dataset's: params.yaml's sample.<robot>.damping).")] = DEFAULT_DAMPING,
+    n_verify: Annotated[int, typer.Option("--n-verify", help="Random in-limit configurations the export is verified on.")] = 1000,
+    seed: Annotated[int, typer.Option(help="Seed of the verification configurations.")] = 0,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
+):
+    """Export the exact DLS reference J† = Jᵀ(JJᵀ + λ²I)⁻¹ as C to OUT/c/, verified against Python: the
+    yardstick a controller compares a learned J†'s C with.
+
+    A verification failure prints where the export differs and exits 1.
+    """
+    from .export import VerificationError
+    from .stages.export import export_reference
+
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
+    try:
+        reports = export_reference(arm, out, damping=damping, n_verify=n_verify, seed=seed)
+    except VerificationError as exc:
+        verification_failed(exc)
+    report_exports(out, reports, n_verify)
+
+
+def verification_failed(exc: Exception) -> None:
+    """An export's failed verification: where it differs on stderr, exit 1."""
+    err_console.print(f"[bold red]verification failed:[/] {exc}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code=1) from None
+
+
+def report_exports(out: Path, reports: dict, n_verify: int) -> None:
+    """One line per exported format on stderr: its files and how closely it matched Python."""
     for fmt, report in reports.items():
         worst = max(c["max_relative_error"] for c in report["checks"])
         ratio = max(c["max_error_over_allowed"] for c in report["checks"])
@@ -478,7 +424,7 @@ def run() -> None:
         context = getattr(exc, "ctx", None)
         hint = f"; see `{context.command_path} --help`" if context is not None else ""
         if message:   # (no arguments at all: the help was shown instead)
-            err_console.print(f"[bold red]error:[/] {_one_line(message)}{escape(hint)}", highlight=False, soft_wrap=True)
+            err_console.print(f"[bold red]error:[/] {one_line(message)}{escape(hint)}", highlight=False, soft_wrap=True)
         sys.exit(getattr(exc, "exit_code", 2))
     except typer.Abort:
         err_console.print("[bold red]aborted[/]", highlight=False)

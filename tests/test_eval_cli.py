@@ -53,7 +53,7 @@ def params_file(root, name, section):
 
 def test_dls_reference_writes_metrics_curves_and_plots_and_reruns_byte_identically(workdir):
     out = workdir / "dls1"
-    res = invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", out,
+    res = invoke("eval-dls", "planar3r", "--data", workdir / "ds.h5", "--out", out,
                  "--params", workdir / "params.yaml", "--no-mlflow")
     assert res.exit_code == 0, res.output
     metrics = json.loads((out / "metrics.json").read_text())
@@ -73,7 +73,7 @@ def test_dls_reference_writes_metrics_curves_and_plots_and_reruns_byte_identical
     assert (out / "plots" / "circle_open_pos_err.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
     again = workdir / "dls2"
-    res = invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", again,
+    res = invoke("eval-dls", "planar3r", "--data", workdir / "ds.h5", "--out", again,
                  "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots")
     assert res.exit_code == 0, res.output
     for name in ("metrics.json", "curves/circle_open.csv", "curves/rectangle_closed.csv"):
@@ -82,7 +82,7 @@ def test_dls_reference_writes_metrics_curves_and_plots_and_reruns_byte_identical
 
 def test_model_metric_names_match_the_reference(workdir):
     ref = workdir / "dls_names"
-    assert invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", ref,
+    assert invoke("eval-dls", "planar3r", "--data", workdir / "ds.h5", "--out", ref,
                   "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots").exit_code == 0
     out = workdir / "mlp"
     res = invoke("eval", "planar3r", "mlp", "--model", workdir / "model", "--data", workdir / "ds.h5",
@@ -99,8 +99,9 @@ def test_model_metric_names_match_the_reference(workdir):
 
 def test_steps_outside_the_dataset_region_are_counted_for_the_dls_and_the_model(workdir):
     out = {}
-    for family, extra in (("dls", []), ("mlp", ["--model", workdir / "region_model"])):
-        res = invoke("eval", "planar3r", family, *extra, "--data", workdir / "region.h5", "--out",
+    for family, command in (("dls", ["eval-dls", "planar3r"]),
+                            ("mlp", ["eval", "planar3r", "mlp", "--model", workdir / "region_model"])):
+        res = invoke(*command, "--data", workdir / "region.h5", "--out",
                      workdir / f"region_{family}", "--params", workdir / "params.yaml", "--no-mlflow", "--no-plots")
         assert res.exit_code == 0, res.output
         out[family] = json.loads((workdir / f"region_{family}" / "metrics.json").read_text())
@@ -123,7 +124,7 @@ def test_steps_outside_the_dataset_region_are_counted_for_the_dls_and_the_model(
 ])
 def test_bad_params_exit_2_with_a_message(workdir, section, message):
     path = params_file(workdir, "bad.yaml", {**SHORT, **section})
-    res = invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", workdir / "bad",
+    res = invoke("eval-dls", "planar3r", "--data", workdir / "ds.h5", "--out", workdir / "bad",
                  "--params", path, "--no-mlflow", "--no-plots")
     assert res.exit_code == 2
     assert message in " ".join(res.output.split())
@@ -146,8 +147,8 @@ def test_bad_eval_settings_exit_2_naming_the_given_params_file_before_any_tracki
                                                                                    message):
     path = params_file(workdir, "given.yaml", {**SHORT, **section})
     out = workdir / f"given_{family}"
-    model = ["--model", workdir / "model"] if family == "mlp" else []
-    res = invoke("eval", "planar3r", family, *model, "--data", workdir / "ds.h5", "--out", out,
+    command = ["eval", "planar3r", "mlp", "--model", workdir / "model"] if family == "mlp" else ["eval-dls", "planar3r"]
+    res = invoke(*command, "--data", workdir / "ds.h5", "--out", out,
                  "--params", path, "--no-mlflow", "--no-plots")
     assert res.exit_code == 2, res.output
     output = " ".join(res.output.split())
@@ -159,16 +160,17 @@ def test_bad_eval_settings_exit_2_naming_the_given_params_file_before_any_tracki
 def test_model_for_another_robot_and_misuse_exit_2(workdir):
     damped = params_file(workdir, "damped.yaml", {**SHORT, "damping": 0.01})
     cases = [
-        (["titan2", "mlp", "--model", workdir / "model", "--params", damped], "trained for robot 'planar3r'"),
-        (["titan2", "dls", "--data", workdir / "ds.h5"], "sampled for robot 'planar3r', not 'titan2'"),
-        (["planar3r", "dls", "--model", workdir / "model", "--data", workdir / "ds.h5"], "drop --model"),
-        (["planar3r", "mlp", "--data", workdir / "ds.h5"], "give --model"),
-        (["planar3r", "rbf", "--model", workdir / "model", "--data", workdir / "ds.h5"], "not 'rbf'"),
-        (["planar3r", "dls"], "no DLS damping"),
+        (["eval", "titan2", "mlp", "--model", workdir / "model", "--params", damped], "trained for robot 'planar3r'"),
+        (["eval-dls", "titan2", "--data", workdir / "ds.h5"], "sampled for robot 'planar3r', not 'titan2'"),
+        (["eval-dls", "planar3r", "--model", workdir / "model", "--data", workdir / "ds.h5"], "No such option: --model"),
+        (["eval", "planar3r", "dls", "--data", workdir / "ds.h5"], "unknown model family 'dls'"),
+        (["eval", "planar3r", "mlp", "--data", workdir / "ds.h5"], "give --model"),
+        (["eval", "planar3r", "rbf", "--model", workdir / "model", "--data", workdir / "ds.h5"], "not 'rbf'"),
+        (["eval-dls", "planar3r"], "no DLS damping"),
     ]
     for args, message in cases:
         params = [] if "--params" in args else ["--params", workdir / "params.yaml"]
-        res = invoke("eval", *args, "--out", workdir / "bad2", *params, "--no-mlflow", "--no-plots")
+        res = invoke(*args, "--out", workdir / "bad2", *params, "--no-mlflow", "--no-plots")
         assert res.exit_code == 2, (args, res.output)
         assert message in " ".join(res.output.split()), (args, res.output)
 
@@ -180,7 +182,7 @@ def test_dls_reference_is_logged_to_one_mlflow_run(workdir, monkeypatch):
     uri = f"sqlite:///{workdir / 'mlflow.db'}"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     for _ in range(2):
-        res = invoke("eval", "planar3r", "dls", "--data", workdir / "ds.h5", "--out", workdir / "logged",
+        res = invoke("eval-dls", "planar3r", "--data", workdir / "ds.h5", "--out", workdir / "logged",
                      "--params", workdir / "params.yaml", "--no-plots")
         assert res.exit_code == 0, res.output
     client = MlflowClient(tracking_uri=uri)

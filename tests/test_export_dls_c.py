@@ -50,14 +50,15 @@ def test_titan_source_is_specialised():
 
 
 def test_cli_dls_export_and_corruption(tmp_path, monkeypatch):
-    ok = CliRunner().invoke(app, ["export", "wam7", "dls", "--format", "c", "--out", str(tmp_path / "ok"),
+    ok = CliRunner().invoke(app, ["export-dls", "wam7", "--out", str(tmp_path / "ok"),
                                   "--damping", "0.02"])
     assert ok.exit_code == 0, ok.output
     report = json.loads((tmp_path / "ok" / "c" / "verification.json").read_text())
     assert report["damping"] == 0.02 and report["checks"][0]["configurations"] >= 1000
     assert "lambda = 0.02" in (tmp_path / "ok" / "c" / "ikpipe.h").read_text()
-    bad_format = CliRunner().invoke(app, ["export", "wam7", "dls", "--format", "onnx", "--out", str(tmp_path / "x")])
-    assert bad_format.exit_code == 2
+    not_a_family = CliRunner().invoke(app, ["export", "wam7", "dls", "--out", str(tmp_path / "x")])
+    assert not_a_family.exit_code == 2 and "unknown model family 'dls'" in not_a_family.output
+    assert "export-dls" in " ".join(not_a_family.output.split())
 
     original = dls_c.generate
     monkeypatch.setattr(dls_c, "generate", lambda robot, damping, prefix="ikpipe": original(robot, damping * 1.5,
@@ -65,7 +66,7 @@ def test_cli_dls_export_and_corruption(tmp_path, monkeypatch):
     with pytest.raises(VerificationError, match=r"differs from Python at configuration #\d+ q = .*relative error .* > "
                                                 r"allowed"):
         dls_c.verify(dls_c.generate(load_robot("planar3r"), LAMBDA), load_robot("planar3r"), LAMBDA)
-    bad = CliRunner().invoke(app, ["export", "planar3r", "dls", "--format", "c", "--out", str(tmp_path / "bad")])
+    bad = CliRunner().invoke(app, ["export-dls", "planar3r", "--out", str(tmp_path / "bad")])
     assert bad.exit_code == 1
     assert "differs from Python at configuration #" in bad.output
     assert not (tmp_path / "bad" / "c").exists()

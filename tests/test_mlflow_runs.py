@@ -163,7 +163,7 @@ def smoke_runs(tmp_path_factory):
               "radius: 12.0, cone_deg: 25.0}"),
              ("train", "titan2", "mlp", "--data", folder / "ds.h5", "--out", folder / "mlp", "--set", "hidden=[6]",
               "--set", "epochs=3", "--set", "features=sincos"),
-             ("eval", "titan2", "dls", "--data", folder / "ds.h5", "--out", folder / "dls", "--params",
+             ("eval-dls", "titan2", "--data", folder / "ds.h5", "--out", folder / "dls", "--params",
               folder / "params.yaml", "--no-plots"),
              ("eval", "titan2", "mlp", "--model", folder / "mlp" / "model", "--data", folder / "ds.h5", "--out",
               folder / "mlp" / "eval", "--reference", folder / "dls" / "reference.h5", "--params",

@@ -63,7 +63,7 @@ def project(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{folder / 'mlflow.db'}")
         ikpipe("sample", "planar3r", "--n", 150, "--seed", 2, "--out", data / "ds.h5")
-        ikpipe("eval", "planar3r", "dls", "--data", data / "ds.h5", "--out", data / "dls" / "eval", "--params",
+        ikpipe("eval-dls", "planar3r", "--data", data / "ds.h5", "--out", data / "dls" / "eval", "--params",
                folder / "params.yaml", "--no-plots")
         for family, extra in (("mlp", ["--set", "hidden=[6]", "--set", "epochs=3", "--register", "planar3r-mlp"]),
                               ("grnn", [])):

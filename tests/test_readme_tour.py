@@ -24,7 +24,7 @@ def tour_block() -> str:
 
 def test_the_tour_block_runs_every_stage_on_one_arm():
     commands = [line.split()[1] for line in tour_block().splitlines() if line.startswith("ikpipe ")]
-    assert commands == ["robot", "region", "sample", "train", "eval", "export", "export"]
+    assert commands == ["robot", "region", "sample", "train", "eval", "export", "export-dls"]
 
 
 @pytest.mark.slow

@@ -221,7 +221,7 @@ def stage_args(folder: Path, stage: str) -> list:
     return {"train": ["train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "new",
                       "--set", "hidden=[4]"],
             "eval": ["eval", "planar3r", "mlp", "--model", model, "--out", folder / "new"],
-            "eval-dls": ["eval", "planar3r", "dls", "--data", folder / "d.h5", "--out", folder / "new"],
+            "eval-dls": ["eval-dls", "planar3r", "--data", folder / "d.h5", "--out", folder / "new"],
             "export": ["export", "planar3r", "mlp", "--model", model, "--out", folder / "new"]}[stage]
 
 
@@ -374,7 +374,7 @@ def test_export_verification_and_eval_trajectories_have_bounds(work, monkeypatch
 
     def evaluate_with(text: str):
         params.write_text(text)
-        return ikpipe_cli("eval", "planar3r", "dls", "--data", folder / "d.h5", "--out", tmp_path / "ev",
+        return ikpipe_cli("eval-dls", "planar3r", "--data", folder / "d.h5", "--out", tmp_path / "ev",
                           "--params", params, "--no-mlflow")
 
     result = evaluate_with("eval:\n  trajectories:\n    planar3r:\n      rectangle: null\n"

@@ -382,10 +382,9 @@ def test_the_bundled_robots_pass_the_strict_schema():
     (["sample", "planar3r", "--n", 60, "--seed", 2**70], ["seed must be a whole number"]),
     (["sample", "planar3r", "--n", 60, "--damping", 1e300], ["damping λ must be a number from 0 to 1e+06"]),
     (["sample", "planar3r", "--n", 60, "--region", "{radius: 0.8}", "--corners"], ["--corners cannot be used"]),
-    (["export", "planar3r", "dls", "--damping", 1e300], ["damping λ must be a number from 0 to 1e+06"]),
-    (["export", "planar3r", "dls", "--format", ""], ["--format is empty"]),
-    (["export", "planar3r", "mlp", "--model", "{made}/planar/model", "--damping", 0.1],
-     ["--damping applies to the dls family only"]),
+    (["export-dls", "planar3r", "--damping", 1e300], ["damping λ must be a number from 0 to 1e+06"]),
+    (["export-dls", "planar3r", "--n-verify", 10], ["--n-verify must be between 1,000"]),
+    (["export", "planar3r", "mlp", "--model", "{made}/planar/model", "--format", ""], ["--format is empty"]),
     (["export", "planar3r", "mlp", "--model", "{made}/planar/model", "--format", "text", "--onnx-dtype", "float16"],
      ["--onnx-dtype must be float32 or float64, got 'float16'"]),
     (["export", "planar3r", "mlp", "--model", "{made}/planar/model", "--seed", -1], ["--seed must be a whole number"]),
@@ -657,7 +656,7 @@ def test_an_output_name_or_path_too_long_for_the_file_system_is_refused_before_a
     args = {"sample": ["sample", "planar3r", "--n", 10, "--out", out],
             "robot": ["robot", "planar3r", "--out", out],
             "train": ["train", "planar3r", "mlp", "--data", made / "planar.h5", "--out", out, *TINY_MLP],
-            "eval": ["eval", "planar3r", "dls", "--data", made / "planar.h5", "--out", out],
+            "eval": ["eval-dls", "planar3r", "--data", made / "planar.h5", "--out", out],
             "export": ["export", "planar3r", "mlp", "--model", made / "planar" / "model", "--out", out],
             "sweep": ["sweep", "planar3r", "grnn", "--space", tmp_path / "space.yaml", "--trials", 2, "--data",
                       made / "planar.h5", "--out", out],
@@ -729,7 +728,7 @@ def test_a_sweep_with_a_bad_seed_or_no_trials_is_refused_before_any_run(args, ne
 @pytest.mark.parametrize("family", sorted(FAMILIES))
 def test_every_familys_arrays_are_checked_on_load_naming_the_damaged_one(family, made, tmp_path):
     from ikpipe.models import load_model
-    from ikpipe.stages.train import split_arrays
+    from ikpipe.fitting import split_arrays
 
     robot = load_robot("planar3r")
     declared = FAMILIES[family].hyper_defaults
@@ -779,7 +778,7 @@ def test_eval_refuses_to_replace_a_folder_that_holds_more_than_an_evaluation(mad
     # eval swaps its whole output folder: `--out .` must not take the user's files with it
     (tmp_path / "notes.txt").write_text("mine")
     (tmp_path / "metrics.json").write_text("{}")
-    result = ikpipe("eval", "planar3r", "dls", "--data", made / "planar.h5", "--out", tmp_path, "--no-mlflow")
+    result = ikpipe("eval-dls", "planar3r", "--data", made / "planar.h5", "--out", tmp_path, "--no-mlflow")
     assert_refused(result, 2, f"--out {tmp_path} holds files that are no evaluation's (notes.txt)",
                    "give a new or empty folder")
     assert snapshot(tmp_path) == {"metrics.json": b"{}", "notes.txt": b"mine"}

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from conftest import STUDY_TRAJECTORIES, trajectories
 from ikpipe.errors import IkpipeError
-from ikpipe.evaluation import evaluate, plan
+from ikpipe.evaluation import DLSReference, evaluate, plan
 from ikpipe.evaluation.metrics import error_curves
 from ikpipe.evaluation.reference import fingerprint
 from ikpipe.evaluation.rollout import dls_predictor, joint_limit_velocity, track, track_batch
@@ -191,8 +191,8 @@ def test_evaluate_counts_halted_steps_and_keeps_every_metric_finite():
         out = exact(q)
         out[np.linalg.norm(q - home, axis=1) > 0.2] = np.inf
         return out
-    metrics, _ = evaluate(PLANAR, predictor, plan(PLANAR, settings), 0.01, timing=False)
-    reference, _ = evaluate(PLANAR, None, plan(PLANAR, settings), 0.01, timing=False)
+    metrics, _ = evaluate(predictor, plan(PLANAR, settings), DLSReference(PLANAR, 0.01), timing=False)
+    reference, _ = evaluate(None, plan(PLANAR, settings), DLSReference(PLANAR, 0.01), timing=False)
     assert metrics["circle.open.halted_steps"] > 0 and metrics["circle.closed.halted_steps"] > 0
     assert reference["circle.open.halted_steps"] == 0 == reference["suite.open.halted_steps"]
     assert set(metrics) == set(reference)
@@ -205,8 +205,8 @@ def test_evaluate_reports_the_same_metric_names_for_a_model_and_the_reference():
         "trajectories": trajectories({"planar3r": {"circle": {"duration": 1.0}, "rectangle": {"duration": 1.0}}}),
         "timing_repeats": 1, "timing_steps": 20, "suite": {"count": 2, "duration": 1.0}}})
     exact = dls_predictor(PLANAR, 0.01)
-    ref, _ = evaluate(PLANAR, None, plan(PLANAR, settings), 0.01)
-    model, results = evaluate(PLANAR, lambda q: exact(q) * 1.01, plan(PLANAR, settings), 0.01)
+    ref, _ = evaluate(None, plan(PLANAR, settings), DLSReference(PLANAR, 0.01))
+    model, results = evaluate(lambda q: exact(q) * 1.01, plan(PLANAR, settings), DLSReference(PLANAR, 0.01))
     assert set(ref) == set(model)
     assert ref["circle.open.pos_err_max_ratio"] == pytest.approx(1.0)
     assert model["circle.open.pinv_err_max"] > 0 and ref["circle.open.pinv_err_max"] < 1e-12
@@ -328,12 +328,12 @@ def test_outside_steps_count_the_tracked_configurations_the_guard_rejects():
     def status(q):
         calls.append(len(q))
         return (q[:, 0] > threshold).astype(np.int64)
-    out, results = evaluate(PLANAR, None, plan(PLANAR, settings), 0.01, timing=False, region_status=status)
+    out, results = evaluate(None, plan(PLANAR, settings), DLSReference(PLANAR, 0.01), timing=False, region_status=status)
     trk = results[0].tracks["open"]
     assert out["circle.open.outside_steps"] == np.count_nonzero(trk.q[:, 0] > threshold) > 0
     assert out["circle.open.dls_outside_steps"] == out["circle.open.outside_steps"]
     assert all(n == trk.q.shape[0] for n in calls) and len(calls) == 4   # one vectorised call per track
-    plain, _ = evaluate(PLANAR, None, plan(PLANAR, settings), 0.01, timing=False)
+    plain, _ = evaluate(None, plan(PLANAR, settings), DLSReference(PLANAR, 0.01), timing=False)
     assert plain["circle.open.outside_steps"] == 0 and "suite.paths" not in plain
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from conftest import trajectories
 from ikpipe.errors import IkpipeError
-from ikpipe.evaluation import evaluate, plan
+from ikpipe.evaluation import DLSReference, evaluate, plan
 from ikpipe.evaluation.suite import candidate, select_paths, suite_spec
 from ikpipe.evaluation.rollout import dls_predictor, track
 from ikpipe.evaluation.trajectories import reach
@@ -144,7 +144,7 @@ def test_suite_metrics_equal_single_path_tracking_and_closed_form_fk():
 
     def status(q):
         return (q[:, 0] > threshold).astype(np.int64)
-    out, results = evaluate(PLANAR, model, plan(PLANAR, settings), 0.01, timing=False, region=PLANAR_REGION, region_status=status)
+    out, results = evaluate(model, plan(PLANAR, settings), DLSReference(PLANAR, 0.01, PLANAR_REGION), timing=False, region_status=status)
     paths, _, dropped, _ = select_paths(PLANAR, spec, PLANAR_REGION, 0.01)
     assert out["suite.paths"] == len(paths) == 6 and out["suite.dropped"] == dropped
     # lockstep: the circle and the six paths in both modes advance together, one call per step; the
@@ -175,8 +175,8 @@ def test_every_family_and_the_dls_see_the_same_paths():
     settings = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"circle": {"duration": 0.5}, "rectangle": None}}),
                                        "suite": SMALL, "modes": ["open"]}})
     exact = dls_predictor(PLANAR, 0.01)
-    ref, _ = evaluate(PLANAR, None, plan(PLANAR, settings), 0.01, timing=False, region=PLANAR_REGION)
-    bad, _ = evaluate(PLANAR, lambda q: exact(q) * 1.3, plan(PLANAR, settings), 0.01, timing=False, region=PLANAR_REGION)
+    ref, _ = evaluate(None, plan(PLANAR, settings), DLSReference(PLANAR, 0.01, PLANAR_REGION), timing=False)
+    bad, _ = evaluate(lambda q: exact(q) * 1.3, plan(PLANAR, settings), DLSReference(PLANAR, 0.01, PLANAR_REGION), timing=False)
     assert (ref["suite.paths"], ref["suite.dropped"]) == (bad["suite.paths"], bad["suite.dropped"])
     assert ref["suite.open.dls_pos_err_max_p95"] == bad["suite.open.dls_pos_err_max_p95"]
     assert ref["suite.open.pos_err_max_p95_ratio"] == 1.0 < bad["suite.open.pos_err_max_p95_ratio"]

@@ -21,13 +21,12 @@ from threadpoolctl import threadpool_limits
 from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
 from ..kinematics import Robot
-from ..region import Region
 from ..resources import check_memory
 from . import metrics as M
 from . import plots
-from .reference import Reference, fingerprint
+from .reference import DLSReference, ReferenceTracks
 from .suite import select_paths, suite_metrics, suite_paths, suite_spec
-from .rollout import MODES, NullSpace, Predictor, Track, dls_predictor, joint_limit_velocity, track_batch
+from .rollout import NullSpace, Predictor, Track, joint_limit_velocity, track_batch
 from .trajectories import TRACK_BYTES_PER_STEP, Trajectory, build_all
 
 
@@ -58,11 +57,10 @@ class EvalPlan:
 
 
 def plan(robot: Robot, settings: dict, source: str = "params.yaml") -> EvalPlan:
-    """The :class:`EvalPlan` of ``settings`` (:func:`ikpipe.params.eval_settings`) for ``robot``;
-    IkpipeError naming ``source``, the params file, for a bad definition."""
-    modes = settings.get("modes", list(MODES))
-    if not isinstance(modes, list) or not modes or any(m not in MODES for m in modes):
-        raise IkpipeError(f"{source}: eval.modes must be a non-empty list of {', '.join(MODES)}, got {modes!r}")
+    """The :class:`EvalPlan` of ``settings`` (:func:`ikpipe.params.eval_settings`, which checks the
+    modes, gains and timing) for ``robot``; IkpipeError naming ``source``, the params file, for a bad
+    trajectory or suite definition."""
+    modes = settings["modes"]
     trajs = build_all(robot, settings, source)
     if any(traj.name.startswith("suite") for traj in trajs):
         raise IkpipeError(f"{source}: no trajectory name may start with 'suite' (the generalisation suite's "
@@ -79,37 +77,39 @@ def plan(robot: Robot, settings: dict, source: str = "params.yaml") -> EvalPlan:
                     joint_limit_velocity(robot, null_gain) if null_gain > 0 else None)
 
 
-def evaluate(robot: Robot, predictor: Predictor | None, eval_plan: EvalPlan, damping: float, *,
+def evaluate(predictor: Predictor | None, eval_plan: EvalPlan, reference: DLSReference, *,
              timing: bool = True, progress: Callable[[str], None] | None = None,
-             region_status: Callable[[np.ndarray], np.ndarray] | None = None, region: Region | None = None,
-             reference: Reference | None = None) -> tuple[dict[str, float], list[TrajectoryResult]]:
-    """Track every trajectory of ``eval_plan`` (:func:`plan`) in every mode, then the generalisation
-    suite. Every trajectory and suite path, in every mode, is tracked in one lockstep batch
+             region_status: Callable[[np.ndarray], np.ndarray] | None = None,
+             tracks: ReferenceTracks | None = None) -> tuple[dict[str, float], list[TrajectoryResult]]:
+    """Track every trajectory of ``eval_plan`` (:func:`plan`) in every mode with ``predictor``, then the
+    generalisation suite, and compare each track with the exact DLS ``reference``'s along the same
+    path. Every trajectory and suite path, in every mode, is tracked in one lockstep batch
     (:func:`.rollout.track_batch`: one predictor call per step).
 
-    ``predictor`` None evaluates the DLS reference itself; ``damping`` is its λ (robot length unit).
-    ``region_status`` (q ``(N, dof)`` → ``(N,)`` int, 0 inside) counts each track's ``outside_steps``
-    (None: none counted); ``region`` (None: the whole joint box) is where the suite draws and keeps its
-    paths. ``reference``: the DLS's tracks from :func:`dls_reference` for these inputs (None, or made
-    for other inputs: tracked here). Returns (flat metrics, per-trajectory results).
+    ``predictor`` None evaluates the reference itself. The suite draws and keeps its paths in
+    ``reference.region``. ``region_status`` (q ``(N, dof)`` → ``(N,)`` int, 0 inside; e.g. a model's
+    own guard, or :attr:`DLSReference.region_status`) counts each track's ``outside_steps`` (None:
+    none counted). ``tracks``: the reference's tracks from :func:`reference_tracks` for these inputs (None,
+    or made for other inputs: tracked here). Returns (flat metrics, per-trajectory results).
     """
     # Rollouts call BLAS on a few rows per step, where OpenBLAS's thread hand-offs cost more than
     # they save (a 6-row kernel product: 0.57 ms on one thread, 6.9 ms on two with a busy core);
     # one thread is also what a controller's per-call J† gets, so Table 6-4 times it that way.
     with threadpool_limits(limits=1, user_api="blas"):
-        if reference is None or reference.fingerprint != fingerprint(robot, eval_plan.settings, damping, region):
+        if tracks is None or tracks.fingerprint != reference.fingerprint(eval_plan.settings):
             if progress:
                 progress("tracking the DLS reference")
-            reference = dls_reference(robot, eval_plan, damping, region)
-        return _evaluate(robot, predictor, eval_plan, damping, timing=timing, progress=progress,
-                         region_status=region_status, region=region, reference=reference)
+            tracks = reference_tracks(eval_plan, reference)
+        return _evaluate(reference.predictor if predictor is None else predictor, eval_plan, reference, tracks,
+                         timing=timing, progress=progress, region_status=region_status, same=predictor is None)
 
 
-def dls_reference(robot: Robot, eval_plan: EvalPlan, damping: float, region: Region | None = None) -> Reference:
-    """The exact DLS's tracks of every trajectory in every mode and of the suite's kept paths
-    (:mod:`.reference`); arguments as :func:`evaluate`. The suite's open-loop tracks come from
-    selecting its paths (:func:`.suite.select_paths`); everything else is one lockstep batch. With
+def reference_tracks(eval_plan: EvalPlan, reference: DLSReference) -> ReferenceTracks:
+    """The exact DLS ``reference``'s tracks of every trajectory in every mode and of the suite's kept
+    paths (:mod:`.reference`). The suite's open-loop tracks come from selecting its paths
+    (:func:`.suite.select_paths`); everything else is one lockstep batch. With
     ``eval.dls_null_space_gain`` > 0 every DLS track has the joint-limit null-space term."""
+    robot, damping, region = reference.robot, reference.damping, reference.region
     with threadpool_limits(limits=1, user_api="blas"):
         modes, trajs, spec, null_space = (eval_plan.modes, eval_plan.trajectories, eval_plan.suite,
                                           eval_plan.dls_null_space)
@@ -117,11 +117,11 @@ def dls_reference(robot: Robot, eval_plan: EvalPlan, damping: float, region: Reg
                                              else ([], [], 0, []))
         jobs = [(traj, mode) for mode in modes for traj in trajs]
         jobs += [(path, mode) for mode in modes if mode != "open" for path in paths]
-        tracks = _track_jobs(robot, dls_predictor(robot, damping), jobs, eval_plan.gain, null_space)
+        tracks = _track_jobs(robot, reference.predictor, jobs, eval_plan.gain, null_space)
         named = {(traj.name, mode): tracks[(traj.name, mode)] for mode in modes for traj in trajs}
         suite = {mode: open_tracks if mode == "open" else [tracks[(path.name, mode)] for path in paths]
                  for mode in modes} if paths else {}
-        return Reference(fingerprint(robot, eval_plan.settings, damping, region), named, kept, dropped, suite)
+        return ReferenceTracks(reference.fingerprint(eval_plan.settings), named, kept, dropped, suite)
 
 
 def _track_jobs(robot: Robot, predictor: Predictor, jobs: list[tuple[Trajectory, str]], gain: float,
@@ -135,14 +135,16 @@ def _track_jobs(robot: Robot, predictor: Predictor, jobs: list[tuple[Trajectory,
     return {(traj.name, mode): trk for (traj, mode), trk in zip(jobs, trks)}
 
 
-def _evaluate(robot, predictor, eval_plan, damping, *, timing, progress, region_status, region, reference):
+def _evaluate(model: Predictor, eval_plan: EvalPlan, reference: DLSReference, ref_tracks: ReferenceTracks, *,
+              timing: bool, progress, region_status, same: bool):
+    """:func:`evaluate`'s work; ``same``: ``model`` is the reference, whose tracks are ``ref_tracks``."""
+    robot, damping = reference.robot, reference.damping
     modes, gain, trajs, spec, settings = (eval_plan.modes, eval_plan.gain, eval_plan.trajectories, eval_plan.suite,
                                           eval_plan.settings)
-    model = dls_predictor(robot, damping) if predictor is None else predictor
-    paths = suite_paths(robot, spec, region, reference.suite_kept) if spec else []
-    if predictor is None:
-        tracks = {**reference.named, **{(path.name, mode): trk for mode, trks in reference.suite.items()
-                                        for path, trk in zip(paths, trks)}}
+    paths = suite_paths(robot, spec, reference.region, ref_tracks.suite_kept) if spec else []
+    if same:
+        tracks = {**ref_tracks.named, **{(path.name, mode): trk for mode, trks in ref_tracks.suite.items()
+                                         for path, trk in zip(paths, trks)}}
     else:
         # every trajectory and suite path in every mode advances together: one predictor call per step
         jobs = [(traj, mode) for mode in modes for traj in trajs + paths]
@@ -154,10 +156,10 @@ def _evaluate(robot, predictor, eval_plan, damping, *, timing, progress, region_
     results = {traj.name: TrajectoryResult(traj) for traj in trajs}
     for mode in modes:
         for traj in trajs:
-            trk, ref = tracks[(traj.name, mode)], reference.named[(traj.name, mode)]
+            trk, ref = tracks[(traj.name, mode)], ref_tracks.named[(traj.name, mode)]
             res = results[traj.name]
             ref_curves = M.error_curves(robot, traj, ref, damping)
-            curves = ref_curves if predictor is None else M.error_curves(robot, traj, trk, damping)
+            curves = ref_curves if same else M.error_curves(robot, traj, trk, damping)
             res.tracks[mode], res.curves[mode] = trk, curves
             res.ref_tracks[mode], res.ref_curves[mode] = ref, ref_curves
             length = M.path_length(robot, traj)
@@ -175,13 +177,12 @@ def _evaluate(robot, predictor, eval_plan, damping, *, timing, progress, region_
         out.update({f"{traj.name}.time.{k}": v for k, v in M.timing_metrics(per_step, traj.steps).items()})
     if spec is not None:
         model_tracks = {mode: [tracks[(path.name, mode)] for path in paths] for mode in modes}
-        out.update(suite_metrics(robot, paths, model_tracks, reference, region_status=region_status,
-                                 same=predictor is None))
+        out.update(suite_metrics(robot, paths, model_tracks, ref_tracks, region_status=region_status, same=same))
     return out, list(results.values())
 
 
-def write_outputs(out_dir: Path, robot: Robot, family: str, damping: float, metrics: dict[str, float],
-                  results: list[TrajectoryResult], *, plot: bool = True) -> list[Path]:
+def write_outputs(out_dir: Path, robot: Robot, name: str, damping: float, metrics: dict[str, float],
+                  results: list[TrajectoryResult], *, plot: bool = True, of_reference: bool = False) -> list[Path]:
     """Write ``metrics.json`` (errors: the same bytes for the same inputs), ``timing.json`` (the
     ``<traj>.time.*`` metrics, which vary run to run), ``eval.json`` (what was run),
     ``curves/<traj>_<mode>.csv`` and ``plots/*.png`` under ``out_dir``; returns the written paths.
@@ -190,7 +191,7 @@ def write_outputs(out_dir: Path, robot: Robot, family: str, damping: float, metr
     as the eval stage does), so that no reader ever sees some of them beside an older evaluation's."""
     out_dir = ensure_writable_dir(Path(out_dir))
     written = []
-    info = {"robot": robot.name, "family": family, "damping": damping, "length_unit": robot.length_unit,
+    info = {"robot": robot.name, "family": name, "damping": damping, "length_unit": robot.length_unit,
             "task": list(robot.task),
             "trajectories": {r.traj.name: {"kind": r.traj.kind, "steps": r.traj.steps, "dt": r.traj.dt,
                                            "modes": list(r.tracks)} for r in results}}
@@ -205,7 +206,7 @@ def write_outputs(out_dir: Path, robot: Robot, family: str, damping: float, metr
             write_text_atomic(path, curves_csv(res.traj.t, curves, res.ref_curves[mode]))
             written.append(path)
     if plot:
-        written += write_plots(out_dir / "plots", robot, family, results)
+        written += write_plots(out_dir / "plots", robot, name, results, of_reference=of_reference)
     return written
 
 
@@ -220,8 +221,10 @@ def curves_csv(t: np.ndarray, curves: dict[str, np.ndarray], ref_curves: dict[st
     return "\n".join(lines) + "\n"
 
 
-def write_plots(plot_dir: Path, robot: Robot, family: str, results: list[TrajectoryResult]) -> list[Path]:
-    """Per trajectory: the four error figures for each mode and one commanded-vs-tracked path figure."""
+def write_plots(plot_dir: Path, robot: Robot, name: str, results: list[TrajectoryResult], *,
+                of_reference: bool = False) -> list[Path]:
+    """Per trajectory: the four error figures for each mode and one commanded-vs-tracked path figure
+    (with the DLS's track beside ``name``'s unless the results are the reference's own)."""
     n_lin = sum(1 for i in robot.task_index if i < 3)
     paths = []
     for res in results:
@@ -229,10 +232,10 @@ def write_plots(plot_dir: Path, robot: Robot, family: str, results: list[Traject
         tracked = {}
         for mode, curves in res.curves.items():
             paths += plots.error_figures(traj.t, curves, dof=robot.dof, task=robot.task, unit=robot.length_unit,
-                                         title=f"{robot.name} {family} {traj.name} ({mode} loop)",
+                                         title=f"{robot.name} {name} {traj.name} ({mode} loop)",
                                          out_dir=plot_dir, stem=f"{traj.name}_{mode}")
-            tracked[f"{family} {mode} loop"] = traj.x_d[:, :n_lin] + curves["pos_err"]
-        if family != "dls":
+            tracked[f"{name} {mode} loop"] = traj.x_d[:, :n_lin] + curves["pos_err"]
+        if not of_reference:
             first = next(iter(res.ref_curves))
             tracked[f"dls {first} loop"] = traj.x_d[:, :n_lin] + res.ref_curves[first]["pos_err"]
         paths.append(plots.path_figure(traj.x_d[:, :n_lin], tracked, task=robot.task, unit=robot.length_unit,
@@ -241,4 +244,5 @@ def write_plots(plot_dir: Path, robot: Robot, family: str, results: list[Traject
     return paths
 
 
-__all__ = ["EvalPlan", "TrajectoryResult", "curves_csv", "dls_reference", "evaluate", "plan", "write_outputs", "write_plots"]
+__all__ = ["DLSReference", "EvalPlan", "TrajectoryResult", "curves_csv", "evaluate", "plan", "reference_tracks",
+           "write_outputs", "write_plots"]

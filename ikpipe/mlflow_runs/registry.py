@@ -3,6 +3,7 @@ refusing a registered model of another robot file."""
 
 from __future__ import annotations
 
+from .. import REFERENCE
 from ..errors import IkpipeError
 from .store import check_store, full_disk_refused, in_scratch, mlflow_environment, sqlite_path, store_client
 from .summaries import headline_metric
@@ -59,7 +60,7 @@ def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash
     metric = headline_metric(length_unit)
     exp = client.get_experiment_by_name(robot)
     runs = [] if exp is None else client.search_runs(
-        [exp.experiment_id], filter_string=f"attributes.status = 'FINISHED' and tags.family != 'dls' "
+        [exp.experiment_id], filter_string=f"attributes.status = 'FINISHED' and tags.family != '{REFERENCE}' "
                                            f"and metrics.{metric} >= 0", order_by=[f"metrics.{metric} ASC"])
     runs = [(r, logged[0]) for r in runs if (logged := client.search_logged_models(
         [exp.experiment_id], filter_string=f"source_run_id = '{r.info.run_id}'", max_results=1))]

@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__, interrupts
+from .. import REFERENCE, __version__, interrupts
 from ..errors import IkpipeError
 from ..fileio import host_name, load_json_bounded, process_alive, write_json_atomic
 from ..interrupts import raise_if_interrupted
 from .store import (RunUnavailable, check_driver, check_form, check_reachable, check_writable_folder,
                     full_disk_refused, git_commit, in_scratch, mlflow_environment, scratch_folder, sqlite_path,
                     store_client, tracking_uri)
-from .summaries import (eval_note, eval_summary, headline_metric, is_number, train_note, train_summary, trajectory_names,
-                        unit_suffix)
+from .summaries import (eval_note, eval_summary, headline_metric, is_number, train_note, train_summary,
+                        trajectory_names, unit_suffix)
 
 
 RUN_FILE = "mlflow_run.json"
@@ -144,13 +144,14 @@ class ModelRun:
         self.describe(train_note(metrics))
 
     def log_eval(self, robot: str, family: str, metrics: dict, length_unit: str, artifacts: list,
-                 note_extra: str = "") -> None:
+                 note_extra: str = "", *, reference: bool = False) -> None:
         """Log an evaluation's headline metrics (:func:`eval_summary`), its files under ``eval/`` and a
-        description of its result (followed by ``note_extra``)."""
-        self.log_metrics(eval_summary(metrics, length_unit, dls=family == "dls"))
+        description of its result (followed by ``note_extra``); ``reference``: the evaluation is the
+        exact DLS reference's own, which has no ratios to itself."""
+        self.log_metrics(eval_summary(metrics, length_unit, dls=reference))
         self.log_artifacts(artifacts, "eval")
         self.log_key_plots(artifacts)
-        self.describe(eval_note(robot, family, metrics, length_unit) + note_extra)
+        self.describe(eval_note(robot, family, metrics, length_unit, reference=reference) + note_extra)
         experiment_id = self.client.get_run(self.run_id).info.experiment_id
         self.client.set_experiment_tag(experiment_id, f"mlflow.sharedViewState.{RUNS_VIEW}",
                                        json.dumps(runs_view(length_unit, trajectory_names(metrics))))
@@ -398,10 +399,10 @@ def log_dls_reference(robot: str, metrics: dict, length_unit: str, artifacts: li
     """Log the exact-DLS reference evaluation of ``robot`` (its ``metrics``, lengths in ``length_unit``)
     to its one run (experiment ``robot``, tag family=dls), creating it on first use, as
     :meth:`ModelRun.log_eval` does; returns the run id."""
-    client, run_id = _robot_run(robot, "dls")
+    client, run_id = _robot_run(robot, REFERENCE)
     for key, value in (tags or {}).items():
         client.set_tag(run_id, key, str(value))
-    ModelRun(client, run_id).log_eval(robot, "dls", metrics, length_unit, artifacts)
+    ModelRun(client, run_id).log_eval(robot, REFERENCE, metrics, length_unit, artifacts, reference=True)
     return run_id
 
 

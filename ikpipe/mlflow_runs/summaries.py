@@ -103,10 +103,11 @@ def train_note(metrics: dict) -> str:
             f"({metrics.get('stop_reason')}), {metrics.get('wall_time_s', 0):.1f} s; not evaluated yet")
 
 
-def eval_note(robot: str, family: str, metrics: dict, length_unit: str) -> str:
+def eval_note(robot: str, family: str, metrics: dict, length_unit: str, *, reference: bool = False) -> str:
     """An evaluation's one-line description: the suite's p95 position error (its ratio to the DLS), or
-    without a suite the worst named trajectory, and the time per step."""
-    summary = eval_summary(metrics, length_unit, dls=family == "dls")
+    without a suite the worst named trajectory, and the time per step; ``reference``: the evaluation
+    is the exact DLS reference's own."""
+    summary = eval_summary(metrics, length_unit, dls=reference)
     unit = unit_suffix(length_unit)
     parts = []
     for loop in ("open", "closed"):
@@ -122,6 +123,6 @@ def eval_note(robot: str, family: str, metrics: dict, length_unit: str) -> str:
         versus = f" ({ratio:.3g}x the DLS)" if is_number(ratio) else ""
         parts.append(f"{loop} loop {what} {value:.3g} {length_unit}{versus}")
     step = summary.get("step_time_us")
-    who = "exact DLS reference" if family == "dls" else family
+    who = "exact DLS reference" if reference else family
     return (f"{robot} {who}: max position error, {', '.join(parts) or 'none tracked'}"
             + (f"; {step:.3g} us per step" if is_number(step) else ""))

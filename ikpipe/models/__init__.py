@@ -28,7 +28,8 @@ def get_family(name: str) -> type:
     try:
         return FAMILIES[name]
     except KeyError:
-        raise IkpipeError(f"unknown model family {name!r}; known families: {', '.join(sorted(FAMILIES))}") from None
+        raise IkpipeError(f"unknown model family {name!r}; known families: {', '.join(sorted(FAMILIES))} (the exact "
+                          "DLS reference is none: `ikpipe eval-dls`, `ikpipe export-dls`)") from None
 
 
 def load_model(path) -> Model:

@@ -95,6 +95,8 @@ class Model:
     # one sample has no input range to normalise and cannot show which joints J† depends on (the
     # invariant-joint test moves each joint of it once), so no family learns from fewer
     min_train_samples: ClassVar[int] = 2
+    memory_advice: ClassVar[str] = ""
+    """What to change when a fit would not fit in memory (families whose :meth:`fit_memory_bytes` is > 0)."""
 
     def __init__(self, **hyper):
         known = {**COMMON_DEFAULTS, **self.hyper_defaults}
@@ -103,6 +105,16 @@ class Model:
             raise IkpipeError(f"{self.family}: unknown hyper-parameter(s) {', '.join(unknown)}; "
                               f"known: {', '.join(sorted(known))}")
         self.hyper = {**known, **hyper}
+
+    def fit_memory_bytes(self, robot, n_train: int) -> int:
+        """A lower bound of the bytes fitting on ``n_train`` samples for ``robot`` allocates at once, for
+        the families whose memory grows beyond the data; 0 for the others."""
+        return 0
+
+    def without_validation(self) -> str | None:
+        """Prepare a fit without a validation split (no early stopping); returns what else that turns
+        off, as a note for the user, or None."""
+        return None
 
     # -- validation ------------------------------------------------------------------------------
     def check_hyper(self, dof: int | None = None, task_dim: int | None = None, robot=None) -> None:

@@ -291,6 +291,12 @@ class FuzzyGA(Model):
         "workers": 2,
     }
 
+    memory_advice = "use a smaller population"
+
+    def fit_memory_bytes(self, robot, n_train: int) -> int:
+        """pygad's population and its copy of the initial one, int64 genes, for a system of one input."""
+        return 2 * 8 * int(self.hyper["population"]) * n_bits(1, resolve_mf_bits(self.hyper["mf_bits"], 1))
+
     def _check_family_hyper(self) -> None:
         h = self.hyper
         for key in ("generations", "population", "parents", "elitism", "workers"):

@@ -168,6 +168,13 @@ class KernelModel(Model):
         for s in grid:
             check_positive(self.family, "spread_grid entry", s)
 
+    def without_validation(self) -> str | None:
+        """A spread search scores its spreads on the val split: without one the given spread is used."""
+        if not self.hyper["spread_search"]:
+            return None
+        self.hyper["spread_search"] = False
+        return f"no spread search (spread {self.hyper['spread']})"
+
     def _spreads(self, x: np.ndarray, val, info: dict) -> list[float]:
         """The spreads to try, in input units, for training inputs ``x (N, n_in)``: the grid when
         searching (needs a validation split), else the one spread; with ``spread_unit: spacing``

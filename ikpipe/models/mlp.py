@@ -55,6 +55,21 @@ class MLP(Model):
         self._check_fitted()
         return self.submodels_
 
+    memory_advice = "use smaller hidden layers, or trainer adam (no P x P matrix)"
+
+    def fit_memory_bytes(self, robot, n_train: int) -> int:
+        """The P x P Gauss-Newton matrix (lm, br; three copies while it is permuted and factored) or the
+        parameters and batch activations (adam), P parameters of the largest network."""
+        h = self.hyper
+        n_in = {"angles": robot.dof, "sincos": 2 * robot.dof}.get(h["features"], robot.task_dim * robot.dof)
+        n_out = robot.dof * robot.task_dim
+        lists = h["hidden"] if isinstance(h["hidden"][0], (list, tuple)) else [h["hidden"]]
+        widest = max(lists, key=lambda layers: train_lm.n_params(train_lm.layer_sizes(n_in, list(layers), n_out)))
+        p = train_lm.n_params(train_lm.layer_sizes(n_in, list(widest), n_out))
+        if h["trainer"] == "adam":
+            return 8 * (4 * p + 2 * int(h["batch_size"]) * max(widest))
+        return 3 * 8 * p * p
+
     def check_hyper(self, dof: int | None = None, task_dim: int | None = None, robot=None) -> None:
         super().check_hyper(dof, task_dim, robot)
         if robot is not None:

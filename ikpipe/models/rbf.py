@@ -207,6 +207,13 @@ class RBF(KernelModel):
     hyper_defaults = {**KernelModel.kernel_defaults, "design": "exact", "regularization": 0.0,
                       "max_condition": 1e12, "goal": 0.0, "max_neurons": 1000}
 
+    memory_advice = "sample fewer configurations (both rbf designs hold the n x n Gaussian matrix)"
+
+    def fit_memory_bytes(self, robot, n_train: int) -> int:
+        """The n_train x n_train Gaussian matrix (incremental: plus its basis of up to max_neurons)."""
+        s = min(int(self.hyper["max_neurons"]), n_train) + 1
+        return 8 * (n_train * n_train if self.hyper["design"] == "exact" else n_train * n_train + s * n_train + s * s)
+
     def _check_family_hyper(self) -> None:
         super()._check_family_hyper()
         h = self.hyper

@@ -1,4 +1,4 @@
-"""``ikpipe export``: the formats from the options or params.yaml, the model checked against the
+"""``ikpipe export`` and ``ikpipe export-dls``: the formats from the options or params.yaml, the model checked against the
 robot; every format built, verified and written (:mod:`ikpipe.export`) into a staging folder that
 replaces ``OUT/<format>/`` only once all formats passed, then logged to the model's MLflow run
 when that run is reachable (the export never needs the training's store)."""
@@ -28,12 +28,18 @@ ONNX_DTYPES = ("float32", "float64")
 """Float types an ONNX graph is exported in (:mod:`ikpipe.export.onnx`)."""
 
 
+def check_verify_count(n_verify: int) -> None:
+    """IkpipeError unless ``n_verify`` verification configurations are allowed."""
+    if not MIN_VERIFY <= n_verify <= MAX_VERIFY:
+        raise IkpipeError(f"--n-verify must be between {MIN_VERIFY:,} and {MAX_VERIFY:,}, got {n_verify:,}")
+
+
 def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, formats: str | None = None,
-        damping: float | None = None, n_verify: int = MIN_VERIFY, seed: int = 0, onnx_dtype: str | None = None,
+        n_verify: int = MIN_VERIFY, seed: int = 0, onnx_dtype: str | None = None,
         params_path: Path | None = None, progress: Callable[[str], None] = to_stderr) -> dict[str, dict]:
-    """Export the model in ``model_dir`` (family ``dls``: the exact DLS at damping λ = ``damping``,
-    robot length unit, C only) in ``formats`` (comma-separated; None: ``export.<family>.formats``,
-    else every format) under ``out/<format>/``, each verified on ``n_verify`` seeded configurations.
+    """Export the ``family`` model in ``model_dir`` in ``formats`` (comma-separated; None:
+    ``export.<family>.formats``, else every format) under ``out/<format>/``, each verified on
+    ``n_verify`` seeded configurations (the exact DLS reference: :func:`export_reference`).
 
     Returns ``{format: verification report}``. On a VerificationError or any IkpipeError nothing
     under ``out`` changes; every option is checked before any work. ``progress`` gets one line when
@@ -41,35 +47,22 @@ def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, 
     """
     if formats is not None and not formats.strip():
         raise IkpipeError("--format is empty; give text, c or onnx (comma-separated), or leave it out for all")
-    if damping is not None and family != "dls":
-        raise IkpipeError(f"--damping applies to the dls family only; {family} has its own J† (leave it out)")
-    damping = DEFAULT_DAMPING if damping is None else damping
-    check_damping(damping)
     options = export_options(read_params(params_path), family, robot.name, formats, onnx_dtype)
     if options["onnx_dtype"] not in ONNX_DTYPES:
         raise IkpipeError(f"--onnx-dtype must be {' or '.join(ONNX_DTYPES)}, got {options['onnx_dtype']!r}")
-    if not MIN_VERIFY <= n_verify <= MAX_VERIFY:
-        raise IkpipeError(f"--n-verify must be between {MIN_VERIFY:,} and {MAX_VERIFY:,}, got {n_verify:,}")
+    check_verify_count(n_verify)
     check_seed(seed, "--seed")
     check_output_apart(out, {"model folder": model_dir, "params file": params_path})
+    model = open_model(model_dir, family, robot)
+    chosen = parse_formats(options["formats"] or ",".join(FORMATS))
     model_run = None
-    if family == "dls":
-        if parse_formats(options["formats"] or "c") != ["c"]:
-            raise IkpipeError("the dls path exports C only; use --format c")
-    else:
-        model = open_model(model_dir, family, robot)
-        chosen = parse_formats(options["formats"] or ",".join(FORMATS))
-        try:
-            model_run = mlflow_runs.find_model_run(model_dir)
-        except mlflow_runs.RunUnavailable as exc:
-            progress(f"not logged to MLflow: {exc}")
-    chosen_formats = ["c"] if family == "dls" else chosen
-    with staged_outputs(out, marks={fmt: "export" for fmt in chosen_formats}) as staging:
-        if family == "dls":
-            reports = {"c": export_dls(robot, damping, staging, n_verify=n_verify, seed=seed)}
-        else:
-            reports = export_model(model, robot, chosen, staging, n_verify=n_verify, seed=seed,
-                                   onnx_dtype=options["onnx_dtype"])
+    try:
+        model_run = mlflow_runs.find_model_run(model_dir)
+    except mlflow_runs.RunUnavailable as exc:
+        progress(f"not logged to MLflow: {exc}")
+    with staged_outputs(out, marks={fmt: "export" for fmt in chosen}) as staging:
+        reports = export_model(model, robot, chosen, staging, n_verify=n_verify, seed=seed,
+                               onnx_dtype=options["onnx_dtype"])
         if model_run is not None:   # before the move: a failed upload leaves no artifacts behind either
             for fmt, report in reports.items():
                 model_run.log_metrics(mlflow_runs.export_summary(fmt, report))
@@ -80,3 +73,18 @@ def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, 
                     model_run.log_onnx_model(staging / fmt / graph, robot, family, getattr(model, "region_", None),
                                              options["onnx_dtype"])
     return reports
+
+
+def export_reference(robot: Robot, out: Path, *, damping: float | None = None, n_verify: int = MIN_VERIFY,
+                     seed: int = 0) -> dict[str, dict]:
+    """Export the exact DLS of ``robot`` at damping λ = ``damping`` (robot length unit; None: the
+    default) as C under ``out/c/``, verified on ``n_verify`` seeded configurations against
+    :meth:`~ikpipe.kinematics.Robot.dls`; returns ``{"c": verification report}``. On any error
+    nothing under ``out`` changes; every option is checked before any work."""
+    damping = DEFAULT_DAMPING if damping is None else damping
+    check_damping(damping)
+    check_verify_count(n_verify)
+    check_seed(seed, "--seed")
+    check_output_apart(out, {})
+    with staged_outputs(out, marks={"c": "export"}) as staging:
+        return {"c": export_dls(robot, damping, staging, n_verify=n_verify, seed=seed)}

@@ -68,10 +68,10 @@ def open_model(model_dir: Path | None, family: str, robot: Robot):
     return model
 
 
-def check_output_apart(out, inputs: dict[str, Path | None]) -> None:
-    """IkpipeError when the output path ``out`` is one of ``inputs`` (what → path; None skipped), lies
-    inside an input folder, or holds an input: a stage must never write over what it reads; or when
-    ``out`` is too long a path (:func:`ikpipe.fileio.check_path_length`)."""
+def check_output_apart(out, inputs: dict[str, Path | None], option: str = "--out") -> None:
+    """IkpipeError when the output path ``out`` (given as ``option``) is one of ``inputs`` (what → path;
+    None skipped), lies inside one of their folders, or holds one: a stage must never write over what it
+    reads or its other outputs; or when ``out`` is too long a path (:func:`ikpipe.fileio.check_path_length`)."""
     check_path_length(out)
     target = Path(out).resolve()
     for what, path in inputs.items():
@@ -79,5 +79,4 @@ def check_output_apart(out, inputs: dict[str, Path | None]) -> None:
             continue
         source = Path(path).resolve()
         if target == source or source in target.parents or target in source.parents:
-            raise IkpipeError(f"--out {out} overlaps the {what} {path} this command reads; "
-                              "choose an output path outside it")
+            raise IkpipeError(f"{option} {out} overlaps the {what} {path}; choose an output path outside it")

@@ -11,11 +11,12 @@ import math
 import shutil
 from pathlib import Path
 
-from .. import mlflow_runs
+from .. import REFERENCE, mlflow_runs
 from ..errors import IkpipeError
 from ..evaluation import plots
 from ..fileio import check_npz_members, load_json_bounded, staged_outputs, write_json_atomic, write_text_atomic
 from ..kinematics import NAME_PATTERN
+from .inputs import check_output_apart
 
 THESIS_TABLE_6_3 = {
     "anfis": (0.04, 1.9e-4, 3.3e-4, 0.030),
@@ -76,7 +77,7 @@ TARGETS = (
      f"suite {mode}-loop p95 position error / DLS's", "")
     for robot in ("titan2", "wam7") for family in FAMILIES for mode in ("open", "closed")
 ) + tuple(
-    (robot, "dls", f"{traj}.open.outside_steps", 0, f"{traj} steps of the exact DLS outside the region", "steps")
+    (robot, REFERENCE, f"{traj}.open.outside_steps", 0, f"{traj} steps of the exact DLS outside the region", "steps")
     for robot, trajs in (("titan2", ("path3d", "circle", "rectangle", "teleop")), ("wam7", ("path3d", "circle", "teleop")))
     for traj in trajs
 )
@@ -98,8 +99,9 @@ bound, meaning)."""
 
 
 def collect(data_root: Path) -> list[dict]:
-    """Every evaluation under ``data_root``: dicts with robot, family, metrics (metrics.json and
-    timing.json beside it) and eval info (eval.json), sorted by robot then family (``dls`` first)."""
+    """Every evaluation under ``data_root``: dicts with robot, family (the folder: a family's, or the
+    exact DLS reference's, marked ``reference``), metrics (metrics.json and timing.json beside it) and
+    eval info (eval.json), sorted by robot, the reference first, then by family."""
     found = []
     for path in sorted(Path(data_root).glob("*/*/eval/metrics.json")):
         robot, family = path.parts[-4], path.parts[-3]
@@ -115,11 +117,12 @@ def collect(data_root: Path) -> list[dict]:
         info = load_json_bounded(info_path, "evaluation settings", advice) if info_path.exists() else {}
         _check_metrics(path, metrics, info, advice)
         found.append({"robot": robot, "family": family, "metrics": metrics, "info": info,
+                      "reference": family == REFERENCE,   # data/<robot>/dls: the reference's folder
                       "model_dir": path.parent.parent / "model"})
     if not found:
         raise IkpipeError(f"no evaluations found: {data_root}/<robot>/<family>/eval/metrics.json does not exist; "
                           "run `ikpipe eval` first (or give --data-root)")
-    return sorted(found, key=lambda e: (e["robot"], e["family"] != "dls", e["family"]))
+    return sorted(found, key=lambda e: (e["robot"], not e["reference"], e["family"]))
 
 
 def _check_metrics(path: Path, metrics, info, advice: str) -> None:
@@ -188,19 +191,19 @@ def _timing_table(entries: list[dict], robot: str) -> list[str]:
 
     thesis_cols = [TABLE_6_4_COLUMNS[t] for t in trajs]
     timed = [e for e in rows if any(f"{t}.time.svd_us" in e["metrics"] for t in trajs)]
-    base = next((e for e in timed if e["family"] == "dls"), (timed or rows)[0])["metrics"]
+    base = next((e for e in timed if e["reference"]), (timed or rows)[0])["metrics"]
     for method, label, key in (("svd", "conventional (SVD DLS)", "conventional"), ("chol", "Cholesky DLS", None)):
         thesis = "—" if key is None else " / ".join(f"{THESIS_TABLE_6_4[key][c]:g}" for c in thesis_cols)
         lines.append("| " + " | ".join([label] + [cell(base, t, method) for t in trajs] + [thesis]) + " |")
     for e in rows:
-        if e["family"] == "dls":
+        if e["reference"]:
             continue
         thesis = " / ".join(f"{THESIS_TABLE_6_4['ann'][c]:g}" for c in thesis_cols) if e["family"] == "mlp" else "—"
         lines.append("| " + " | ".join([e["family"]] + [cell(e["metrics"], t, "model") for t in trajs]
                                        + [thesis]) + " |")
     speedups = []
     for e in rows:
-        if e["family"] != "dls":
+        if not e["reference"]:
             vals = [e["metrics"].get(f"{t}.time.svd_over_model") for t in trajs]
             speedups.append(f"{e['family']}: " + ", ".join(f"{t} {_fmt(v)}×" for t, v in zip(trajs, vals)))
     lines.append("")
@@ -373,7 +376,7 @@ def _size_table(entries: list[dict]) -> list[str]:
     lines = ["| Robot | Family | stored numbers | neurons | fuzzy systems | per-call time (µs, first trajectory) |",
              "|---|---|---|---|---|---|"]
     for e in entries:
-        if e["family"] == "dls" or "model_dir" not in e:
+        if e["reference"] or "model_dir" not in e:
             continue
         size = model_size(e["model_dir"])
         first = next((k for k in sorted(e["metrics"]) if k.endswith(".time.model_us")), None)
@@ -452,7 +455,7 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
         setup = (Path(thesis_setup_root).as_posix(), collect(thesis_setup_root))
     out_dir = Path(out_dir)
     if docs_dir is not None:
-        _check_apart(Path(docs_dir), {"--out": out_dir, "--data-root": Path(data_root)})
+        check_output_apart(docs_dir, {"--out folder": out_dir, "--data-root folder": data_root}, "--docs")
     marks = {"report.md": "report", "summary.json": "report summary", "families.png": "figure"}
     with staged_outputs(out_dir, marks=marks) as staging:   # all three files or none
         _write_report_files(entries, staging, setup)
@@ -465,15 +468,6 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
     if mlflow:
         mlflow_runs.log_report(sorted({e["robot"] for e in entries}), paths)
     return paths
-
-
-def _check_apart(docs_dir: Path, others: dict[str, Path]) -> None:
-    """IkpipeError when the ``--docs`` folder is, holds or lies in the folder of another option."""
-    target = docs_dir.resolve()
-    for option, path in others.items():
-        other = path.resolve()
-        if target == other or other in target.parents or target in other.parents:
-            raise IkpipeError(f"--docs {docs_dir} overlaps {option} {path}; give a folder of its own, e.g. docs/results")
 
 
 def _check_experiment_names(data_root: Path, robots: list[str]) -> None:

@@ -33,18 +33,18 @@ import yaml
 from .. import mlflow_runs
 from ..dataset import dataset_region, read_attrs
 from ..errors import IkpipeError
-from ..evaluation import EvalPlan, dls_reference, evaluate, plan
+from ..evaluation import DLSReference, EvalPlan, evaluate, plan, reference_tracks
 from ..fileio import check_can_create, check_replaceable, file_sha256, write_text_atomic
 from ..interrupts import raise_if_interrupted, received
 from ..kinematics import Robot
 from ..models import get_family
+from ..fitting import check_fit_memory, check_train_size, split_arrays, split_metrics
 from ..params import eval_settings, read_params, train_hyper
 from ..region import Region
 from ..sampling import check_seed
 from ..search_space import Dimension, best_params, check_space, describe, grid_size, load_space, trial_values, tune_space
 from . import to_stderr
 from .inputs import check_made_for
-from .train import check_train_size, split_arrays, split_metrics
 
 OBJECTIVES = {"val_mse": "the validation split's MSE of the J† elements (label units)",
               "suite_p95": "the generalisation suite's open-loop p95 of each path's largest position error "
@@ -80,6 +80,8 @@ def _trial(config: dict, payload: dict) -> None:
     values = trial_values(payload["space"], config)
     model = get_family(payload["family"])(**{**payload["hyper"], **values})
     xy = payload["xy"]
+    model.check_hyper(robot=robot)
+    check_fit_memory(model, robot, len(xy["train"][0]))   # as train checks it: a trial too big fails alone
     name = f"{robot.name}-{payload['family']}-{tune.get_context().get_trial_id()}"
     with mlflow_runs.start_trial_run(payload["uri"], payload["parent"], name, {"family": payload["family"],
                                      **model.hyper}) as run:
@@ -103,9 +105,8 @@ def _trial(config: dict, payload: dict) -> None:
             return
         metrics = {**split_metrics(model, xy), "wall_time_s": time.perf_counter() - start}
         if payload["suite"] is not None:
-            suite_plan, reference = payload["suite"]
-            found, _ = evaluate(robot, model.predict, suite_plan, payload["damping"], timing=False, region=region,
-                                reference=reference)
+            suite_plan, reference, tracks = payload["suite"]
+            found, _ = evaluate(model.predict, suite_plan, reference, timing=False, tracks=tracks)
             metrics["suite_p95"] = found["suite.open.pos_err_max_p95"]
         run.log_metrics(mlflow_runs.train_summary(metrics))
         try:
@@ -117,14 +118,16 @@ def _trial(config: dict, payload: dict) -> None:
 
 def _suite_inputs(robot: Robot, doc: dict, damping: float, region: Region | None, source: str) -> tuple:
     """What a trial needs to score ``suite_p95``: the params' eval plan for ``robot`` reduced to the
-    suite in open loop (no named trajectories) and the exact DLS's reference tracks (computed here, once).
+    suite in open loop (no named trajectories), the exact DLS reference (λ ``damping``, the working
+    ``region``) and its tracks (computed here, once).
     IkpipeError when the params give the robot no suite."""
     full = plan(robot, eval_settings(doc, source), source)
     if full.suite is None:
         raise IkpipeError(f"--objective suite_p95 needs the generalisation suite: {source} gives "
                           f"eval.suite.count 0 for {robot.name}; set a count > 0 or use --objective val_mse")
     suite_plan = EvalPlan(full.settings, ["open"], full.gain, [], full.suite, full.dls_null_space)
-    return suite_plan, dls_reference(robot, suite_plan, damping, region)
+    reference = DLSReference(robot, damping, region)
+    return suite_plan, reference, reference_tracks(suite_plan, reference)
 
 
 def _progress_callback(total: int, space: dict, objective: str, progress: Callable[[str], None]):

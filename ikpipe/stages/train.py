@@ -12,32 +12,19 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from .. import mlflow_runs
-from ..dataset import dataset_region, read_attrs, read_split
-from ..errors import IkpipeError
+from ..dataset import dataset_region, read_attrs
 from ..fileio import file_sha256, staged_outputs, write_json_atomic
 from ..kinematics import Robot
-from ..models import Model, get_family
-from ..models.fuzzy_ga import n_bits, resolve_mf_bits
-from ..models.train_lm import layer_sizes, n_params
+from ..models import get_family
+from ..fitting import check_fit_memory, check_train_size, split_arrays, split_metrics
 from ..params import read_params, train_hyper
 from . import to_stderr
-from ..resources import check_memory
 from .inputs import check_made_for
 
 
 OUTPUT_MARKS = {"model": "model", "train_metrics.json": "train metrics", mlflow_runs.RUN_FILE: "run record"}
 """What train replaces under ``OUT`` and the kind of each (:data:`ikpipe.fileio.MARKS`)."""
-
-
-MEMORY_ADVICE = {
-    "rbf": "sample fewer configurations (both rbf designs hold the n x n Gaussian matrix)",
-    "mlp": "use smaller hidden layers, or trainer adam (no P x P matrix)",
-    "fuzzy_ga": "use a smaller population",
-}
-"""What to do when a fit of the family would not fit in memory (:func:`fit_memory_bytes`)."""
 
 
 def run(robot: Robot, family: str, data: Path, out: Path, *, params_path: Path | None = None,
@@ -53,10 +40,8 @@ def _note_empty_splits(model, xy: dict, data: Path, progress: Callable[[str], No
     """One line each for an empty val split (no early stopping; a spread search, which scores spreads
     on that split, is turned off and the given spread used) and an empty test split (no test metrics)."""
     if len(xy["val"][0]) == 0:
-        searched = model.hyper.get("spread_search") is True
-        if searched:
-            model.hyper["spread_search"] = False
-        note = f", no spread search (spread {model.hyper['spread']})" if searched else ""
+        turned_off = model.without_validation()
+        note = f", {turned_off}" if turned_off else ""
         progress(f"dataset {data} has an empty val split: no early stopping{note}; sample with a val "
                  "fraction > 0 for them")
     if len(xy["test"][0]) == 0:
@@ -113,9 +98,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     xy = split_arrays(data, robot)
     check_train_size(data, family, len(xy["train"][0]), model.min_train_samples)
     _note_empty_splits(model, xy, data, progress)
-    need = fit_memory_bytes(model, robot, len(xy["train"][0]))
-    if need:
-        check_memory(need, f"training {family} on {len(xy['train'][0]):,} samples", MEMORY_ADVICE[family])
+    check_fit_memory(model, robot, len(xy["train"][0]))
     region = dataset_region(data, robot.dof)
     digest = file_sha256(data)
     with staged_outputs(out, marks=OUTPUT_MARKS) as staging, mlflow_runs.start_model_run(
@@ -145,63 +128,6 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
         run.log_train(metrics, history, staging / "train_metrics.json")
         run.log_model(staging / "model", robot, family, model.region_, xy["train"][0][:2], register=register)
     return metrics
-
-
-def check_train_size(data: Path, family: str, n_train: int, needed: int) -> None:
-    """IkpipeError, before any run is created, unless dataset ``data``'s train split holds the
-    ``needed`` samples ``family`` learns from at least."""
-    if n_train < needed:
-        held = "an empty train split" if n_train == 0 else f"{n_train:,} sample(s) in its train split"
-        raise IkpipeError(f"dataset {data} has {held}; {family} needs at least {needed} training samples: "
-                          "sample more configurations (ikpipe sample --n)")
-
-
-def fit_memory_bytes(model: Model, robot: Robot, n_train: int) -> int:
-    """A lower bound of the bytes fitting ``model`` on ``n_train`` samples allocates at once, for the
-    families whose memory grows beyond the data: the MLP's P x P Gauss-Newton matrix (lm, br; three
-    copies while it is permuted and factored) or its parameters and batch activations (adam), P
-    parameters of the largest network; the RBF's n_train x n_train Gaussian matrix (incremental: plus
-    its basis); the GA's population of chromosomes (fuzzy_ga: pygad's population and its copy of the
-    initial one, int64 genes, counted for a system of one input). 0 for the others."""
-    h = model.hyper
-    if model.family == "fuzzy_ga":
-        return 2 * 8 * int(h["population"]) * n_bits(1, resolve_mf_bits(h["mf_bits"], 1))
-    if model.family == "rbf":
-        q = n_train
-        s = min(int(h["max_neurons"]), q) + 1
-        return 8 * (q * q if h["design"] == "exact" else q * q + s * q + s * s)
-    if model.family != "mlp":
-        return 0
-    n_in = {"angles": robot.dof, "sincos": 2 * robot.dof}.get(h["features"], robot.task_dim * robot.dof)
-    lists = h["hidden"] if isinstance(h["hidden"][0], (list, tuple)) else [h["hidden"]]
-    widest = max(lists, key=lambda layers: n_params(layer_sizes(n_in, list(layers), robot.dof * robot.task_dim)))
-    p = n_params(layer_sizes(n_in, list(widest), robot.dof * robot.task_dim))
-    if h["trainer"] == "adam":
-        return 8 * (4 * p + 2 * int(h["batch_size"]) * max(widest))
-    return 3 * 8 * p * p
-
-
-def split_arrays(data: Path, robot: Robot) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Dataset ``data``'s splits as training arrays, ``{"train"|"val"|"test": (q, y)}``: q the
-    configurations ``(N, dof)`` (rad; a prismatic joint in the robot length unit) and y their J†
-    flattened to the label dimension ``(N, robot.label_dim)``. N may be 0."""
-    splits = {s: read_split(data, s) for s in ("train", "val", "test")}
-    return {s: (d["q"], d["pinv"].reshape(len(d["q"]), robot.label_dim)) for s, d in splits.items()}
-
-
-def split_metrics(model: Model, xy: dict) -> dict:
-    """MSE of the J† elements (label units) per split, and the max-abs error on test."""
-    out = {}
-    for split, (q, y) in xy.items():
-        if len(q) == 0:
-            out[f"{split}_mse"] = None
-            out.setdefault("test_max_abs", None)
-            continue
-        err = model.predict(q) - y
-        out[f"{split}_mse"] = float(np.mean(err * err))
-        if split == "test":
-            out["test_max_abs"] = float(np.max(np.abs(err)))
-    return out
 
 
 def _merged(info, extra):
