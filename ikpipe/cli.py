@@ -352,6 +352,32 @@ def preset_command(
         typer.echo(argument)
 
 
+@command("ui")
+def ui_command(
+    host: Annotated[str, typer.Option(help="Address the UI listens on (127.0.0.1: this machine only).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="TCP port of the UI.")] = 5000,
+    browser: Annotated[bool, typer.Option("--browser/--no-browser", help="Open the first robot's runs table in a browser, where one exists.")] = True,
+):
+    """Start MLflow's UI over the study's store (./mlflow.db, or MLFLOW_TRACKING_URI) and print each robot's
+    runs table, ranked by the suite's p95 position error (best first), in the model-training view;
+    Ctrl-C stops it."""
+    from .stages import ui as stage
+
+    def show(experiments: str, links: dict[str, str]) -> None:
+        print(f"experiments: {experiments}", flush=True)
+        for robot, url in links.items():
+            print(f"{robot}: {url}", flush=True)
+        if browser and links:
+            import webbrowser
+
+            try:
+                webbrowser.get().open(next(iter(links.values())))
+            except webbrowser.Error:   # no browser on this machine: the links above are the way in
+                err_console.print("no browser found: open a link above", highlight=False)
+
+    stage.run(host, port, on_ready=show, progress=stage_lines("ui"))
+
+
 @command("promote")
 def promote_command(
     robot: RobotArgument,

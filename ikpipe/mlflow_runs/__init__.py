@@ -35,8 +35,9 @@ from .runs import (MAX_PARAM_CHARS, RUN_FILE, ModelRun, find_model_run, flatten_
 from .store import RunUnavailable, check_store, serve_artifacts_locally, tracking_uri
 from .summaries import export_summary, fit_curve, train_summary
 from .sweeps import close_trial_runs, start_sweep_run, start_trial_run
+from .ui import experiments_link, runs_table_links, server_command
 
 __all__ = ["MAX_PARAM_CHARS", "RUN_FILE", "ModelRun", "RunUnavailable", "check_model_name", "check_registered_robot",
-           "check_store", "close_trial_runs", "export_summary", "find_model_run", "fit_curve", "flatten_params",
-           "log_dls_reference", "log_report", "promote", "pyfunc_model", "read_run_id", "serve_artifacts_locally",
-           "start_model_run", "start_sweep_run", "start_trial_run", "tracking_uri", "train_summary"]
+           "check_store", "close_trial_runs", "experiments_link", "export_summary", "find_model_run", "fit_curve", "flatten_params",
+           "log_dls_reference", "log_report", "promote", "pyfunc_model", "read_run_id", "runs_table_links", "serve_artifacts_locally",
+           "server_command", "start_model_run", "start_sweep_run", "start_trial_run", "tracking_uri", "train_summary"]

@@ -34,8 +34,9 @@ MAX_PARAM_CHARS = 6000
 
 
 EXPERIMENT_KIND = "custom_model_development"
-"""The ``mlflow.experimentKind`` tag of ikpipe's experiments: MLflow's UI opens them on the model-training
-view (runs table, charts, logged models) instead of the GenAI view (traces)."""
+"""The ``mlflow.experimentKind`` tag of ikpipe's experiments: a model-training experiment (runs table,
+charts, logged models), not a GenAI one. MLflow 3.18's UI does not choose its pages by it (the
+browser's choice or a link's ``workflowType`` does: :mod:`.ui`); MLflow's API and other clients read it."""
 
 
 def robot_experiment(client, name: str, uri: str) -> str:
@@ -61,7 +62,8 @@ def robot_experiment(client, name: str, uri: str) -> str:
 
 RUNS_VIEW = "ikpipe"
 """The key of the runs-table view ikpipe keeps in each experiment: the MLflow UI opens it at
-``#/experiments/<id>/runs?viewStateShareKey=ikpipe`` (MLflow's shared views, an experiment tag)."""
+``#/experiments/<id>/runs?viewStateShareKey=ikpipe&workflowType=machine_learning`` (MLflow's shared
+views, an experiment tag; :func:`.ui.runs_table_links`)."""
 
 
 def runs_view(length_unit: str, trajectories: list[str]) -> dict:
