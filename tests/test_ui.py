@@ -70,8 +70,10 @@ def test_ui_serves_the_store_prints_ranked_model_training_links_and_stops_the_se
                               timeout=300)
         assert done.returncode == 0, done.stderr
     port = free_port()
+    # Ctrl-C as a terminal delivers it, also when this test runs where SIGINT is ignored (a background job)
     proc = subprocess.Popen([sys.executable, "-m", "ikpipe", "ui", "--no-browser", "--port", str(port)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         lines = []
         deadline = time.monotonic() + 180
