@@ -95,7 +95,15 @@ stages:
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/train.py
-      - ikpipe/mlflow_runs
+      - ikpipe/mlflow_runs/__init__.py
+      - ikpipe/mlflow_runs/experiments.py
+      - ikpipe/mlflow_runs/logged_models.py
+      - ikpipe/mlflow_runs/registry.py
+      - ikpipe/mlflow_runs/runs.py
+      - ikpipe/mlflow_runs/store.py
+      - ikpipe/mlflow_runs/summaries.py
+      - ikpipe/mlflow_runs/sweeps.py
+      - ikpipe/mlflow_runs/ui.py
       - ikpipe/models
       - ikpipe/fitting.py
     params:
@@ -143,7 +151,15 @@ stages:
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/evaluate.py
-      - ikpipe/mlflow_runs
+      - ikpipe/mlflow_runs/__init__.py
+      - ikpipe/mlflow_runs/experiments.py
+      - ikpipe/mlflow_runs/logged_models.py
+      - ikpipe/mlflow_runs/registry.py
+      - ikpipe/mlflow_runs/runs.py
+      - ikpipe/mlflow_runs/store.py
+      - ikpipe/mlflow_runs/summaries.py
+      - ikpipe/mlflow_runs/sweeps.py
+      - ikpipe/mlflow_runs/ui.py
       - ikpipe/models
       - ikpipe/evaluation
     params:
@@ -191,7 +207,15 @@ stages:
         - ikpipe/stages/inputs.py
         - ikpipe/stages/evaluate.py
         - ikpipe/stages/reference.py
-        - ikpipe/mlflow_runs
+        - ikpipe/mlflow_runs/__init__.py
+        - ikpipe/mlflow_runs/experiments.py
+        - ikpipe/mlflow_runs/logged_models.py
+        - ikpipe/mlflow_runs/registry.py
+        - ikpipe/mlflow_runs/runs.py
+        - ikpipe/mlflow_runs/store.py
+        - ikpipe/mlflow_runs/summaries.py
+        - ikpipe/mlflow_runs/sweeps.py
+        - ikpipe/mlflow_runs/ui.py
         - ikpipe/evaluation
       params:
         - eval
@@ -238,7 +262,15 @@ stages:
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/export.py
-      - ikpipe/mlflow_runs
+      - ikpipe/mlflow_runs/__init__.py
+      - ikpipe/mlflow_runs/experiments.py
+      - ikpipe/mlflow_runs/logged_models.py
+      - ikpipe/mlflow_runs/registry.py
+      - ikpipe/mlflow_runs/runs.py
+      - ikpipe/mlflow_runs/store.py
+      - ikpipe/mlflow_runs/summaries.py
+      - ikpipe/mlflow_runs/sweeps.py
+      - ikpipe/mlflow_runs/ui.py
       - ikpipe/models
       - ikpipe/export/__init__.py
       - ikpipe/export/verify.py
@@ -277,7 +309,15 @@ stages:
         - ikpipe/stages/__init__.py
         - ikpipe/stages/inputs.py
         - ikpipe/stages/export.py
-        - ikpipe/mlflow_runs
+        - ikpipe/mlflow_runs/__init__.py
+        - ikpipe/mlflow_runs/experiments.py
+        - ikpipe/mlflow_runs/logged_models.py
+        - ikpipe/mlflow_runs/registry.py
+        - ikpipe/mlflow_runs/runs.py
+        - ikpipe/mlflow_runs/store.py
+        - ikpipe/mlflow_runs/summaries.py
+        - ikpipe/mlflow_runs/sweeps.py
+        - ikpipe/mlflow_runs/ui.py
         - ikpipe/export/__init__.py
         - ikpipe/export/verify.py
         - ikpipe/export/cbuild.py
@@ -296,7 +336,15 @@ stages:
       - ikpipe/cli.py
       - ikpipe/commandline.py
       - ikpipe/interrupts.py
-      - ikpipe/mlflow_runs
+      - ikpipe/mlflow_runs/__init__.py
+      - ikpipe/mlflow_runs/experiments.py
+      - ikpipe/mlflow_runs/logged_models.py
+      - ikpipe/mlflow_runs/registry.py
+      - ikpipe/mlflow_runs/runs.py
+      - ikpipe/mlflow_runs/store.py
+      - ikpipe/mlflow_runs/summaries.py
+      - ikpipe/mlflow_runs/sweeps.py
+      - ikpipe/mlflow_runs/ui.py
       - ikpipe/resources.py
       - ikpipe/errors.py
       - ikpipe/fileio

@@ -89,3 +89,15 @@ def import_edges(path: Path, modules) -> set[str]:
                 elif module in modules:
                     edges.add(module)
     return edges
+
+
+def process_record(client, run_id: str, folder: Path) -> dict:
+    """The ``ikpipe/process.json`` artifact of ``run_id`` (pid, host, versions, inputs), downloaded into
+    ``folder`` through ``client`` (an SQLite store's artifacts read without a server)."""
+    import json
+
+    from ikpipe.mlflow_runs import serve_artifacts_locally
+
+    serve_artifacts_locally()
+    folder.mkdir(parents=True, exist_ok=True)
+    return json.loads(Path(client.download_artifacts(run_id, "ikpipe/process.json", str(folder))).read_text())

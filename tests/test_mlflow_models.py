@@ -1,5 +1,5 @@
 """MLflow Models: `ikpipe train` logs every model as a pyfunc MLflow Model in its training run,
-loadable as ``runs:/<run id>/model`` and giving the same J† as ikpipe's own model folder;
+loadable as ``runs:/<run id>/<robot>-<family>`` and giving the same J† as ikpipe's own model folder;
 ``--register NAME`` makes it a version of a registered model."""
 
 import json
@@ -8,9 +8,11 @@ from pathlib import Path
 import mlflow.pyfunc
 import numpy as np
 import pytest
+import yaml
 from mlflow.tracking import MlflowClient
 from typer.testing import CliRunner
 
+from ikpipe import mlflow_runs
 from ikpipe.cli import app
 from ikpipe.dataset import dataset_region
 from ikpipe.kinematics import load_robot
@@ -62,7 +64,7 @@ def configurations(n: int, seed: int) -> np.ndarray:
 def test_the_logged_pyfunc_predicts_what_the_model_folder_predicts(family, trained, monkeypatch):
     folder, uri = trained
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
-    loaded = mlflow.pyfunc.load_model(f"runs:/{run_id(folder / family)}/model")
+    loaded = mlflow.pyfunc.load_model(f"runs:/{run_id(folder / family)}/planar3r-{family}")
     q = configurations(40, seed=11)
     got = loaded.predict(q)
     want = load_model(folder / family / "model").predict(q)
@@ -74,7 +76,7 @@ def test_the_logged_pyfunc_predicts_what_the_model_folder_predicts(family, train
 def test_the_logged_model_carries_signature_example_and_robot_metadata(family, trained, monkeypatch, tmp_path):
     folder, uri = trained
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
-    model_uri = f"runs:/{run_id(folder / family)}/model"
+    model_uri = f"runs:/{run_id(folder / family)}/planar3r-{family}"
     info = mlflow.models.get_model_info(model_uri)
     assert info.run_id == run_id(folder / family)          # linked to the training run
     meta = info.metadata
@@ -91,8 +93,14 @@ def test_the_logged_model_carries_signature_example_and_robot_metadata(family, t
     assert not [f for f in files if f.endswith((".pkl", ".pickle"))], files       # the model is code + arrays
     # the pyfunc's copy of the model folder is byte for byte the one train wrote
     for name in ("model.json", "arrays.npz"):
-        assert (tmp_path / "model" / "artifacts" / "model" / name).read_bytes() == \
-            (folder / family / "model" / name).read_bytes()
+        assert (Path(local) / "artifacts" / "model" / name).read_bytes() == (folder / family / "model" / name).read_bytes()
+    # what it is reads on its page: its name, type and parameters; its code is named from the package
+    logged = MlflowClient(tracking_uri=uri).get_logged_model(info.model_id)
+    assert logged.name == f"planar3r-{family}" and logged.model_type == f"ikpipe {family}"
+    assert logged.params["kinematics_hash"] == PLANAR.kinematics_hash and logged.params["robot"] == "planar3r"
+    assert logged.params["input"].startswith("q (N, 3) float64") and "(3, 2)" in logged.params["output"]
+    code_path = yaml.safe_load((Path(local) / "MLmodel").read_text())["flavors"]["python_function"]["model_code_path"]
+    assert Path(code_path).parent == Path(mlflow_runs.__file__).parent, code_path   # not a temporary file
 
 
 def test_register_makes_the_model_a_version_of_a_registered_model(trained, monkeypatch, tmp_path):
@@ -132,7 +140,7 @@ def test_the_mlp_export_logs_its_onnx_graph_as_an_onnx_flavor_model(trained, mon
     result = ikpipe("export", "planar3r", "mlp", "--model", folder / "mlp" / "model", "--out", folder / "mlp" / "export",
                     "--format", "onnx", "--onnx-dtype", "float64")
     assert result.exit_code == 0, result.output
-    model_uri = f"runs:/{run_id(folder / 'mlp')}/onnx_model"
+    model_uri = f"runs:/{run_id(folder / 'mlp')}/planar3r-mlp-onnx"
     info = mlflow.models.get_model_info(model_uri)
     assert "onnx" in info.flavors and info.metadata["kinematics_hash"] == PLANAR.kinematics_hash
     assert info.metadata["working_region"] == dataset_region(folder / "ds.h5", PLANAR.dof).to_dict()

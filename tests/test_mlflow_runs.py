@@ -45,7 +45,7 @@ def test_run_records_params_tags_metrics_and_artifacts_and_is_resumed(uri, tmp_p
     model_dir.mkdir()
     (model_dir / "model.json").write_text("{}")
     with mlflow_runs.start_model_run("robotA", "mlp", {"hidden": [30, 30], "trainer": "lm", "nested": {"k": 1}},
-                                     {"dataset_hash": "abc123"}) as run:
+                                     {"region": "0123abcd4567"}, {"dataset_hash": "abc123"}) as run:
         for step in (1, 2, 3):
             run.log_metrics({"train_mse": 1.0 / step, "note": "skipped"}, step=step)
         assert run.save_id(tmp_path) == tmp_path / "mlflow_run.json"
@@ -61,8 +61,12 @@ def test_run_records_params_tags_metrics_and_artifacts_and_is_resumed(uri, tmp_p
     assert client.get_experiment(got.info.experiment_id).name == "robotA"
     assert got.info.status == "FINISHED" and got.info.run_name == "robotA-mlp"
     assert got.data.params["hidden"] == "[30, 30]" and got.data.params["nested.k"] == "1"
-    assert got.data.tags["dataset_hash"] == "abc123" and got.data.tags["ikpipe_version"] == __version__
-    assert "git_commit" in got.data.tags
+    # tags are what a user filters by; what the process was is the run's ikpipe/process.json
+    assert {k for k in got.data.tags if not k.startswith("mlflow.")} == {"git_commit", "robot", "family", "region"}
+    assert got.data.tags["region"] == "0123abcd4567" and got.data.tags["robot"] == "robotA"
+    process = json.loads(Path(client.download_artifacts(run.run_id, "ikpipe/process.json", str(tmp_path))).read_text())
+    assert process["dataset_hash"] == "abc123" and process["ikpipe_version"] == __version__
+    assert process["pid"] == os.getpid() and process["host"] == os.uname().nodename.split(".")[0]
     assert [m.value for m in client.get_metric_history(run.run_id, "train_mse")] == [1.0, 0.5, 1.0 / 3]
     assert got.data.metrics["eval_rms"] == 0.5 and "note" not in got.data.metrics
     assert [a.path for a in client.list_artifacts(run.run_id, "model")] == ["model/model.json"]
@@ -94,8 +98,10 @@ def test_an_interrupted_run_is_marked_killed_and_records_its_process(uri, tmp_pa
     with pytest.raises(KeyboardInterrupt, match="^$"):
         with mlflow_runs.start_model_run("robotB", "grnn", {"spread": 1.0}) as run:
             raise KeyboardInterrupt
-    got = MlflowClient(tracking_uri=uri).get_run(run.run_id)
-    assert got.info.status == "KILLED" and got.data.tags["ikpipe.pid"] == str(os.getpid())
+    client = MlflowClient(tracking_uri=uri)
+    got = client.get_run(run.run_id)
+    process = json.loads(Path(client.download_artifacts(run.run_id, "ikpipe/process.json", str(tmp_path))).read_text())
+    assert got.info.status == "KILLED" and process["pid"] == os.getpid()
 
 
 @pytest.mark.parametrize("good, near_miss", [
@@ -195,7 +201,9 @@ def test_the_dls_figures_are_in_the_dls_run_only(smoke_runs):
     folder, _, _, runs = smoke_runs
     family, dls = runs["mlp"].data.metrics, runs["dls"].data.metrics
     assert not [n for n in family if "dls" in n.replace("_ratio_to_dls", "")]
-    assert not [n for n in dls if "ratio_to_dls" in n]
+    # the DLS's run is the yardstick: each ratio 1, so a table sorted or compared by a ratio reads 1 there
+    assert {n: v for n, v in dls.items() if "ratio_to_dls" in n} == {n: 1.0 for n in family if "ratio_to_dls" in n}
+    assert runs["dls"].data.tags["yardstick"] == "true" and "yardstick" not in runs["mlp"].data.tags
     written = json.loads((folder / "mlp" / "eval" / "metrics.json").read_text())   # the DVC metrics keep it all
     for name in ("path3d", "teleop"):
         for loop in ("open", "closed"):
@@ -231,4 +239,5 @@ def test_each_run_has_a_one_line_description_and_the_experiment_opens_on_model_t
     assert "\n" not in mlp and "\n" not in dls
     assert mlp.startswith("titan2 mlp: ") and "suite p95" in mlp and " inch" in mlp and "x the DLS" in mlp
     assert "test MSE" in mlp and " us per step" in mlp
-    assert dls.startswith("titan2 exact DLS reference: ") and "x the DLS" not in dls
+    assert dls.startswith("titan2 exact DLS reference (the yardstick") and "x the DLS" not in dls
+    assert re.search(r"damping \d[\d.e-]* inch", dls)

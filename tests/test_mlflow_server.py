@@ -226,9 +226,17 @@ def test_promote_gives_the_best_model_the_alias_and_models_name_at_alias_loads_i
            for f in FAMILIES}
     best = min(p95, key=p95.get)
     assert p95[best] < max(p95.values())    # the two families differ, so the choice means something
-    result = ikpipe("promote", "planar3r", "--alias", "best", "--name", "planar3r-best")
-    assert f"planar3r {best} " in result.output
+    env = {**os.environ, "MLFLOW_TRACKING_URI": f"sqlite:///{project / 'mlflow.db'}"}
+    result = subprocess.run([sys.executable, "-m", "ikpipe", "promote", "planar3r", "--alias", "best", "--name",
+                             "planar3r-best"], env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert f"planar3r {best} " in " ".join(result.stderr.split())
+    assert "warning" not in (result.stdout + result.stderr).lower(), result.stderr   # as a user sees it
     alias = api(server, "registered-models/alias", name="planar3r-best", alias="best")["model_version"]
+    described = api(server, "registered-models/get", name="planar3r-best")["registered_model"]["description"]
+    for fact in ("planar3r", PLANAR.kinematics_hash[:12], "working region: ", f"the {best} model",
+                 f"{p95[best]:.3g} m"):
+        assert fact in described, (fact, described)
     _, runs = runs_by_family(server)
     assert alias["run_id"] == runs[best]["info"]["run_id"]
     q = np.random.default_rng(5).uniform(PLANAR.lower, PLANAR.upper, (30, PLANAR.dof))
@@ -290,6 +298,116 @@ def test_the_readme_runs_table_shows_the_headline_metrics_best_first_in_a_browse
         "dls": written["mlp"]["suite.open.dls_pos_err_max_p95"]}
     rows = sorted(p95, key=lambda family: text.index(f"planar3r-{family}"))
     assert rows == sorted(p95, key=p95.get)    # best first
+
+
+@pytest.fixture(scope="module")
+def ui(project, tmp_path_factory):
+    """``ikpipe ui --no-browser`` over the moved project's store on a free port, as a user starts it:
+    the links it prints (``{"experiments": URL, "planar3r": URL}``); stopped however the tests end."""
+    log = tmp_path_factory.mktemp("ui") / "ui.log"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MLFLOW_")}
+    with open(log, "wb") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "ikpipe", "ui", "--no-browser", "--port", str(free_port())],
+                                cwd=project, env=env, stdout=subprocess.PIPE, stderr=err, text=True,
+                                start_new_session=True)
+    try:
+        links, deadline = {}, time.monotonic() + SERVER_START_S
+        while "planar3r" not in links:
+            line = proc.stdout.readline()
+            if not line or time.monotonic() > deadline:
+                pytest.fail(f"ikpipe ui printed no link for planar3r: {links} {log.read_text()[-2000:]}")
+            name, _, url = line.strip().partition(": ")
+            links[name] = url
+        yield links
+    finally:
+        for sig, wait in ((signal.SIGTERM, 15), (signal.SIGKILL, 15)):
+            try:
+                os.killpg(proc.pid, sig)
+                proc.wait(wait)
+                break
+            except ProcessLookupError:
+                break
+            except subprocess.TimeoutExpired:
+                continue
+
+
+def grid_rows(page) -> list[str]:
+    """The rows of the grid on ``page`` top to bottom, each the text of its cells in every column group
+    (the grid splits a row into pinned and scrolling parts, joined here by its row index)."""
+    parts: dict[int, list[str]] = {}
+    rows = page.locator("[role=row][row-index]")
+    for i in range(rows.count()):
+        row = rows.nth(i)
+        parts.setdefault(int(row.get_attribute("row-index")), []).append(" ".join(row.inner_text().split()))
+    return [" ".join(parts[i]) for i in sorted(parts)]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")
+def test_from_the_printed_experiment_list_a_click_opens_the_ranked_runs_and_the_models_tab_ranks_them(project, ui):
+    from playwright.sync_api import sync_playwright
+
+    written = {f: json.loads((results(project) / f / "eval" / "metrics.json").read_text()) for f in FAMILIES}
+    p95 = {f: written[f]["suite.open.pos_err_max_p95"] for f in FAMILIES} | {
+        "dls": written["mlp"]["suite.open.dls_pos_err_max_p95"]}
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        try:   # a new browser profile: no workflow chosen, as for a first-time user
+            page = browser.new_page(viewport={"width": 6000, "height": 1000})
+            page.goto(ui["experiments"])
+            page.get_by_role("link", name="planar3r", exact=True).click()
+            page.get_by_text(f"Sort: {HEADLINE}").wait_for(timeout=BROWSER_BUDGET_MS * 3)
+            assert "/runs?" in page.url and "workflowType=machine_learning" in page.url
+            page.get_by_text("planar3r-dls").first.wait_for(timeout=BROWSER_BUDGET_MS)
+            rows = [row for row in grid_rows(page) if "planar3r-report " not in row + " "]   # the report's run
+            names = [next((f for f in p95 if f"planar3r-{f} " in row + " "), row) for row in rows]
+            assert names == sorted(p95, key=p95.get), rows      # best first, the DLS among them
+            dls_row = rows[names.index("dls")].split()
+            assert "true" in dls_row and dls_row.count("1") >= 3, dls_row   # marked, and its ratios are 1
+            page.get_by_role("link", name="Models", exact=True).first.click()
+            page.get_by_text("planar3r-grnn").first.wait_for(timeout=BROWSER_BUDGET_MS * 3)
+            page.get_by_text(HEADLINE).first.wait_for(timeout=BROWSER_BUDGET_MS)
+            models = grid_rows(page)
+            for family in FAMILIES:   # each family's model by its name, with its headline figure
+                row = next(r for r in models if f"planar3r-{family} " in r + " " and "onnx" not in r)
+                assert repr(p95[family]) in row.split(), (family, row)
+        finally:
+            browser.close()
+
+
+def test_every_familys_logged_model_carries_the_evaluations_headline_metrics(project, server):
+    exp_id, runs = runs_by_family(server)
+    found = json.loads(urllib.request.urlopen(urllib.request.Request(
+        f"{server}/api/2.0/mlflow/logged-models/search", data=json.dumps({"experiment_ids": [exp_id]}).encode(),
+        headers={"Content-Type": "application/json"}), timeout=30).read())["models"]
+    by_name = {m["info"]["name"]: m for m in found}
+    assert sorted(by_name) == [f"planar3r-{f}" for f in FAMILIES]
+    for family in FAMILIES:
+        model = by_name[f"planar3r-{family}"]
+        assert model["info"]["source_run_id"] == runs[family]["info"]["run_id"]
+        linked = {m["key"]: m["value"] for m in model["data"]["metrics"]}
+        written = json.loads((results(project) / family / "eval" / "metrics.json").read_text())
+        timing = json.loads((results(project) / family / "eval" / "timing.json").read_text())
+        want = {f"{name}_{loop}_pos_err_max_m": written[f"{name}.{loop}.pos_err_max"]
+                for name in STUDY_TRAJECTORIES["planar3r"] for loop in ("open", "closed")}
+        for loop in ("open", "closed"):
+            want[f"suite_{loop}_pos_err_max_p95_m"] = written[f"suite.{loop}.pos_err_max_p95"]
+            want[f"suite_{loop}_pos_err_max_p95_ratio_to_dls"] = written[f"suite.{loop}.pos_err_max_p95_ratio"]
+        want["step_time_us"] = float(np.median([timing[f"{n}.time.model_us"] for n in STUDY_TRAJECTORIES["planar3r"]]))
+        for name, value in want.items():
+            assert linked[name] == pytest.approx(value, rel=1e-12), (family, name)
+
+
+def test_the_study_store_has_no_default_experiment_and_its_runs_tags_are_filters(project, server):
+    names = [e["name"] for e in api(server, "experiments/search", max_results=100)["experiments"]]
+    assert names == ["planar3r"]            # MLflow's empty Default experiment is gone
+    _, runs = runs_by_family(server)
+    for family, run in ((f, runs[f]) for f in (*FAMILIES, "dls")):
+        tags = {t["key"]: t["value"] for t in run["data"]["tags"] if not t["key"].startswith("mlflow.")}
+        assert {"git_commit", "robot", "family", "kinematics_hash", "region"} <= set(tags), (family, tags)
+        assert set(tags) - {"git_commit", "robot", "family", "kinematics_hash", "region", "yardstick"} == set(), tags
+        assert tags["kinematics_hash"] == PLANAR.kinematics_hash
+        assert (tags.get("yardstick") == "true") == (family == "dls")
 
 
 @pytest.mark.parametrize("alias", ["latest", "v2", "7", "my best", ""])

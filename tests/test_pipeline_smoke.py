@@ -59,6 +59,6 @@ def test_mlflow_holds_one_run_per_robot_family_with_eval_metrics_and_plots():
             key = f"{FIRST_TRAJECTORY[robot]}_open_pos_err_max_{unit}"
             assert key in run.data.metrics, f"{robot}×{family}: eval metric {key} not logged"
             assert "train_mse_label_units" in run.data.metrics and len(run.data.metrics) <= 30
-            assert run.data.tags.get("dataset_hash")
+            assert run.data.tags.get("kinematics_hash") and run.data.tags.get("region")
             plots = [a.path for a in client.list_artifacts(run.info.run_id, "eval/plots")]
             assert any(p.endswith(".png") for p in plots), f"{robot}×{family}: no plots attached"

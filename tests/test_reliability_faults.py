@@ -5,6 +5,7 @@ exit code, the message and what is on disk afterwards (the old output intact, no
 staging folder, no MLflow run left RUNNING)."""
 
 import errno
+import json
 import os
 import re
 import resource
@@ -25,6 +26,7 @@ from ikpipe.cli import app
 from ikpipe.errors import IkpipeError
 from ikpipe.fileio import atomic_output
 from ikpipe.kinematics import load_robot
+from ikpipe.mlflow_runs import serve_artifacts_locally
 
 runner = CliRunner()
 ENV = {**os.environ, "PYTHONPATH": str(Path(ikpipe.__file__).parent.parent)}
@@ -198,8 +200,11 @@ def test_what_kill_9_leaves_of_a_train_is_cleaned_by_the_next_train(work, monkey
     trash = folder / "k9" / f".old.model.{owner}.def456"     # a killed move of the old model aside
     (trash / "model").mkdir(parents=True)
     client = MlflowClient(tracking_uri=uri)
-    orphan = client.create_run(client.get_experiment_by_name("planar3r").experiment_id, tags={
-        "family": "mlp", "ikpipe.pid": str(gone), "ikpipe.host": os.uname().nodename.split(".")[0]}).info.run_id
+    orphan = client.create_run(client.get_experiment_by_name("planar3r").experiment_id,
+                               tags={"family": "mlp"}).info.run_id
+    serve_artifacts_locally()   # the record ikpipe's runs keep of their process, in the store's artifacts
+    client.log_text(orphan, json.dumps({"pid": gone, "host": os.uname().nodename.split(".")[0]}),
+                    "ikpipe/process.json")
     monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
     result = ikpipe_cli("train", "planar3r", "mlp", "--data", folder / "d.h5", "--out", folder / "k9",
                         "--set", "hidden=[4]", "--set", "epochs=2")

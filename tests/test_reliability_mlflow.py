@@ -21,6 +21,7 @@ from sqlalchemy import event
 from sqlalchemy.engine import Engine
 from typer.testing import CliRunner
 
+from conftest import process_record
 from ikpipe.cli import app
 from test_reliability_faults import ENV, SHORT_EVAL, _alive, hidden_entries, stage_args, start, tree_bytes, wait_for
 
@@ -413,7 +414,7 @@ def test_sigterm_during_a_sweep_exits_143_and_ends_the_sweep_and_its_trials_kill
     assert sorted(run.info.status for run in found) == ["KILLED"] * 3
     trials = [run for run in found if run.data.tags["ikpipe.kind"] == "sweep-trial"]
     assert [run.data.tags["ikpipe.ended"] for run in trials] == ["the sweep was interrupted (SIGTERM)"] * 2
-    workers = {int(run.data.tags["ikpipe.pid"]) for run in trials}
+    workers = {process_record(client, run.info.run_id, tmp_path / "records" / run.info.run_id)["pid"] for run in trials}
     deadline = time.monotonic() + 30
     while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.2)

@@ -11,6 +11,7 @@ import yaml
 from mlflow.tracking import MlflowClient
 from typer.testing import CliRunner
 
+from conftest import process_record
 from ikpipe.cli import app
 from ikpipe.dataset import sample
 from ikpipe.errors import IkpipeError
@@ -160,7 +161,7 @@ def test_a_sweep_on_a_two_node_cluster_finishes_every_trial_and_its_best_params_
     assert len(children) == 8 and {c.info.status for c in children} == {"FINISHED"}
     scores = {c.info.run_id: c.data.metrics["val_mse_label_units"] for c in children}
     best_id = min(scores, key=scores.get)
-    workers = {c.data.tags["ikpipe.pid"] for c in children}
+    workers = {process_record(client, c.info.run_id, folder / "records" / c.info.run_id)["pid"] for c in children}
     assert len(workers) >= 2   # the trials ran in more than one worker process
     written = yaml.safe_load((folder / "best.yaml").read_text(encoding="utf-8"))
     spread = written["train"]["grnn"]["by_robot"]["planar3r"]["spread"]

@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from ikpipe.cli import app
 from ikpipe.dataset import read_split
 from ikpipe.fileio import file_sha256
+from ikpipe.kinematics import load_robot
 from ikpipe.models import FAMILIES, load_model
 
 runner = CliRunner()
@@ -83,11 +84,14 @@ def test_train_from_an_empty_folder_writes_model_metrics_and_an_mlflow_run(datas
     assert client.get_experiment(run.info.experiment_id).name == "planar3r"
     assert run.data.params["hidden"] == "[4]" and run.data.params["trainer"] == "lm"
     assert run.data.params["epochs"] == "3" and run.data.params["family"] == "mlp"
-    assert run.data.tags["dataset_hash"] == file_sha256(data)
+    assert run.data.tags["kinematics_hash"] == load_robot("planar3r").kinematics_hash
+    process = json.loads(Path(client.download_artifacts(run_id, "ikpipe/process.json", str(tmp_path))).read_text())
+    assert process["dataset_hash"] == file_sha256(data)
     assert [m.step for m in client.get_metric_history(run_id, "fit.train_mse_normalised")] == [1, 2, 3]
     assert run.data.metrics["test_mse_label_units"] == pytest.approx(metrics["test_mse"])
     assert "train/train_metrics.json" in [a.path for a in client.list_artifacts(run_id, "train")]
-    assert "model/artifacts/model/model.json" in mlflow_model_files(f"runs:/{run_id}/model", tmp_path / "dl")
+    files = mlflow_model_files(f"runs:/{run_id}/planar3r-mlp", tmp_path / "dl")
+    assert "planar3r-mlp/artifacts/model/model.json" in files, files
     assert not (tmp_path / "mlruns").exists()
 
 

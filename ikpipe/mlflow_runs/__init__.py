@@ -1,7 +1,9 @@
 """MLflow runs: one experiment per robot, one run per robot × family.
 
 The only package that imports mlflow, and only the stages (:mod:`ikpipe.stages`) use it: the store
-(:mod:`.store`), runs (:mod:`.runs`), the registry (:mod:`.registry`), sweep runs (:mod:`.sweeps`) and what a
+(:mod:`.store`), experiments (:mod:`.experiments`), runs (:mod:`.runs`), what a logged model is
+(:mod:`.logged_models`), the registry (:mod:`.registry`), sweep runs (:mod:`.sweeps`), the UI (:mod:`.ui`,
+:mod:`.ui_app`) and what a
 run shows (:mod:`.summaries`, no MLflow). The names below are its interface.
 The tracking URI is ``MLFLOW_TRACKING_URI`` if set (e.g. a remote ``mlflow server``),
 else an embedded SQLite database ``sqlite:///<cwd>/mlflow.db`` (MLflow's file store
@@ -30,14 +32,16 @@ and family on the same host. MLflow's temporary files live in a folder of this p
 """
 
 from .registry import check_model_name, check_registered_robot, promote
-from .runs import (MAX_PARAM_CHARS, RUN_FILE, ModelRun, find_model_run, flatten_params, log_dls_reference, log_report,
-                   pyfunc_model, read_run_id, start_model_run)
+from .logged_models import model_name, pyfunc_model
+from .runs import (MAX_PARAM_CHARS, PROCESS_FILE, RUN_FILE, YARDSTICK_TAG, ModelRun, find_model_run, flatten_params,
+                   log_dls_reference, log_report, read_run_id, robot_tags, start_model_run)
 from .store import RunUnavailable, check_store, serve_artifacts_locally, tracking_uri
 from .summaries import export_summary, fit_curve, train_summary
 from .sweeps import close_trial_runs, start_sweep_run, start_trial_run
 from .ui import experiments_link, runs_table_links, server_command
 
-__all__ = ["MAX_PARAM_CHARS", "RUN_FILE", "ModelRun", "RunUnavailable", "check_model_name", "check_registered_robot",
+__all__ = ["MAX_PARAM_CHARS", "PROCESS_FILE", "RUN_FILE", "YARDSTICK_TAG", "ModelRun", "RunUnavailable", "check_model_name", "check_registered_robot",
            "check_store", "close_trial_runs", "experiments_link", "export_summary", "find_model_run", "fit_curve", "flatten_params",
-           "log_dls_reference", "log_report", "promote", "pyfunc_model", "read_run_id", "runs_table_links", "serve_artifacts_locally",
+           "log_dls_reference", "log_report", "model_name", "promote", "pyfunc_model", "read_run_id", "robot_tags",
+           "runs_table_links", "serve_artifacts_locally",
            "server_command", "start_model_run", "start_sweep_run", "start_trial_run", "tracking_uri", "train_summary"]

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from .. import REFERENCE
 from ..errors import IkpipeError
+from .logged_models import model_name
 from .store import check_store, full_disk_refused, in_scratch, mlflow_environment, sqlite_path, store_client
-from .summaries import headline_metric
+from .summaries import headline_figures, headline_metric, registered_description
 
 
 def check_model_name(name: str) -> None:
@@ -35,10 +36,12 @@ def check_registered_robot(name: str, robot: str, kinematics_hash: str, option: 
 
 def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash: str) -> dict:
     """Give the best model of ``robot`` the alias ``alias`` of the registered model ``name``: the
-    finished run of experiment ``robot`` (not the DLS) with a logged MLflow Model made for the robot
-    of ``kinematics_hash`` (its metadata's; a model of another robot file of the same name is no
-    candidate) and the smallest :func:`headline_metric`. Its model is registered as a new version of
-    ``name`` unless a version already comes from that run; ``models:/<name>@<alias>`` then loads it.
+    finished run of experiment ``robot`` (not the DLS) with a logged MLflow Model ``<robot>-<family>``
+    made for the robot of ``kinematics_hash`` (its metadata's; a model of another robot file of the
+    same name is no candidate) and the smallest :func:`headline_metric`. That logged model (its
+    ``models:/<model id>`` URI) is registered as a new version of ``name`` unless a version already
+    comes from that run; ``models:/<name>@<alias>`` then loads it, and the registered model's
+    description says what it is (:func:`registered_description`).
     A registered model holds the models of one robot file: IkpipeError if ``name`` has a version of
     another.
     Returns the run id, family, version, metric value and how many better runs were of another robot
@@ -62,8 +65,10 @@ def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash
     runs = [] if exp is None else client.search_runs(
         [exp.experiment_id], filter_string=f"attributes.status = 'FINISHED' and tags.family != '{REFERENCE}' "
                                            f"and metrics.{metric} >= 0", order_by=[f"metrics.{metric} ASC"])
+    # each run's pyfunc model (its ONNX export is a second logged model of the run)
     runs = [(r, logged[0]) for r in runs if (logged := client.search_logged_models(
-        [exp.experiment_id], filter_string=f"source_run_id = '{r.info.run_id}'", max_results=1))]
+        [exp.experiment_id], max_results=1, filter_string=f"source_run_id = '{r.info.run_id}' and "
+                                                          f"name = '{model_name(robot, r.data.tags.get('family'))}'"))]
     if not runs:
         raise IkpipeError(f"no evaluated model of {robot} in {uri}: no finished run with a logged model and "
                           f"the metric {metric}; run `ikpipe train` and `ikpipe eval` first")
@@ -82,9 +87,13 @@ def promote(robot: str, length_unit: str, alias: str, name: str, kinematics_hash
     versions = [v for v in check_registered_robot(name, robot, kinematics_hash, "--name", client)
                 if v.run_id == best.info.run_id]
     with full_disk_refused(uri), in_scratch(), mlflow_environment({"MLFLOW_TRACKING_URI": uri}):
-        version = versions[0].version if versions else \
-            mlflow.register_model(f"runs:/{best.info.run_id}/model", name).version
+        # the logged model's own URI: a runs:/ URI is resolved to it with a warning
+        version = versions[0].version if versions else mlflow.register_model(logged.model_uri, name).version
     client.set_registered_model_alias(name, alias, version)
+    client.update_registered_model(name, description=registered_description(
+        robot, kinematics_hash, logged.params.get("region", "not recorded"),
+        f"@{alias} is version {version}, the {best.data.tags.get('family')} model: "
+        + headline_figures(best.data.metrics, length_unit)))
     return {"run_id": best.info.run_id, "family": best.data.tags.get("family"), "version": str(version),
             "metric": metric, "value": best.data.metrics[metric], "skipped": len(others)}
 

@@ -5,8 +5,10 @@ FAILED, KILLED; a dead process's RUNNING runs marked FAILED)."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import platform
 import sys
 import tempfile
 import time
@@ -23,64 +25,16 @@ from ..interrupts import raise_if_interrupted
 from .store import (RunUnavailable, check_driver, check_form, check_reachable, check_writable_folder,
                     full_disk_refused, git_commit, in_scratch, mlflow_environment, scratch_folder, sqlite_path,
                     store_client, tracking_uri)
-from .summaries import (eval_note, eval_summary, headline_metric, is_number, train_note, train_summary,
-                        trajectory_names, unit_suffix)
+from .experiments import RUNS_VIEW, YARDSTICK_TAG, robot_experiment, runs_view, saved_view
+from .logged_models import PYFUNC_CODE, model_metadata, model_name, model_params, signature
+from .summaries import (eval_note, eval_summary, is_number, registered_description, train_note, train_summary,
+                        trajectory_names)
 
 
 RUN_FILE = "mlflow_run.json"
 
 
 MAX_PARAM_CHARS = 6000
-
-
-EXPERIMENT_KIND = "custom_model_development"
-"""The ``mlflow.experimentKind`` tag of ikpipe's experiments: a model-training experiment (runs table,
-charts, logged models), not a GenAI one. MLflow 3.18's UI does not choose its pages by it (the
-browser's choice or a link's ``workflowType`` does: :mod:`.ui`); MLflow's API and other clients read it."""
-
-
-def robot_experiment(client, name: str, uri: str) -> str:
-    exp = client.get_experiment_by_name(name)
-    if exp is not None:
-        if exp.lifecycle_stage != "active":
-            client.restore_experiment(exp.experiment_id)
-        if "mlflow.experimentKind" not in exp.tags:   # a kind chosen in the UI is kept
-            client.set_experiment_tag(exp.experiment_id, "mlflow.experimentKind", EXPERIMENT_KIND)
-        return exp.experiment_id
-    # An SQLite store's experiments keep their artifacts in the proxied store of MLflow's tracking server,
-    # a location relative to the server's --artifacts-destination: copying or moving the project (database
-    # and mlartifacts/ together) keeps them readable, where an absolute file:// location would not.
-    # A tracking server gives its own default (its proxied store when it serves artifacts).
-    location = f"mlflow-artifacts:/{name}" if sqlite_path(uri) is not None else None
-    note = (f"Learned inverse kinematics of {name}: one run per model family (ikpipe train, eval, export) and "
-            "one for the exact DLS reference (family dls). Sort the runs by the suite's open-loop p95 position "
-            "error, suite_open_pos_err_max_p95 in the robot's length unit (e.g. _m, _inch), as the saved view "
-            "ikpipe does; each run's description holds its result.")   # no <...>: the UI renders it as markup
-    return client.create_experiment(name, artifact_location=location, tags={
-        "mlflow.experimentKind": EXPERIMENT_KIND, "mlflow.note.content": note})
-
-
-RUNS_VIEW = "ikpipe"
-"""The key of the runs-table view ikpipe keeps in each experiment: the MLflow UI opens it at
-``#/experiments/<id>/runs?viewStateShareKey=ikpipe&workflowType=machine_learning`` (MLflow's shared
-views, an experiment tag; :func:`.ui.runs_table_links`)."""
-
-
-def runs_view(length_unit: str, trajectories: list[str]) -> dict:
-    """The runs-table view of an experiment whose robot measures lengths in ``length_unit``: sorted by
-    :func:`headline_metric` (best first) with the headline metrics as columns: the suite's p95 open and
-    closed loop and their ratios to the DLS, the largest open and closed-loop error on each of the
-    named ``trajectories``, µs per step and the test error. In the form of MLflow's shared view state
-    (search facets and UI state in one JSON object; columns named ``metrics.`<name>```)."""
-    unit = unit_suffix(length_unit)
-    names = [headline_metric(length_unit), "suite_open_pos_err_max_p95_ratio_to_dls",
-             f"suite_closed_pos_err_max_p95_{unit}", "suite_closed_pos_err_max_p95_ratio_to_dls",
-             *(f"{name}_{loop}_pos_err_max_{unit}" for name in trajectories for loop in ("open", "closed")),
-             "step_time_us", "step_time_ratio_to_dls", "test_mse_label_units"]
-    columns = ["attributes.`Models`", *(f"metrics.`{name}`" for name in names)]
-    return {"orderByKey": f"metrics.`{names[0]}`", "orderByAsc": True, "selectedColumns": columns,
-            "columnOrder": columns,   # wide enough (pixels) for each metric's name in full
-            "columnWidths": {f"metrics.`{name}`": 6 * len(name) + 40 for name in names}}
 
 
 def flatten_params(params: dict, prefix: str = "") -> dict[str, str]:
@@ -147,16 +101,36 @@ class ModelRun:
 
     def log_eval(self, robot: str, family: str, metrics: dict, length_unit: str, artifacts: list,
                  note_extra: str = "", *, reference: bool = False) -> None:
-        """Log an evaluation's headline metrics (:func:`eval_summary`), its files under ``eval/`` and a
-        description of its result (followed by ``note_extra``); ``reference``: the evaluation is the
-        exact DLS reference's own, which has no ratios to itself."""
-        self.log_metrics(eval_summary(metrics, length_unit, dls=reference))
+        """Log an evaluation's headline metrics (:func:`eval_summary`) to the run and to each MLflow Model
+        logged in it (so the Models tab ranks them too), its files under ``eval/`` and a description
+        of its result (followed by ``note_extra``); ``reference``: the evaluation is the exact DLS
+        reference's own, the yardstick (ratios 1)."""
+        summary = eval_summary(metrics, length_unit, dls=reference)
+        self.log_metrics(summary)
+        self.link_metrics(summary, self.logged_model_ids())
         self.log_artifacts(artifacts, "eval")
         self.log_key_plots(artifacts)
         self.describe(eval_note(robot, family, metrics, length_unit, reference=reference) + note_extra)
         experiment_id = self.client.get_run(self.run_id).info.experiment_id
         self.client.set_experiment_tag(experiment_id, f"mlflow.sharedViewState.{RUNS_VIEW}",
-                                       json.dumps(runs_view(length_unit, trajectory_names(metrics))))
+                                       json.dumps(saved_view(runs_view(length_unit, trajectory_names(metrics)))))
+
+    def logged_model_ids(self) -> list[str]:
+        """The ids of the MLflow Models logged in this run (the pyfunc, and the ONNX one after export)."""
+        experiment_id = self.client.get_run(self.run_id).info.experiment_id
+        found = self.client.search_logged_models([experiment_id], filter_string=f"source_run_id = '{self.run_id}'")
+        return [model.model_id for model in found]
+
+    def link_metrics(self, metrics: dict, model_ids: Iterable[str]) -> None:
+        """Attach the finite numeric ``metrics`` to each logged model of ``model_ids`` (MLflow's model
+        metrics, shown on the Models tab and the model's page), step 0."""
+        from mlflow.entities import Metric
+
+        stamp = int(time.time() * 1000)
+        batch = [Metric(k, float(v), stamp, 0, model_id=model_id, run_id=self.run_id)
+                 for model_id in model_ids for k, v in metrics.items() if is_number(v)]
+        for lo in range(0, len(batch), 1000):   # MLflow's limit per batch
+            self.client.log_batch(self.run_id, metrics=batch[lo:lo + 1000])
 
     def log_key_plots(self, artifacts: Iterable) -> None:
         """Log the position-error plots (``*_pos_err.png``) of the ``plots`` folders among ``artifacts`` as
@@ -176,48 +150,60 @@ class ModelRun:
         return "" if value is None else f"; test MSE {value:.3g} (label units)"
 
     def log_model(self, model_dir, robot, family: str, region, example_q, register: str | None = None) -> str:
-        """Log the ikpipe model folder ``model_dir`` as the MLflow Model ``model`` of this run (a pyfunc,
-        see :func:`pyfunc_model`; loadable as ``runs:/<run id>/model``) and, with ``register``, register
-        it as a new version of the registered model of that name. Returns the logged model's URI.
+        """Log the ikpipe model folder ``model_dir`` as this run's MLflow Model ``<robot>-<family>`` (a
+        pyfunc, see :func:`pyfunc_model`; loadable as ``runs:/<run id>/<robot>-<family>`` or by its
+        ``models:/<model id>`` URI) and, with ``register``, register it as a new version of the
+        registered model of that name. Returns the logged model's URI.
 
         ``robot`` is the training :class:`~ikpipe.kinematics.Robot`, ``region`` the model's working
         region (:class:`~ikpipe.region.Region`, or None), ``example_q (n, dof)`` float64 the input
         example. The signature is q (N, dof) float64 → J† (N, dof·task_dim) float64, each row J†(q)
         flattened row-major (``row.reshape(dof, task_dim)`` gives the matrix), exactly what
         ``Model.predict`` returns; the metadata holds the robot name, its kinematics hash and length
-        unit, the family, the working region (JSON form) and that layout. The pip requirements are
+        unit, the family, the working region (JSON form) and that layout, and the model's parameters
+        (shown on its page) say the same in words (:func:`model_params`). The pip requirements are
         given (this ikpipe version and MLflow), so nothing is inferred: the model needs the ikpipe
-        package installed where it is loaded, as its code lives there (``pyfunc_model``).
+        package installed where it is loaded, as its code lives there (``pyfunc_model``). MLflow links
+        the run's metrics so far (the training's) to the model; :meth:`log_eval` adds the evaluation's.
         """
         import mlflow.pyfunc
         from mlflow.models import Model
 
-        with self._logging_environment(), tempfile.TemporaryDirectory() as tmp:
-            code = Path(tmp) / "ikpipe_pyfunc.py"
-            code.write_text(PYFUNC_CODE, encoding="utf-8")
+        with self._logging_environment():
             # Model.log, not mlflow.pyfunc.log_model: it takes the run id, so no fluent run is started
             # (whose end would mark the run FINISHED before the stage is done)
-            info = Model.log(None, mlflow.pyfunc, name="model", run_id=self.run_id, python_model=str(code),
-                             artifacts={"model": str(model_dir)}, signature=_signature(robot, np.float64),
+            info = Model.log(None, mlflow.pyfunc, name=model_name(robot.name, family), run_id=self.run_id,
+                             python_model=str(PYFUNC_CODE), artifacts={"model": str(model_dir)},
+                             signature=signature(robot, np.float64),
                              input_example=np.asarray(example_q, dtype=np.float64),
-                             metadata=_model_metadata(robot, family, region),
+                             metadata=model_metadata(robot, family, region),
+                             params=model_params(robot, family, region, np.float64),
+                             model_type=f"ikpipe {family}",
                              pip_requirements=[f"ikpipe=={__version__}", f"mlflow=={mlflow.__version__}"],
                              registered_model_name=register)
+        if register is not None:
+            self.client.update_registered_model(register, description=registered_description(
+                robot.name, robot.kinematics_hash, model_params(robot, family, region, np.float64)["region"],
+                f"The latest version is the {family} model of ikpipe train, not evaluated yet{self.training_note()}; "
+                "ikpipe promote gives the best evaluated model an alias"))
         return info.model_uri
 
     def log_onnx_model(self, onnx_path, robot, family: str, region, dtype: str) -> str:
         """Log the exported ONNX graph ``onnx_path`` (input ``q`` (N, dof), output ``pinv`` (N, dof·task), in
-        ``dtype`` float32 or float64) as the MLflow Model ``onnx_model`` of this run, MLflow's onnx flavor
-        (its pyfunc runs onnxruntime; nothing of ikpipe is needed to load it), with :meth:`log_model`'s
-        signature layout and metadata. Returns its URI."""
+        ``dtype`` float32 or float64) as this run's MLflow Model ``<robot>-<family>-onnx``, MLflow's onnx
+        flavor (its pyfunc runs onnxruntime; nothing of ikpipe is needed to load it), with
+        :meth:`log_model`'s signature layout, metadata and parameters; MLflow links the run's metrics so
+        far to it (training's, and the evaluation's when it ran first). Returns its URI."""
         import mlflow.onnx
         import onnx
         from mlflow.models import Model
 
         with self._logging_environment():
-            info = Model.log(None, mlflow.onnx, name="onnx_model", run_id=self.run_id,
-                             onnx_model=onnx.load(str(onnx_path)), signature=_signature(robot, np.dtype(dtype)),
-                             metadata={**_model_metadata(robot, family, region), "exported_from": "ikpipe export"},
+            info = Model.log(None, mlflow.onnx, name=f"{model_name(robot.name, family)}-onnx", run_id=self.run_id,
+                             onnx_model=onnx.load(str(onnx_path)), signature=signature(robot, np.dtype(dtype)),
+                             metadata={**model_metadata(robot, family, region), "exported_from": "ikpipe export"},
+                             params=model_params(robot, family, region, np.dtype(dtype)),
+                             model_type=f"ikpipe {family} (ONNX)",
                              pip_requirements=[f"onnx=={onnx.__version__}", "onnxruntime",
                                                f"mlflow=={mlflow.__version__}"])
         return info.model_uri
@@ -234,70 +220,54 @@ class ModelRun:
             yield
 
 
-def _signature(robot, dtype):
-    """q (N, dof) → J† (N, dof·task_dim), both of ``dtype``."""
-    from mlflow.models import ModelSignature
-    from mlflow.types import Schema, TensorSpec
-
-    dtype = np.dtype(dtype)
-    return ModelSignature(inputs=Schema([TensorSpec(dtype, (-1, robot.dof))]),
-                          outputs=Schema([TensorSpec(dtype, (-1, robot.label_dim))]))
+def run_tags(robot: str, family: str, tags: dict | None = None) -> dict[str, str]:
+    """The tags of an ikpipe run of ``robot`` × ``family``: what a user filters runs by (git commit,
+    robot, family, then ``tags`` such as the kinematics hash and the region, values as strings).
+    What the process was goes to the run's :data:`PROCESS_FILE` (:func:`log_process`)."""
+    return {"git_commit": git_commit(), "robot": robot, "family": family,
+            **{k: str(v) for k, v in (tags or {}).items()}}
 
 
-def _model_metadata(robot, family: str, region) -> dict:
-    """An MLflow Model's metadata: robot, kinematics identity, length unit, family, working region, layout."""
-    return {"robot": robot.name, "kinematics_hash": robot.kinematics_hash, "family": family,
-            "length_unit": robot.length_unit, "working_region": None if region is None else region.to_dict(),
-            "output": f"J+ (N, {robot.label_dim}): row n is J+(q[n]) of shape ({robot.dof}, {robot.task_dim}) "
-                      "flattened row-major"}
+def robot_tags(robot, region) -> dict[str, str]:
+    """The tags that tell which arm and working region a run is of: the robot file's kinematics hash and
+    the first 12 hex digits of the SHA-256 of the region's JSON form ("none": the whole joint box)."""
+    form = None if region is None else json.dumps(region.to_dict(), sort_keys=True)
+    return {"kinematics_hash": robot.kinematics_hash,
+            "region": "none" if form is None else hashlib.sha256(form.encode()).hexdigest()[:12]}
 
 
-PYFUNC_CODE = """# An ikpipe model folder as an MLflow pyfunc, logged as code: nothing is pickled.
-import mlflow.models
-
-from ikpipe.mlflow_runs import pyfunc_model
-
-mlflow.models.set_model(pyfunc_model())
-"""
-"""The model code of :meth:`ModelRun.log_model` (MLflow "models from code")."""
+PROCESS_FILE = "ikpipe/process.json"
+"""The artifact of each run that says which process made it: ikpipe and Python versions, pid and host
+(what :func:`_fail_orphans` reads to find a run whose process is gone) and the inputs' paths and hashes."""
 
 
-def pyfunc_model():
-    """An ``mlflow.pyfunc.PythonModel`` over an ikpipe model folder (the artifact ``model``:
-    ``model.json`` + ``arrays.npz``): ``load_context`` loads it with :func:`ikpipe.models.load_model`;
-    ``predict(q (N, dof))`` returns ``Model.predict(q)``, J† as (N, dof·task_dim) float64."""
-    from mlflow.pyfunc import PythonModel
-
-    from ..models import load_model
-
-    class JacobianPinv(PythonModel):
-        def load_context(self, context):
-            self.model = load_model(context.artifacts["model"])
-
-        # an ndarray hint: MLflow checks q against the signature's tensor spec, not against the hint
-        def predict(self, context, model_input: np.ndarray, params=None) -> np.ndarray:
-            return self.model.predict(np.asarray(model_input, dtype=np.float64))
-
-    return JacobianPinv()
+def log_process(client, run_id: str, details: dict | None = None) -> None:
+    """Write this process's :data:`PROCESS_FILE` record, with ``details`` (e.g. the dataset and its
+    hash), to ``run_id``."""
+    record = {"ikpipe_version": __version__, "python": platform.python_version(), "pid": os.getpid(),
+              "host": host_name(), **(details or {})}
+    client.log_text(run_id, json.dumps(record, indent=1, sort_keys=True, default=str), PROCESS_FILE)
 
 
-def run_tags(robot: str, family: str, tags: dict | None = None, *, process: bool = True) -> dict[str, str]:
-    """The tags of an ikpipe run of ``robot`` × ``family``: git commit, ikpipe version, robot and family,
-    then ``tags`` (values as strings), then with ``process`` this process's pid and host (what
-    :func:`_fail_orphans` reads to find a run whose process is gone)."""
-    out = {"git_commit": git_commit(), "ikpipe_version": __version__, "robot": robot, "family": family,
-           **{k: str(v) for k, v in (tags or {}).items()}}
-    if process:
-        out.update({"ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name()})
-    return out
+def read_process(client, run_id: str) -> dict:
+    """The :data:`PROCESS_FILE` record of ``run_id`` ({} when it has none or it cannot be read)."""
+    with tempfile.TemporaryDirectory(dir=scratch_folder()) as tmp:
+        try:
+            path = client.download_artifacts(run_id, PROCESS_FILE, tmp)
+            record = json.loads(Path(path).read_text(encoding="utf-8"))
+        except Exception:   # no record (a run of another tool), or one cut short: not ikpipe's to judge
+            return {}
+    return record if isinstance(record, dict) else {}
 
 
 @contextmanager
-def start_model_run(robot: str, family: str, params: dict, tags: dict | None = None) -> Iterator[ModelRun]:
+def start_model_run(robot: str, family: str, params: dict, tags: dict | None = None,
+                    details: dict | None = None) -> Iterator[ModelRun]:
     """Create the run for ``robot`` × ``family`` in experiment ``robot`` and yield a :class:`ModelRun`.
 
-    Logs ``params`` (flattened) and tags (git commit, ikpipe version, plus ``tags``, e.g.
-    the dataset hash). The run ends FINISHED, KILLED on an interrupt, FAILED on a bug. Validate the
+    Logs ``params`` (flattened), the tags of :func:`run_tags` (with ``tags``, e.g. the kinematics
+    hash and the region) and the process record (:func:`log_process`, with ``details``, e.g. the
+    dataset and its hash). The run ends FINISHED, KILLED on an interrupt, FAILED on a bug. Validate the
     user's input *before* entering where possible; bad input found only during the fit (an
     IkpipeError, e.g. a rule grid too large for the inputs the data gives) deletes the run, so
     bad input never leaves a run behind.
@@ -308,6 +278,7 @@ def start_model_run(robot: str, family: str, params: dict, tags: dict | None = N
     _fail_orphans(client, exp_id, robot, family)
     run_id = client.create_run(exp_id, tags=run_tags(robot, family, tags), run_name=f"{robot}-{family}").info.run_id
     try:
+        log_process(client, run_id, details)
         log_params(client, run_id, params)
         yield ModelRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
                                         "family": family})
@@ -332,9 +303,10 @@ def _fail_orphans(client, exp_id: str, robot: str, family: str) -> None:
     gone, e.g. killed with SIGKILL or by the OOM killer; one line on stderr names them."""
     found = client.search_runs([exp_id], filter_string=f"tags.family = '{family}' and attributes.status = 'RUNNING'",
                                max_results=100)
-    orphans = [r.info.run_id for r in found
-               if r.data.tags.get("ikpipe.host") == host_name() and r.data.tags.get("ikpipe.pid", "").isdigit()
-               and not process_alive(int(r.data.tags["ikpipe.pid"]))]
+    records = {r.info.run_id: read_process(client, r.info.run_id) for r in found}
+    orphans = [run_id for run_id, record in records.items()
+               if record.get("host") == host_name() and isinstance(record.get("pid"), int)
+               and not process_alive(record["pid"])]
     for run_id in orphans:
         client.set_terminated(run_id, status="FAILED")
         client.set_tag(run_id, "ikpipe.ended", "its process was gone; marked FAILED by a later run")
@@ -396,15 +368,17 @@ def find_model_run(model_dir) -> ModelRun:
     return ModelRun(client, run_id)
 
 
-def log_dls_reference(robot: str, metrics: dict, length_unit: str, artifacts: list,
-                      tags: dict | None = None) -> str:
+def log_dls_reference(robot: str, metrics: dict, length_unit: str, artifacts: list, tags: dict | None = None,
+                      details: dict | None = None, note_extra: str = "") -> str:
     """Log the exact-DLS reference evaluation of ``robot`` (its ``metrics``, lengths in ``length_unit``)
-    to its one run (experiment ``robot``, tag family=dls), creating it on first use, as
-    :meth:`ModelRun.log_eval` does; returns the run id."""
+    to its one run (experiment ``robot``, tag family=dls and :data:`YARDSTICK_TAG`), creating it on
+    first use, as :meth:`ModelRun.log_eval` does, with ``tags`` (e.g. kinematics hash, region) and the
+    process record with ``details`` (e.g. λ and the dataset); returns the run id."""
     client, run_id = _robot_run(robot, REFERENCE)
-    for key, value in (tags or {}).items():
+    for key, value in {**(tags or {}), YARDSTICK_TAG: "true"}.items():
         client.set_tag(run_id, key, str(value))
-    ModelRun(client, run_id).log_eval(robot, REFERENCE, metrics, length_unit, artifacts, reference=True)
+    log_process(client, run_id, details)
+    ModelRun(client, run_id).log_eval(robot, REFERENCE, metrics, length_unit, artifacts, note_extra, reference=True)
     return run_id
 
 
@@ -418,8 +392,7 @@ def _robot_run(robot: str, family: str) -> tuple:
                                order_by=["attributes.start_time DESC"])
     if found:
         return client, found[0].info.run_id
-    run_id = client.create_run(exp_id, run_name=f"{robot}-{family}",
-                               tags=run_tags(robot, family, process=False)).info.run_id
+    run_id = client.create_run(exp_id, run_name=f"{robot}-{family}", tags=run_tags(robot, family)).info.run_id
     client.set_terminated(run_id, status="FINISHED")
     return client, run_id
 

@@ -395,7 +395,7 @@ def serve_artifacts_locally() -> None:
     """Let this process read and write ``mlflow-artifacts:`` locations without a server when the store is
     SQLite (:func:`_local_artifact_repository` below); MLflow alone refuses them outside an http(s) tracking URI.
     Every store function here calls it; other code reading an SQLite store's artifacts (e.g.
-    ``mlflow.pyfunc.load_model("runs:/<run id>/model")``) calls it first."""
+    ``mlflow.pyfunc.load_model("runs:/<run id>/<robot>-<family>")``) calls it first."""
     from mlflow.store.artifact.artifact_repository_registry import _artifact_repository_registry
 
     _artifact_repository_registry.register("mlflow-artifacts", _local_artifact_repository)

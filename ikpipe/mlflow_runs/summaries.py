@@ -65,9 +65,9 @@ def eval_summary(metrics: dict, length_unit: str, dls: bool = False) -> dict[str
     the largest position error of each named trajectory, open and closed loop
     (``<name>_<loop>_pos_err_max_<unit>``), the suite's 95th percentile of the per-path largest
     error (``suite_<loop>_pos_err_max_p95_<unit>``), the model's time per step (``step_time_us``,
-    median over the trajectories) and the steps outside the working region. A model's run (``dls``
-    False) adds its ratios to the DLS (``*_ratio_to_dls``: < 1 is better than the DLS); the DLS's
-    own figures go to the DLS's run only."""
+    median over the trajectories) and the steps outside the working region, and the ratios to the DLS
+    (``*_ratio_to_dls``: < 1 is better than the DLS). The DLS's own evaluation (``dls`` True) is the
+    yardstick: its ratios are 1, so that its row of a runs table sorted or compared by a ratio reads 1."""
     unit = unit_suffix(length_unit)
     out = {}
     for name in trajectory_names(metrics):
@@ -75,14 +75,13 @@ def eval_summary(metrics: dict, length_unit: str, dls: bool = False) -> dict[str
             out[f"{name}_{loop}_pos_err_max_{unit}"] = metrics.get(f"{name}.{loop}.pos_err_max")
     for loop in ("open", "closed"):
         out[f"suite_{loop}_pos_err_max_p95_{unit}"] = metrics.get(f"suite.{loop}.pos_err_max_p95")
-        if not dls:
-            out[f"suite_{loop}_pos_err_max_p95_ratio_to_dls"] = metrics.get(f"suite.{loop}.pos_err_max_p95_ratio")
+        out[f"suite_{loop}_pos_err_max_p95_ratio_to_dls"] = 1.0 if dls else metrics.get(
+            f"suite.{loop}.pos_err_max_p95_ratio")
     names = sorted({k.split(".")[0] for k in metrics if k.endswith(".time.model_us")})
     out["step_time_us"] = _median([metrics[f"{n}.time.model_us"] for n in names])
-    if not dls:
-        out["step_time_ratio_to_dls"] = _median([1 / metrics[f"{n}.time.chol_over_model"] for n in names
-                                                 if is_number(metrics.get(f"{n}.time.chol_over_model"))
-                                                 and metrics[f"{n}.time.chol_over_model"] > 0])
+    out["step_time_ratio_to_dls"] = 1.0 if dls else _median([
+        1 / metrics[f"{n}.time.chol_over_model"] for n in names
+        if is_number(metrics.get(f"{n}.time.chol_over_model")) and metrics[f"{n}.time.chol_over_model"] > 0])
     outside = [v for k, v in metrics.items() if k.endswith(".outside_steps") and is_number(v)]
     out["outside_region_steps"] = sum(outside) if outside else None
     return out
@@ -119,10 +118,32 @@ def eval_note(robot: str, family: str, metrics: dict, length_unit: str, *, refer
             what = "worst trajectory"
         if not is_number(value):
             continue
-        ratio = summary.get(f"suite_{loop}_pos_err_max_p95_ratio_to_dls") if what == "suite p95" else None
+        ratio = summary.get(f"suite_{loop}_pos_err_max_p95_ratio_to_dls") \
+            if what == "suite p95" and not reference else None
         versus = f" ({ratio:.3g}x the DLS)" if is_number(ratio) else ""
         parts.append(f"{loop} loop {what} {value:.3g} {length_unit}{versus}")
     step = summary.get("step_time_us")
-    who = "exact DLS reference" if reference else family
+    who = "exact DLS reference (the yardstick: its ratios to the DLS are 1)" if reference else family
     return (f"{robot} {who}: max position error, {', '.join(parts) or 'none tracked'}"
             + (f"; {step:.3g} us per step" if is_number(step) else ""))
+
+
+def headline_figures(metrics: dict, length_unit: str) -> str:
+    """The suite's p95 position errors among a run's MLflow ``metrics``, rounded, with the unit and the
+    ratio to the exact DLS: "suite p95 of the max position error open loop 0.0171 m (1.02x the exact
+    DLS), closed loop …" ("not evaluated" without them)."""
+    figures = []
+    for loop in ("open", "closed"):
+        value = metrics.get(f"suite_{loop}_pos_err_max_p95_{unit_suffix(length_unit)}")
+        ratio = metrics.get(f"suite_{loop}_pos_err_max_p95_ratio_to_dls")
+        if is_number(value):
+            figures.append(f"{loop} loop {value:.3g} {length_unit}"
+                           + (f" ({ratio:.3g}x the exact DLS)" if is_number(ratio) else ""))
+    return f"suite p95 of the max position error {', '.join(figures)}" if figures else "not evaluated"
+
+
+def registered_description(robot: str, kinematics_hash: str, region: str, version_note: str) -> str:
+    """A registered model's description: the robot and its robot file (kinematics hash), the working
+    region in words, then ``version_note`` (which version is what, with its figures)."""
+    return (f"Learned J+ of {robot} (robot file kinematics hash {kinematics_hash[:12]}); working region: "
+            f"{region}. {version_note}.")

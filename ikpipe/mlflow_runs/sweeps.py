@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from ..fileio import host_name
-from .runs import MAX_PARAM_CHARS, ModelRun, end_run, log_params, robot_experiment, run_tags
+from .experiments import robot_experiment
+from .runs import MAX_PARAM_CHARS, ModelRun, end_run, log_params, log_process, run_tags
 from .store import store_client, tracking_uri
 
 
@@ -31,10 +30,11 @@ class SweepRun(ModelRun):
 
 
 @contextmanager
-def start_sweep_run(robot: str, family: str, settings: dict, tags: dict | None = None) -> Iterator[SweepRun]:
+def start_sweep_run(robot: str, family: str, settings: dict, tags: dict | None = None,
+                    details: dict | None = None) -> Iterator[SweepRun]:
     """Create the parent run of a sweep of ``family`` on ``robot`` (experiment ``robot``, run name
-    ``<robot>-<family>-sweep``, tag ``ikpipe.kind`` = sweep; ``settings`` logged as params) and yield
-    it. It ends FINISHED, KILLED on an interrupt, FAILED otherwise (with the reason as the tag
+    ``<robot>-<family>-sweep``, tag ``ikpipe.kind`` = sweep and ``tags``; ``settings`` logged as params,
+    ``details`` in its process record) and yield it. It ends FINISHED, KILLED on an interrupt, FAILED otherwise (with the reason as the tag
     ``ikpipe.ended``)."""
     uri = tracking_uri()
     client = store_client(uri)
@@ -42,6 +42,7 @@ def start_sweep_run(robot: str, family: str, settings: dict, tags: dict | None =
     run_id = client.create_run(exp_id, tags=run_tags(robot, family, {"ikpipe.kind": "sweep", **(tags or {})}),
                                run_name=f"{robot}-{family}-sweep").info.run_id
     try:
+        log_process(client, run_id, details)
         log_params(client, run_id, settings)
         yield SweepRun(client, run_id, {"run_id": run_id, "experiment_id": exp_id, "experiment": robot,
                                         "family": family, "robot": robot})
@@ -59,9 +60,10 @@ def start_trial_run(uri: str, parent: dict, name: str, params: dict) -> Iterator
     reason (tag ``ikpipe.ended``) when the block raises."""
     client = store_client(uri)
     tags = {"mlflow.parentRunId": parent["run_id"], "ikpipe.kind": "sweep-trial", "robot": parent["robot"],
-            "family": parent["family"], "ikpipe.pid": str(os.getpid()), "ikpipe.host": host_name()}
+            "family": parent["family"]}
     run_id = client.create_run(parent["experiment_id"], tags=tags, run_name=name).info.run_id
     try:
+        log_process(client, run_id)   # the worker's pid and host
         log_params(client, run_id, params)
         yield ModelRun(client, run_id)
         client.set_terminated(run_id, status="FINISHED")

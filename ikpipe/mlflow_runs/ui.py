@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 import urllib.parse
 
-from .runs import RUNS_VIEW
+from .experiments import RUNS_VIEW
 from .store import ARTIFACTS_FOLDER, sqlite_path, store_client
 
 WORKFLOW = "machine_learning"
@@ -19,16 +19,17 @@ server cannot set the browser's choice. So each link carries the parameter."""
 
 def server_command(uri: str, host: str, port: int) -> list[str]:
     """``mlflow server`` over the SQLite store ``uri`` and its artifacts (``<database folder>/mlartifacts``,
-    served through the server as the study logged them), on ``host:port`` with one worker."""
+    served through the server as the study logged them), on ``host:port`` with one worker, serving
+    ikpipe's app (:mod:`.ui_app`: MLflow's server whose UI opens on the ranked runs tables)."""
     database = sqlite_path(uri)
     return [sys.executable, "-m", "mlflow", "server", "--backend-store-uri", uri, "--artifacts-destination",
-            str(database.parent / ARTIFACTS_FOLDER), "--host", host, "--port", str(port), "--workers", "1"]
+            str(database.parent / ARTIFACTS_FOLDER), "--host", host, "--port", str(port), "--workers", "1", "--app-name", "ikpipe"]
 
 
 def runs_table_links(base: str, uri: str) -> dict[str, str]:
     """Each experiment of the store ``uri`` that holds ikpipe's runs view (one per evaluated robot) →
     the URL under the UI at ``base`` of its runs table: sorted by the headline metric, best first, with
-    the headline columns (:func:`.runs.runs_view`), in the model-training workflow."""
+    the headline columns (:func:`.experiments.runs_view`), in the model-training workflow."""
     client = store_client(uri)
     query = urllib.parse.urlencode({"workflowType": WORKFLOW, "viewStateShareKey": RUNS_VIEW})
     return {exp.name: f"{base}/#/experiments/{exp.experiment_id}/runs?{query}"

@@ -37,7 +37,8 @@ def evaluate(robot: Robot, out_dir: Path, *, data: Path | None = None, params_pa
     metrics, results = track_and_compare(None, inputs.plan, reference, progress=progress,
                                          region_status=reference.region_status, tracks=tracks)
     log = None if not mlflow else (lambda artifacts: mlflow_runs.log_dls_reference(
-        robot.name, metrics, robot.length_unit, artifacts, tags={"damping": reference.damping, "dataset": str(data)}))
+        robot.name, metrics, robot.length_unit, artifacts, mlflow_runs.robot_tags(robot, reference.region),
+        {"damping": reference.damping, "dataset": str(data)}, f"; damping {reference.damping:g} {robot.length_unit}"))
     write_evaluation(out_dir, reference.name, reference, metrics, results, plot=plot, of_reference=True,
                      extra=lambda staging: save_tracks(staging / "reference.h5", tracks), log=log)
     return metrics

@@ -315,8 +315,8 @@ def run_sweep(robot: Robot, family: str, data: Path, space_path: Path, *, trials
         if cpus_per_trial > cpus:   # Tune would wait for such a node for ever
             raise IkpipeError(f"--cpus-per-trial {cpus_per_trial} is more than the {cpus:g} CPUs of the Ray "
                               f"{'cluster' if address else 'machine'}; give at most {cpus:g}")
-        with mlflow_runs.start_sweep_run(robot.name, family, settings, {"dataset_hash": digest,
-                                                                       "dataset": str(data)}) as parent:
+        with mlflow_runs.start_sweep_run(robot.name, family, settings, mlflow_runs.robot_tags(robot, region),
+                                         {"dataset": str(data), "dataset_hash": digest}) as parent:
             payload = {"cpus": cpus_per_trial, "robot_yaml": robot.source_text, "robot_source": str(robot.name),
                        "region": None if region is None else region.to_dict(), "space": space, "hyper": hyper,
                        "family": family, "xy": xy, "digest": digest, "damping": damping, "uri": uri,

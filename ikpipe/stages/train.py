@@ -73,7 +73,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     The run gets a few headline metrics (:func:`ikpipe.mlflow_runs.train_summary`), the per-step
     errors of a one-network fit as curves, every sub-model's steps in ``train/fit_history.json``,
     ``train/train_metrics.json``, and the model folder as the MLflow Model ``model`` (a pyfunc:
-    ``mlflow.pyfunc.load_model("runs:/<run id>/model").predict(q)`` is ``Model.predict(q)``),
+    ``mlflow.pyfunc.load_model("runs:/<run id>/<robot>-<family>").predict(q)`` is ``Model.predict(q)``),
     registered as a new version of ``register`` when given.
 
     Everything the user can get wrong (dataset of another robot, missing/corrupt file,
@@ -102,8 +102,8 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     region = dataset_region(data, robot.dof)
     digest = file_sha256(data)
     with staged_outputs(out, marks=OUTPUT_MARKS) as staging, mlflow_runs.start_model_run(
-            robot.name, family, {"family": family, **model.hyper}, {"dataset_hash": digest, "dataset": str(data)}
-    ) as run:
+            robot.name, family, {"family": family, **model.hyper}, mlflow_runs.robot_tags(robot, region),
+            {"dataset": str(data), "dataset_hash": digest}) as run:
         # one network: its error curves in MLflow; several (groups, ANFIS/GA systems): their steps in
         # the fit history only, so that a run has a few metrics, not one set per sub-model
         curves = len(model.resolve_groups(robot.dof, robot.task_dim)) == 1
