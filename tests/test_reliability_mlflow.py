@@ -382,7 +382,7 @@ def test_databricks_without_credentials_is_one_line_before_any_work(work, tmp_pa
 # -- a sweep interrupted -------------------------------------------------------------------------------
 
 @pytest.mark.slow
-def test_sigterm_during_a_sweep_exits_143_and_ends_the_sweep_and_its_trials_killed(work, tmp_path):
+def test_sigterm_during_a_sweep_exits_143_and_ends_the_sweep_and_its_trials_killed(work, tmp_path, tmp_path_factory):
     # Ray replaced ikpipe's SIGTERM handler (a stack dump, exit 134, runs left RUNNING) and swallows
     # the exception of a signal met while it waits; the trials fit for hours unless stopped
     folder, _ = work
@@ -414,12 +414,14 @@ def test_sigterm_during_a_sweep_exits_143_and_ends_the_sweep_and_its_trials_kill
     assert sorted(run.info.status for run in found) == ["KILLED"] * 3
     trials = [run for run in found if run.data.tags["ikpipe.kind"] == "sweep-trial"]
     assert [run.data.tags["ikpipe.ended"] for run in trials] == ["the sweep was interrupted (SIGTERM)"] * 2
-    workers = {process_record(client, run.info.run_id, tmp_path / "records" / run.info.run_id)["pid"] for run in trials}
+    records = tmp_path_factory.mktemp("records")   # outside the project folder checked below
+    workers = {process_record(client, run.info.run_id, records / run.info.run_id)["pid"] for run in trials}
     deadline = time.monotonic() + 30
     while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not [pid for pid in workers if _alive(pid)]  # Ray was shut down: no trial goes on fitting
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["mlflow.db", "space.yaml"]
+    # no best.yaml and no partial output: the store (its database and the runs' artifacts) and the input only
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mlartifacts", "mlflow.db", "space.yaml"]
 
 
 # -- kill -9 while MLflow logs a model --------------------------------------------------------------

@@ -88,7 +88,9 @@ def test_ui_serves_the_store_prints_ranked_model_training_links_and_stops_the_se
         assert path == f"{base}/#/experiments/{experiment['experiment_id']}/runs"
         assert urllib.parse.parse_qs(query) == {"workflowType": ["machine_learning"], "viewStateShareKey": ["ikpipe"]}
         tags = {t["key"]: t["value"] for t in experiment["tags"]}
-        view = json.loads(tags["mlflow.sharedViewState.ikpipe"])   # the view the link opens: sorted best first
+        saved = json.loads(tags["mlflow.sharedViewState.ikpipe"])   # the view the link opens, as the Views menu lists it
+        assert saved["name"] and isinstance(saved["createdAt"], int)
+        view = json.loads(saved["state"])                           # sorted best first
         assert view["orderByKey"] == "metrics.`suite_open_pos_err_max_p95_m`" and view["orderByAsc"] is True
         assert lines[0] == f"experiments: {base}/#/experiments?workflowType=machine_learning"
         proc.send_signal(signal.SIGINT)
