@@ -55,7 +55,7 @@ def test_export_without_a_run_id_succeeds_and_says_it_did_not_log(tmp_path, monk
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())       # rich wraps long lines
     assert text.count("not logged to MLflow") == 1 and "not logged to MLflow: no " in text
-    assert "mlflow_run.json beside the model folder" in text
+    assert "mlflow_run.jsonbesidethemodelfolder" in text.replace(" ", "")   # a long path may be folded anywhere
     assert (tmp_path / "out" / "c" / "ikpipe.c").is_file()
     assert not (tmp_path / "mlflow.db").exists()
 

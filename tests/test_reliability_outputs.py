@@ -230,7 +230,7 @@ def test_a_signal_as_sample_commits_its_dataset_does_not_fail_it(tmp_path):
     old = out.read_bytes()
     proc = term_after("replace", "d.h5", "sample", "planar3r", "--n", 100, "--seed", 1, "--out", out, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert "interrupted by" not in proc.stderr and proc.stderr.startswith(f"wrote {out} ")
+    assert "interrupted by" not in proc.stderr and " ".join(proc.stderr.split()).startswith(f"wrote {out} ")
     assert out.read_bytes() != old and listing(tmp_path) == ["d.h5"]
 
 
@@ -271,7 +271,7 @@ def test_a_signal_in_the_interpreters_shutdown_after_a_commit_does_not_kill_the_
                            str(out)], cwd=tmp_path, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                           text=True, timeout=120)
     assert proc.returncode == 0, (proc.returncode, proc.stderr)
-    assert proc.stderr.startswith(f"wrote {out} ") and listing(tmp_path) == ["d.h5"]
+    assert " ".join(proc.stderr.split()).startswith(f"wrote {out} ") and listing(tmp_path) == ["d.h5"]
 
 
 @pytest.mark.parametrize("stage, inside", [("train", "model/model.json"), ("train", "train_metrics.json"),
