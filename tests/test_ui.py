@@ -55,6 +55,27 @@ def test_a_store_without_an_evaluated_robot_is_refused(tmp_path, monkeypatch):
     assert "holds no evaluated robot" in out and "ikpipe eval" in out
 
 
+def test_the_installed_package_gives_mlflow_server_its_ui_app():
+    import importlib.metadata
+
+    (app_point,) = importlib.metadata.entry_points(group="mlflow.app", name="ikpipe")
+    assert app_point.value == "ikpipe.mlflow_runs.ui_app:app"
+
+
+def test_an_install_without_the_ui_app_is_told_to_reinstall_before_a_server_starts(tmp_path, monkeypatch):
+    import importlib.metadata
+
+    from mlflow.tracking import MlflowClient
+
+    real = importlib.metadata.entry_points
+    monkeypatch.setattr(importlib.metadata, "entry_points",   # an install made before the app existed
+                        lambda **kw: () if kw.get("group") == "mlflow.app" else real(**kw))
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    MlflowClient(tracking_uri=uri).create_experiment("planar3r")
+    out = refused(["--port", free_port()], monkeypatch, uri)
+    assert "cannot find ikpipe's UI app" in out and "pip install -e ." in out
+
+
 @pytest.mark.slow
 def test_ui_serves_the_store_prints_ranked_model_training_links_and_stops_the_server_on_ctrl_c(tmp_path):
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"

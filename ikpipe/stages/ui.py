@@ -33,6 +33,17 @@ def check_port(port: int) -> None:
         raise IkpipeError(f"--port must be a TCP port from 1 to 65535, got {port}")
 
 
+def check_app_installed() -> None:
+    """IkpipeError unless ``mlflow server`` can find ikpipe's app (the ``mlflow.app`` entry point
+    ``ikpipe`` that ``pip install`` registers): a checkout updated over an older editable install
+    lacks it until it is reinstalled."""
+    from importlib.metadata import entry_points
+
+    if not entry_points(group="mlflow.app", name="ikpipe"):
+        raise IkpipeError("mlflow server cannot find ikpipe's UI app: this ikpipe install predates it; reinstall "
+                          "it (pip install -e . in the checkout, or pip install ikpipe) and run ikpipe ui again")
+
+
 def run(host: str, port: int, *, on_ready: Callable[[str, dict[str, str]], None],
         progress: Callable[[str], None] = to_stderr) -> None:
     """Serve the store's UI on ``host:port`` until the command is stopped; ``on_ready(experiment list
@@ -48,6 +59,7 @@ def run(host: str, port: int, *, on_ready: Callable[[str, dict[str, str]], None]
     if not database.is_file():
         raise IkpipeError(f"no MLflow store at {database}: run the study first (`dvc repro`, or `ikpipe train` and "
                           "`ikpipe eval`), or set MLFLOW_TRACKING_URI to the store to show")
+    check_app_installed()
     base = f"http://{host}:{port}"
     links = mlflow_runs.runs_table_links(base, uri)
     if not links:
