@@ -33,6 +33,7 @@ from conftest import STUDY_TRAJECTORIES, trajectories
 from ikpipe.cli import app
 from ikpipe.kinematics import load_robot
 from ikpipe.models import load_model
+from ikpipe.stages.ui import stop_server
 
 PLANAR = load_robot("planar3r")
 FAMILIES = ("grnn", "mlp")
@@ -127,16 +128,7 @@ def server(project, tmp_path_factory):
                 time.sleep(0.5)
         yield base
     finally:
-        for sig, wait in ((signal.SIGTERM, 5), (signal.SIGKILL, 15)):
-            try:
-                os.killpg(proc.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                proc.wait(wait)
-                break
-            except subprocess.TimeoutExpired:
-                continue
+        stop_server(proc)
 
 
 def runs_by_family(base: str) -> tuple[str, dict]:
@@ -320,15 +312,7 @@ def ui(project, tmp_path_factory):
             links[name] = url
         yield links
     finally:
-        for sig, wait in ((signal.SIGTERM, 15), (signal.SIGKILL, 15)):
-            try:
-                os.killpg(proc.pid, sig)
-                proc.wait(wait)
-                break
-            except ProcessLookupError:
-                break
-            except subprocess.TimeoutExpired:
-                continue
+        stop_server(proc)
 
 
 def grid_rows(page) -> list[str]:

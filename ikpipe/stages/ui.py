@@ -77,7 +77,7 @@ def run(host: str, port: int, *, on_ready: Callable[[str, dict[str, str]], None]
                 time.sleep(0.2)
             raise IkpipeError(f"mlflow server stopped by itself (exit {server.returncode}): {_tail(log)}")
         finally:
-            _stop(server)
+            stop_server(server)
 
 
 def _wait_until_up(server: subprocess.Popen, base: str, log) -> None:
@@ -107,8 +107,9 @@ def _tail(log, lines: int = 3) -> str:
     return " | ".join([line.strip() for line in text.splitlines() if line.strip()][-lines:]) or "no output"
 
 
-def _stop(server: subprocess.Popen) -> None:
-    """Stop the server's process group: SIGTERM, then SIGKILL after :data:`STOP_TIMEOUT_S`."""
+def stop_server(server: subprocess.Popen) -> None:
+    """Stop the process group of ``server`` (a process started in a new session): SIGTERM, then SIGKILL
+    after :data:`STOP_TIMEOUT_S`; returns once it has exited or both have been sent."""
     for sig, wait in ((signal.SIGTERM, STOP_TIMEOUT_S), (signal.SIGKILL, STOP_TIMEOUT_S)):
         try:
             os.killpg(server.pid, sig)
@@ -121,4 +122,4 @@ def _stop(server: subprocess.Popen) -> None:
             continue
 
 
-__all__ = ["check_port", "run"]
+__all__ = ["check_port", "run", "stop_server"]
