@@ -5,12 +5,24 @@ not executed)."""
 from __future__ import annotations
 
 import ast
+import atexit
 import copy
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import yaml
 
 import ikpipe
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # Each pytest-xdist worker's processes get a temporary folder of their own, as one pytest process's
+    # do: an ikpipe process removes the leftovers of gone ikpipe processes in its temporary folder and
+    # says so, which a test of another worker must not see in its output.
+    os.environ["TMPDIR"] = tempfile.mkdtemp(prefix=f"ikpipe-tests-{os.environ['PYTEST_XDIST_WORKER']}-")
+    tempfile.tempdir = None
+    atexit.register(shutil.rmtree, os.environ["TMPDIR"], True)
 
 ROOT = Path(ikpipe.__file__).parent
 """The ikpipe package folder."""
