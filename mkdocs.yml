@@ -31,6 +31,7 @@ nav:
   - Evaluation: evaluation.md
   - MLflow: mlflow.md
   - Export and C API: export.md
+  - Physics loop: simulation.md
   - Results: results/index.md
   - Reading the results: discussion.md
   - Performance: performance.md

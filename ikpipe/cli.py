@@ -294,6 +294,42 @@ def export_dls_command(
     report_exports(out, reports, n_verify)
 
 
+@command("sim")
+def sim_command(
+    robot: RobotArgument,
+    family: Annotated[str, typer.Argument(help="Model family of --model (a name for the tables: mlp, rbf, …).")],
+    model: Annotated[Path, typer.Option("--model", help="C export folder written by `ikpipe export` (OUT/c).")],
+    out: OutFolderOption,
+    params: ParamsOption = None,
+    damping: Annotated[float | None, typer.Option(help="The exact DLS's λ (default: params.yaml's sample.<robot>.damping, else 0.01).")] = None,
+    base: BaseOption = None,
+    tip: TipOption = None,
+    task_rows: TaskOption = None,
+    length_unit: LengthUnitOption = None,
+    force: ForceOption = False,
+):
+    """Run the eval paths in MuJoCo with the exported C module in the control loop (params.yaml's sim
+    section: control rate, servos, gravity, inertias) and the exact DLS's C in the same loop; write
+    OUT/sim.json (TCP error max and RMS, the module's compute time, deadline misses, out-of-region steps)
+    and OUT/curves/<path>.csv."""
+    from .stages import sim as stage
+    from .urdf import chain_ends
+
+    arm = load_arm(robot, base, tip, task_rows, length_unit)
+    urdf = chain_ends(robot, base=base, tip=tip) if robot.lower().endswith(".urdf") else None
+    record = stage.run(arm, family, model, out, params_path=params, urdf=urdf, damping=damping,
+                       progress=stage_lines(f"{arm.name} {family} sim"))
+    unit = arm.length_unit
+    for name, figures in record["paths"].items():
+        mine, dls, ratio = figures[family], figures["dls"], figures["ratio"]
+        err_console.print(f"{name}: TCP error max {mine['pos_err_max']:.3g} {unit} ({ratio['pos_err_max']:.3g}× the "
+                          f"DLS), RMS {mine['pos_err_rms']:.3g} {unit} ({ratio['pos_err_rms']:.3g}×); C p99 "
+                          f"{mine['compute_us_p99']:.3g} µs (DLS {dls['compute_us_p99']:.3g} µs), "
+                          f"{mine['deadline_misses']} deadline misses, {mine['out_of_region_steps']} out-of-region steps",
+                          highlight=False, soft_wrap=True)
+    err_console.print(f"wrote {out}/sim.json and {out}/curves/", highlight=False)
+
+
 def verification_failed(exc: Exception) -> None:
     """An export's failed verification: where it differs on stderr, exit 1."""
     err_console.print(f"[bold red]verification failed:[/] {exc}", highlight=False, soft_wrap=True)

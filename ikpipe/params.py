@@ -3,7 +3,7 @@
 
 Every stage reads its parameters through one function here: :func:`sample_region` (sample),
 :func:`train_hyper` (train), :func:`eval_settings` and :func:`eval_damping` (eval),
-:func:`export_options` (export); :func:`preset_arguments` turns a preset file into `dvc exp run`
+:func:`export_options` (export), :func:`sim_settings` (sim); :func:`preset_arguments` turns a preset file into `dvc exp run`
 arguments.
 """
 
@@ -195,6 +195,30 @@ def eval_damping(doc: dict, source: str = "params.yaml") -> float:
         return float(value)
     raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
                       f"or set eval.damping in {source}")
+
+
+SIM_KEYS = ("control_rate_hz", "timestep_s", "servo", "bandwidth_hz", "damping_ratio", "torque_limit_nm", "delay_steps",
+            "mode", "closed_loop_gain", "gravity", "inertia", "link_mass_kg", "link_radius_m", "paths")
+"""The keys of params.yaml's ``sim`` section (:mod:`ikpipe.sim`; docs/simulation.md); every one optional."""
+
+
+def sim_settings(doc: dict, robot: str, source: str = "params.yaml") -> dict:
+    """The ``sim`` section for ``robot``: its keys (:data:`SIM_KEYS`) with a ``by_robot.<robot>`` entry merged
+    over them; IkpipeError naming ``source`` for a section that is not a mapping or an unknown key. The values
+    are checked where they are used (:meth:`ikpipe.sim.ServoSettings.check`, :func:`ikpipe.sim.build_arm`)."""
+    section = doc.get("sim") or {}
+    if not isinstance(section, dict):
+        raise IkpipeError(f"{source}: sim must be a mapping ({', '.join(SIM_KEYS)}, by_robot)")
+    by_robot = section.get("by_robot") or {}
+    entry = by_robot.get(robot) or {} if isinstance(by_robot, dict) else None
+    if not isinstance(entry, dict):
+        raise IkpipeError(f"{source}: sim.by_robot must map robot names to mappings of sim keys")
+    out = {key: value for key, value in section.items() if key != "by_robot"}
+    out.update(entry)
+    unknown = sorted(set(out) - set(SIM_KEYS))
+    if unknown:
+        raise IkpipeError(f"{source}: sim has no key {unknown[0]!r}; the keys are {', '.join(SIM_KEYS)}")
+    return out
 
 
 def export_options(doc: dict, family: str, robot: str, formats: str | None, onnx_dtype: str | None) -> dict:

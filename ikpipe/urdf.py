@@ -303,6 +303,15 @@ def _transform_yaml(key: str, t: np.ndarray) -> str:
     return f"{key}: {{xyz: [{xyz}], rpy_deg: [{', '.join(_num(math.degrees(v)) for v in rpy)}]}}\n"
 
 
+def chain_ends(path: str | Path, *, base: str | None = None, tip: str | None = None) -> tuple[str, str, str]:
+    """The text of the URDF at ``path`` and the names of its chain's base and tip links (defaults as
+    :func:`urdf_to_robot_yaml` resolves them: the root link, the only leaf); IkpipeError as there."""
+    path = Path(path)
+    root = _read(path)
+    base, tip, _ = _chain(root, f"URDF {path}", base, tip)
+    return ET.tostring(root, encoding="unicode"), base, tip
+
+
 def urdf_to_robot_yaml(path: str | Path, *, base: str | None = None, tip: str | None = None,
                        task=None, length_unit: str = "m", unit_m: float = 1.0, name: str | None = None) -> str:
     """The ikpipe robot file (YAML text, standard DH with ``base``/``tool``) of the URDF at ``path``'s

@@ -117,6 +117,8 @@ MARKS = {
     "model": Mark("a model folder ikpipe wrote (model.json of format ikpipe-model)", True, _model_folder),
     "export": Mark("an export folder ikpipe wrote (verification.json naming its format)", True, _export_folder),
     "evaluation": Mark("an evaluation folder ikpipe wrote (eval.json), or an empty folder", True, _evaluation_folder),
+    "simulation": Mark("a simulation folder ikpipe wrote (sim.json of format ikpipe-sim)", True,
+                       lambda path: (_json_object(path / "sim.json") or {}).get("format") == "ikpipe-sim"),
 }
 """The kinds of output ikpipe replaces, each with its mark."""
 

@@ -1,0 +1,12 @@
+"""The exported controller in a physics loop (MuJoCo): the robot's arm with mass, gravity and joint
+servos, the C module of a learned J† (or of the exact DLS, the yardstick) called at the control rate.
+
+:mod:`.mujoco_model` builds the arm, :mod:`.cmodule` loads the C export, :mod:`.loop` runs a path.
+"""
+
+from .cmodule import CModule
+from .loop import SERVOS, ServoSettings, SimTrack, simulate, summary
+from .mujoco_model import DEFAULT_LINK, Arm, build_arm
+
+__all__ = ["DEFAULT_LINK", "SERVOS", "Arm", "CModule", "ServoSettings", "SimTrack", "build_arm", "simulate",
+           "summary"]

@@ -1,0 +1,202 @@
+"""The physics loop: an exported J† module in the control loop of a simulated arm (MuJoCo).
+
+Every control period T (default 1 ms) the controller reads the simulated joint values q (with
+``delay_steps`` 1: those of the period before), calls the C module's ``PREFIX_pinv`` (timed) and
+turns the task velocity into a joint-velocity reference, as the thesis' slave controller does
+(§6.4.3, Figure 6-24): q̇_ref = J†(q)·ẋ with ẋ = ẋ_d (open loop) or ẋ_d + K·e (closed loop, CLIK).
+The joint reference integrates it, q_ref(t) = q_ref,k + q̇_ref·(t − t_k), and the joint servos follow
+it at the physics rate (timestep h, T/h substeps):
+
+- ``pd``: τ = K_p·(q_ref − q) + K_d·(q̇_ref − q̇) + b(q, q̇), per joint K_p = M_ii·ω², K_d = 2ζ·M_ii·ω
+  (M_ii the joint's inertia at the start pose, ω = 2π·bandwidth), b MuJoCo's gravity and Coriolis
+  forces (``qfrc_bias``): PD with gravity compensation;
+- ``computed_torque``: τ = M(q)·(ω²·(q_ref − q) + 2ζω·(q̇_ref − q̇)) + b(q, q̇): the ideal servo the
+  set-up is validated with (very stiff, no gravity: the simulated TCP then follows ``ikpipe eval``'s
+  kinematic tracking).
+
+Torques are clipped to ±``torque_limit_nm`` when it is set. The TCP error is measured from the
+simulated state with MuJoCo's own kinematics (:meth:`~ikpipe.sim.mujoco_model.Arm.tcp_pose`).
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import IkpipeError
+from ..evaluation.rollout import task_error
+from ..evaluation.trajectories import Trajectory
+from ..kinematics import Robot
+from .cmodule import CModule
+from .mujoco_model import Arm
+
+SERVOS = ("pd", "computed_torque")
+
+MAX_OMEGA_TIMESTEP = 0.2
+"""Largest servo ω·h the explicit physics step is allowed (stable, and accurate to a few per cent)."""
+
+
+@dataclass(frozen=True)
+class ServoSettings:
+    """The control loop and servos (module docstring); rates in Hz, times in s, torques in N·m."""
+
+    control_rate_hz: float = 1000.0
+    timestep_s: float = 2e-4
+    servo: str = "pd"
+    bandwidth_hz: float = 20.0
+    damping_ratio: float = 1.0
+    torque_limit_nm: float | None = None
+    delay_steps: int = 0
+    mode: str = "open"
+    closed_loop_gain: float = 10.0
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.period / self.timestep_s))
+
+    def check(self, where: str = "sim") -> "ServoSettings":
+        """IkpipeError naming ``where`` for settings the loop cannot run stably or at all."""
+        positive = {"control_rate_hz": self.control_rate_hz, "timestep_s": self.timestep_s,
+                    "bandwidth_hz": self.bandwidth_hz, "damping_ratio": self.damping_ratio,
+                    "closed_loop_gain": self.closed_loop_gain}
+        for key, value in positive.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise IkpipeError(f"{where}.{key} must be a positive number, got {value!r}")
+        if self.servo not in SERVOS:
+            raise IkpipeError(f"{where}.servo must be one of {', '.join(SERVOS)}, got {self.servo!r}")
+        if self.mode not in ("open", "closed"):
+            raise IkpipeError(f"{where}.mode must be open or closed, got {self.mode!r}")
+        if self.delay_steps not in (0, 1) or isinstance(self.delay_steps, bool):
+            raise IkpipeError(f"{where}.delay_steps must be 0 or 1, got {self.delay_steps!r}")
+        limit = self.torque_limit_nm
+        if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
+                                  or not math.isfinite(limit) or limit <= 0):
+            raise IkpipeError(f"{where}.torque_limit_nm must be a positive number or null, got {limit!r}")
+        if self.substeps < 1 or abs(self.substeps * self.timestep_s - self.period) > 1e-9 * self.period:
+            raise IkpipeError(f"{where}: the control period 1/{self.control_rate_hz:g} s is not a whole number of "
+                              f"physics steps of {self.timestep_s:g} s; choose timestep_s dividing it")
+        omega_h = 2 * math.pi * self.bandwidth_hz * self.timestep_s
+        if omega_h > MAX_OMEGA_TIMESTEP:
+            raise IkpipeError(f"{where}: unstable gains: a servo bandwidth of {self.bandwidth_hz:g} Hz needs a physics "
+                              f"step of at most {MAX_OMEGA_TIMESTEP / (2 * math.pi * self.bandwidth_hz):.3g} s "
+                              f"(2π·bandwidth·timestep_s = {omega_h:.3g} > {MAX_OMEGA_TIMESTEP}); lower bandwidth_hz "
+                              "or timestep_s")
+        if self.mode == "closed" and self.closed_loop_gain * self.period >= 2.0:
+            raise IkpipeError(f"{where}: unstable gains: closed_loop_gain × period = "
+                              f"{self.closed_loop_gain * self.period:g} must be below 2")
+        return self
+
+
+@dataclass(frozen=True)
+class SimTrack:
+    """One simulated path at the control steps k = 0 … K−1 (time t_k, before step k's command).
+
+    q ``(K, dof)`` simulated joints; tcp ``(K, 3)`` simulated TCP position (robot unit);
+    position_error ``(K,)`` ‖x_d − x‖ (robot unit); status ``(K,)`` the module's return values;
+    compute_ns ``(K,)`` each ``PREFIX_pinv`` call's wall time; saturated ``(K,)`` physics substeps of the
+    period on which a torque hit its limit.
+    """
+
+    name: str
+    t: np.ndarray
+    q: np.ndarray
+    tcp: np.ndarray
+    position_error: np.ndarray
+    status: np.ndarray
+    compute_ns: np.ndarray
+    saturated: np.ndarray
+
+
+def simulate(robot: Robot, arm: Arm, module: CModule, traj: Trajectory, settings: ServoSettings) -> SimTrack:
+    """Run ``traj`` (sampled at the control period) with ``module`` in the loop on ``arm``."""
+    import mujoco
+
+    if module.dof != robot.dof or module.task != robot.task_dim:
+        raise IkpipeError(f"the C module computes a {module.dof} × {module.task} J†, {robot.name} needs "
+                          f"{robot.dof} × {robot.task_dim}; give the export of a model of this robot")
+    if not math.isclose(traj.dt, settings.period, rel_tol=1e-9):
+        raise IkpipeError(f"path {traj.name} is sampled every {traj.dt:g} s, the control period is "
+                          f"{settings.period:g} s; build it at the control rate")
+    model, data = arm.model, arm.data
+    if model.nv != robot.dof:
+        raise IkpipeError(f"the URDF has {model.nv} moving joints, the robot's chain {robot.dof}; the physics loop "
+                          "simulates a URDF whose moving joints are its base-to-tip chain")
+    mujoco.mj_resetData(model, data)
+    data.qpos[arm.qpos] = traj.q0
+    module.pinv(traj.q0)
+    data.qvel[arm.dof] = module.out @ traj.xdot_d[0]   # the arm starts on the path, moving as it commands
+    mujoco.mj_forward(model, data)
+    full = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, full)
+    omega = 2 * math.pi * settings.bandwidth_hz
+    zeta = settings.damping_ratio
+    order = arm.dof
+    inertia = np.diag(full)[order]
+    kp, kd = inertia * omega ** 2, inertia * 2 * zeta * omega
+    limit = settings.torque_limit_nm
+    steps, h, n_sub = traj.steps, settings.timestep_s, settings.substeps
+    out_q, out_tcp = np.empty((steps, robot.dof)), np.empty((steps, 3))
+    status, compute_ns, saturated = (np.zeros(steps, np.int64) for _ in range(3))
+    q_ref = np.array(traj.q0, dtype=np.float64)
+    q_previous = q_ref.copy()
+    lin = [i for i in robot.task_index if i < 3]
+    collecting = gc.isenabled()
+    gc.disable()   # a collection inside a timed call would count as the module's compute time
+    try:
+        for k in range(steps):
+            for sub in range(n_sub):
+                mujoco.mj_step1(model, data)
+                q, qdot = data.qpos[arm.qpos], data.qvel[order]
+                if sub == 0:
+                    q_meas = q.copy()
+                    pose = arm.tcp_pose()
+                    out_q[k], out_tcp[k] = q_meas, pose[:3, 3]
+                    q_used = q_previous if settings.delay_steps else q_meas
+                    q_previous = q_meas
+                    status[k], compute_ns[k] = module.pinv(q_used)
+                    command = traj.xdot_d[k].copy()
+                    if settings.mode == "closed":
+                        pose_used = pose if not settings.delay_steps else robot.fk(q_used)[0]
+                        R_d = None if traj.R_d is None else traj.R_d[k:k + 1]
+                        command += settings.closed_loop_gain * task_error(robot, pose_used[None], traj.x_d[k:k + 1], R_d)[0]
+                    qdot_ref = module.out @ command
+                target = q_ref + qdot_ref * (sub * h)
+                if settings.servo == "pd":
+                    tau = kp * (target - q) + kd * (qdot_ref - qdot)
+                else:
+                    mujoco.mj_fullM(model, data, full)
+                    tau = full[np.ix_(order, order)] @ (omega ** 2 * (target - q) + 2 * zeta * omega * (qdot_ref - qdot))
+                tau = tau + data.qfrc_bias[order]
+                if limit is not None:
+                    clipped = np.clip(tau, -limit, limit)
+                    saturated[k] += bool(np.any(clipped != tau))
+                    tau = clipped
+                data.qfrc_applied[order] = tau
+                mujoco.mj_step2(model, data)
+            q_ref = q_ref + qdot_ref * settings.period
+    finally:
+        if collecting:
+            gc.enable()
+    error = np.linalg.norm(traj.x_d[:, : len(lin)] - out_tcp[:, lin], axis=1)
+    return SimTrack(traj.name, traj.t, out_q, out_tcp, error, status, compute_ns, saturated)
+
+
+def summary(track: SimTrack, period: float) -> dict[str, float]:
+    """Metrics of one simulated path: position error max and RMS (robot unit), the module's compute time
+    (median, p99, max in µs), deadline misses (calls longer than the control period), out-of-region steps
+    (non-zero status) and saturated substeps."""
+    micros = track.compute_ns / 1000.0
+    return {"pos_err_max": float(track.position_error.max()),
+            "pos_err_rms": float(np.sqrt(np.mean(track.position_error ** 2))),
+            "compute_us_median": float(np.median(micros)), "compute_us_p99": float(np.quantile(micros, 0.99)),
+            "compute_us_max": float(micros.max()),
+            "deadline_misses": int(np.count_nonzero(track.compute_ns > period * 1e9)),
+            "out_of_region_steps": int(np.count_nonzero(track.status)),
+            "saturated_substeps": int(track.saturated.sum()), "steps": int(len(track.t))}

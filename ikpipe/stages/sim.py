@@ -1,0 +1,78 @@
+"""``ikpipe sim``: an exported J† module in MuJoCo's physics loop beside the exact DLS's (:mod:`ikpipe.sim`).
+
+Each named path of ``eval.trajectories.<robot>`` (or those ``sim.paths`` lists) is built at the control
+rate and run twice in the same loop: with the model's C module and with the exact DLS's, generated for
+the same robot and λ. OUT/sim.json holds per path both runs' figures and the model's ratios to the DLS;
+OUT/curves/<path>.csv the TCP error over time. Nothing is logged to MLflow.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+from .. import DEFAULT_DAMPING
+from ..errors import IkpipeError
+from ..evaluation import trajectories
+from ..export import dls_c
+from ..fileio import staged_outputs
+from ..kinematics import Robot
+from ..params import eval_settings, read_params, sim_settings
+from ..sim import DEFAULT_LINK, CModule, ServoSettings, build_arm, simulate, summary
+
+SERVO_KEYS = ("control_rate_hz", "timestep_s", "servo", "bandwidth_hz", "damping_ratio", "torque_limit_nm",
+              "delay_steps", "mode", "closed_loop_gain")
+
+
+def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: Path | None = None,
+        urdf: tuple[str, str, str] | None = None, damping: float | None = None,
+        progress: Callable[[str], None] | None = None) -> dict:
+    """Simulate ``robot``'s paths with the C export in ``module_dir`` and the exact DLS; write OUT (module
+    docstring) and return sim.json's content. ``urdf``: the robot's URDF as (text, base, tip)
+    (:func:`ikpipe.urdf.chain_ends`), None for a robot file; ``damping``: the DLS's λ (default
+    ``sample.<robot>.damping`` of the params, else 0.01)."""
+    doc = read_params(params_path)
+    source = str(params_path or "params.yaml")
+    settings = sim_settings(doc, robot.name, source)
+    servo = ServoSettings(**{key: settings[key] for key in SERVO_KEYS if key in settings}).check(f"{source}: sim")
+    if damping is None:
+        damping = ((doc.get("sample") or {}).get(robot.name) or {}).get("damping", DEFAULT_DAMPING)
+    specs = trajectories.trajectory_specs(robot, eval_settings(doc, source), source)
+    names = settings.get("paths") or list(specs)
+    missing = [name for name in names if name not in specs]
+    if missing:
+        raise IkpipeError(f"{source}: sim.paths names {missing[0]!r}, which eval.trajectories.{robot.name} does "
+                          f"not define; choose from {', '.join(specs)}")
+    paths = [trajectories.build(robot, name, {**specs[name], "dt": servo.period}, source) for name in names]
+    link = {key: settings.get(key, value) for key, value in DEFAULT_LINK.items()}
+    arm = build_arm(robot, urdf, inertia=settings.get("inertia", "urdf"), link=link, timestep=servo.timestep_s,
+                    gravity=bool(settings.get("gravity", True)))
+    model = CModule(module_dir)
+    with tempfile.TemporaryDirectory(prefix="ikpipe-sim-dls-") as tmp:
+        dls_c.generate(robot, damping).write(Path(tmp))
+        reference = CModule(tmp)
+        results, curves = {}, {}
+        for traj in paths:
+            if progress:
+                progress(f"{traj.name}: {traj.steps:,} control steps")
+            runs = {who: simulate(robot, arm, module, traj, servo) for who, module in ((family, model), ("dls", reference))}
+            figures = {who: summary(track, servo.period) for who, track in runs.items()}
+            figures["ratio"] = {key: figures[family][key] / figures["dls"][key]
+                                for key in ("pos_err_max", "pos_err_rms", "compute_us_p99")}
+            results[traj.name] = figures
+            curves[traj.name] = "t,error_" + family + ",error_dls\n" + "".join(
+                f"{t!r},{a!r},{b!r}\n" for t, a, b in zip(traj.t, runs[family].position_error, runs["dls"].position_error))
+        model.close()
+        reference.close()
+    record = {"format": "ikpipe-sim", "robot": robot.name, "family": family, "length_unit": robot.length_unit,
+              "damping": damping, "servo": {key: getattr(servo, key) for key in SERVO_KEYS},
+              "gravity": bool(settings.get("gravity", True)),
+              "inertia": "default" if urdf is None else settings.get("inertia", "urdf"), "paths": results}
+    with staged_outputs(out, whole=True, mark="simulation") as staging:
+        (staging / "curves").mkdir()
+        for name, text in curves.items():
+            (staging / "curves" / f"{name}.csv").write_text(text, encoding="utf-8")
+        (staging / "sim.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return record

@@ -1,0 +1,182 @@
+"""`ikpipe sim` and ikpipe.sim: MuJoCo's model of each arm against pinocchio, the simulator set-up against
+the kinematic tracking of `ikpipe eval` (ideal servos), the servos against gravity, and the refusals."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from ikpipe.cli import app
+from ikpipe.evaluation import trajectories
+from ikpipe.evaluation.rollout import dls_predictor, track
+from ikpipe.export import dls_c
+from ikpipe.kinematics import load_robot
+from ikpipe.urdf import chain_ends
+
+mujoco = pytest.importorskip("mujoco")
+from ikpipe.sim import CModule, ServoSettings, build_arm, simulate, summary  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+UR5 = Path(__file__).parent / "robots" / "ur5_robot.urdf"
+runner = CliRunner()
+
+
+def dls_module(robot, folder: Path, damping: float = 0.01) -> CModule:
+    dls_c.generate(robot, damping).write(folder)
+    return CModule(folder)
+
+
+def wam_circle(duration: float):
+    robot = load_robot("wam7")
+    spec = yaml.safe_load((REPO / "params.yaml").read_text())["eval"]["trajectories"]["wam7"]["circle"]
+    return robot, trajectories.build(robot, "circle", {**spec, "dt": 1e-3, "duration": duration})
+
+
+def test_the_ur5_in_mujoco_has_pinocchios_poses_and_the_urdfs_masses():
+    pin = pytest.importorskip("pinocchio")
+    robot = load_robot(UR5, tip="tool0")
+    arm = build_arm(robot, chain_ends(UR5, tip="tool0"))
+    oracle = pin.buildModelFromUrdf(str(UR5))
+    data = oracle.createData()
+    tool = oracle.getFrameId("tool0")
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(-np.pi, np.pi, (5, 6)):
+        arm.data.qpos[arm.qpos] = q
+        mujoco.mj_kinematics(arm.model, arm.data)
+        pin.framesForwardKinematics(oracle, data, q)
+        assert np.allclose(arm.tcp_pose(), data.oMf[tool].homogeneous, atol=1e-12)
+    masses = {mujoco.mj_id2name(arm.model, mujoco.mjtObj.mjOBJ_BODY, b): arm.model.body_mass[b]
+              for b in range(arm.model.nbody)}
+    assert masses["upper_arm_link"] == pytest.approx(8.393) and masses["wrist_3_link"] == pytest.approx(0.1879)
+
+
+def test_a_robot_file_gets_the_default_link_inertia():
+    robot = load_robot("wam7")
+    arm = build_arm(robot, link={"link_mass_kg": 2.5, "link_radius_m": 0.1})
+    moving = [arm.model.jnt_bodyid[j] for j in range(arm.model.njnt)]
+    assert np.allclose(arm.model.body_mass[moving], 2.5)
+    assert np.allclose(arm.model.body_inertia[moving], 0.4 * 2.5 * 0.1 ** 2)
+
+
+def test_ideal_servos_follow_the_kinematic_tracking_to_1e_6_of_the_path(tmp_path):
+    robot, traj = wam_circle(2.0)
+    module = dls_module(robot, tmp_path)
+    settings = ServoSettings(servo="computed_torque", bandwidth_hz=1000.0, timestep_s=2e-5).check()
+    arm = build_arm(robot, timestep=settings.timestep_s, gravity=False)
+    simulated = simulate(robot, arm, module, traj, settings)
+    kinematic = track(robot, dls_predictor(robot, 0.01), traj, mode="open")
+    size = np.ptp(traj.x_d[:, :3], axis=0).max()
+    gap = np.abs(simulated.tcp - robot.fk(kinematic.q)[:, :3, 3]).max()
+    assert gap <= 1e-6 * size, gap / size
+    assert np.abs(simulated.q - kinematic.q).max() < 1e-6
+
+
+def test_soft_servos_lag_the_kinematic_tracking(tmp_path):
+    """The same loop with 2 Hz servos under gravity cannot follow 1e-6 of the path: the loop is not a replay."""
+    robot, traj = wam_circle(1.0)
+    settings = ServoSettings(bandwidth_hz=2.0).check()
+    arm = build_arm(robot, timestep=settings.timestep_s)
+    simulated = simulate(robot, arm, dls_module(robot, tmp_path), traj, settings)
+    kinematic = track(robot, dls_predictor(robot, 0.01), traj, mode="open")
+    size = np.ptp(traj.x_d[:, :3], axis=0).max()
+    assert np.abs(simulated.tcp - robot.fk(kinematic.q)[:, :3, 3]).max() > 1e-3 * size
+
+
+def test_gravity_compensation_holds_the_ur5_still_with_pinocchios_gravity_torques(tmp_path):
+    """PD with gravity compensation on a path that stands still: the UR5 (its URDF's masses) does not sag,
+    and the servos' torques are the gravity torques pinocchio's RNEA computes for the same URDF."""
+    pin = pytest.importorskip("pinocchio")
+    robot = load_robot(UR5, tip="tool0")
+    q0 = np.radians([0, -60, 90, -120, -90, 0])
+    steps = 501
+    pose = robot.fk(q0)[0]
+    x_d = np.hstack([np.tile(pose[:3, 3], (steps, 1)), np.zeros((steps, 3))])
+    traj = trajectories.Trajectory("hold", "hold", np.arange(steps) * 1e-3, x_d, np.zeros((steps, 6)), 1e-3, q0,
+                                   np.tile(pose[:3, :3], (steps, 1, 1)))
+    settings = ServoSettings().check()
+    arm = build_arm(robot, chain_ends(UR5, tip="tool0"), timestep=settings.timestep_s)
+    held = simulate(robot, arm, dls_module(robot, tmp_path), traj, settings)
+    assert np.abs(held.q - q0).max() < 1e-9
+    oracle = pin.buildModelFromUrdf(str(UR5))
+    gravity = pin.computeGeneralizedGravity(oracle, oracle.createData(), q0)
+    assert np.abs(gravity).max() > 10.0                       # the shoulder carries the arm
+    assert np.allclose(arm.data.qfrc_applied[arm.dof], gravity, rtol=1e-6, atol=1e-6)
+
+
+def test_summary_counts_misses_and_out_of_region_steps(tmp_path):
+    robot, traj = wam_circle(0.2)
+    settings = ServoSettings().check()
+    simulated = simulate(robot, build_arm(robot), dls_module(robot, tmp_path), traj, settings)
+    object.__setattr__(simulated, "compute_ns", np.array([10, 2_000_000] + [10] * (traj.steps - 2)))
+    object.__setattr__(simulated, "status", np.array([0, 2, 1] + [0] * (traj.steps - 3)))
+    figures = summary(simulated, settings.period)
+    assert figures["deadline_misses"] == 1 and figures["out_of_region_steps"] == 2
+    assert figures["pos_err_max"] == pytest.approx(simulated.position_error.max())
+
+
+def sim_params(tmp_path: Path, **sim) -> Path:
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params["sim"].update(sim)
+    params["eval"]["trajectories"]["wam7"]["circle"]["duration"] = 0.5
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
+def test_the_command_writes_both_loops_and_their_ratios(tmp_path):
+    robot = load_robot("wam7")
+    dls_c.generate(robot, 0.01).write(tmp_path / "c")
+    params = sim_params(tmp_path, paths=["circle"])
+    result = runner.invoke(app, ["sim", "wam7", "dls", "--model", str(tmp_path / "c"), "--out", str(tmp_path / "out"),
+                                 "--params", str(params)])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "out" / "sim.json").read_text())
+    circle = record["paths"]["circle"]
+    assert circle["ratio"]["pos_err_max"] == pytest.approx(1.0, abs=1e-9)   # the DLS's C against itself
+    assert circle["dls"]["steps"] == 501 and circle["dls"]["deadline_misses"] >= 0
+    curve = (tmp_path / "out" / "curves" / "circle.csv").read_text().splitlines()
+    assert curve[0] == "t,error_dls,error_dls" and len(curve) == 502
+    assert re.search(r"circle: TCP error max \S+ m \(1× the DLS\)", result.output)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("unknown robot", "robot"),
+    ("no inertia", "has no <inertial>"),
+    ("unstable gains", "unstable gains"),
+    ("unknown key", "sim has no key"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, case, message):
+    robot_arg, params = "wam7", sim_params(tmp_path, paths=["circle"])
+    robot = load_robot("wam7")
+    if case == "unknown robot":
+        robot_arg = "no_such_robot"
+    elif case == "no inertia":
+        text = UR5.read_text()
+        bare = re.sub(r"(<link name=\"forearm_link\">.*?)<inertial>.*?</inertial>", r"\1", text, flags=re.S)
+        assert bare != text
+        robot_arg = str(tmp_path / "bare.urdf")
+        Path(robot_arg).write_text(bare)
+        robot = load_robot(robot_arg, tip="tool0")
+        doc = yaml.safe_load(params.read_text())
+        doc["eval"]["trajectories"]["ur5"] = {"circle": {"radius": 0.05, "center_angle_deg": 0.0, "yaw_deg": 0.0,
+                                                          "tilt_deg": 0.0, "duration": 0.2, "dt": 0.01,
+                                                          "q0_deg": [0, -60, 90, -120, -90, 0]}}
+        params.write_text(yaml.safe_dump(doc))
+    elif case == "unstable gains":
+        params = sim_params(tmp_path, paths=["circle"], bandwidth_hz=2000)
+    else:
+        params = sim_params(tmp_path, paths=["circle"], servo_gain=3)
+    dls_c.generate(robot, 0.01).write(tmp_path / "c")
+    args = ["sim", robot_arg, "dls", "--model", str(tmp_path / "c"), "--out", str(tmp_path / "out"), "--params", str(params)]
+    if case == "no inertia":
+        args += ["--tip", "tool0"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert message in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "out").exists()
