@@ -327,6 +327,54 @@ stages:
       outs:
         - data/${key}/dls/export
 
+  sim:
+    matrix:
+      robot: ${sample}   # the robots: the keys of `sample` (one entry per robot)
+      family: ${sim.families}
+    cmd: >-
+      ikpipe sim ${item.robot} ${item.family} --model data/${item.robot}/${item.family}/export/c
+      --params params.yaml --out data/${item.robot}/${item.family}/sim
+    deps:
+      - data/${item.robot}/${item.family}/export
+      - ikpipe/robots/${item.robot}.yaml
+      - ikpipe/robots/wam7.yaml   # the teleop master of the eval trajectories (titan2's)
+      - ikpipe/__init__.py
+      - ikpipe/cli.py
+      - ikpipe/commandline.py
+      - ikpipe/interrupts.py
+      - ikpipe/errors.py
+      - ikpipe/fileio
+      - ikpipe/resources.py
+      - ikpipe/params.py
+      - ikpipe/kinematics
+      - ikpipe/urdf.py
+      - ikpipe/yamlio.py
+      - ikpipe/region.py
+      - ikpipe/sampling.py
+      - ikpipe/taskspace.py
+      - ikpipe/teleop.py
+      - ikpipe/stages/__init__.py
+      - ikpipe/stages/sim.py
+      - ikpipe/evaluation
+      - ikpipe/export/__init__.py
+      - ikpipe/export/verify.py
+      - ikpipe/export/cbuild.py
+      - ikpipe/export/dls_c.py
+      - ikpipe/sim
+    params:
+      - sim
+      - eval.trajectories
+      - sample
+    outs:
+      - data/${item.robot}/${item.family}/sim/sim.json:
+          cache: false
+      - data/${item.robot}/${item.family}/sim/timing.json:
+          cache: false
+    plots:
+      - data/${item.robot}/${item.family}/sim/curves:
+          cache: false
+          x: t
+
   report:
     cmd: ikpipe report --data-root data --thesis-setup runs/thesis --out reports --docs docs/results --mlflow
     deps:
@@ -357,6 +405,7 @@ stages:
       - ikpipe/stages/__init__.py
       - ikpipe/stages/inputs.py
       - ikpipe/stages/report.py
+      - ikpipe/stages/report_sim.py
       - ikpipe/evaluation
     outs:
       - reports

@@ -140,5 +140,6 @@ sim:   # `ikpipe sim`: the exported C module in a MuJoCo physics loop (docs/simu
   link_mass_kg: 1.0
   link_radius_m: 0.05
   paths: [path3d, teleop]
+  families: [mlp, rbf]      # the study's sim stages: these families on every robot
   by_robot:
     planar3r: {paths: [circle, rectangle]}

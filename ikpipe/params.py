@@ -198,8 +198,9 @@ def eval_damping(doc: dict, source: str = "params.yaml") -> float:
 
 
 SIM_KEYS = ("control_rate_hz", "timestep_s", "servo", "bandwidth_hz", "damping_ratio", "torque_limit_nm", "delay_steps",
-            "mode", "closed_loop_gain", "gravity", "inertia", "link_mass_kg", "link_radius_m", "paths")
-"""The keys of params.yaml's ``sim`` section (:mod:`ikpipe.sim`; docs/simulation.md); every one optional."""
+            "mode", "closed_loop_gain", "gravity", "inertia", "link_mass_kg", "link_radius_m", "paths", "families")
+"""The keys of params.yaml's ``sim`` section (:mod:`ikpipe.sim`; docs/simulation.md); every one optional.
+``families`` picks the families of the study's sim stages (dvc.yaml); the others set the loop."""
 
 
 def sim_settings(doc: dict, robot: str, source: str = "params.yaml") -> dict:
@@ -294,7 +295,7 @@ def _hydra_value(value, path: str) -> str:
                       f"(use numbers, strings, lists and mappings with identifier keys)")
 
 
-PRESET_SECTIONS = ("families", "sample", "train", "eval", "export")
+PRESET_SECTIONS = ("families", "sample", "train", "eval", "export", "sim")
 """The top-level sections of params.yaml a preset must give."""
 
 PRESET_OPTIONAL_SECTIONS = {"urdf_robots": {}}

@@ -67,3 +67,22 @@ export:    # float64 ONNX: trained nets' outputs span ~100 units, beyond float32
   grnn: {formats: "text,c"}
   anfis: {formats: "text,c"}
   fuzzy_ga: {formats: "text,c"}
+
+sim:   # `ikpipe sim`: the exported C module in a MuJoCo physics loop (docs/simulation.md)
+  control_rate_hz: 1000
+  timestep_s: 0.0002
+  servo: pd                 # PD with gravity compensation; computed_torque: the ideal servo
+  bandwidth_hz: 20
+  damping_ratio: 1.0
+  torque_limit_nm: null
+  delay_steps: 0
+  mode: open
+  closed_loop_gain: 10.0
+  gravity: true
+  inertia: urdf             # a URDF's own inertias; robot files get the default link below
+  link_mass_kg: 1.0
+  link_radius_m: 0.05
+  paths: [path3d, teleop]
+  families: [mlp, rbf]      # the study's sim stages: these families on every robot
+  by_robot:
+    planar3r: {paths: [circle, rectangle]}

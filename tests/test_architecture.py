@@ -39,12 +39,13 @@ TRACKED = sorted([p.relative_to(REPO).as_posix() for p in MODULES.values()] + RO
 OVER_APPROXIMATED = {
     ("eval@planar3r-*", "ikpipe/robots/wam7.yaml"): "the teleop master of the eval trajectories",
     ("eval-dls@planar3r", "ikpipe/robots/wam7.yaml"): "the teleop master of the eval trajectories",
+    ("sim@planar3r-*", "ikpipe/robots/wam7.yaml"): "the teleop master of the eval trajectories",
     ("sample@planar3r", "ikpipe/robots/wam7.yaml"): "the teleop master of titan2's region",
 }
 """(stage pattern, file) listed as a dep though that item never reads it. The eval trajectories
 (eval params, one section for every robot) give titan2 a WAM-driven teleop path, and its region is
 declared by the WAM's workspace; a DVC foreach or matrix cannot list a file for some of its items
-only, so every eval and sample stage depends on the master's file."""
+only, so every eval, sim and sample stage depends on the master's file."""
 
 
 # -- the stages of dvc.yaml, every foreach/matrix item expanded ----------------------------------
@@ -319,7 +320,7 @@ def load_set(stage_name: str) -> dict[str, str]:
     command, arguments, options = parse_cmd(stages()[stage_name]["cmd"])
     function = cli_commands()[command][0]
     reached, lazy = code_path(function, arguments.get("family"))
-    builds_trajectories = ("ikpipe.evaluation.trajectories", "build_all") in reached
+    builds_trajectories = any(("ikpipe.evaluation.trajectories", name) in reached for name in ("build_all", "build"))
     declares_region = ("ikpipe.params", "sample_region") in reached
     params = options.get("--params", "params.yaml")
     probe = _probe(tuple(sorted(lazy)), arguments.get("robot"), params if builds_trajectories else None,

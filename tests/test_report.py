@@ -220,3 +220,38 @@ def test_the_docs_page_may_not_overlap_the_report_or_the_data(tmp_path):
         assert res.exit_code == 2, res.output
         assert "overlaps" in res.output and "--docs" in res.output
     assert not (tmp_path / "reports").exists()
+
+
+def write_sim(root, robot, family, errors_max, ratio):
+    folder = root / robot / family / "sim"
+    (folder / "curves").mkdir(parents=True)
+    runs = {family: {"pos_err_max": errors_max, "pos_err_rms": errors_max / 2, "out_of_region_steps": 3,
+                     "saturated_substeps": 0, "steps": 3},
+            "dls": {"pos_err_max": errors_max / ratio, "pos_err_rms": errors_max / 2 / ratio, "out_of_region_steps": 0,
+                    "saturated_substeps": 0, "steps": 3},
+            "ratio": {"pos_err_max": ratio, "pos_err_rms": ratio}}
+    record = {"format": "ikpipe-sim", "robot": robot, "family": family, "length_unit": "inch",
+              "servo": {"control_rate_hz": 1000.0, "servo": "pd", "bandwidth_hz": 20.0}, "paths": {"path3d": runs}}
+    (folder / "sim.json").write_text(json.dumps(record))
+    clock = {"compute_us_median": 2.0, "compute_us_p99": 5.5, "compute_us_max": 9.0, "deadline_misses": 1}
+    (folder / "timing.json").write_text(json.dumps({"path3d": {family: clock, "dls": {**clock, "compute_us_p99": 1.5}}}))
+    (folder / "curves" / "path3d.csv").write_text(f"t,error_{family},error_dls\n0.0,0.0,0.0\n0.001,0.1,0.05\n0.002,0.2,0.1\n")
+
+
+def test_the_physics_loop_section_and_figure_come_from_the_simulations(tmp_path):
+    make_data(tmp_path / "data")
+    write_sim(tmp_path / "data", "titan2", "mlp", 0.004, 1.38)
+    paths = write_report(tmp_path / "data", tmp_path / "reports", docs_dir=tmp_path / "docs")
+    page = (tmp_path / "docs" / "index.md").read_text()
+    row = table_rows(page, "## Physics loop (MuJoCo)")["titan2"]
+    assert row["TCP max"] == "0.004 inch" and row["/ DLS"] == "1.38" and row["C p99 (µs)"] == "5.5"
+    assert row["DLS C p99 (µs)"] == "1.5" and row["deadline misses"] == "1" and row["out-of-region steps"] == "3"
+    assert (tmp_path / "docs" / "sim.png").read_bytes()[:4] == b"\x89PNG" and tmp_path / "docs" / "sim.png" in paths
+    assert "![physics loop](sim.png)" in page
+
+
+def test_a_report_without_simulations_has_no_physics_loop_section(tmp_path):
+    make_data(tmp_path / "data")
+    paths = write_report(tmp_path / "data", tmp_path / "reports")
+    assert "Physics loop" not in (tmp_path / "reports" / "report.md").read_text()
+    assert not (tmp_path / "reports" / "sim.png").exists() and all(p.exists() for p in paths)

@@ -17,4 +17,6 @@ def test_dvc_expands_every_stage_over_the_sample_keys_and_the_families():
     expected = {f"{stage}@{robot}" for stage in ("sample", "eval-dls", "export-dls") for robot in robots}
     expected |= {f"{stage}@{robot}-{family}" for stage in ("train", "eval", "export")
                  for robot in robots for family in families}
+    expected |= {f"sim@{robot}-{family}" for robot in robots for family in params["sim"]["families"]}
+    assert set(params["sim"]["families"]) <= set(families)
     assert set(listed) == expected | {"report"}

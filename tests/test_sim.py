@@ -139,10 +139,16 @@ def test_the_command_writes_both_loops_and_their_ratios(tmp_path):
     record = json.loads((tmp_path / "out" / "sim.json").read_text())
     circle = record["paths"]["circle"]
     assert circle["ratio"]["pos_err_max"] == pytest.approx(1.0, abs=1e-9)   # the DLS's C against itself
-    assert circle["dls"]["steps"] == 501 and circle["dls"]["deadline_misses"] >= 0
+    assert circle["dls"]["steps"] == 501 and "compute_us_p99" not in circle["dls"]
+    timing = json.loads((tmp_path / "out" / "timing.json").read_text())["circle"]
+    assert timing["dls"]["compute_us_median"] <= timing["dls"]["compute_us_p99"] <= timing["dls"]["compute_us_max"]
     curve = (tmp_path / "out" / "curves" / "circle.csv").read_text().splitlines()
     assert curve[0] == "t,error_dls,error_dls" and len(curve) == 502
     assert re.search(r"circle: TCP error max \S+ m \(1× the DLS\)", result.output)
+    first = (tmp_path / "out" / "sim.json").read_bytes()
+    again = runner.invoke(app, ["sim", "wam7", "dls", "--model", str(tmp_path / "c"), "--out", str(tmp_path / "out"),
+                                "--params", str(params)])
+    assert again.exit_code == 0 and (tmp_path / "out" / "sim.json").read_bytes() == first   # same inputs, same bytes
 
 
 @pytest.mark.parametrize("case, message", [

@@ -137,3 +137,21 @@ def family_comparison(rows: list[dict], path: Path) -> Path:
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
     return save(fig, path)
+
+
+def physics_loop_errors(panels: list[dict], path: Path) -> Path:
+    """TCP error over time in the physics loop (``ikpipe sim``), one panel per robot and path: each
+    panel's ``curves`` map a predictor (a family, or ``dls``) to its error ``(K,)`` at times ``t (K,)``;
+    ``label`` and ``unit`` name the panel and its axis."""
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.4 * len(panels) + 0.6), squeeze=False)
+    for ax, panel in zip(axes[:, 0], panels):
+        stride = max(1, -(-len(panel["t"]) // MAX_POINTS))
+        for name, error in panel["curves"].items():
+            ax.plot(panel["t"][::stride], error[::stride], lw=1.0 if name == "dls" else 0.8,
+                    color="k" if name == "dls" else None, label=name)
+        ax.set_title(panel["label"], fontsize=9)
+        ax.set_ylabel(f"TCP error ({panel['unit']})")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.tight_layout()
+    return save(fig, path)

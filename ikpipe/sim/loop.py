@@ -188,15 +188,19 @@ def simulate(robot: Robot, arm: Arm, module: CModule, traj: Trajectory, settings
     return SimTrack(traj.name, traj.t, out_q, out_tcp, error, status, compute_ns, saturated)
 
 
+TIMING_KEYS = ("compute_us_median", "compute_us_p99", "compute_us_max", "deadline_misses")
+"""The figures of :func:`summary` that measure this machine's clock, not the loop: they differ run to run."""
+
+
 def summary(track: SimTrack, period: float) -> dict[str, float]:
-    """Metrics of one simulated path: position error max and RMS (robot unit), the module's compute time
-    (median, p99, max in µs), deadline misses (calls longer than the control period), out-of-region steps
-    (non-zero status) and saturated substeps."""
+    """Metrics of one simulated path: position error max and RMS (robot unit), out-of-region steps (non-zero
+    status), saturated substeps, and (:data:`TIMING_KEYS`) the module's call time (median, p99, max in µs)
+    and its deadline misses (calls longer than the control period)."""
     micros = track.compute_ns / 1000.0
     return {"pos_err_max": float(track.position_error.max()),
             "pos_err_rms": float(np.sqrt(np.mean(track.position_error ** 2))),
+            "out_of_region_steps": int(np.count_nonzero(track.status)),
+            "saturated_substeps": int(track.saturated.sum()), "steps": int(len(track.t)),
             "compute_us_median": float(np.median(micros)), "compute_us_p99": float(np.quantile(micros, 0.99)),
             "compute_us_max": float(micros.max()),
-            "deadline_misses": int(np.count_nonzero(track.compute_ns > period * 1e9)),
-            "out_of_region_steps": int(np.count_nonzero(track.status)),
-            "saturated_substeps": int(track.saturated.sum()), "steps": int(len(track.t))}
+            "deadline_misses": int(np.count_nonzero(track.compute_ns > period * 1e9))}

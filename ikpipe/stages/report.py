@@ -16,6 +16,7 @@ from ..errors import IkpipeError
 from ..evaluation import plots
 from ..fileio import check_npz_members, load_json_bounded, staged_outputs, write_json_atomic, write_text_atomic
 from ..kinematics import NAME_PATTERN
+from . import report_sim
 from .inputs import check_output_apart
 
 THESIS_TABLE_6_3 = {
@@ -386,9 +387,9 @@ def _size_table(entries: list[dict]) -> list[str]:
     return [*lines, ""]
 
 
-def build_report(entries: list[dict], thesis_setup: tuple[str, list[dict]] | None = None) -> str:
-    """The Markdown report for collected evaluations; with ``thesis_setup`` (its data root and the
-    evaluations collected there), also the three-column comparison with the thesis' setup."""
+def build_report(entries: list[dict], thesis_setup: tuple[str, list[dict]] | None = None, sims: list[dict] = ()) -> str:
+    """The Markdown report for collected evaluations; with ``thesis_setup`` (its data root and the evaluations
+    collected there), the comparison with the thesis' setup; with ``sims`` (:mod:`.report_sim`), the physics loop."""
     lines = [
         "# ikpipe evaluation report", "",
         "All errors are maxima of |error| over every element and step along the path each predictor drives "
@@ -422,6 +423,7 @@ def build_report(entries: list[dict], thesis_setup: tuple[str, list[dict]] | Non
         "## Model size and per-call time", "",
         "The thesis rejected RBF and GRNN for their neuron counts (one per training sample) and memory.", "",
         *_size_table(entries),
+        *report_sim.section(list(sims)),
         "## Targets", "", *_targets_table(entries),
         "## Every trajectory", "",
         *_summary_table(entries),
@@ -430,13 +432,13 @@ def build_report(entries: list[dict], thesis_setup: tuple[str, list[dict]] | Non
     return "\n".join(lines)
 
 
-PAGE_MARKS = {"index.md": "report", "families.png": "figure"}
+PAGE_MARKS = {"index.md": "report", "families.png": "figure", report_sim.FIGURE: "figure"}
 """The docs site's results page (``--docs``): the report and its figure, what replaces them there."""
 
 
 def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_setup_root: Path | None = None,
                  docs_dir: Path | None = None) -> list[Path]:
-    """Write ``report.md``, ``summary.json`` (every collected metric) and ``families.png`` into ``out_dir``;
+    """Write ``report.md``, ``summary.json`` (every collected metric), ``families.png`` (and ``sim.png``) into ``out_dir``;
     with ``thesis_setup_root`` (the evaluations of a run of ``params/thesis.yaml``, laid out as the data
     root) the report compares the thesis, that run and ours; with ``docs_dir``, the same report and
     figure are also the docs site's results page (``index.md``, ``families.png``); with ``mlflow``, also
@@ -456,15 +458,18 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
     out_dir = Path(out_dir)
     if docs_dir is not None:
         check_output_apart(docs_dir, {"--out folder": out_dir, "--data-root folder": data_root}, "--docs")
-    marks = {"report.md": "report", "summary.json": "report summary", "families.png": "figure"}
-    with staged_outputs(out_dir, marks=marks) as staging:   # all three files or none
-        _write_report_files(entries, staging, setup)
-    paths = [out_dir / "report.md", out_dir / "summary.json", out_dir / "families.png"]
+    sims = report_sim.collect(data_root)
+    marks = {"report.md": "report", "summary.json": "report summary", "families.png": "figure", report_sim.FIGURE: "figure"}
+    with staged_outputs(out_dir, marks=marks) as staging:   # all the files or none
+        _write_report_files(entries, staging, setup, sims)
+    written = [name for name in marks if name != report_sim.FIGURE or sims]
+    paths = [out_dir / name for name in written]
     if docs_dir is not None:
+        pages = {"index.md": "report.md", **{name: name for name in written if name.endswith(".png")}}
         with staged_outputs(docs_dir, marks=PAGE_MARKS) as page:
-            shutil.copyfile(out_dir / "report.md", page / "index.md")
-            shutil.copyfile(out_dir / "families.png", page / "families.png")
-        paths += [Path(docs_dir) / name for name in PAGE_MARKS]
+            for name, source in pages.items():
+                shutil.copyfile(out_dir / source, page / name)
+        paths += [Path(docs_dir) / name for name in pages]
     if mlflow:
         mlflow_runs.log_report(sorted({e["robot"] for e in entries}), paths)
     return paths
@@ -480,8 +485,9 @@ def _check_experiment_names(data_root: Path, robots: list[str]) -> None:
                               "most 64 characters); rename the folder after its robot, or leave out --mlflow")
 
 
-def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None) -> None:
-    write_text_atomic(out_dir / "report.md", build_report(entries, thesis_setup))
+def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None, sims: list[dict] = ()) -> None:
+    write_text_atomic(out_dir / "report.md", build_report(entries, thesis_setup, sims))
+    report_sim.write_figure(list(sims), out_dir / report_sim.FIGURE)
     write_json_atomic(out_dir / "summary.json",
                       {f"{e['robot']}/{e['family']}": e["metrics"] for e in entries})
     rows = []

@@ -2,8 +2,10 @@
 
 Each named path of ``eval.trajectories.<robot>`` (or those ``sim.paths`` lists) is built at the control
 rate and run twice in the same loop: with the model's C module and with the exact DLS's, generated for
-the same robot and λ. OUT/sim.json holds per path both runs' figures and the model's ratios to the DLS;
-OUT/curves/<path>.csv the TCP error over time. Nothing is logged to MLflow.
+the same robot and λ. OUT/sim.json holds per path both runs' TCP errors, out-of-region steps and
+saturations and the model's ratios to the DLS (the same bytes for the same inputs); OUT/timing.json the
+modules' call times and deadline misses (this machine's clock); OUT/curves/<path>.csv the TCP error over
+time. Nothing is logged to MLflow.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from ..export import dls_c
 from ..fileio import staged_outputs
 from ..kinematics import Robot
 from ..params import eval_settings, read_params, sim_settings
-from ..sim import DEFAULT_LINK, CModule, ServoSettings, build_arm, simulate, summary
+from ..sim import DEFAULT_LINK, TIMING_KEYS, CModule, ServoSettings, build_arm, simulate, summary
 
 SERVO_KEYS = ("control_rate_hz", "timestep_s", "servo", "bandwidth_hz", "damping_ratio", "torque_limit_nm",
               "delay_steps", "mode", "closed_loop_gain")
@@ -30,7 +32,7 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
         urdf: tuple[str, str, str] | None = None, damping: float | None = None,
         progress: Callable[[str], None] | None = None) -> dict:
     """Simulate ``robot``'s paths with the C export in ``module_dir`` and the exact DLS; write OUT (module
-    docstring) and return sim.json's content. ``urdf``: the robot's URDF as (text, base, tip)
+    docstring) and return sim.json's content with timing.json's figures merged into each run's. ``urdf``: the robot's URDF as (text, base, tip)
     (:func:`ikpipe.urdf.chain_ends`), None for a robot file; ``damping``: the DLS's λ (default
     ``sample.<robot>.damping`` of the params, else 0.01)."""
     doc = read_params(params_path)
@@ -53,14 +55,17 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
     with tempfile.TemporaryDirectory(prefix="ikpipe-sim-dls-") as tmp:
         dls_c.generate(robot, damping).write(Path(tmp))
         reference = CModule(tmp)
-        results, curves = {}, {}
+        results, timing, curves = {}, {}, {}
         for traj in paths:
             if progress:
                 progress(f"{traj.name}: {traj.steps:,} control steps")
             runs = {who: simulate(robot, arm, module, traj, servo) for who, module in ((family, model), ("dls", reference))}
-            figures = {who: summary(track, servo.period) for who, track in runs.items()}
-            figures["ratio"] = {key: figures[family][key] / figures["dls"][key]
-                                for key in ("pos_err_max", "pos_err_rms", "compute_us_p99")}
+            measured = {who: summary(track, servo.period) for who, track in runs.items()}
+            figures = {who: {k: v for k, v in m.items() if k not in TIMING_KEYS} for who, m in measured.items()}
+            figures["ratio"] = {key: figures[family][key] / figures["dls"][key] for key in ("pos_err_max", "pos_err_rms")}
+            timing[traj.name] = {who: {k: m[k] for k in TIMING_KEYS} for who, m in measured.items()}
+            timing[traj.name]["ratio"] = {"compute_us_p99": measured[family]["compute_us_p99"]
+                                          / measured["dls"]["compute_us_p99"]}
             results[traj.name] = figures
             curves[traj.name] = "t,error_" + family + ",error_dls\n" + "".join(
                 f"{t!r},{a!r},{b!r}\n" for t, a, b in zip(traj.t, runs[family].position_error, runs["dls"].position_error))
@@ -75,4 +80,8 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
         for name, text in curves.items():
             (staging / "curves" / f"{name}.csv").write_text(text, encoding="utf-8")
         (staging / "sim.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        (staging / "timing.json").write_text(json.dumps(timing, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    for name, runs in timing.items():
+        for who, figures in runs.items():
+            record["paths"][name][who].update(figures)
     return record
