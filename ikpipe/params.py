@@ -222,6 +222,18 @@ def sim_settings(doc: dict, robot: str, source: str = "params.yaml") -> dict:
     return out
 
 
+def declared_urdf(doc: dict, robot: str, source: str = "params.yaml") -> dict | None:
+    """``urdf_robots.<robot>`` (urdf, base, tip, …: the robot's URDF in the study), or None for a robot that
+    is not declared there; IkpipeError naming ``source`` for an entry without its ``urdf`` path."""
+    entry = (doc.get("urdf_robots") or {}).get(robot)
+    if entry is None:
+        return None
+    if not isinstance(entry, dict) or not isinstance(entry.get("urdf"), str):
+        raise IkpipeError(f"{source}: urdf_robots.{robot} must be a mapping with the URDF's path under urdf "
+                          "(and base, tip, task, length_unit; docs/robots.md)")
+    return entry
+
+
 def export_options(doc: dict, family: str, robot: str, formats: str | None, onnx_dtype: str | None) -> dict:
     """``formats`` (comma-separated, or None for the family's default) and ``onnx_dtype`` of an
     export: the command-line values, else ``export.<family>`` (with ``by_robot.<robot>``), else

@@ -45,6 +45,7 @@ def test_a_public_urdf_arm_runs_the_whole_study_through_dvc(tmp_path):
     params["eval"]["timing_repeats"] = 1
     params["eval"]["suite"] = {"count": 4, "seed": 0, "duration": 2.0,
                                "by_robot": {"ur5": {"dt": 0.01, "amplitude": 0.05, "speed": 0.05}}}
+    params["sim"].update(families=["grnn"], by_robot={"ur5": {"paths": ["circle"]}})
     (project / "params.yaml").write_text(yaml.safe_dump(params))
 
     def run(*args):
@@ -58,7 +59,7 @@ def test_a_public_urdf_arm_runs_the_whole_study_through_dvc(tmp_path):
     run("dvc", "init", "-q")
     log = run("dvc", "repro")
     for stage in ("robot@ur5", "sample@ur5", "train@ur5-grnn", "eval-dls@ur5", "eval@ur5-grnn",
-                  "export@ur5-grnn", "export-dls@ur5", "report"):
+                  "export@ur5-grnn", "export-dls@ur5", "sim@ur5-grnn", "report"):
         assert f"Running stage '{stage}'" in log, stage
 
     robot = load_robot(project / "ikpipe" / "robots" / "ur5.yaml")
@@ -75,5 +76,8 @@ def test_a_public_urdf_arm_runs_the_whole_study_through_dvc(tmp_path):
     assert metrics["circle.open.pos_err_max_ratio"] < 3 and metrics["suite.open.pos_err_max_p95_ratio"] < 6
     verification = json.loads((project / "data" / "ur5" / "grnn" / "export" / "c" / "verification.json").read_text())
     assert all(check["max_relative_error"] <= 1e-12 for check in verification["checks"])
+    sim = json.loads((project / "data" / "ur5" / "grnn" / "sim" / "sim.json").read_text())
+    assert sim["inertia"] == "urdf" and sim["paths"]["circle"]["grnn"]["steps"] == 2001   # the URDF's masses, 1 kHz
+    assert 0 < sim["paths"]["circle"]["ratio"]["pos_err_max"] < 10
     report = (project / "reports" / "report.md").read_text()
-    assert "ur5" in report and "grnn" in report
+    assert "ur5" in report and "grnn" in report and "| ur5 | grnn | circle |" in report

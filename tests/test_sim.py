@@ -144,6 +144,8 @@ def test_the_command_writes_both_loops_and_their_ratios(tmp_path):
     assert timing["dls"]["compute_us_median"] <= timing["dls"]["compute_us_p99"] <= timing["dls"]["compute_us_max"]
     curve = (tmp_path / "out" / "curves" / "circle.csv").read_text().splitlines()
     assert curve[0] == "t,error_dls,error_dls" and len(curve) == 502
+    table = np.loadtxt(tmp_path / "out" / "curves" / "circle.csv", delimiter=",", skiprows=1)
+    assert table[1, 0] == 0.001 and table[:, 1].max() == circle["dls"]["pos_err_max"]
     assert re.search(r"circle: TCP error max \S+ m \(1× the DLS\)", result.output)
     first = (tmp_path / "out" / "sim.json").read_bytes()
     again = runner.invoke(app, ["sim", "wam7", "dls", "--model", str(tmp_path / "c"), "--out", str(tmp_path / "out"),
@@ -186,3 +188,22 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, message):
     assert result.exit_code == 2, result.output
     assert message in result.output and "Traceback" not in result.output
     assert not (tmp_path / "out").exists()
+
+
+def test_a_robot_declared_by_its_urdf_in_the_study_is_simulated_with_the_urdfs_inertias(tmp_path):
+    converted = runner.invoke(app, ["robot", str(UR5), "--tip", "tool0", "--name", "ur5", "--out", str(tmp_path / "ur5.yaml")])
+    assert converted.exit_code == 0, converted.output
+    robot = load_robot(tmp_path / "ur5.yaml")
+    dls_c.generate(robot, 0.01).write(tmp_path / "c")
+    params = yaml.safe_load((REPO / "params.yaml").read_text())
+    params["urdf_robots"] = {"ur5": {"urdf": str(UR5), "tip": "tool0", "task": "x,y,z,wx,wy,wz", "length_unit": "m"}}
+    params["eval"]["trajectories"]["ur5"] = {"circle": {"radius": 0.05, "center_angle_deg": 0.0, "yaw_deg": 0.0,
+                                                        "tilt_deg": 0.0, "duration": 0.3, "dt": 0.01,
+                                                        "q0_deg": [0, -60, 90, -120, -90, 0]}}
+    params["sim"]["by_robot"] = {"ur5": {"paths": ["circle"]}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(params))
+    result = runner.invoke(app, ["sim", str(tmp_path / "ur5.yaml"), "dls", "--model", str(tmp_path / "c"),
+                                 "--out", str(tmp_path / "out"), "--params", str(tmp_path / "params.yaml")])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "out" / "sim.json").read_text())
+    assert record["inertia"] == "urdf" and record["paths"]["circle"]["ratio"]["pos_err_max"] == pytest.approx(1.0)

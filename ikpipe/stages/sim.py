@@ -21,8 +21,9 @@ from ..evaluation import trajectories
 from ..export import dls_c
 from ..fileio import staged_outputs
 from ..kinematics import Robot
-from ..params import eval_settings, read_params, sim_settings
+from ..params import declared_urdf, eval_settings, read_params, sample_entry, sim_settings
 from ..sim import DEFAULT_LINK, TIMING_KEYS, CModule, ServoSettings, build_arm, simulate, summary
+from ..urdf import chain_ends
 
 SERVO_KEYS = ("control_rate_hz", "timestep_s", "servo", "bandwidth_hz", "damping_ratio", "torque_limit_nm",
               "delay_steps", "mode", "closed_loop_gain")
@@ -32,15 +33,20 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
         urdf: tuple[str, str, str] | None = None, damping: float | None = None,
         progress: Callable[[str], None] | None = None) -> dict:
     """Simulate ``robot``'s paths with the C export in ``module_dir`` and the exact DLS; write OUT (module
-    docstring) and return sim.json's content with timing.json's figures merged into each run's. ``urdf``: the robot's URDF as (text, base, tip)
-    (:func:`ikpipe.urdf.chain_ends`), None for a robot file; ``damping``: the DLS's λ (default
-    ``sample.<robot>.damping`` of the params, else 0.01)."""
+    docstring) and return sim.json's content with timing.json's figures merged into each run's.
+
+    ``urdf``: the robot's URDF as (text, base, tip) (:func:`ikpipe.urdf.chain_ends`); default the one
+    ``urdf_robots.<robot>`` of the params declares, else None: a robot file, simulated with the default link.
+    ``damping``: the DLS's λ (default ``sample.<robot>.damping`` of the params, else 0.01)."""
     doc = read_params(params_path)
     source = str(params_path or "params.yaml")
     settings = sim_settings(doc, robot.name, source)
     servo = ServoSettings(**{key: settings[key] for key in SERVO_KEYS if key in settings}).check(f"{source}: sim")
     if damping is None:
-        damping = ((doc.get("sample") or {}).get(robot.name) or {}).get("damping", DEFAULT_DAMPING)
+        damping = sample_entry(params_path, robot.name).get("damping", DEFAULT_DAMPING)
+    declared = declared_urdf(doc, robot.name, source) if urdf is None else None
+    if declared is not None:
+        urdf = chain_ends(declared["urdf"], base=declared.get("base"), tip=declared.get("tip"))
     specs = trajectories.trajectory_specs(robot, eval_settings(doc, source), source)
     names = settings.get("paths") or list(specs)
     missing = [name for name in names if name not in specs]
@@ -68,7 +74,7 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
                                           / measured["dls"]["compute_us_p99"]}
             results[traj.name] = figures
             curves[traj.name] = "t,error_" + family + ",error_dls\n" + "".join(
-                f"{t!r},{a!r},{b!r}\n" for t, a, b in zip(traj.t, runs[family].position_error, runs["dls"].position_error))
+                f"{float(t)!r},{float(a)!r},{float(b)!r}\n" for t, a, b in zip(traj.t, runs[family].position_error, runs["dls"].position_error))
         model.close()
         reference.close()
     record = {"format": "ikpipe-sim", "robot": robot.name, "family": family, "length_unit": robot.length_unit,
