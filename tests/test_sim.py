@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -151,6 +152,17 @@ def test_the_command_writes_both_loops_and_their_ratios(tmp_path):
     again = runner.invoke(app, ["sim", "wam7", "dls", "--model", str(tmp_path / "c"), "--out", str(tmp_path / "out"),
                                 "--params", str(params)])
     assert again.exit_code == 0 and (tmp_path / "out" / "sim.json").read_bytes() == first   # same inputs, same bytes
+    for stale in (tmp_path / "out").iterdir():   # dvc repro removes each output and leaves the folder
+        shutil.rmtree(stale) if stale.is_dir() else stale.unlink()
+    rerun = runner.invoke(app, ["sim", "wam7", "dls", "--model", str(tmp_path / "c"), "--out", str(tmp_path / "out"),
+                                "--params", str(params)])
+    assert rerun.exit_code == 0, rerun.output
+    assert (tmp_path / "out" / "sim.json").read_bytes() == first
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")   # a folder ikpipe did not write is still refused
+    refused = runner.invoke(app, ["sim", "wam7", "dls", "--model", str(tmp_path / "c"), "--out", str(tmp_path / "other"),
+                                  "--params", str(params)])
+    assert refused.exit_code == 2 and (tmp_path / "other" / "notes.txt").read_text() == "mine"
 
 
 @pytest.mark.parametrize("case, message", [
@@ -158,6 +170,8 @@ def test_the_command_writes_both_loops_and_their_ratios(tmp_path):
     ("no inertia", "has no <inertial>"),
     ("unstable gains", "unstable gains"),
     ("unknown key", "sim has no key"),
+    ("bad inertia", "sim.inertia must be one of urdf, default"),
+    ("bad gravity", "sim.gravity must be true or false"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, case, message):
     robot_arg, params = "wam7", sim_params(tmp_path, paths=["circle"])
@@ -178,6 +192,10 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, message):
         params.write_text(yaml.safe_dump(doc))
     elif case == "unstable gains":
         params = sim_params(tmp_path, paths=["circle"], bandwidth_hz=2000)
+    elif case == "bad inertia":
+        params = sim_params(tmp_path, paths=["circle"], inertia="measured")
+    elif case == "bad gravity":
+        params = sim_params(tmp_path, paths=["circle"], gravity="no")
     else:
         params = sim_params(tmp_path, paths=["circle"], servo_gain=3)
     dls_c.generate(robot, 0.01).write(tmp_path / "c")

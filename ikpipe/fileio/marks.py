@@ -82,13 +82,17 @@ def _export_folder(path: Path) -> bool:
     return doc.get("format") == path.name and isinstance(doc.get("files"), list)
 
 
-def _evaluation_folder(path: Path) -> bool:
-    try:
-        if not any(path.iterdir()):
-            return True
-    except OSError:
-        return False
-    return _has_keys("robot", "family", "trajectories")(path / "eval.json")
+def _empty_or(test: Callable[[Path], bool]) -> Callable[[Path], bool]:
+    """A folder's mark: ``test`` of the folder, or no entries at all (``dvc repro`` removes a stage's outputs
+    before it runs and leaves the folder that held them)."""
+    def check(path: Path) -> bool:
+        try:
+            if not any(path.iterdir()):
+                return True
+        except OSError:
+            return False
+        return test(path)
+    return check
 
 
 class Mark(NamedTuple):
@@ -116,9 +120,10 @@ MARKS = {
     "run record": Mark("an MLflow run record ikpipe wrote (JSON with run_id)", False, _has_keys("run_id")),
     "model": Mark("a model folder ikpipe wrote (model.json of format ikpipe-model)", True, _model_folder),
     "export": Mark("an export folder ikpipe wrote (verification.json naming its format)", True, _export_folder),
-    "evaluation": Mark("an evaluation folder ikpipe wrote (eval.json), or an empty folder", True, _evaluation_folder),
-    "simulation": Mark("a simulation folder ikpipe wrote (sim.json of format ikpipe-sim)", True,
-                       lambda path: (_json_object(path / "sim.json") or {}).get("format") == "ikpipe-sim"),
+    "evaluation": Mark("an evaluation folder ikpipe wrote (eval.json), or an empty folder", True,
+                       _empty_or(lambda path: _has_keys("robot", "family", "trajectories")(path / "eval.json"))),
+    "simulation": Mark("a simulation folder ikpipe wrote (sim.json of format ikpipe-sim), or an empty folder", True,
+                       _empty_or(lambda path: (_json_object(path / "sim.json") or {}).get("format") == "ikpipe-sim")),
 }
 """The kinds of output ikpipe replaces, each with its mark."""
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import ctypes
 import re
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -14,9 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import IkpipeError
-from ..export.cbuild import compiler
+from ..export.cbuild import CFLAGS, build
+from ..export.verify import VerificationError
 
-SHARED_FLAGS = ("-std=c99", "-O2", "-shared", "-fPIC")
+SHARED_FLAGS = (*CFLAGS, "-shared", "-fPIC")
+"""The flags every export compiles cleanly with (its verification's), building a shared library."""
 
 
 class CModule:
@@ -36,12 +37,12 @@ class CModule:
             raise IkpipeError(f"{headers[0]} defines no {self.prefix.upper()}_DOF / _TASK; re-export the model")
         self.dof, self.task = (int(sizes[key].group(1)) for key in ("DOF", "TASK"))
         self._tmp = tempfile.TemporaryDirectory(prefix="ikpipe-sim-")
-        library = Path(self._tmp.name) / f"lib{self.prefix}.so"
-        proc = subprocess.run([compiler(), *SHARED_FLAGS, "-o", str(library), str(folder / f"{self.prefix}.c"), "-lm"],
-                              capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise IkpipeError(f"the C module in {folder} does not compile as a shared library:\n"
-                              f"{proc.stderr.strip()[:2000]}")
+        sources = {name: (folder / name).read_text(encoding="utf-8") for name in (f"{self.prefix}.c", headers[0].name)}
+        try:
+            library = build(sources, Path(self._tmp.name), f"lib{self.prefix}.so", SHARED_FLAGS)
+        except VerificationError as exc:   # here the folder is the input: a bad one is the user's to fix
+            raise IkpipeError(f"the C module in {folder} does not build as a shared library ({exc}); re-export "
+                              "the model") from None
         self._lib = ctypes.CDLL(str(library))
         self._pinv = getattr(self._lib, f"{self.prefix}_pinv")
         self._pinv.restype = ctypes.c_int

@@ -32,6 +32,9 @@ from ..urdf import robot_to_urdf
 DEFAULT_LINK = {"link_mass_kg": 1.0, "link_radius_m": 0.05}
 """The inertia a link without one gets: a solid sphere of this mass and radius."""
 
+INERTIAS = ("urdf", "default")
+"""Where a link's inertia comes from: its URDF's ``<inertial>`` (refused when missing), or :data:`DEFAULT_LINK`."""
+
 FK_TOLERANCE = 1e-9
 """Largest MuJoCo-versus-ikpipe TCP disagreement accepted, as a fraction of the arm's reach."""
 
@@ -40,7 +43,8 @@ FK_TOLERANCE = 1e-9
 class Arm:
     """A compiled MuJoCo arm. ``model``/``data``: mujoco.MjModel/MjData; ``qpos``/``dof`` ``(dof,)``: the
     qpos and dof addresses of the robot's joints in chain order; ``base``/``tip``: body ids;
-    ``unit_m``: metres per robot length unit."""
+    ``unit_m``: metres per robot length unit; ``inertia``: ``urdf`` when every link has its URDF's, else
+    ``default`` (:func:`urdf_with_inertias`)."""
 
     model: object
     data: object
@@ -49,6 +53,7 @@ class Arm:
     base: int
     tip: int
     unit_m: float
+    inertia: str
 
     def tcp_pose(self) -> np.ndarray:
         """Tip pose ``(4, 4)`` in the base link's frame, in the robot's length unit (after mj_forward
@@ -68,8 +73,8 @@ def _pose(data, body: int) -> np.ndarray:
 
 
 def urdf_with_inertias(robot: Robot, urdf: tuple[str, str, str] | None, inertia: str,
-                       link: dict) -> tuple[str, str, str]:
-    """The URDF MuJoCo compiles for ``robot`` and its base and tip link names.
+                       link: dict) -> tuple[str, str, str, str]:
+    """The URDF MuJoCo compiles for ``robot``, its base and tip link names, and the inertia its links got.
 
     ``urdf`` None: the robot file's chain (:func:`robot_to_urdf`, links ``base_link`` … ``tool``),
     every moving link with the default inertia. Otherwise the robot's own URDF as (text, base link,
@@ -99,7 +104,7 @@ def urdf_with_inertias(robot: Robot, urdf: tuple[str, str, str] | None, inertia:
         child.append(_sphere_inertial(_segment_middle(child.get("name"), joints), link))
     extension = ET.SubElement(root, "mujoco")
     ET.SubElement(extension, "compiler", discardvisual="true", fusestatic="false", angle="radian")
-    return ET.tostring(root, encoding="unicode"), base, tip
+    return ET.tostring(root, encoding="unicode"), base, tip, inertia
 
 
 def _segment_middle(link_name: str, joints) -> np.ndarray:
@@ -136,7 +141,11 @@ def build_arm(robot: Robot, urdf: tuple[str, str, str] | None = None, *, inertia
     except ImportError:
         raise IkpipeError("the physics loop needs MuJoCo; install it with pip install 'ikpipe[sim]'") from None
 
-    text, base_name, tip_name = urdf_with_inertias(robot, urdf, inertia, link or DEFAULT_LINK)
+    if inertia not in INERTIAS:
+        raise IkpipeError(f"sim.inertia must be one of {', '.join(INERTIAS)}, got {inertia!r}")
+    if not isinstance(gravity, bool):
+        raise IkpipeError(f"sim.gravity must be true or false, got {gravity!r}")
+    text, base_name, tip_name, inertia = urdf_with_inertias(robot, urdf, inertia, link or DEFAULT_LINK)
     try:
         model = mujoco.MjModel.from_xml_string(text)
     except ValueError as exc:
@@ -162,7 +171,7 @@ def build_arm(robot: Robot, urdf: tuple[str, str, str] | None = None, *, inertia
         raise IkpipeError(f"the URDF's chain from {base_name!r} to {tip_name!r} has {len(chain)} moving joints, "
                           f"the robot {robot.dof}; give the base and tip the robot was converted with")
     arm = Arm(model, data, np.array([model.jnt_qposadr[j] for j in chain]),
-              np.array([model.jnt_dofadr[j] for j in chain]), base, tip, LENGTH_UNITS[robot.length_unit])
+              np.array([model.jnt_dofadr[j] for j in chain]), base, tip, LENGTH_UNITS[robot.length_unit], inertia)
     _check_kinematics(arm, robot, seed)
     return arm
 

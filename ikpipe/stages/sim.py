@@ -10,7 +10,6 @@ time. Nothing is logged to MLflow.
 
 from __future__ import annotations
 
-import json
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -19,7 +18,7 @@ from .. import DEFAULT_DAMPING
 from ..errors import IkpipeError
 from ..evaluation import trajectories
 from ..export import dls_c
-from ..fileio import staged_outputs
+from ..fileio import staged_outputs, write_json_atomic
 from ..kinematics import Robot
 from ..params import declared_urdf, eval_settings, read_params, sample_entry, sim_settings
 from ..sim import DEFAULT_LINK, TIMING_KEYS, CModule, ServoSettings, build_arm, simulate, summary
@@ -55,8 +54,8 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
                           f"not define; choose from {', '.join(specs)}")
     paths = [trajectories.build(robot, name, {**specs[name], "dt": servo.period}, source) for name in names]
     link = {key: settings.get(key, value) for key, value in DEFAULT_LINK.items()}
-    arm = build_arm(robot, urdf, inertia=settings.get("inertia", "urdf"), link=link, timestep=servo.timestep_s,
-                    gravity=bool(settings.get("gravity", True)))
+    given = {key: settings[key] for key in ("inertia", "gravity") if key in settings}
+    arm = build_arm(robot, urdf, link=link, timestep=servo.timestep_s, **given)
     model = CModule(module_dir)
     with tempfile.TemporaryDirectory(prefix="ikpipe-sim-dls-") as tmp:
         dls_c.generate(robot, damping).write(Path(tmp))
@@ -79,14 +78,13 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
         reference.close()
     record = {"format": "ikpipe-sim", "robot": robot.name, "family": family, "length_unit": robot.length_unit,
               "damping": damping, "servo": {key: getattr(servo, key) for key in SERVO_KEYS},
-              "gravity": bool(settings.get("gravity", True)),
-              "inertia": "default" if urdf is None else settings.get("inertia", "urdf"), "paths": results}
+              "gravity": bool(arm.model.opt.gravity.any()), "inertia": arm.inertia, "paths": results}
     with staged_outputs(out, whole=True, mark="simulation") as staging:
         (staging / "curves").mkdir()
         for name, text in curves.items():
             (staging / "curves" / f"{name}.csv").write_text(text, encoding="utf-8")
-        (staging / "sim.json").write_text(json.dumps(record, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-        (staging / "timing.json").write_text(json.dumps(timing, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+        write_json_atomic(staging / "sim.json", record)
+        write_json_atomic(staging / "timing.json", timing)
     for name, runs in timing.items():
         for who, figures in runs.items():
             record["paths"][name][who].update(figures)
