@@ -268,6 +268,22 @@ def test_training_is_reproducible_for_a_seed(planar_data):
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
+def test_group_networks_fitted_side_by_side_equal_networks_fitted_one_by_one(planar_data):
+    robot, q, y = planar_data
+    columns = [[1], [2]]
+    steps = []
+    two = MLP(hidden=[6], epochs=5, group_columns=columns, workers=2, seed=3).fit(
+        q, y, robot=robot, callback=lambda step, metrics: steps.append(metrics["group"]))
+    one = MLP(hidden=[6], epochs=5, group_columns=columns, workers=1, seed=3).fit(q, y, robot=robot)
+    np.testing.assert_array_equal(two.predict(q), one.predict(q))
+    assert sorted(set(steps)) == [0, 1] and len(steps) == sum(i["epochs"] for i in two.fit_info_)
+    # the independent computation: each group's elements learnt alone, by a one-network model with that
+    # group's seed in this process (its BLAS threads: equal to rounding)
+    for g, outputs in enumerate(two.groups_):
+        alone = MLP(hidden=[6], epochs=5, seed=3 + g).fit(q, y[:, outputs])
+        np.testing.assert_allclose(two.predict(q)[:, outputs], alone.predict(q), rtol=1e-7, atol=1e-9)
+
+
 def test_titan_appendix_e_architecture_has_10260_weights_and_450_biases():
     robot = load_robot("titan2")
     q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (40, 6))
@@ -288,7 +304,8 @@ HIDDEN = r"mlp: hidden must be a non-empty list of positive layer sizes \(or one
     ({"trainer": "sgd"}, "mlp: trainer must be one of lm, br, adam, got 'sgd'"),
     ({"mu": -1.0}, r"mlp: mu must be a positive number, got -1\.0"), ({"mu_inc": 0.5}, "mlp: need mu_dec < 1 < mu_inc"),
     ({"loss": "mae"}, "mlp: loss must be one of mse, dls_cost, got 'mae'"),
-    ({"loss": "dls_cost", "trainer": "adam"}, "mlp: loss dls_cost needs trainer lm or br")])
+    ({"loss": "dls_cost", "trainer": "adam"}, "mlp: loss dls_cost needs trainer lm or br"),
+    ({"workers": 0}, "mlp: workers must be an integer >= 1, got 0")])
 def test_invalid_hyper_parameters_raise(planar_data, hyper, message):
     robot, q, y = planar_data
     with pytest.raises(IkpipeError, match=message):

@@ -45,6 +45,7 @@ from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir
 from ..kinematics import Robot, joint_batch
 from ..region import Region, full_region
+from .parallel import run_jobs
 from .persistence import jsonable, join_groups, read_arrays, read_model_json, split_groups, write_model_folder
 from .preprocessing import (FEATURES, apply_base_rotation, check_base_rotation, dls_cost_metric,
                             group_output_map, input_features, mapminmax, mapminmax_reverse, output_groups,
@@ -97,6 +98,8 @@ class Model:
     min_train_samples: ClassVar[int] = 2
     memory_advice: ClassVar[str] = ""
     """What to change when a fit would not fit in memory (families whose :meth:`fit_memory_bytes` is > 0)."""
+    parallel_groups: ClassVar[bool] = False
+    """Whether the output groups are fitted side by side in ``hyper["workers"]`` processes (:meth:`_fit_groups`)."""
 
     def __init__(self, **hyper):
         known = {**COMMON_DEFAULTS, **self.hyper_defaults}
@@ -218,25 +221,38 @@ class Model:
         if self.learns_dls_cost():
             metric = loss_metric(robot, q, damping)
             metric_val = None if val is None else loss_metric(robot, qv, damping)
-        submodels, infos = [], []
+        jobs, scaling = [], []
         for g, outputs in enumerate(self.groups_):
             yg = y[:, outputs]
             y_min, y_max = scaling_range(yg, self.normalise_outputs)
             vg = None if val is None else (xvn, mapminmax(yv[:, outputs], y_min, y_max))
-            cb = None if callback is None else _group_callback(callback, g)
             extra = {}
             if self.learns_dls_cost():
                 scale = (y_max - y_min) / 2.0
                 extra["output_map"] = (group_output_map(metric, outputs, len(task), scale),
                                        None if val is None else group_output_map(metric_val, outputs, len(task), scale))
-            state, info = self._fit_core(xn, mapminmax(yg, y_min, y_max), val=vg, callback=cb,
-                                         seed=int(self.hyper["seed"]) + g, group=g, **extra)
-            submodels.append({**state, "x_min": x_min, "x_max": x_max, "y_min": y_min, "y_max": y_max,
-                              "outputs": list(outputs)})
-            infos.append(info)
-        self._set_groups(submodels)
-        self.fit_info_ = infos
+            jobs.append({"family": self.family, "hyper": self.hyper, "x": xn, "y": mapminmax(yg, y_min, y_max),
+                         "val": vg, "seed": int(self.hyper["seed"]) + g, "group": g, "extra": extra})
+            scaling.append({"x_min": x_min, "x_max": x_max, "y_min": y_min, "y_max": y_max, "outputs": list(outputs)})
+        results = self._fit_groups(jobs, callback)
+        self._set_groups([{**state, **scaled} for (state, _), scaled in zip(results, scaling)])
+        self.fit_info_ = [info for _, info in results]
         return self
+
+    def _fit_groups(self, jobs: list[dict], callback: Callback | None) -> list[tuple[dict, dict]]:
+        """``(state, info)`` of every group's job, in group order. A family with :attr:`parallel_groups`
+        fits several groups as :func:`.parallel.run_jobs` jobs in ``hyper["workers"]`` processes, each
+        on one BLAS thread (its LM gains nothing from a second one), in the parent too when there is
+        one worker, so that the model is the same for any number of workers."""
+        def forward(k, step, metrics):
+            if callback is not None:
+                callback(step, {**metrics, "group": k})
+
+        if self.parallel_groups and len(jobs) > 1:
+            return run_jobs(fit_group_job, jobs, self.hyper["workers"], forward)
+        return [self._fit_core(job["x"], job["y"], val=job["val"], seed=job["seed"], group=job["group"],
+                               callback=None if callback is None else _group_callback(callback, job["group"]),
+                               **job["extra"]) for job in jobs]
 
     def _checked_fit_data(self, q, y, robot, damping) -> tuple[np.ndarray, np.ndarray, tuple, list, str]:
         """q ``(N, dof)`` and y ``(N, dof*task)`` as float64, checked against each other, the robot and
@@ -449,6 +465,16 @@ def _finite(value) -> bool:
     if isinstance(value, dict):
         return all(map(_finite, value.values()))
     return True
+
+
+def fit_group_job(job: dict, report: Callable[[int, dict], None]) -> tuple[dict, dict]:
+    """One output group's ``_fit_core`` as a job of :func:`.parallel.run_jobs`, on one BLAS thread: the family
+    is rebuilt from its name and hyper-parameters, so that a worker process needs only the job."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return FAMILIES[job["family"]](**job["hyper"])._fit_core(
+            job["x"], job["y"], val=job["val"], callback=report, seed=job["seed"], group=job["group"], **job["extra"])
 
 
 def _group_callback(callback: Callback, group: int) -> Callback:

@@ -40,14 +40,17 @@ class MLP(Model):
     ‖ẋ − Jθ̇‖² + λ²‖θ̇‖² (thesis eq. 2.20): ‖J·e‖² + λ²‖e‖² per J† column, so that errors the
     tool's motion does not see (along near-singular directions) cost little; a redundant arm's
     self-motion error is charged as a typical task error (:func:`.base.loss_metric`).
+    ``workers``: processes that fit the groups' networks side by side (one BLAS thread each; the model
+    does not depend on it).
     """
 
     family = "mlp"
     hyper_defaults = {
         "hidden": [30, 30, 30, 30], "trainer": "lm", "epochs": 1000, "goal": 0.0, "min_grad": 1e-7,
         "mu": None, "mu_dec": 0.1, "mu_inc": 10.0, "mu_max": 1e10, "max_fail": 6, "max_time": None,
-        "chunk_rows": None, "lr": 1e-3, "batch_size": 256, "loss": "mse",
+        "chunk_rows": None, "lr": 1e-3, "batch_size": 256, "loss": "mse", "workers": 2,
     }
+    parallel_groups = True
 
     @property
     def networks_(self) -> list[dict]:
@@ -98,6 +101,7 @@ class MLP(Model):
         _positive_int(h, "epochs")
         _positive_int(h, "max_fail")
         _positive_int(h, "batch_size")
+        _positive_int(h, "workers")
         if h["chunk_rows"] is not None:
             _positive_int(h, "chunk_rows")
         for key in ("mu_dec", "mu_inc", "mu_max", "lr", "min_grad", "goal", "mu", "max_time"):

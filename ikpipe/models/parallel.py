@@ -1,8 +1,8 @@
-"""Independent fuzzy systems trained in parallel processes (ANFIS's hybrid learning, the GA's runs).
+"""Independent fits in parallel processes: the MLP's output-group networks, ANFIS's hybrid learning, the GA's runs.
 
-A family with one system per J† element (thesis §6.2.1, §6.2.2) hands :func:`run_jobs` one job per
-system; each job's result depends only on the job (its data and its own seed), so a model is the
-same for any number of workers. Processes are spawned, not forked: the parent may hold threads
+A family with one network per output group (thesis §6.4.2) or one system per J† element (§6.2.1,
+§6.2.2) hands :func:`run_jobs` one job per network or system; each job's result depends only on the
+job (its data and its own seed), so a model is the same for any number of workers. Processes are spawned, not forked: the parent may hold threads
 (MLflow, BLAS) that a fork would copy mid-state, and a script that calls ``fit`` needs the usual
 ``if __name__ == "__main__":`` guard.
 """

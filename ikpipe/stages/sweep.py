@@ -78,7 +78,10 @@ def _trial(config: dict, payload: dict) -> None:
     robot = Robot.from_yaml_text(payload["robot_yaml"], payload["robot_source"])
     region = None if payload["region"] is None else Region.from_dict(payload["region"], robot.dof)
     values = trial_values(payload["space"], config)
-    model = get_family(payload["family"])(**{**payload["hyper"], **values})
+    family = get_family(payload["family"])
+    # a family that fits in processes (workers) gets the trial's CPUs unless the params give its workers
+    processes = {"workers": payload["cpus"]} if "workers" in family.hyper_defaults else {}
+    model = family(**{**processes, **payload["hyper"], **values})
     xy = payload["xy"]
     model.check_hyper(robot=robot)
     check_fit_memory(model, robot, len(xy["train"][0]))   # as train checks it: a trial too big fails alone
