@@ -313,19 +313,20 @@ def sim_command(
     OUT/sim.json (TCP error max and RMS, the module's compute time, deadline misses, out-of-region steps)
     and OUT/curves/<path>.csv."""
     from .stages import sim as stage
-    from .urdf import chain_ends
+    from .urdf import chain_ends, is_urdf_path
 
     arm = load_arm(robot, base, tip, task_rows, length_unit)
-    urdf = chain_ends(robot, base=base, tip=tip) if robot.lower().endswith(".urdf") else None
-    record = stage.run(arm, family, model, out, params_path=params, urdf=urdf, damping=damping,
-                       progress=stage_lines(f"{arm.name} {family} sim"))
+    urdf = chain_ends(robot, base=base, tip=tip) if is_urdf_path(robot) else None
+    record, timing = stage.run(arm, family, model, out, params_path=params, urdf=urdf, damping=damping,
+                               progress=stage_lines(f"{arm.name} {family} sim"))
     unit = arm.length_unit
     for name, figures in record["paths"].items():
-        mine, dls, ratio = figures[family], figures["dls"], figures["ratio"]
+        mine, ratio = figures[family], figures["ratio"]
+        took, dls_took = timing[name][family], timing[name]["dls"]
         err_console.print(f"{name}: TCP error max {mine['pos_err_max']:.3g} {unit} ({ratio['pos_err_max']:.3g}× the "
                           f"DLS), RMS {mine['pos_err_rms']:.3g} {unit} ({ratio['pos_err_rms']:.3g}×); C p99 "
-                          f"{mine['compute_us_p99']:.3g} µs (DLS {dls['compute_us_p99']:.3g} µs), "
-                          f"{mine['deadline_misses']} deadline misses, {mine['out_of_region_steps']} out-of-region steps",
+                          f"{took['compute_us_p99']:.3g} µs (DLS {dls_took['compute_us_p99']:.3g} µs), "
+                          f"{took['deadline_misses']} deadline misses, {mine['out_of_region_steps']} out-of-region steps",
                           highlight=False, soft_wrap=True)
     err_console.print(f"wrote {out}/sim.json and {out}/curves/", highlight=False)
 

@@ -69,11 +69,16 @@ def family_section(doc: dict, stage: str, family: str, robot: str | None = None)
     section = (stage_doc.get(family) if isinstance(stage_doc, dict) else None) or {}
     if not isinstance(stage_doc, dict) or not isinstance(section, dict):
         raise IkpipeError(f"params: {stage}.{family} must be a mapping")
-    section = dict(section)
-    by_robot = section.pop("by_robot", None) or {}
+    return _robot_merged(section, robot, f"params: {stage}.{family}")
+
+
+def _robot_merged(section: dict, robot: str | None, where: str) -> dict:
+    """``section`` without its ``by_robot`` key, ``by_robot.<robot>``'s entries merged over it; IkpipeError
+    naming ``where`` when ``by_robot`` does not map robot names to mappings."""
+    by_robot = section.get("by_robot") or {}
     if not isinstance(by_robot, dict) or not all(isinstance(v, dict) for v in by_robot.values()):
-        raise IkpipeError(f"params: {stage}.{family}.by_robot must map robot names to mappings")
-    return {**section, **by_robot.get(robot, {})}
+        raise IkpipeError(f"{where}.by_robot must map robot names to mappings")
+    return {**{key: value for key, value in section.items() if key != "by_robot"}, **by_robot.get(robot, {})}
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -104,10 +109,16 @@ def sample_region(params_path: Path | None, robot: str, region_text: str | None)
 
 def sample_entry(params_path: Path, robot: str) -> dict:
     """``sample.<robot>`` of ``params_path`` ({} when absent); IkpipeError when it is not a mapping."""
-    section = read_params(params_path).get("sample")
+    return sample_section(read_params(params_path), robot, str(params_path))
+
+
+def sample_section(doc: dict, robot: str, source: str = "params.yaml") -> dict:
+    """``sample.<robot>`` of the params ``doc`` ({} when absent); IkpipeError naming ``source`` when it is not
+    a mapping."""
+    section = doc.get("sample")
     entry = section.get(robot) if isinstance(section, dict) else None
     if entry is not None and not isinstance(entry, dict):
-        raise IkpipeError(f"{params_path}: sample.{robot} must be a mapping (n, seed, damping, region, ...), "
+        raise IkpipeError(f"{source}: sample.{robot} must be a mapping (n, seed, damping, region, ...), "
                           f"got {entry!r}")
     return entry or {}
 
@@ -210,12 +221,7 @@ def sim_settings(doc: dict, robot: str, source: str = "params.yaml") -> dict:
     section = doc.get("sim") or {}
     if not isinstance(section, dict):
         raise IkpipeError(f"{source}: sim must be a mapping ({', '.join(SIM_KEYS)}, by_robot)")
-    by_robot = section.get("by_robot") or {}
-    entry = by_robot.get(robot) or {} if isinstance(by_robot, dict) else None
-    if not isinstance(entry, dict):
-        raise IkpipeError(f"{source}: sim.by_robot must map robot names to mappings of sim keys")
-    out = {key: value for key, value in section.items() if key != "by_robot"}
-    out.update(entry)
+    out = _robot_merged(section, robot, f"{source}: sim")
     unknown = sorted(set(out) - set(SIM_KEYS))
     if unknown:
         raise IkpipeError(f"{source}: sim has no key {unknown[0]!r}; the keys are {', '.join(SIM_KEYS)}")

@@ -303,13 +303,19 @@ def _transform_yaml(key: str, t: np.ndarray) -> str:
     return f"{key}: {{xyz: [{xyz}], rpy_deg: [{', '.join(_num(math.degrees(v)) for v in rpy)}]}}\n"
 
 
-def chain_ends(path: str | Path, *, base: str | None = None, tip: str | None = None) -> tuple[str, str, str]:
-    """The text of the URDF at ``path`` and the names of its chain's base and tip links (defaults as
-    :func:`urdf_to_robot_yaml` resolves them: the root link, the only leaf); IkpipeError as there."""
+def is_urdf_path(name_or_path: str | Path) -> bool:
+    """Whether a robot argument names a URDF file (suffix ``.urdf``, any case) rather than a robot file
+    or a bundled robot."""
+    return Path(str(name_or_path)).suffix.lower() == ".urdf"
+
+
+def chain_ends(path: str | Path, *, base: str | None = None, tip: str | None = None) -> tuple[ET.Element, str, str]:
+    """The parsed URDF at ``path`` (its root element) and the names of its chain's base and tip links
+    (defaults as :func:`urdf_to_robot_yaml` resolves them: the root link, the only leaf); IkpipeError as there."""
     path = Path(path)
     root = _read(path)
     base, tip, _ = _chain(root, f"URDF {path}", base, tip)
-    return ET.tostring(root, encoding="unicode"), base, tip
+    return root, base, tip
 
 
 def urdf_to_robot_yaml(path: str | Path, *, base: str | None = None, tip: str | None = None,

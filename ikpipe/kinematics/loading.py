@@ -7,7 +7,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import IkpipeError
-from ..urdf import urdf_to_robot_yaml
+from ..urdf import is_urdf_path, urdf_to_robot_yaml
 from ..yamlio import read_yaml_text
 from .robot import Robot
 from .robotfile import LENGTH_UNITS, TASK_ROWS
@@ -27,7 +27,7 @@ def load_robot(name_or_path: str | Path, *, base: str | None = None, tip: str | 
     the URDF's robot name)."""
     text = str(name_or_path)
     path = Path(text)
-    if path.suffix == ".urdf":
+    if is_urdf_path(path):
         if task is not None and (not isinstance(task, (list, tuple)) or not task):
             raise IkpipeError(f"task must be a non-empty list of rows from {list(TASK_ROWS)}, got {task!r}")
         for row in task or ():

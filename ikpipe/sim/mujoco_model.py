@@ -18,6 +18,7 @@ Lengths are metres inside MuJoCo.
 
 from __future__ import annotations
 
+import copy
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -72,21 +73,21 @@ def _pose(data, body: int) -> np.ndarray:
     return pose
 
 
-def urdf_with_inertias(robot: Robot, urdf: tuple[str, str, str] | None, inertia: str,
+def urdf_with_inertias(robot: Robot, urdf: tuple[ET.Element, str, str] | None, inertia: str,
                        link: dict) -> tuple[str, str, str, str]:
     """The URDF MuJoCo compiles for ``robot``, its base and tip link names, and the inertia its links got.
 
     ``urdf`` None: the robot file's chain (:func:`robot_to_urdf`, links ``base_link`` … ``tool``),
-    every moving link with the default inertia. Otherwise the robot's own URDF as (text, base link,
-    tip link) (:func:`ikpipe.urdf.chain_ends`); ``inertia`` ``urdf`` refuses a moving link without
+    every moving link with the default inertia. Otherwise the robot's own URDF as (root element, base
+    link, tip link) (:func:`ikpipe.urdf.chain_ends`; left unchanged); ``inertia`` ``urdf`` refuses a moving link without
     ``<inertial>``, ``default`` gives such links ``link``'s sphere.
     """
     if urdf is None:
         root = ET.fromstring(robot_to_urdf(robot, LENGTH_UNITS[robot.length_unit]))
         base, tip, inertia = "base_link", "tool", "default"
     else:
-        text, base, tip = urdf
-        root = ET.fromstring(text)
+        element, base, tip = urdf
+        root = copy.deepcopy(element)
     for element in list(root.iter()):
         for child in [c for c in element if c.tag in ("visual", "collision")]:
             element.remove(child)
@@ -128,9 +129,9 @@ def _sphere_inertial(com: np.ndarray, link: dict) -> ET.Element:
     return inertial
 
 
-def build_arm(robot: Robot, urdf: tuple[str, str, str] | None = None, *, inertia: str = "urdf", link: dict | None = None,
+def build_arm(robot: Robot, urdf: tuple[ET.Element, str, str] | None = None, *, inertia: str = "urdf", link: dict | None = None,
               timestep: float = 2e-4, gravity: bool = True, seed: int = 0) -> Arm:
-    """Compile ``robot`` (its URDF as (text, base, tip), or None for a robot file) into a MuJoCo :class:`Arm`.
+    """Compile ``robot`` (its URDF as (root element, base, tip), or None for a robot file) into a MuJoCo :class:`Arm`.
 
     IkpipeError when a link has no inertia (see :func:`urdf_with_inertias`), when the URDF holds no
     chain from the base to the tip with the robot's joints, or when MuJoCo's tip pose differs from

@@ -461,8 +461,7 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
     sims = report_sim.collect(data_root)
     marks = {"report.md": "report", "summary.json": "report summary", "families.png": "figure", report_sim.FIGURE: "figure"}
     with staged_outputs(out_dir, marks=marks) as staging:   # all the files or none
-        _write_report_files(entries, staging, setup, sims)
-    written = [name for name in marks if name != report_sim.FIGURE or sims]
+        written = _write_report_files(entries, staging, setup, sims)
     paths = [out_dir / name for name in written]
     if docs_dir is not None:
         pages = {"index.md": "report.md", **{name: name for name in written if name.endswith(".png")}}
@@ -485,11 +484,11 @@ def _check_experiment_names(data_root: Path, robots: list[str]) -> None:
                               "most 64 characters); rename the folder after its robot, or leave out --mlflow")
 
 
-def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None, sims: list[dict] = ()) -> None:
+def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None, sims: list[dict] = ()) -> list[str]:
+    """Write the report's files into ``out_dir``; returns their names (``sim.png`` only with simulations)."""
     write_text_atomic(out_dir / "report.md", build_report(entries, thesis_setup, sims))
-    report_sim.write_figure(list(sims), out_dir / report_sim.FIGURE)
-    write_json_atomic(out_dir / "summary.json",
-                      {f"{e['robot']}/{e['family']}": e["metrics"] for e in entries})
+    figure = report_sim.write_figure(list(sims), out_dir / report_sim.FIGURE)
+    write_json_atomic(out_dir / "summary.json", {f"{e['robot']}/{e['family']}": e["metrics"] for e in entries})
     rows = []
     for e in entries:
         m = e["metrics"]
@@ -498,3 +497,4 @@ def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None, s
             rows.append({"label": f"{e['robot']} {traj}", "family": e["family"], "unit": unit,
                          "open": m.get(f"{traj}.open.pos_err_max"), "closed": m.get(f"{traj}.closed.pos_err_max")})
     plots.family_comparison(rows, out_dir / "families.png")
+    return ["report.md", "summary.json", "families.png", *([report_sim.FIGURE] if figure is not None else [])]

@@ -11,6 +11,7 @@ time. Nothing is logged to MLflow.
 from __future__ import annotations
 
 import tempfile
+import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from ..evaluation import trajectories
 from ..export import dls_c
 from ..fileio import staged_outputs, write_json_atomic
 from ..kinematics import Robot
-from ..params import declared_urdf, eval_settings, read_params, sample_entry, sim_settings
+from ..params import declared_urdf, eval_settings, read_params, sample_section, sim_settings
 from ..sim import DEFAULT_LINK, TIMING_KEYS, CModule, ServoSettings, build_arm, simulate, summary
 from ..urdf import chain_ends
 
@@ -29,12 +30,12 @@ SERVO_KEYS = ("control_rate_hz", "timestep_s", "servo", "bandwidth_hz", "damping
 
 
 def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: Path | None = None,
-        urdf: tuple[str, str, str] | None = None, damping: float | None = None,
-        progress: Callable[[str], None] | None = None) -> dict:
+        urdf: tuple[ET.Element, str, str] | None = None, damping: float | None = None,
+        progress: Callable[[str], None] | None = None) -> tuple[dict, dict]:
     """Simulate ``robot``'s paths with the C export in ``module_dir`` and the exact DLS; write OUT (module
-    docstring) and return sim.json's content with timing.json's figures merged into each run's.
+    docstring) and return the contents of sim.json and timing.json.
 
-    ``urdf``: the robot's URDF as (text, base, tip) (:func:`ikpipe.urdf.chain_ends`); default the one
+    ``urdf``: the robot's URDF as (root element, base, tip) (:func:`ikpipe.urdf.chain_ends`); default the one
     ``urdf_robots.<robot>`` of the params declares, else None: a robot file, simulated with the default link.
     ``damping``: the DLS's λ (default ``sample.<robot>.damping`` of the params, else 0.01)."""
     doc = read_params(params_path)
@@ -42,7 +43,7 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
     settings = sim_settings(doc, robot.name, source)
     servo = ServoSettings(**{key: settings[key] for key in SERVO_KEYS if key in settings}).check(f"{source}: sim")
     if damping is None:
-        damping = sample_entry(params_path, robot.name).get("damping", DEFAULT_DAMPING)
+        damping = sample_section(doc, robot.name, source).get("damping", DEFAULT_DAMPING)
     declared = declared_urdf(doc, robot.name, source) if urdf is None else None
     if declared is not None:
         urdf = chain_ends(declared["urdf"], base=declared.get("base"), tip=declared.get("tip"))
@@ -85,7 +86,4 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
             (staging / "curves" / f"{name}.csv").write_text(text, encoding="utf-8")
         write_json_atomic(staging / "sim.json", record)
         write_json_atomic(staging / "timing.json", timing)
-    for name, runs in timing.items():
-        for who, figures in runs.items():
-            record["paths"][name][who].update(figures)
-    return record
+    return record, timing
