@@ -503,3 +503,17 @@ def test_a_urdf_robot_declared_in_params_runs_through_dvc(tmp_path):
     (project / "robots" / "rpr.urdf").write_text(PRISMATIC_ARM.replace('xyz="0.07 0 0"', 'xyz="0.09 0 0"'))
     status = run("dvc", "status", "robot@rpr", "sample@rpr")
     assert "robot@rpr" in status and "robots/rpr.urdf" in status
+
+
+def test_a_urdf_is_told_by_its_suffix_in_any_case(tmp_path):
+    shouting = tmp_path / "ARM.URDF"
+    shouting.write_text((REPO / "tests" / "robots" / "ur5_robot.urdf").read_text(encoding="utf-8"), encoding="utf-8")
+    robot = load_robot(shouting, tip="tool0")
+    model = pin.buildModelFromUrdf(str(shouting))
+    assert robot.dof == model.nq == 6
+    q = random_q(robot, 5, seed=1)
+    data = model.createData()
+    for row in range(len(q)):
+        pin.framesForwardKinematics(model, data, q[row])
+        np.testing.assert_allclose(robot.fk(q[row:row + 1])[0][:3, 3], data.oMf[model.getFrameId("tool0")].translation,
+                                   atol=1e-9)

@@ -47,8 +47,11 @@ def _drop_default_experiment(client) -> None:
     """Delete MLflow's ``Default`` experiment (id 0) of an SQLite store ikpipe made, while it holds no
     runs: ikpipe never logs to it, and its artifact location names the folder the store was first
     opened from. A deleted experiment stays deleted (the store recreates it only when missing)."""
+    from mlflow.entities import ViewType
+
     default = client.get_experiment("0")
-    if default.lifecycle_stage == "active" and not client.search_runs(["0"], max_results=1, run_view_type=3):
+    if default.lifecycle_stage == "active" and not client.search_runs(["0"], max_results=1,
+                                                                      run_view_type=ViewType.ALL):
         client.delete_experiment("0")
 
 

@@ -29,20 +29,25 @@ def model_params(robot, family: str, region, dtype) -> dict[str, str]:
     from ..region import describe
 
     dtype = np.dtype(dtype).name
-    return {"robot": robot.name, "family": family, "kinematics_hash": robot.kinematics_hash,
-            "length_unit": robot.length_unit,
+    return {**_identity(robot, family),
             "region": "the whole joint box" if region is None else describe(region, robot),
             "input": f"q (N, {robot.dof}) {dtype}: joint positions (rad, or {robot.length_unit} for prismatic)",
-            "output": f"J+ (N, {robot.label_dim}) {dtype}: row n is J+(q[n]) of shape ({robot.dof}, "
-                      f"{robot.task_dim}) flattened row-major"}
+            "output": f"J+ (N, {robot.label_dim}) {dtype}: {_layout(robot)}"}
 
 
 def model_metadata(robot, family: str, region) -> dict:
     """An MLflow Model's metadata: robot, kinematics identity, length unit, family, working region, layout."""
-    return {"robot": robot.name, "kinematics_hash": robot.kinematics_hash, "family": family,
-            "length_unit": robot.length_unit, "working_region": None if region is None else region.to_dict(),
-            "output": f"J+ (N, {robot.label_dim}): row n is J+(q[n]) of shape ({robot.dof}, {robot.task_dim}) "
-                      "flattened row-major"}
+    return {**_identity(robot, family), "working_region": None if region is None else region.to_dict(),
+            "output": f"J+ (N, {robot.label_dim}): {_layout(robot)}"}
+
+
+def _identity(robot, family: str) -> dict[str, str]:
+    return {"robot": robot.name, "family": family, "kinematics_hash": robot.kinematics_hash,
+            "length_unit": robot.length_unit}
+
+
+def _layout(robot) -> str:
+    return f"row n is J+(q[n]) of shape ({robot.dof}, {robot.task_dim}) flattened row-major"
 
 
 PYFUNC_CODE = Path(__file__).with_name("pyfunc_code.py")

@@ -57,6 +57,14 @@ class ModelRun:
     def __init__(self, client, run_id: str, record: dict | None = None):
         self.client, self.run_id = client, run_id
         self.record = record or {"run_id": run_id}
+        self._experiment_id = self.record.get("experiment_id")
+
+    @property
+    def experiment_id(self) -> str:
+        """The id of the run's experiment (asked of the store once)."""
+        if self._experiment_id is None:
+            self._experiment_id = self.client.get_run(self.run_id).info.experiment_id
+        return self._experiment_id
 
     def save_id(self, folder) -> Path:
         """Write ``folder/mlflow_run.json`` (give the folder that holds ``model/``); returns its path."""
@@ -111,14 +119,12 @@ class ModelRun:
         self.log_artifacts(artifacts, "eval")
         self.log_key_plots(artifacts)
         self.describe(eval_note(robot, family, metrics, length_unit, reference=reference) + note_extra)
-        experiment_id = self.client.get_run(self.run_id).info.experiment_id
-        self.client.set_experiment_tag(experiment_id, f"mlflow.sharedViewState.{RUNS_VIEW}",
+        self.client.set_experiment_tag(self.experiment_id, f"mlflow.sharedViewState.{RUNS_VIEW}",
                                        json.dumps(saved_view(runs_view(length_unit, trajectory_names(metrics)))))
 
     def logged_model_ids(self) -> list[str]:
         """The ids of the MLflow Models logged in this run (the pyfunc, and the ONNX one after export)."""
-        experiment_id = self.client.get_run(self.run_id).info.experiment_id
-        found = self.client.search_logged_models([experiment_id], filter_string=f"source_run_id = '{self.run_id}'")
+        found = self.client.search_logged_models([self.experiment_id], filter_string=f"source_run_id = '{self.run_id}'")
         return [model.model_id for model in found]
 
     def link_metrics(self, metrics: dict, model_ids: Iterable[str]) -> None:
@@ -169,6 +175,7 @@ class ModelRun:
         import mlflow.pyfunc
         from mlflow.models import Model
 
+        params = model_params(robot, family, region, np.float64)
         with self._logging_environment():
             # Model.log, not mlflow.pyfunc.log_model: it takes the run id, so no fluent run is started
             # (whose end would mark the run FINISHED before the stage is done)
@@ -177,13 +184,12 @@ class ModelRun:
                              signature=signature(robot, np.float64),
                              input_example=np.asarray(example_q, dtype=np.float64),
                              metadata=model_metadata(robot, family, region),
-                             params=model_params(robot, family, region, np.float64),
-                             model_type=f"ikpipe {family}",
+                             params=params, model_type=f"ikpipe {family}",
                              pip_requirements=[f"ikpipe=={__version__}", f"mlflow=={mlflow.__version__}"],
                              registered_model_name=register)
         if register is not None:
             self.client.update_registered_model(register, description=registered_description(
-                robot.name, robot.kinematics_hash, model_params(robot, family, region, np.float64)["region"],
+                robot.name, robot.kinematics_hash, params["region"],
                 f"The latest version is the {family} model of ikpipe train, not evaluated yet{self.training_note()}; "
                 "ikpipe promote gives the best evaluated model an alias"))
         return info.model_uri
@@ -213,9 +219,8 @@ class ModelRun:
         """The environment under which MLflow's Model.log writes into this run's store and experiment; a
         full disk of the store met there is an IkpipeError and the temporary files go to this process's
         scratch folder (as for every call of the client; TMPDIR too, for any process MLflow starts)."""
-        experiment_id = self.client.get_run(self.run_id).info.experiment_id
         with full_disk_refused(self.client.uri), in_scratch(), mlflow_environment({
-                "MLFLOW_TRACKING_URI": self.client.uri, "MLFLOW_EXPERIMENT_ID": experiment_id,
+                "MLFLOW_TRACKING_URI": self.client.uri, "MLFLOW_EXPERIMENT_ID": self.experiment_id,
                 "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false", "TMPDIR": str(scratch_folder())}):
             yield
 

@@ -47,11 +47,10 @@ def check_replaceable(out_dir: Path) -> None:
 class EvalInputs:
     """What an evaluation reads besides its subject, checked before any tracking: the plan (from the
     params file), the exact DLS reference (λ and region from the dataset, else λ from the params file
-    and no region) and the params' settings."""
+    and no region)."""
 
     plan: EvalPlan
     reference: DLSReference
-    settings: dict
     from_dataset: bool
 
 
@@ -61,17 +60,16 @@ def read_inputs(robot: Robot, data: Path | None, params_path: Path | None) -> Ev
     (checked as made for ``robot``), or without a dataset params ``eval.damping`` and no region."""
     source = "params.yaml" if params_path is None else str(params_path)
     doc = read_params(params_path)
-    settings = eval_settings(doc, source)
-    eval_plan = plan(robot, settings, source)   # every trajectory and the suite checked before any tracking
+    eval_plan = plan(robot, eval_settings(doc, source), source)   # every trajectory and the suite checked before any tracking
     if data is None:
-        return EvalInputs(eval_plan, DLSReference(robot, eval_damping(doc, source)), settings, False)
+        return EvalInputs(eval_plan, DLSReference(robot, eval_damping(doc, source)), False)
     attrs = read_attrs(data)
     check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"), kinematics_hash=attrs.get("kinematics_hash"))
     damping = attrs.get("damping")
     if isinstance(damping, bool) or not isinstance(damping, (int, float)) or not 0 <= damping < math.inf:
         raise IkpipeError(f"dataset {data}: its damping attribute is {damping!r}, not a number >= 0; it is "
                           "damaged: resample it with `ikpipe sample`")
-    return EvalInputs(eval_plan, DLSReference(robot, float(damping), dataset_region(data, robot.dof)), settings, True)
+    return EvalInputs(eval_plan, DLSReference(robot, float(damping), dataset_region(data, robot.dof)), True)
 
 
 def write_evaluation(out_dir: Path, name: str, reference: DLSReference, metrics: dict, results: list, *,
@@ -130,7 +128,7 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
         wanted = (f"the reference.h5 that `ikpipe eval-dls {robot.name} --out DIR` writes in DIR, or leave out "
                   "--reference")
         check_regular_file(reference_path, "--reference", None, kind=wanted, missing=f"give {wanted}")
-        tracks = load_reference(reference_path, reference.fingerprint(inputs.settings))
+        tracks = load_reference(reference_path, reference.fingerprint(inputs.plan.settings))
         if tracks is None:
             progress(f"{reference_path} was made for other inputs (robot file, damping, eval settings or "
                      "region); tracking the DLS here")
