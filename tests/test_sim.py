@@ -121,6 +121,45 @@ def test_summary_counts_misses_and_out_of_region_steps(tmp_path):
     assert figures["pos_err_max"] == pytest.approx(simulated.position_error.max())
 
 
+@pytest.mark.skipif(not hasattr(__import__("os"), "sched_setscheduler"), reason="Linux scheduler calls")
+def test_the_loop_runs_under_the_real_time_scheduler_where_permitted_and_gives_it_back(tmp_path, monkeypatch):
+    import os
+
+    from ikpipe.sim import loop
+
+    robot, traj = wam_circle(0.05)
+    settings = ServoSettings().check()
+    module = dls_module(robot, tmp_path)
+    seen = []
+    real = os.sched_setscheduler
+
+    def recording(pid, policy, param):
+        seen.append((policy, os.sched_getscheduler(0)))
+        return real(pid, policy, param)
+
+    before = (os.sched_getscheduler(0), os.sched_getparam(0))
+    monkeypatch.setattr(loop.os, "sched_setscheduler", recording)
+    monkeypatch.setattr(loop.os, "sched_getaffinity", lambda pid: {0, 1})
+    try:
+        granted = simulate(robot, build_arm(robot), module, traj, settings)
+    except PermissionError:
+        pytest.fail("a refused SCHED_FIFO must leave the loop on the default scheduler, not fail it")
+    assert (os.sched_getscheduler(0), os.sched_getparam(0)) == before     # given back after the loop
+    assert seen and seen[0][0] == os.SCHED_FIFO
+    assert granted.scheduler in ("SCHED_FIFO", "default (SCHED_FIFO not permitted)")
+    assert summary(granted, settings.period)["scheduler"] == granted.scheduler
+
+    def refused(pid, policy, param):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(loop.os, "sched_setscheduler", refused)
+    kept = simulate(robot, build_arm(robot), module, traj, settings)
+    assert kept.scheduler == "default (SCHED_FIFO not permitted)"
+    np.testing.assert_array_equal(kept.position_error, granted.position_error)   # the physics never depends on it
+    monkeypatch.setattr(loop.os, "sched_getaffinity", lambda pid: {0})
+    assert simulate(robot, build_arm(robot), module, traj, settings).scheduler.startswith("default (one CPU")
+
+
 def sim_params(tmp_path: Path, **sim) -> Path:
     params = yaml.safe_load((REPO / "params.yaml").read_text())
     params["sim"].update(sim)

@@ -33,6 +33,13 @@ def _g(value: float) -> str:
     return f"{value:.3g}"
 
 
+def _schedulers(sims: list[dict]) -> str:
+    """The schedulers the simulations' loops ran under (timing.json), e.g. "SCHED_FIFO"."""
+    found = {who.get("scheduler", "not recorded") for sim in sims for runs in sim["timing"].values()
+             for name, who in runs.items() if name != "ratio"}
+    return ", ".join(sorted(found))
+
+
 def section(sims: list[dict]) -> list[str]:
     """The Markdown lines of the physics-loop section (none without simulations)."""
     if not sims:
@@ -45,7 +52,7 @@ def section(sims: list[dict]) -> list[str]:
         "compensation, the URDF's inertias or the default link of a robot file (docs/simulation.md). The exact "
         "DLS's C runs the same loop; `/ DLS` is the model's TCP error over the DLS's. Call times are the "
         "module's wall time per call through ctypes on this machine; a deadline miss is a call longer than "
-        "the control period.", "",
+        f"the control period. Scheduler of the control loops: {_schedulers(sims)}.", "",
         "| Robot | Family | Path | TCP max | / DLS | TCP RMS | / DLS | C p99 (µs) | DLS C p99 (µs) | deadline misses "
         "| out-of-region steps | saturated substeps |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
