@@ -372,3 +372,14 @@ def test_auto_mf_bits_are_stored_resolved_in_the_model():
     assert [int(sub["mf_bits"]) for sub in model.submodels_] == [4]
     with pytest.raises(IkpipeError, match="mf_bits must be an integer 1..6 .* or auto"):
         get_family("fuzzy_ga")(mf_bits="many").check_hyper()
+
+
+def test_the_memory_estimate_counts_the_inputs_the_fit_will_have():
+    from ikpipe.kinematics import load_robot
+
+    titan = load_robot("titan2")    # its roll joint is invariant (thesis Table 3-3): q2..q5 with base_rotation
+    with_base = get_family("fuzzy_ga")(base_rotation=True, population=1000)
+    assert with_base.input_count(titan) == 4
+    assert get_family("fuzzy_ga")(population=1000).input_count(titan) == 5
+    assert with_base.fit_memory_bytes(titan, 100) == 2 * 8 * 1000 * n_bits(4, resolve_mf_bits("auto", 4))
+    assert n_bits(4, resolve_mf_bits("auto", 4)) > n_bits(1, resolve_mf_bits("auto", 1))   # more than one input's

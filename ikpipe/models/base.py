@@ -60,6 +60,9 @@ COMMON_DEFAULTS: dict[str, Any] = {
     "seed": 0,
 }
 
+INPUT_PROBES = 16
+"""Configurations :meth:`Model.input_count` tests the joints' invariance at."""
+
 FAMILIES: dict[str, type] = {}
 """Registry family name → class, filled by :func:`register_family`."""
 
@@ -113,6 +116,15 @@ class Model:
         """A lower bound of the bytes fitting on ``n_train`` samples for ``robot`` allocates at once, for
         the families whose memory grows beyond the data; 0 for the others."""
         return 0
+
+    def input_count(self, robot) -> int:
+        """How many regressor inputs a fit for ``robot`` gets, before any data are read: the features of the
+        input joints, invariant joints found at :data:`INPUT_PROBES` configurations drawn within the limits."""
+        h = self.hyper
+        q = np.random.default_rng(int(h["seed"])).uniform(robot.lower, robot.upper, (INPUT_PROBES, robot.dof))
+        _, joints = regressor_joints(robot, q, features=h["features"], base_rotation=h["base_rotation"],
+                                     drop_invariant=h["drop_invariant_inputs"], seed=int(h["seed"]))
+        return input_features(q[:1], h["features"], joints, [j.revolute for j in robot.joints], robot).shape[1]
 
     def without_validation(self) -> str | None:
         """Prepare a fit without a validation split (no early stopping); returns what else that turns

@@ -294,8 +294,9 @@ class FuzzyGA(Model):
     memory_advice = "use a smaller population"
 
     def fit_memory_bytes(self, robot, n_train: int) -> int:
-        """pygad's population and its copy of the initial one, int64 genes, for a system of one input."""
-        return 2 * 8 * int(self.hyper["population"]) * n_bits(1, resolve_mf_bits(self.hyper["mf_bits"], 1))
+        """pygad's population and its copy of the initial one, int64 genes, for a system of the fit's inputs."""
+        n_in = self.input_count(robot)
+        return 2 * 8 * int(self.hyper["population"]) * n_bits(n_in, resolve_mf_bits(self.hyper["mf_bits"], n_in))
 
     def _check_family_hyper(self) -> None:
         h = self.hyper
