@@ -477,7 +477,9 @@ def test_a_ga_population_that_would_not_fit_in_memory_is_refused_before_any_run(
     monkeypatch.setattr(resources, "available_memory", lambda: 10**9)
     monkeypatch.chdir(work[0])                          # no params.yaml: the default mf_bits
     result, before = refused_train(work, monkeypatch, "fuzzy_ga", "ga", "population=100000000")
-    population_bytes = 2 * 8 * 10**8 * n_bits(1)        # pygad's population and its copy, int64 genes
+    # pygad's population and its copy, int64 genes, for the fit's 3 inputs: the planar arm's joint angles
+    # (none is invariant, no base_rotation by default)
+    population_bytes = 2 * 8 * 10**8 * n_bits(3)
     assert (f"training fuzzy_ga on 1,400 samples needs about {population_bytes / 1e9:.3g} GB of memory, but 1 GB "
             "is available; use a smaller population") in " ".join(result.output.split())
     assert runs(work[1]) == before
