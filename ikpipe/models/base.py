@@ -258,13 +258,12 @@ class Model:
         one worker, so that the model is the same for any number of workers."""
         def forward(k, step, metrics):
             if callback is not None:
-                callback(step, {**metrics, "group": k})
+                _group_callback(callback, k)(step, metrics)
 
         if self.parallel_groups and len(jobs) > 1:
             return run_jobs(fit_group_job, jobs, self.hyper["workers"], forward)
-        return [self._fit_core(job["x"], job["y"], val=job["val"], seed=job["seed"], group=job["group"],
-                               callback=None if callback is None else _group_callback(callback, job["group"]),
-                               **job["extra"]) for job in jobs]
+        return [_fit_job(self, job, None if callback is None else _group_callback(callback, job["group"]))
+                for job in jobs]
 
     def _checked_fit_data(self, q, y, robot, damping) -> tuple[np.ndarray, np.ndarray, tuple, list, str]:
         """q ``(N, dof)`` and y ``(N, dof*task)`` as float64, checked against each other, the robot and
@@ -485,8 +484,13 @@ def fit_group_job(job: dict, report: Callable[[int, dict], None]) -> tuple[dict,
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(1):
-        return FAMILIES[job["family"]](**job["hyper"])._fit_core(
-            job["x"], job["y"], val=job["val"], callback=report, seed=job["seed"], group=job["group"], **job["extra"])
+        return _fit_job(FAMILIES[job["family"]](**job["hyper"]), job, report)
+
+
+def _fit_job(model: Model, job: dict, callback: Callback | None) -> tuple[dict, dict]:
+    """``model._fit_core`` on one group's job (its normalised arrays, seed, group index and extras)."""
+    return model._fit_core(job["x"], job["y"], val=job["val"], callback=callback, seed=job["seed"],
+                           group=job["group"], **job["extra"])
 
 
 def _group_callback(callback: Callback, group: int) -> Callback:
