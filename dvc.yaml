@@ -50,6 +50,7 @@ stages:
         - ikpipe/errors.py
         - ikpipe/fileio
         - ikpipe/params.py
+        - ikpipe/settings.py
         - ikpipe/kinematics
         - ikpipe/urdf.py
         - ikpipe/yamlio.py
@@ -84,6 +85,7 @@ stages:
       - ikpipe/errors.py
       - ikpipe/fileio
       - ikpipe/params.py
+      - ikpipe/settings.py
       - ikpipe/kinematics
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
@@ -140,6 +142,7 @@ stages:
       - ikpipe/errors.py
       - ikpipe/fileio
       - ikpipe/params.py
+      - ikpipe/settings.py
       - ikpipe/kinematics
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
@@ -195,6 +198,7 @@ stages:
         - ikpipe/errors.py
         - ikpipe/fileio
         - ikpipe/params.py
+        - ikpipe/settings.py
         - ikpipe/kinematics
         - ikpipe/urdf.py
         - ikpipe/yamlio.py
@@ -252,6 +256,7 @@ stages:
       - ikpipe/fileio
       - ikpipe/resources.py
       - ikpipe/params.py
+      - ikpipe/settings.py
       - ikpipe/kinematics
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
@@ -299,6 +304,7 @@ stages:
         - ikpipe/errors.py
         - ikpipe/fileio
         - ikpipe/params.py
+        - ikpipe/settings.py
         - ikpipe/kinematics
         - ikpipe/urdf.py
         - ikpipe/yamlio.py
@@ -346,6 +352,7 @@ stages:
       - ikpipe/fileio
       - ikpipe/resources.py
       - ikpipe/params.py
+      - ikpipe/settings.py
       - ikpipe/kinematics
       - ikpipe/urdf.py
       - ikpipe/yamlio.py
@@ -407,6 +414,7 @@ stages:
       - ikpipe/stages/report.py
       - ikpipe/stages/report_sim.py
       - ikpipe/evaluation
+      - ikpipe/settings.py
     outs:
       - reports
       - docs/results:   # the docs site's results page, committed with the dvc.lock it comes from

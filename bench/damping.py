@@ -52,10 +52,10 @@ def label_stats(robot, damping: float, n: int, seed: int) -> dict[str, float]:
     return {"label_absmax_p99": float(np.percentile(peak, 99)), "label_absmax_max": float(peak.max())}
 
 
-def tracking_stats(robot, settings: dict, damping: float) -> dict[str, dict[str, float]]:
+def tracking_stats(robot, settings, damping: float) -> dict[str, dict[str, float]]:
     """Per named trajectory and mode: the exact DLS's drift, max-abs position error and clamp count."""
     names = list(trajectory_specs(robot, settings))
-    modes = settings.get("modes", ["open", "closed"])
+    modes = list(settings.modes)
     metrics, _ = evaluate(None, plan(robot, settings), DLSReference(robot, damping), timing=False)
     out = {}
     for name in names:

@@ -21,7 +21,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ikpipe.evaluation.rollout import MODES, dls_predictor, track_batch
-from ikpipe.evaluation.suite import candidate, suite_spec
+from ikpipe.evaluation.suite import candidate
 from ikpipe.evaluation.trajectories import build_all
 from ikpipe.kinematics import load_robot
 from ikpipe.models import load_model
@@ -47,7 +47,7 @@ def main() -> None:
     settings = eval_settings(read_params(args.params))
     model = load_model(args.model) if args.model else None
     predictor = model.predict if model else dls_predictor(robot, 0.01)
-    spec = suite_spec(robot, settings["suite"])
+    spec = settings.suite.for_robot(robot.name)
     paths = [candidate(robot, spec, full_region(robot), i) for i in range(args.suite)] if spec else []
     jobs = [(traj, mode) for mode in MODES for traj in build_all(robot, settings) + paths]
     calls = []

@@ -9,38 +9,13 @@ arguments.
 
 from __future__ import annotations
 
-import copy
 import json
-import math
 import re
 from pathlib import Path
 
 from .errors import IkpipeError
+from .settings import EvalSettings, SimSettings, validated
 from .yamlio import load_yaml, load_yaml_file
-
-EVAL_DEFAULTS: dict = {
-    "modes": ["open", "closed"],
-    "closed_loop_gain": 10.0,        # CLIK gain K (1/s) for position and orientation
-    # the DLS reference's joint-limit null-space term θ̇₀ = −k·∇H (k in rad²/s; 0: the minimum-norm DLS,
-    # as the thesis; it only moves a redundant arm's self-motion: ikpipe/evaluation/rollout.py)
-    "dls_null_space_gain": 0.0,
-    "timing_repeats": 5,
-    "timing_steps": 200,             # configurations per timing repeat (taken along the path)
-    # generalisation suite (ikpipe/evaluation/suite.py): random smooth closed paths in the working region;
-    # dt, amplitude (largest offset, length unit) and speed (peak linear speed, unit/s) per robot
-    "suite": {
-        "count": 24, "seed": 0, "duration": 10.0, "harmonics": 3, "min_sigma": 0.2, "tries": 4,
-        "dt": 0.01, "amplitude": 0.3, "speed": 0.3,
-        "by_robot": {
-            "planar3r": {"dt": 0.01, "amplitude": 0.3, "speed": 0.3},
-            "titan2": {"dt": 0.005, "amplitude": 6.0, "speed": 6.0},
-        },
-    },
-}
-"""Defaults of params.yaml's ``eval`` section (lengths in the robot's unit, angles in degrees). The
-trajectories have none: params.yaml's ``eval.trajectories`` defines every one
-(:mod:`ikpipe.evaluation.trajectories`), so that ``dvc params diff`` shows each of their numbers."""
-
 
 def read_params(path: Path | None) -> dict:
     """The whole params file as a mapping.
@@ -129,103 +104,29 @@ def train_hyper(doc: dict, family: str, robot: str, overrides: dict) -> dict:
     return {**family_section(doc, "train", family, robot), **overrides}
 
 
-MAX_TIMING_REPEATS = 100
-"""Most ``eval.timing_repeats`` (each times ``timing_steps`` calls of every IK method)."""
-
-MAX_SUITE_PATHS = 10_000
-"""Most ``eval.suite.count`` paths (each tracked step by step in every mode)."""
-
-MAX_SUITE_TRIES = 100
-"""Most ``eval.suite.tries`` (candidates drawn per kept path at worst)."""
+def eval_settings(doc: dict, source: str = "params.yaml") -> EvalSettings:
+    """The ``eval`` section of the params ``doc`` as :class:`~ikpipe.settings.EvalSettings`, its defaults
+    filled in (IkpipeError naming ``source``, the params file, and the key); the trajectories' definitions
+    are checked where they are built (:func:`ikpipe.evaluation.trajectories.build`)."""
+    return validated(EvalSettings, doc.get("eval"), "eval", source)
 
 
-def eval_settings(doc: dict, source: str = "params.yaml") -> dict:
-    """The ``eval`` section merged over :data:`EVAL_DEFAULTS` (nested mappings merged key by key),
-    its modes, gain, timing and suite size checked (IkpipeError naming ``source``, the params file);
-    the trajectories and the rest of the suite are checked where they are built
-    (:func:`ikpipe.evaluation.trajectories.build_all`, :func:`ikpipe.evaluation.suite.suite_spec`)."""
-    section = doc.get("eval")
-    out = copy.deepcopy(EVAL_DEFAULTS)
-    if section is None:
-        return out
-    if not isinstance(section, dict):
-        raise IkpipeError(f"{source}: 'eval' must be a mapping (see EVAL_DEFAULTS in ikpipe/params.py)")
-    _merge(out, section)
-    modes, allowed = out["modes"], EVAL_DEFAULTS["modes"]
-    if (not isinstance(modes, list) or not modes or any(not isinstance(m, str) or m not in allowed for m in modes)
-            or len(set(modes)) != len(modes)):
-        raise IkpipeError(f"{source}: eval.modes must be a non-empty list of distinct modes among "
-                          f"{', '.join(allowed)}, got {modes!r}")
-    gain = out["closed_loop_gain"]
-    if not _number(gain) or not 0 < gain < math.inf:
-        raise IkpipeError(f"{source}: eval.closed_loop_gain must be a number > 0 (1/s), got {gain!r}")
-    null_gain = out["dls_null_space_gain"]
-    if not _number(null_gain) or not 0 <= null_gain < math.inf:
-        raise IkpipeError(f"{source}: eval.dls_null_space_gain must be a number >= 0 (rad²/s; 0 for the "
-                          f"minimum-norm DLS), got {null_gain!r}")
-    _check_int(out, "timing_repeats", 1, MAX_TIMING_REPEATS, source)
-    _check_int(out, "timing_steps", 1, None, source)
-    # the suite's size only: suite_spec checks the rest of it (its keys, types, by_robot's form)
-    suite = out["suite"] if isinstance(out["suite"], dict) else {}
-    by_robot = suite.get("by_robot") if isinstance(suite.get("by_robot"), dict) else {}
-    parts = {"eval.suite.": suite, **{f"eval.suite.by_robot.{name}.": part for name, part in by_robot.items()}}
-    for where, part in parts.items():
-        for key, low, high in (("count", 0, MAX_SUITE_PATHS), ("tries", 1, MAX_SUITE_TRIES)):
-            if isinstance(part, dict) and key in part:
-                _check_int(part, key, low, high, source, where)
-    return out
-
-
-def _number(value) -> bool:
-    return not isinstance(value, bool) and isinstance(value, (int, float))
-
-
-def _check_int(section: dict, key: str, low: int, high: int | None, source: str, where: str = "eval.") -> None:
-    """IkpipeError naming ``source`` and ``<where><key>`` unless ``section[key]`` is an integer in [low, high]."""
-    value = section[key]
-    if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
-        bound = f">= {low}" if high is None else f">= {low} and <= {high:,}"
-        raise IkpipeError(f"{source}: {where}{key} must be an integer {bound}, got {value!r}")
-
-
-def _merge(base: dict, extra: dict) -> None:
-    for key, value in extra.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            _merge(base[key], value)
-        else:
-            base[key] = copy.deepcopy(value)
-
-
-def eval_damping(doc: dict, source: str = "params.yaml") -> float:
+def eval_damping(settings: EvalSettings, source: str = "params.yaml") -> float:
     """The DLS damping λ (robot length unit) of the reference when no dataset gives it (a dataset
-    carries the λ it was labelled with): ``eval.damping`` (IkpipeError naming ``source``, the params file)."""
-    value = doc["eval"].get("damping") if isinstance(doc.get("eval"), dict) else None
-    if value is not None:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-            raise IkpipeError(f"{source}: eval.damping must be a number >= 0, got {value!r}")
-        return float(value)
-    raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
-                      f"or set eval.damping in {source}")
+    carries the λ it was labelled with): ``eval.damping`` of the params file ``source``."""
+    if settings.damping is None:
+        raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
+                          f"or set eval.damping in {source}")
+    return float(settings.damping)
 
 
-SIM_KEYS = ("control_rate_hz", "timestep_s", "servo", "bandwidth_hz", "damping_ratio", "torque_limit_nm", "delay_steps",
-            "mode", "closed_loop_gain", "gravity", "inertia", "link_mass_kg", "link_radius_m", "paths", "families")
-"""The keys of params.yaml's ``sim`` section (:mod:`ikpipe.sim`; docs/simulation.md); every one optional.
-``families`` picks the families of the study's sim stages (dvc.yaml); the others set the loop."""
-
-
-def sim_settings(doc: dict, robot: str, source: str = "params.yaml") -> dict:
-    """The ``sim`` section for ``robot``: its keys (:data:`SIM_KEYS`) with a ``by_robot.<robot>`` entry merged
-    over them; IkpipeError naming ``source`` for a section that is not a mapping or an unknown key. The values
-    are checked where they are used (:meth:`ikpipe.sim.ServoSettings.check`, :func:`ikpipe.sim.build_arm`)."""
+def sim_settings(doc: dict, robot: str, source: str = "params.yaml") -> SimSettings:
+    """The ``sim`` section for ``robot`` as :class:`~ikpipe.settings.SimSettings`: its keys with a
+    ``by_robot.<robot>`` entry merged over them, the defaults filled in (IkpipeError naming ``source``)."""
     section = doc.get("sim") or {}
     if not isinstance(section, dict):
-        raise IkpipeError(f"{source}: sim must be a mapping ({', '.join(SIM_KEYS)}, by_robot)")
-    out = _robot_merged(section, robot, f"{source}: sim")
-    unknown = sorted(set(out) - set(SIM_KEYS))
-    if unknown:
-        raise IkpipeError(f"{source}: sim has no key {unknown[0]!r}; the keys are {', '.join(SIM_KEYS)}")
-    return out
+        raise IkpipeError(f"{source}: sim: must be a mapping, got {section!r}")
+    return validated(SimSettings, _robot_merged(section, robot, f"{source}: sim"), "sim", source)
 
 
 def declared_urdf(doc: dict, robot: str, source: str = "params.yaml") -> dict | None:

@@ -48,7 +48,7 @@ eval:
   closed_loop_gain: 10.0
   timing_repeats: 1
   timing_steps: 20
-  suite: {count: 4, duration: 2.0}
+  suite: {count: 4, duration: 2.0, by_robot: {titan2: {dt: 0.005, amplitude: 6.0, speed: 6.0}}}   # the Titan's unit is the inch
   trajectories:   # shortened: one path per robot, and the teleop loop
     planar3r:
       circle: {radius: 0.3, center_angle_deg: 0.0, yaw_deg: 0.0, tilt_deg: 0.0, duration: 2.0, dt: 0.01}

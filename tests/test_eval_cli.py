@@ -133,13 +133,13 @@ def test_bad_params_exit_2_with_a_message(workdir, section, message):
 
 @pytest.mark.parametrize("family", ["dls", "mlp"])
 @pytest.mark.parametrize("section, message", [
-    ({"closed_loop_gain": "ten"}, "{path}: eval.closed_loop_gain must be a number > 0 (1/s), got 'ten'"),
-    ({"timing_repeats": -3}, "{path}: eval.timing_repeats must be an integer >= 1 and <= 100, got -3"),
-    ({"timing_steps": -3}, "{path}: eval.timing_steps must be an integer >= 1, got -3"),
-    ({"modes": ["open", "sideways"]}, "{path}: eval.modes must be a non-empty list of distinct modes"),
-    ({"suite": {"count": 10**9}}, "{path}: eval.suite.count must be an integer >= 0 and <= 10,000"),
+    ({"closed_loop_gain": "ten"}, "{path}: eval.closed_loop_gain: Input should be a valid number, got 'ten'"),
+    ({"timing_repeats": -3}, "{path}: eval.timing_repeats: Input should be greater than or equal to 1, got -3"),
+    ({"timing_steps": -3}, "{path}: eval.timing_steps: Input should be greater than or equal to 1, got -3"),
+    ({"modes": ["open", "sideways"]}, "{path}: eval.modes.1: Input should be 'open' or 'closed', got 'sideways'"),
+    ({"suite": {"count": 10**9}}, "{path}: eval.suite.count: Input should be less than or equal to 10000"),
     ({"suite": {"count": 3, "duration": 1.0, "by_robot": {"planar3r": {"speed": -1}}}},
-     "{path}: eval.suite.speed must be a number > 0"),
+     "{path}: eval.suite.by_robot.planar3r.speed: Input should be greater than 0, got -1"),
     ({"trajectories": trajectories({"planar3r": {"circle": {"dt": 0.0}}})},
      "{path}: eval.trajectories.planar3r.circle: 'dt' must be a number > 0"),
 ])

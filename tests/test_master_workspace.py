@@ -18,6 +18,7 @@ from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import trajectories
 from ikpipe.evaluation.rollout import dls_predictor, track_batch
 from ikpipe.kinematics import load_robot
+from ikpipe.params import eval_settings
 from ikpipe.region import region_from_spec
 from ikpipe.teleop import in_slave_frame, workspace_bounds
 
@@ -96,7 +97,7 @@ def test_the_exact_dls_stays_inside_the_default_region_on_every_named_path(name)
     teleop = params["eval"]["trajectories"][name]["teleop"]
     declared = params["sample"][name]["region"]["master_workspace"]
     assert declared["amplitude_deg"] == teleop["amplitude_deg"] and declared["robot"] == teleop["master"]
-    paths = trajectories.build_all(robot, params["eval"])
+    paths = trajectories.build_all(robot, eval_settings(params))
     assert {"path3d", "circle", "teleop"} <= {traj.name for traj in paths}
     dls = dls_predictor(robot, params["sample"][name]["damping"])
     for mode in ("open", "closed"):

@@ -19,9 +19,9 @@ from ikpipe.region import region_from_spec
 PLANAR = load_robot("planar3r")
 REGION = region_from_spec(PLANAR, {"joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8})
 DLS = DLSReference(PLANAR, 0.01, REGION)
-SETTINGS = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"circle": {"duration": 0.5},
-                                                                              "rectangle": {"duration": 0.8}}}),
-                                   "suite": {"count": 3, "duration": 1.0}}})
+SECTION = {"trajectories": trajectories({"planar3r": {"circle": {"duration": 0.5}, "rectangle": {"duration": 0.8}}}),
+           "suite": {"count": 3, "duration": 1.0}}
+SETTINGS = eval_settings({"eval": SECTION})
 
 
 def test_a_stored_reference_gives_the_metrics_of_tracking_the_dls_again(tmp_path):
@@ -42,7 +42,7 @@ def test_a_reference_for_other_inputs_is_not_used(tmp_path):
     assert load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.02, REGION)) is None
     assert load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.01, None)) is None
     stale = load(tmp_path / "reference.h5", fingerprint(PLANAR, SETTINGS, 0.01, REGION))
-    other = eval_settings({"eval": {**SETTINGS, "closed_loop_gain": 5.0}})
+    other = eval_settings({"eval": {**SECTION, "closed_loop_gain": 5.0}})
     # evaluate() checks the fingerprint itself: the stale reference is recomputed, not trusted (its
     # closed-loop tracks, at gain 10, would change the closed-loop metrics)
     assert evaluate(None, plan(PLANAR, other), DLS, timing=False, tracks=stale)[0] == \
@@ -53,7 +53,7 @@ def test_a_reference_for_other_inputs_is_not_used(tmp_path):
 def test_a_plan_without_named_trajectories_tracks_its_suite_as_the_full_plan_does(modes):
     # open loop only there is nothing left to batch-track (the suite's open tracks come from selecting
     # its paths); with closed loop the suite's paths are the whole batch
-    full = plan(PLANAR, eval_settings({"eval": {**SETTINGS, "modes": modes}}))
+    full = plan(PLANAR, eval_settings({"eval": {**SECTION, "modes": modes}}))
     suite_only = dataclasses.replace(full, trajectories=[])
     ref, want = reference_tracks(suite_only, DLS), reference_tracks(full, DLS)
     assert ref.named == {} and len(want.named) == 2 * len(modes)

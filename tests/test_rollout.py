@@ -388,17 +388,17 @@ def test_the_null_space_term_adds_exactly_the_projection_of_the_secondary_veloci
 
 
 def test_a_null_space_gain_in_the_eval_settings_changes_the_reference_and_bad_gains_are_refused():
-    settings = eval_settings({"eval": {"trajectories": {"wam7": {"circle": {
+    section = {"trajectories": {"wam7": {"circle": {
         "radius": 0.08, "center_angle_deg": 0.0, "yaw_deg": 0.0, "tilt_deg": 0.0, "duration": 1.0, "dt": 0.01}}},
-        "suite": {"count": 0}, "dls_null_space_gain": 1.5}})
+        "suite": {"count": 0}, "dls_null_space_gain": 1.5}
+    settings, without = (eval_settings({"eval": {**section, "dls_null_space_gain": gain}}) for gain in (1.5, 0.0))
     eval_plan = plan(WAM, settings)
     assert eval_plan.dls_null_space is not None
     q = WAM.home[None]
     np.testing.assert_allclose(eval_plan.dls_null_space(q), joint_limit_velocity(WAM, 1.5)(q), rtol=0, atol=0)
-    assert plan(WAM, {**settings, "dls_null_space_gain": 0.0}).dls_null_space is None
+    assert plan(WAM, without).dls_null_space is None
     # a cached DLS reference made without the term is not reused with it
-    assert fingerprint(WAM, settings, 0.01, None) != fingerprint(WAM, {**settings, "dls_null_space_gain": 0.0},
-                                                                  0.01, None)
+    assert fingerprint(WAM, settings, 0.01, None) != fingerprint(WAM, without, 0.01, None)
     for bad in (-1.0, "fast", float("inf"), True):
-        with pytest.raises(IkpipeError, match="eval.dls_null_space_gain must be a number >= 0"):
+        with pytest.raises(IkpipeError, match=r"eval\.dls_null_space_gain: Input should be .*, got"):
             eval_settings({"eval": {"dls_null_space_gain": bad}})

@@ -2,6 +2,7 @@
 YAML exponent floats read as numbers."""
 
 import pytest
+from pydantic import ValidationError
 
 from ikpipe.errors import IkpipeError
 from ikpipe.params import eval_damping, eval_settings
@@ -9,46 +10,53 @@ from ikpipe.yamlio import load_yaml
 
 
 @pytest.mark.parametrize("section, message", [
-    ({"closed_loop_gain": "ten"}, r"p\.yaml: eval\.closed_loop_gain must be a number > 0 \(1/s\), got 'ten'"),
-    ({"closed_loop_gain": 0}, r"eval\.closed_loop_gain must be a number > 0"),
-    ({"closed_loop_gain": float("nan")}, r"eval\.closed_loop_gain must be a number > 0"),
-    ({"closed_loop_gain": True}, r"eval\.closed_loop_gain must be a number > 0"),
-    ({"timing_repeats": -3}, r"p\.yaml: eval\.timing_repeats must be an integer >= 1 and <= 100, got -3"),
-    ({"timing_repeats": 10**6}, r"eval\.timing_repeats must be an integer >= 1 and <= 100"),
-    ({"timing_repeats": 2.5}, r"eval\.timing_repeats must be an integer"),
-    ({"timing_steps": 0}, r"p\.yaml: eval\.timing_steps must be an integer >= 1, got 0"),
-    ({"timing_steps": "many"}, r"eval\.timing_steps must be an integer >= 1"),
-    ({"modes": ["sideways"]}, r"p\.yaml: eval\.modes must be a non-empty list of distinct modes among open, closed"),
-    ({"modes": []}, r"eval\.modes must be a non-empty list"),
-    ({"modes": "open"}, r"eval\.modes must be a non-empty list"),
-    ({"modes": ["open", "open"]}, r"eval\.modes must be a non-empty list of distinct modes"),
-    ({"modes": [["open"]]}, r"eval\.modes must be a non-empty list"),
-    ({"suite": {"count": 10**9}}, r"p\.yaml: eval\.suite\.count must be an integer >= 0 and <= 10,000, got 1000000000"),
-    ({"suite": {"count": 1e9}}, r"eval\.suite\.count must be an integer >= 0 and <= 10,000"),
+    ({"closed_loop_gain": "ten"}, r"^p\.yaml: eval\.closed_loop_gain: Input should be a valid number, got 'ten'$"),
+    ({"closed_loop_gain": 0}, r"^p\.yaml: eval\.closed_loop_gain: Input should be greater than 0, got 0$"),
+    ({"closed_loop_gain": float("nan")}, r"eval\.closed_loop_gain: Input should be greater than 0, got nan"),
+    ({"closed_loop_gain": True}, r"eval\.closed_loop_gain: Input should be a valid number, got True"),
+    ({"timing_repeats": -3}, r"^p\.yaml: eval\.timing_repeats: Input should be greater than or equal to 1, got -3$"),
+    ({"timing_repeats": 10**6}, r"eval\.timing_repeats: Input should be less than or equal to 100, got 1000000"),
+    ({"timing_repeats": 2.5}, r"eval\.timing_repeats: Input should be a valid integer, got 2\.5"),
+    ({"timing_steps": 0}, r"eval\.timing_steps: Input should be greater than or equal to 1, got 0"),
+    ({"timing_steps": "many"}, r"eval\.timing_steps: Input should be a valid integer, got 'many'"),
+    ({"modes": ["sideways"]}, r"^p\.yaml: eval\.modes\.0: Input should be 'open' or 'closed', got 'sideways'$"),
+    ({"modes": []}, r"eval\.modes: Tuple should have at least 1 item"),
+    ({"modes": "open"}, r"eval\.modes: Input should be a valid tuple, got 'open'"),
+    ({"modes": ["open", "open"]}, r"^p\.yaml: eval\.modes: lists a mode twice, got \['open', 'open'\]$"),
+    ({"modes": [["open"]]}, r"eval\.modes\.0: Input should be 'open' or 'closed', got \['open'\]"),
+    ({"suite": {"count": 10**9}}, r"^p\.yaml: eval\.suite\.count: Input should be less than or equal to 10000, got 1000000000$"),
+    ({"suite": {"count": 1e9}}, r"eval\.suite\.count: Input should be a valid integer, got 1000000000\.0"),
     ({"suite": {"by_robot": {"titan2": {"count": 20_000}}}},
-     r"eval\.suite\.by_robot\.titan2\.count must be an integer >= 0 and <= 10,000"),
-    ({"suite": {"tries": 10**6}}, r"eval\.suite\.tries must be an integer >= 1 and <= 100"),
-    ("closed", r"p\.yaml: 'eval' must be a mapping"),
+     r"eval\.suite\.by_robot\.titan2\.count: Input should be less than or equal to 10000, got 20000"),
+    ({"suite": {"tries": 10**6}}, r"eval\.suite\.tries: Input should be less than or equal to 100"),
+    ({"suite": "many"}, r"^p\.yaml: eval\.suite: must be a mapping, got 'many'$"),
+    ({"damping": -1}, r"^p\.yaml: eval\.damping: Input should be greater than or equal to 0, got -1$"),
+    ({"trajectories": {"titan2": "circle"}}, r"^p\.yaml: eval\.trajectories\.titan2: Input should be a valid dictionary, got 'circle'$"),
+    ({"timing_step": 3}, r"^p\.yaml: eval\.timing_step: unknown key; the keys are modes, closed_loop_gain, "
+                         r"dls_null_space_gain, timing_repeats, timing_steps, damping, suite, trajectories, got 3$"),
+    ("closed", r"^p\.yaml: eval: must be a mapping, got 'closed'$"),
 ])
 def test_bad_eval_settings_are_refused_naming_the_file_and_key(section, message):
     with pytest.raises(IkpipeError, match=message):
         eval_settings({"eval": section}, "p.yaml")
 
 
-def test_good_eval_settings_pass_and_keep_their_values():
+def test_good_eval_settings_pass_keep_their_values_and_are_frozen():
     settings = eval_settings({"eval": {"modes": ["closed"], "closed_loop_gain": 2, "timing_repeats": 100,
                                        "timing_steps": 1, "suite": {"count": 10_000, "tries": 1}}})
-    assert settings["modes"] == ["closed"] and settings["closed_loop_gain"] == 2
-    assert settings["timing_repeats"] == 100 and settings["suite"]["count"] == 10_000
-    assert settings["suite"]["seed"] == 0          # the defaults' keys are kept
-    assert eval_settings({"eval": {"suite": None}})["suite"] is None
+    assert settings.modes == ("closed",) and settings.closed_loop_gain == 2.0
+    assert type(settings.closed_loop_gain) is int     # a number is kept as given
+    assert settings.timing_repeats == 100 and settings.suite.count == 10_000
+    assert settings.suite.seed == 0 and settings.dls_null_space_gain == 0.0        # the defaults are kept
+    assert eval_settings({"eval": {"suite": None}}).suite is None
+    with pytest.raises(ValidationError, match="frozen"):
+        settings.timing_steps = 5
 
 
-def test_eval_damping_names_the_file():
-    with pytest.raises(IkpipeError, match=r"^p\.yaml: eval\.damping must be a number >= 0, got 'x'"):
-        eval_damping({"eval": {"damping": "x"}}, "p.yaml")
+def test_eval_damping_is_the_sections_and_its_absence_names_the_file():
+    assert eval_damping(eval_settings({"eval": {"damping": 0.02}}), "p.yaml") == 0.02
     with pytest.raises(IkpipeError, match=r"set eval\.damping in p\.yaml$"):
-        eval_damping({}, "p.yaml")
+        eval_damping(eval_settings({}), "p.yaml")
 
 
 @pytest.mark.parametrize("text, value", [

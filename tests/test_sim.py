@@ -68,7 +68,7 @@ def test_a_robot_file_gets_the_default_link_inertia():
 def test_ideal_servos_follow_the_kinematic_tracking_to_1e_6_of_the_path(tmp_path):
     robot, traj = wam_circle(2.0)
     module = dls_module(robot, tmp_path)
-    settings = ServoSettings(servo="computed_torque", bandwidth_hz=1000.0, timestep_s=2e-5).check()
+    settings = ServoSettings(servo="computed_torque", bandwidth_hz=1000.0, timestep_s=2e-5)
     arm = build_arm(robot, timestep=settings.timestep_s, gravity=False)
     simulated = simulate(robot, arm, module, traj, settings)
     kinematic = track(robot, dls_predictor(robot, 0.01), traj, mode="open")
@@ -81,7 +81,7 @@ def test_ideal_servos_follow_the_kinematic_tracking_to_1e_6_of_the_path(tmp_path
 def test_soft_servos_lag_the_kinematic_tracking(tmp_path):
     """The same loop with 2 Hz servos under gravity cannot follow 1e-6 of the path: the loop is not a replay."""
     robot, traj = wam_circle(1.0)
-    settings = ServoSettings(bandwidth_hz=2.0).check()
+    settings = ServoSettings(bandwidth_hz=2.0)
     arm = build_arm(robot, timestep=settings.timestep_s)
     simulated = simulate(robot, arm, dls_module(robot, tmp_path), traj, settings)
     kinematic = track(robot, dls_predictor(robot, 0.01), traj, mode="open")
@@ -100,7 +100,7 @@ def test_gravity_compensation_holds_the_ur5_still_with_pinocchios_gravity_torque
     x_d = np.hstack([np.tile(pose[:3, 3], (steps, 1)), np.zeros((steps, 3))])
     traj = trajectories.Trajectory("hold", "hold", np.arange(steps) * 1e-3, x_d, np.zeros((steps, 6)), 1e-3, q0,
                                    np.tile(pose[:3, :3], (steps, 1, 1)))
-    settings = ServoSettings().check()
+    settings = ServoSettings()
     arm = build_arm(robot, chain_ends(UR5, tip="tool0"), timestep=settings.timestep_s)
     held = simulate(robot, arm, dls_module(robot, tmp_path), traj, settings)
     assert np.abs(held.q - q0).max() < 1e-9
@@ -112,7 +112,7 @@ def test_gravity_compensation_holds_the_ur5_still_with_pinocchios_gravity_torque
 
 def test_summary_counts_misses_and_out_of_region_steps(tmp_path):
     robot, traj = wam_circle(0.2)
-    settings = ServoSettings().check()
+    settings = ServoSettings()
     simulated = simulate(robot, build_arm(robot), dls_module(robot, tmp_path), traj, settings)
     object.__setattr__(simulated, "compute_ns", np.array([10, 2_000_000] + [10] * (traj.steps - 2)))
     object.__setattr__(simulated, "status", np.array([0, 2, 1] + [0] * (traj.steps - 3)))
@@ -128,7 +128,7 @@ def test_the_loop_runs_under_the_real_time_scheduler_where_permitted_and_gives_i
     from ikpipe.sim import loop
 
     robot, traj = wam_circle(0.05)
-    settings = ServoSettings().check()
+    settings = ServoSettings()
     module = dls_module(robot, tmp_path)
     seen = []
     real = os.sched_setscheduler
@@ -207,10 +207,13 @@ def test_the_command_writes_both_loops_and_their_ratios(tmp_path):
 @pytest.mark.parametrize("case, message", [
     ("unknown robot", "robot"),
     ("no inertia", "has no <inertial>"),
-    ("unstable gains", "unstable gains"),
-    ("unknown key", "sim has no key"),
-    ("bad inertia", "sim.inertia must be one of urdf, default"),
-    ("bad gravity", "sim.gravity must be true or false"),
+    ("unstable gains", "params.yaml: sim: unstable gains: a servo bandwidth of 2000 Hz needs a physics step"),
+    ("unknown key", "params.yaml: sim.servo_gain: unknown key; the keys are control_rate_hz, timestep_s,"),
+    ("bad inertia", "params.yaml: sim.inertia: Input should be 'urdf' or 'default', got 'measured'"),
+    ("bad gravity", "params.yaml: sim.gravity: Input should be a valid boolean, got 'no'"),
+    ("bad rate", "params.yaml: sim.control_rate_hz: Input should be greater than 0, got -1"),
+    ("bad delay", "params.yaml: sim.delay_steps: Input should be less than or equal to 1, got 2"),
+    ("indivisible period", "sim: the control period 1/1000 s is not a whole number of physics steps of 0.0003 s"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, case, message):
     robot_arg, params = "wam7", sim_params(tmp_path, paths=["circle"])
@@ -235,6 +238,12 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, message):
         params = sim_params(tmp_path, paths=["circle"], inertia="measured")
     elif case == "bad gravity":
         params = sim_params(tmp_path, paths=["circle"], gravity="no")
+    elif case == "bad rate":
+        params = sim_params(tmp_path, paths=["circle"], control_rate_hz=-1)
+    elif case == "bad delay":
+        params = sim_params(tmp_path, paths=["circle"], delay_steps=2)
+    elif case == "indivisible period":
+        params = sim_params(tmp_path, paths=["circle"], timestep_s=0.0003)
     else:
         params = sim_params(tmp_path, paths=["circle"], servo_gain=3)
     dls_c.generate(robot, 0.01).write(tmp_path / "c")
@@ -243,7 +252,8 @@ def test_bad_input_exits_2_with_one_line(tmp_path, case, message):
         args += ["--tip", "tool0"]
     result = runner.invoke(app, args)
     assert result.exit_code == 2, result.output
-    assert message in result.output and "Traceback" not in result.output
+    assert message in " ".join(result.output.split()) and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1 or case in ("unknown robot", "no inertia")
     assert not (tmp_path / "out").exists()
 
 

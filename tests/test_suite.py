@@ -1,7 +1,6 @@
 """Generalisation suite: random smooth closed paths in the working region, kept by a DLS-only rule,
 tracked in lockstep; checked against finite differences, closed-form FK and single-path tracking."""
 
-import math
 
 import numpy as np
 import pytest
@@ -9,11 +8,12 @@ import pytest
 from conftest import trajectories
 from ikpipe.errors import IkpipeError
 from ikpipe.evaluation import DLSReference, evaluate, plan
-from ikpipe.evaluation.suite import candidate, select_paths, suite_spec
+from ikpipe.evaluation.suite import candidate, select_paths
 from ikpipe.evaluation.rollout import dls_predictor, track
 from ikpipe.evaluation.trajectories import reach
 from ikpipe.kinematics import load_robot, singular_values
-from ikpipe.params import EVAL_DEFAULTS, eval_settings
+from ikpipe.params import eval_settings
+from ikpipe.settings import SuiteSpec
 from ikpipe.region import full_region, region_from_spec
 
 PLANAR = load_robot("planar3r")
@@ -23,7 +23,7 @@ SMALL = {"count": 6, "duration": 2.0}
 
 
 def spec_for(robot, **over):
-    return suite_spec(robot, eval_settings({"eval": {"suite": {**SMALL, **over}}})["suite"])
+    return eval_settings({"eval": {"suite": {**SMALL, **over}}}).suite.for_robot(robot.name)
 
 
 def planar_fk(q):
@@ -36,27 +36,30 @@ def central_difference(x, dt):
     return (x[2:] - x[:-2]) / (2 * dt)
 
 
-def test_defaults_per_robot_and_disabling():
-    planar, titan = (suite_spec(r, eval_settings({})["suite"]) for r in (PLANAR, TITAN))
-    assert planar["count"] == titan["count"] == 24 and planar["seed"] == 0 and planar["duration"] == 10.0
-    assert (planar["dt"], planar["amplitude"], planar["speed"]) == (0.01, 0.3, 0.3)
-    assert (titan["dt"], titan["amplitude"], titan["speed"]) == (0.005, 6.0, 6.0)
-    assert "by_robot" not in titan
-    section = {"suite": {"amplitude": 1.0, "by_robot": {"titan2": {"speed": 2.0}}}}
-    over = suite_spec(TITAN, eval_settings({"eval": section})["suite"])
-    assert over["amplitude"] == 6.0 and over["speed"] == 2.0        # by_robot wins over the shared keys
-    assert eval_settings({"eval": {"suite": None}})["suite"] is None and suite_spec(PLANAR, None) is None
+def test_defaults_by_robot_overrides_and_disabling():
+    planar, titan = (eval_settings({}).suite.for_robot(r.name) for r in (PLANAR, TITAN))
+    assert planar == titan and isinstance(planar, SuiteSpec)      # the defaults are no robot's
+    assert (planar.count, planar.seed, planar.duration, planar.dt, planar.amplitude, planar.speed) == (
+        24, 0, 10.0, 0.01, 0.3, 0.3)
+    section = {"suite": {"amplitude": 1.0, "speed": 1.0, "by_robot": {"titan2": {"speed": 2.0, "dt": 0.005}}}}
+    settings = eval_settings({"eval": section})
+    over, other = settings.suite.for_robot("titan2"), settings.suite.for_robot("planar3r")
+    assert (over.amplitude, over.speed, over.dt) == (1.0, 2.0, 0.005)        # by_robot wins over the shared keys
+    assert (other.amplitude, other.speed, other.dt) == (1.0, 1.0, 0.01)
+    assert eval_settings({"eval": {"suite": None}}).suite is None
     assert spec_for(PLANAR, count=0) is None
 
 
 @pytest.mark.parametrize("over, message", [
-    ({"colour": 1}, "unknown key"),
-    ({"count": -1}, "count must be an integer >= 0"),
-    ({"harmonics": 0}, "harmonics must be an integer >= 1"),
-    ({"by_robot": {"planar3r": {"amplitude": 0.0}}}, "amplitude must be a number > 0"),
-    ({"by_robot": {"planar3r": 3}}, "by_robot must map robot names to mappings"),
-    ({"min_sigma": -1.0}, "min_sigma must be a number >= 0"),
-    ({"duration": 0.01}, "fewer than 2 steps"),
+    ({"colour": 1}, r"eval\.suite\.colour: unknown key; the keys are count, seed, .*, by_robot, got 1"),
+    ({"count": -1}, r"eval\.suite\.count: .*greater than or equal to 0, got -1"),
+    ({"count": 2.0}, r"eval\.suite\.count: .*valid integer, got 2\.0"),
+    ({"harmonics": 0}, r"eval\.suite\.harmonics: .*greater than or equal to 1, got 0"),
+    ({"by_robot": {"planar3r": {"amplitude": 0.0}}}, r"eval\.suite\.by_robot\.planar3r\.amplitude: .*greater than 0"),
+    ({"by_robot": {"planar3r": {"colour": 0.0}}}, r"by_robot\.planar3r\.colour: unknown key; the keys are count,"),
+    ({"by_robot": {"planar3r": 3}}, r"eval\.suite\.by_robot\.planar3r: must be a mapping, got 3"),
+    ({"min_sigma": -1.0}, r"eval\.suite\.min_sigma: .*greater than or equal to 0"),
+    ({"duration": 0.01}, r"eval\.suite: duration 0\.01 s holds fewer than 2 steps of dt = 0\.01 s$"),
 ])
 def test_bad_suite_params_are_refused(over, message):
     with pytest.raises(IkpipeError, match=message):
@@ -71,24 +74,24 @@ def test_a_candidate_is_a_closed_smooth_bounded_path_from_an_inside_start(robot,
         n_lin = sum(1 for i in robot.task_index if i < 3)
         pose0 = robot.fk(traj.q0)[0]
         assert region.status(robot, traj.q0)[0] == 0
-        assert singular_values(robot.jacobian(traj.q0))[0, -1] >= spec["min_sigma"]
+        assert singular_values(robot.jacobian(traj.q0))[0, -1] >= spec.min_sigma
         np.testing.assert_allclose(traj.x_d[0, :n_lin], pose0[robot.task_index[:n_lin], 3], atol=1e-12)
         np.testing.assert_allclose(traj.x_d[-1], traj.x_d[0], atol=1e-9)        # closed
         np.testing.assert_allclose(traj.xdot_d[[0, -1]], 0.0, atol=1e-12)       # starts and ends at rest
         offset = np.linalg.norm(traj.x_d[:, :n_lin] - traj.x_d[0, :n_lin], axis=1).max()
         speed = np.linalg.norm(traj.xdot_d[:, :n_lin], axis=1).max()
-        assert offset <= spec["amplitude"] * (1 + 1e-12) and speed <= spec["speed"] * (1 + 1e-12)
-        assert max(offset / spec["amplitude"], speed / spec["speed"]) == pytest.approx(1.0, rel=1e-9)
-        fine = candidate(robot, {**spec, "dt": spec["dt"] / 20}, region, index)   # same draws, finer steps
+        assert offset <= spec.amplitude * (1 + 1e-12) and speed <= spec.speed * (1 + 1e-12)
+        assert max(offset / spec.amplitude, speed / spec.speed) == pytest.approx(1.0, rel=1e-9)
+        fine = candidate(robot, spec.model_copy(update={"dt": spec.dt / 20}), region, index)   # same draws, finer steps
         rate = central_difference(fine.x_d[:, :n_lin], fine.dt)
-        np.testing.assert_allclose(rate, fine.xdot_d[1:-1, :n_lin], atol=1e-5 * spec["speed"])
-        assert traj.steps == round(spec["duration"] / spec["dt"]) + 1 and traj.dt == spec["dt"]
+        np.testing.assert_allclose(rate, fine.xdot_d[1:-1, :n_lin], atol=1e-5 * spec.speed)
+        assert traj.steps == round(spec.duration / spec.dt) + 1 and traj.dt == spec.dt
         if n_lin < robot.task_dim:                                             # orientation held
             np.testing.assert_allclose(traj.xdot_d[:, n_lin:], 0.0)
             np.testing.assert_allclose(traj.R_d, np.broadcast_to(pose0[:3, :3], traj.R_d.shape), atol=1e-15)
     again = candidate(robot, spec, region, 1)
     np.testing.assert_array_equal(again.x_d, candidate(robot, spec, region, 1).x_d)
-    other = candidate(robot, {**spec, "seed": 1}, region, 1)
+    other = candidate(robot, spec.model_copy(update={"seed": 1}), region, 1)
     assert not np.allclose(other.q0, again.q0)
 
 
@@ -104,8 +107,8 @@ def test_paths_are_kept_by_the_dls_open_loop_rule_alone(region):
     box = full_region(PLANAR) if region is None else region
     dls = dls_predictor(PLANAR, 0.01)
     kept, failed = [], 0
-    for index in range(spec["tries"] * spec["count"]):                          # the rule, path by path
-        if len(kept) == spec["count"]:
+    for index in range(spec.tries * spec.count):                          # the rule, path by path
+        if len(kept) == spec.count:
             break
         cand = candidate(PLANAR, spec, box, index)
         trk = track(PLANAR, dls, cand)
@@ -116,7 +119,7 @@ def test_paths_are_kept_by_the_dls_open_loop_rule_alone(region):
         else:
             failed += 1
     assert [p.name for p in paths] == kept and dropped == failed
-    assert len(paths) == spec["count"]
+    assert len(paths) == spec.count
     for path, trk in zip(paths, tracks):
         assert trk.clamps == 0 and np.all(box.status(PLANAR, trk.q) == 0)
         np.testing.assert_allclose(trk.q, track(PLANAR, dls, path).q, rtol=0, atol=1e-12)
@@ -133,7 +136,7 @@ def test_suite_metrics_equal_single_path_tracking_and_closed_form_fk():
     settings = eval_settings({"eval": {"trajectories": trajectories({"planar3r": {"circle": {"duration": 0.5},
                                                                                   "rectangle": None}}),
                                        "suite": SMALL}})
-    spec = suite_spec(PLANAR, settings["suite"])
+    spec = settings.suite.for_robot(PLANAR.name)
     exact = dls_predictor(PLANAR, 0.01)
     calls = []
 
@@ -187,8 +190,3 @@ def test_a_region_without_room_for_a_start_is_refused():
     tiny = region_from_spec(PLANAR, {"radius": 0.8, "min_sigma": 10.0})
     with pytest.raises(IkpipeError, match="no start configuration"):
         select_paths(PLANAR, spec_for(PLANAR), tiny, 0.01)
-
-
-def test_the_suite_defaults_live_with_the_eval_defaults():
-    assert set(EVAL_DEFAULTS["suite"]) >= {"count", "seed", "duration", "dt", "amplitude", "speed", "by_robot"}
-    assert math.isclose(EVAL_DEFAULTS["suite"]["by_robot"]["titan2"]["amplitude"], 6.0)

@@ -163,7 +163,7 @@ def test_the_wams_teleop_path_is_the_master_motion_through_its_own_kinematics():
 
 def test_a_null_trajectory_is_dropped_and_a_kind_may_differ_from_the_name():
     section = {"planar3r": {"circle": None, "slow": {**spec(PLANAR, "rectangle"), "kind": "rectangle", "duration": 20.0}}}
-    (traj,) = build_all(PLANAR, {"trajectories": section})
+    (traj,) = build_all(PLANAR, eval_settings({"eval": {"trajectories": section}}))
     assert (traj.name, traj.kind, traj.steps) == ("slow", "rectangle", 2001)
 
 
@@ -180,7 +180,7 @@ def test_a_null_trajectory_is_dropped_and_a_kind_may_differ_from_the_name():
 ])
 def test_a_bad_definition_names_the_key(definition, message):
     with pytest.raises(IkpipeError, match=message):
-        build_all(PLANAR, {"trajectories": {"planar3r": {"circle": definition}}})
+        build_all(PLANAR, eval_settings({"eval": {"trajectories": {"planar3r": {"circle": definition}}}}))
 
 
 @pytest.mark.parametrize("over, message", [
@@ -201,12 +201,12 @@ def test_teleop_definitions_are_checked_against_the_master():
 
 def test_a_robot_without_trajectories_is_refused_with_an_example():
     with pytest.raises(IkpipeError, match=r"eval.trajectories has no trajectory for robot 'titan2'; add one"):
-        build_all(TITAN, {"trajectories": {"planar3r": STUDY_TRAJECTORIES["planar3r"]}})
-    with pytest.raises(IkpipeError, match=r"eval.trajectories must map robot names"):
-        build_all(TITAN, {"trajectories": ["circle"]})
+        build_all(TITAN, eval_settings({"eval": {"trajectories": {"planar3r": STUDY_TRAJECTORIES["planar3r"]}}}))
+    with pytest.raises(IkpipeError, match=r"eval\.trajectories: Input should be a valid dictionary, got \['circle'\]"):
+        eval_settings({"eval": {"trajectories": ["circle"]}})
 
 
 @pytest.mark.parametrize("name", ["../escape", "a/b", "", "9lives", "x" * 65])
 def test_a_trajectory_name_that_is_no_identifier_is_refused(name):
     with pytest.raises(IkpipeError, match="must be an identifier"):
-        build_all(PLANAR, {"trajectories": {"planar3r": {name: {**spec(PLANAR, "circle"), "kind": "circle"}}}})
+        build_all(PLANAR, eval_settings({"eval": {"trajectories": {"planar3r": {name: {**spec(PLANAR, "circle"), "kind": "circle"}}}}}))

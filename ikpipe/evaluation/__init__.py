@@ -22,10 +22,11 @@ from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir, write_json_atomic, write_text_atomic
 from ..kinematics import Robot
 from ..resources import check_memory
+from ..settings import EvalSettings, SuiteSpec
 from . import metrics as M
 from . import plots
 from .reference import DLSReference, ReferenceTracks
-from .suite import select_paths, suite_metrics, suite_paths, suite_spec
+from .suite import select_paths, suite_metrics, suite_paths
 from .rollout import NullSpace, Predictor, Track, joint_limit_velocity, track_batch
 from .trajectories import TRACK_BYTES_PER_STEP, Trajectory, build_all
 
@@ -48,32 +49,31 @@ class EvalPlan:
     settings, the modes, the closed-loop gain, the named trajectories, the suite's parameters (None:
     no suite) and the DLS reference's null-space term (None: the minimum-norm DLS)."""
 
-    settings: dict
+    settings: EvalSettings
     modes: list[str]
     gain: float
     trajectories: list[Trajectory]
-    suite: dict | None
+    suite: SuiteSpec | None
     dls_null_space: NullSpace | None = None
 
 
-def plan(robot: Robot, settings: dict, source: str = "params.yaml") -> EvalPlan:
-    """The :class:`EvalPlan` of ``settings`` (:func:`ikpipe.params.eval_settings`, which checks the
-    modes, gains and timing) for ``robot``; IkpipeError naming ``source``, the params file, for a bad
-    trajectory or suite definition."""
-    modes = settings["modes"]
+def plan(robot: Robot, settings: EvalSettings, source: str = "params.yaml") -> EvalPlan:
+    """The :class:`EvalPlan` of ``settings`` (:func:`ikpipe.params.eval_settings`) for ``robot``;
+    IkpipeError naming ``source``, the params file, for a bad trajectory definition."""
+    modes = list(settings.modes)
     trajs = build_all(robot, settings, source)
     if any(traj.name.startswith("suite") for traj in trajs):
         raise IkpipeError(f"{source}: no trajectory name may start with 'suite' (the generalisation suite's "
                           "paths and metrics)")
-    spec = suite_spec(robot, settings.get("suite"), source)
+    spec = settings.suite.for_robot(robot.name, source) if settings.suite is not None else None
     # the lockstep batch holds every path in every mode at once: refuse what memory cannot hold
-    steps = sum(traj.steps for traj in trajs) + (spec["count"] * (round(spec["duration"] / spec["dt"]) + 1) if spec else 0)
+    steps = sum(traj.steps for traj in trajs) + (spec.count * (round(spec.duration / spec.dt) + 1) if spec else 0)
     check_memory(TRACK_BYTES_PER_STEP * len(modes) * steps,
-                 f"tracking {len(trajs)} named and {spec['count'] if spec else 0} suite path(s) in "
+                 f"tracking {len(trajs)} named and {spec.count if spec else 0} suite path(s) in "
                  f"{len(modes)} mode(s) ({steps:,} steps per mode)",
                  "shorten the trajectories or eval.suite.duration, raise their dt or lower eval.suite.count")
-    null_gain = float(settings["dls_null_space_gain"])
-    return EvalPlan(settings, modes, float(settings["closed_loop_gain"]), trajs, spec,
+    null_gain = settings.dls_null_space_gain
+    return EvalPlan(settings, modes, settings.closed_loop_gain, trajs, spec,
                     joint_limit_velocity(robot, null_gain) if null_gain > 0 else None)
 
 
@@ -171,9 +171,9 @@ def _evaluate(model: Predictor, eval_plan: EvalPlan, reference: DLSReference, re
         if progress:
             progress(f"{traj.name} timing")
         ref = res.ref_tracks[modes[0]]
-        pick = np.unique(np.linspace(0, traj.steps - 1, min(traj.steps, int(settings["timing_steps"]))).astype(int))
+        pick = np.unique(np.linspace(0, traj.steps - 1, min(traj.steps, settings.timing_steps)).astype(int))
         per_step = M.time_ik(robot, model, ref.q[pick], traj.xdot_d[pick], damping,
-                             repeats=int(settings["timing_repeats"]))
+                             repeats=settings.timing_repeats)
         out.update({f"{traj.name}.time.{k}": v for k, v in M.timing_metrics(per_step, traj.steps).items()})
     if spec is not None:
         model_tracks = {mode: [tracks[(path.name, mode)] for path in paths] for mode in modes}

@@ -32,6 +32,7 @@ from ..errors import IkpipeError
 from ..fileio import atomic_output, check_hdf5_attributes, new_hdf5
 from ..kinematics import Robot
 from ..region import Region
+from ..settings import EvalSettings
 from .rollout import Predictor, Track, dls_predictor
 
 FORMAT_VERSION = 1
@@ -64,7 +65,7 @@ class DLSReference:
         region, robot = self.region, self.robot
         return None if region is None else (lambda q: region.status(robot, q))
 
-    def fingerprint(self, settings: dict) -> str:
+    def fingerprint(self, settings: EvalSettings) -> str:
         """:func:`fingerprint` of this reference under the complete eval ``settings``."""
         return fingerprint(self.robot, settings, self.damping, self.region)
 
@@ -81,11 +82,11 @@ class ReferenceTracks:
     suite: dict[str, list[Track]]
 
 
-def fingerprint(robot: Robot, settings: dict, damping: float, region: Region | None) -> str:
+def fingerprint(robot: Robot, settings: EvalSettings, damping: float, region: Region | None) -> str:
     """SHA-256 of everything the reference tracks depend on: the robot file's text, λ, the complete
     eval settings and the working region (None: the whole joint box)."""
     doc = {"format_version": FORMAT_VERSION, "robot": robot.source_text or robot.name, "damping": repr(float(damping)),
-           "settings": settings, "region": None if region is None else region.to_dict()}
+           "settings": settings.fingerprint_doc(), "region": None if region is None else region.to_dict()}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=repr).encode()).hexdigest()
 
 

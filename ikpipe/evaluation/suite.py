@@ -24,9 +24,9 @@ The kept paths are tracked in every mode in lockstep with the named trajectories
 DLS along its own path), ``suite.<mode>.pos_err_max_p95_ratio`` = predictor p95 / DLS p95, and
 ``suite.<mode>.outside_steps`` / ``suite.<mode>.clamps`` / ``suite.<mode>.halted_steps`` summed over the predictor's paths.
 
-Parameters: params.yaml ``eval.suite`` (null or ``count: 0`` disables it), merged over
-``EVAL_DEFAULTS["suite"]`` by :func:`ikpipe.params.eval_settings`; ``by_robot.<robot>`` overrides any
-key for one robot.
+Parameters: params.yaml ``eval.suite`` (null or ``count: 0`` disables it), one robot's
+:class:`ikpipe.settings.SuiteSpec` (:meth:`ikpipe.settings.SuiteSettings.for_robot`: ``by_robot.<robot>``
+overrides any key for one robot).
 """
 
 from __future__ import annotations
@@ -40,53 +40,16 @@ from .. import taskspace
 from ..errors import IkpipeError
 from ..kinematics import Robot, singular_values
 from ..region import Region, full_region
+from ..settings import SuiteSpec
 from .metrics import outside_steps
 from .rollout import NullSpace, Track, dls_predictor, track_batch
 from .trajectories import Trajectory, _assemble, _held, reach
-
-KEYS = ("count", "seed", "duration", "harmonics", "min_sigma", "tries", "dt", "amplitude", "speed", "by_robot")
-"""Keys of params.yaml ``eval.suite``."""
 
 START_DRAWS = 64
 """Configurations drawn per attempt at a start configuration."""
 
 START_ATTEMPTS = 200
 """Attempts (of :data:`START_DRAWS` each) before a region is declared too small for the suite."""
-
-
-def suite_spec(robot: Robot, section, source: str = "params.yaml") -> dict | None:
-    """The validated suite parameters for ``robot`` (``by_robot.<robot>`` over the rest), or None when
-    the suite is disabled (section None or count 0); errors name ``source``, the params file."""
-    if section is None:
-        return None
-    if not isinstance(section, dict):
-        raise IkpipeError(f"{source}: eval.suite must be a mapping or null "
-                          "(see EVAL_DEFAULTS in ikpipe/params.py)")
-    by_robot = section.get("by_robot") or {}
-    if not isinstance(by_robot, dict) or not all(isinstance(v, dict) or v is None for v in by_robot.values()):
-        raise IkpipeError(f"{source}: eval.suite.by_robot must map robot names to mappings")
-    spec = {k: v for k, v in section.items() if k != "by_robot"}
-    spec.update(by_robot.get(robot.name) or {})
-    unknown = sorted(set(spec) - set(KEYS))
-    if unknown:
-        raise IkpipeError(f"{source}: eval.suite has unknown key(s) {', '.join(unknown)}; "
-                          f"known: {', '.join(KEYS)}")
-    for key, low in (("count", 0), ("seed", 0), ("harmonics", 1), ("tries", 1)):
-        value = spec.get(key)
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise IkpipeError(f"{source}: eval.suite.{key} must be an integer >= {low}, got {value!r}")
-    for key in ("duration", "dt", "amplitude", "speed", "min_sigma"):
-        value = spec.get(key)
-        number = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
-        if not number or not (value >= 0 if key == "min_sigma" else value > 0):
-            raise IkpipeError(f"{source}: eval.suite.{key} must be a number "
-                              f"{'>= 0' if key == 'min_sigma' else '> 0'}, got {value!r}")
-    if spec["count"] == 0:
-        return None
-    if int(round(spec["duration"] / spec["dt"])) < 2:
-        raise IkpipeError(f"{source}: eval.suite.duration {spec['duration']} s holds fewer than 2 steps "
-                          f"of dt = {spec['dt']} s")
-    return spec
 
 
 def start_configuration(robot: Robot, region: Region, min_sigma: float, rng: np.random.Generator) -> np.ndarray:
@@ -108,11 +71,11 @@ def start_configuration(robot: Robot, region: Region, min_sigma: float, rng: np.
                       "eval.suite.min_sigma or disable the suite (eval.suite: null)")
 
 
-def candidate(robot: Robot, spec: dict, region: Region, index: int) -> Trajectory:
+def candidate(robot: Robot, spec: SuiteSpec, region: Region, index: int) -> Trajectory:
     """Suite candidate ``index`` (module docstring), drawn from ``numpy.random.default_rng([seed, index])``."""
-    rng = np.random.default_rng([spec["seed"], index])
-    q0 = start_configuration(robot, region, spec["min_sigma"], rng)
-    dt, duration, harmonics = float(spec["dt"]), float(spec["duration"]), spec["harmonics"]
+    rng = np.random.default_rng([spec.seed, index])
+    q0 = start_configuration(robot, region, spec.min_sigma, rng)
+    dt, duration, harmonics = float(spec.dt), float(spec.duration), spec.harmonics
     t = np.arange(int(round(duration / dt)) + 1) * dt
     h = np.arange(1, harmonics + 1)
     coef = rng.normal(size=(harmonics, 3)) / h[:, None]          # a_h per axis, decaying with h
@@ -124,14 +87,14 @@ def candidate(robot: Robot, spec: dict, region: Region, index: int) -> Trajector
     arg = h[None, :, None] * (2 * math.pi * s)[:, None, None] + phase[None]      # (K, H, 3)
     offset = np.sum(coef * (np.sin(arg) - np.sin(phase)), axis=1)
     vel = np.sum(coef * h[:, None] * np.cos(arg), axis=1) * (2 * math.pi * sdot)[:, None]
-    scale = min(spec["amplitude"] / np.max(np.linalg.norm(offset, axis=1)),
-                spec["speed"] / np.max(np.linalg.norm(vel, axis=1)))
+    scale = min(spec.amplitude / np.max(np.linalg.norm(offset, axis=1)),
+                spec.speed / np.max(np.linalg.norm(vel, axis=1)))
     pose0 = robot.fk(q0)[0]
     return _assemble(robot, f"suite{index}", "suite", t, dt, q0, pose0[:3, 3] + scale * offset, scale * vel,
                      *_held(pose0, len(t)))
 
 
-def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float,
+def select_paths(robot: Robot, spec: SuiteSpec, region: Region | None, damping: float,
                  null_space: NullSpace | None = None) -> tuple[list[Trajectory], list[Track], int, list[int]]:
     """The suite's kept paths, the exact DLS's open-loop tracks of them (with the ``null_space`` term,
     :func:`.rollout.track_batch`), the number dropped and the kept candidates' indices.
@@ -141,7 +104,7 @@ def select_paths(robot: Robot, spec: dict, region: Region | None, damping: float
     inside ``region`` (None: the whole joint box).
     """
     region = full_region(robot) if region is None else region
-    count, limit = spec["count"], spec["tries"] * spec["count"]
+    count, limit = spec.count, spec.tries * spec.count
     lin = [i for i in robot.task_index if i < 3]
     reach_limit = reach(robot) * (1 + 1e-12)
     dls = dls_predictor(robot, damping)
@@ -190,7 +153,7 @@ def _spread(name: str, values: np.ndarray) -> dict[str, float]:
             f"{name}_max": float(np.max(values))}
 
 
-def suite_paths(robot: Robot, spec: dict, region: Region | None, kept: list[int]) -> list[Trajectory]:
+def suite_paths(robot: Robot, spec: SuiteSpec, region: Region | None, kept: list[int]) -> list[Trajectory]:
     """The kept suite paths, regenerated from their candidate indices ``kept`` (from
     :func:`select_paths`, stored in the DLS reference); ``region`` None: the whole joint box."""
     draw_region = full_region(robot) if region is None else region

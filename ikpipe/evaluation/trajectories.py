@@ -37,6 +37,7 @@ from scipy.spatial.transform import Rotation
 from ..errors import IkpipeError
 from ..kinematics import NAME_PATTERN, Robot, load_robot
 from ..resources import check_memory
+from ..settings import EvalSettings
 from ..teleop import in_slave_frame, master_motion, unit_factor
 
 @dataclass(frozen=True)
@@ -68,17 +69,14 @@ TRACK_BYTES_PER_STEP = 800
 """Memory a track holds per step: ~100 float64 (q, J†, command, error curves)."""
 
 
-def trajectory_specs(robot: Robot, settings: dict, source: str = "params.yaml") -> dict[str, dict]:
+def trajectory_specs(robot: Robot, settings: EvalSettings, source: str = "params.yaml") -> dict[str, dict]:
     """The trajectories the eval settings (:func:`ikpipe.params.eval_settings`) define for ``robot``:
     name → definition, in file order; errors name ``source``, the params file they came from.
 
     A trajectory set to null (``rectangle: null``) is dropped, so that a preset or an override
     (``dvc exp run -S eval.trajectories.titan2.teleop=null``) can run a subset.
     """
-    section = settings.get("trajectories")
-    if section is not None and not isinstance(section, dict):
-        raise IkpipeError(f"{source}: eval.trajectories must map robot names to their trajectories")
-    per_robot = (section or {}).get(robot.name) or {}
+    per_robot = settings.trajectories.get(robot.name) or {}
     if not isinstance(per_robot, dict):
         raise IkpipeError(f"{source}: eval.trajectories.{robot.name} must map trajectory names to "
                           f"definitions")
@@ -115,7 +113,7 @@ def build(robot: Robot, name: str, spec: dict, source: str = "params.yaml") -> T
     return traj
 
 
-def build_all(robot: Robot, settings: dict, source: str = "params.yaml") -> list[Trajectory]:
+def build_all(robot: Robot, settings: EvalSettings, source: str = "params.yaml") -> list[Trajectory]:
     """Every trajectory the eval settings define for ``robot`` (see :func:`build`)."""
     return [build(robot, name, spec, source) for name, spec in trajectory_specs(robot, settings, source).items()]
 

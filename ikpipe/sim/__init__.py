@@ -5,8 +5,8 @@ servos, the C module of a learned J† (or of the exact DLS, the yardstick) call
 """
 
 from .cmodule import CModule
-from .loop import SERVOS, TIMING_KEYS, ServoSettings, SimTrack, simulate, summary
+from .loop import TIMING_KEYS, ServoSettings, SimTrack, simulate, summary
 from .mujoco_model import DEFAULT_LINK, Arm, build_arm
 
-__all__ = ["DEFAULT_LINK", "SERVOS", "TIMING_KEYS", "Arm", "CModule", "ServoSettings", "SimTrack", "build_arm", "simulate",
+__all__ = ["DEFAULT_LINK", "TIMING_KEYS", "Arm", "CModule", "ServoSettings", "SimTrack", "build_arm", "simulate",
            "summary"]

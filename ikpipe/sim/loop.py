@@ -37,69 +37,9 @@ from ..errors import IkpipeError
 from ..evaluation.rollout import task_error
 from ..evaluation.trajectories import Trajectory
 from ..kinematics import Robot
+from ..settings import ServoSettings
 from .cmodule import CModule
 from .mujoco_model import Arm
-
-SERVOS = ("pd", "computed_torque")
-
-MAX_OMEGA_TIMESTEP = 0.2
-"""Largest servo ω·h the explicit physics step is allowed (stable, and accurate to a few per cent)."""
-
-
-@dataclass(frozen=True)
-class ServoSettings:
-    """The control loop and servos (module docstring); rates in Hz, times in s, torques in N·m."""
-
-    control_rate_hz: float = 1000.0
-    timestep_s: float = 2e-4
-    servo: str = "pd"
-    bandwidth_hz: float = 20.0
-    damping_ratio: float = 1.0
-    torque_limit_nm: float | None = None
-    delay_steps: int = 0
-    mode: str = "open"
-    closed_loop_gain: float = 10.0
-
-    @property
-    def period(self) -> float:
-        return 1.0 / self.control_rate_hz
-
-    @property
-    def substeps(self) -> int:
-        return int(round(self.period / self.timestep_s))
-
-    def check(self, where: str = "sim") -> "ServoSettings":
-        """IkpipeError naming ``where`` for settings the loop cannot run stably or at all."""
-        positive = {"control_rate_hz": self.control_rate_hz, "timestep_s": self.timestep_s,
-                    "bandwidth_hz": self.bandwidth_hz, "damping_ratio": self.damping_ratio,
-                    "closed_loop_gain": self.closed_loop_gain}
-        for key, value in positive.items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise IkpipeError(f"{where}.{key} must be a positive number, got {value!r}")
-        if self.servo not in SERVOS:
-            raise IkpipeError(f"{where}.servo must be one of {', '.join(SERVOS)}, got {self.servo!r}")
-        if self.mode not in ("open", "closed"):
-            raise IkpipeError(f"{where}.mode must be open or closed, got {self.mode!r}")
-        if self.delay_steps not in (0, 1) or isinstance(self.delay_steps, bool):
-            raise IkpipeError(f"{where}.delay_steps must be 0 or 1, got {self.delay_steps!r}")
-        limit = self.torque_limit_nm
-        if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
-                                  or not math.isfinite(limit) or limit <= 0):
-            raise IkpipeError(f"{where}.torque_limit_nm must be a positive number or null, got {limit!r}")
-        if self.substeps < 1 or abs(self.substeps * self.timestep_s - self.period) > 1e-9 * self.period:
-            raise IkpipeError(f"{where}: the control period 1/{self.control_rate_hz:g} s is not a whole number of "
-                              f"physics steps of {self.timestep_s:g} s; choose timestep_s dividing it")
-        omega_h = 2 * math.pi * self.bandwidth_hz * self.timestep_s
-        if omega_h > MAX_OMEGA_TIMESTEP:
-            raise IkpipeError(f"{where}: unstable gains: a servo bandwidth of {self.bandwidth_hz:g} Hz needs a physics "
-                              f"step of at most {MAX_OMEGA_TIMESTEP / (2 * math.pi * self.bandwidth_hz):.3g} s "
-                              f"(2π·bandwidth·timestep_s = {omega_h:.3g} > {MAX_OMEGA_TIMESTEP}); lower bandwidth_hz "
-                              "or timestep_s")
-        if self.mode == "closed" and self.closed_loop_gain * self.period >= 2.0:
-            raise IkpipeError(f"{where}: unstable gains: closed_loop_gain × period = "
-                              f"{self.closed_loop_gain * self.period:g} must be below 2")
-        return self
-
 
 @dataclass(frozen=True)
 class SimTrack:

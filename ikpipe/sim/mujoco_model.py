@@ -28,13 +28,11 @@ import numpy as np
 from ..errors import IkpipeError
 from ..kinematics import Robot
 from ..kinematics.robotfile import LENGTH_UNITS
+from ..settings import SimSettings
 from ..urdf import robot_to_urdf
 
-DEFAULT_LINK = {"link_mass_kg": 1.0, "link_radius_m": 0.05}
-"""The inertia a link without one gets: a solid sphere of this mass and radius."""
-
-INERTIAS = ("urdf", "default")
-"""Where a link's inertia comes from: its URDF's ``<inertial>`` (refused when missing), or :data:`DEFAULT_LINK`."""
+DEFAULT_LINK = {key: SimSettings.model_fields[key].default for key in ("link_mass_kg", "link_radius_m")}
+"""The inertia a link without one gets: a solid sphere of this mass and radius (``sim``'s defaults)."""
 
 FK_TOLERANCE = 1e-9
 """Largest MuJoCo-versus-ikpipe TCP disagreement accepted, as a fraction of the arm's reach."""
@@ -142,10 +140,6 @@ def build_arm(robot: Robot, urdf: tuple[ET.Element, str, str] | None = None, *, 
     except ImportError:
         raise IkpipeError("the physics loop needs MuJoCo; install it with pip install 'ikpipe[sim]'") from None
 
-    if inertia not in INERTIAS:
-        raise IkpipeError(f"sim.inertia must be one of {', '.join(INERTIAS)}, got {inertia!r}")
-    if not isinstance(gravity, bool):
-        raise IkpipeError(f"sim.gravity must be true or false, got {gravity!r}")
     text, base_name, tip_name, inertia = urdf_with_inertias(robot, urdf, inertia, link or DEFAULT_LINK)
     try:
         model = mujoco.MjModel.from_xml_string(text)

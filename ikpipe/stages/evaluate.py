@@ -60,9 +60,10 @@ def read_inputs(robot: Robot, data: Path | None, params_path: Path | None) -> Ev
     (checked as made for ``robot``), or without a dataset params ``eval.damping`` and no region."""
     source = "params.yaml" if params_path is None else str(params_path)
     doc = read_params(params_path)
-    eval_plan = plan(robot, eval_settings(doc, source), source)   # every trajectory and the suite checked before any tracking
+    settings = eval_settings(doc, source)
+    eval_plan = plan(robot, settings, source)   # every trajectory and the suite checked before any tracking
     if data is None:
-        return EvalInputs(eval_plan, DLSReference(robot, eval_damping(doc, source)), False)
+        return EvalInputs(eval_plan, DLSReference(robot, eval_damping(settings, source)), False)
     attrs = read_attrs(data)
     check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"), kinematics_hash=attrs.get("kinematics_hash"))
     damping = attrs.get("damping")

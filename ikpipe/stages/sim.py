@@ -22,12 +22,9 @@ from ..export import dls_c
 from ..fileio import staged_outputs, write_json_atomic
 from ..kinematics import Robot
 from ..params import declared_urdf, eval_settings, read_params, sample_section, sim_settings
-from ..sim import DEFAULT_LINK, TIMING_KEYS, CModule, ServoSettings, build_arm, simulate, summary
+from ..settings import ServoSettings
+from ..sim import TIMING_KEYS, CModule, build_arm, simulate, summary
 from ..urdf import chain_ends
-
-SERVO_KEYS = ("control_rate_hz", "timestep_s", "servo", "bandwidth_hz", "damping_ratio", "torque_limit_nm",
-              "delay_steps", "mode", "closed_loop_gain")
-
 
 def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: Path | None = None,
         urdf: tuple[ET.Element, str, str] | None = None, damping: float | None = None,
@@ -40,23 +37,21 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
     ``damping``: the DLS's λ (default ``sample.<robot>.damping`` of the params, else 0.01)."""
     doc = read_params(params_path)
     source = str(params_path or "params.yaml")
-    settings = sim_settings(doc, robot.name, source)
-    servo = ServoSettings(**{key: settings[key] for key in SERVO_KEYS if key in settings}).check(f"{source}: sim")
+    servo = sim_settings(doc, robot.name, source)
     if damping is None:
         damping = sample_section(doc, robot.name, source).get("damping", DEFAULT_DAMPING)
     declared = declared_urdf(doc, robot.name, source) if urdf is None else None
     if declared is not None:
         urdf = chain_ends(declared["urdf"], base=declared.get("base"), tip=declared.get("tip"))
     specs = trajectories.trajectory_specs(robot, eval_settings(doc, source), source)
-    names = settings.get("paths") or list(specs)
+    names = list(servo.paths or specs)
     missing = [name for name in names if name not in specs]
     if missing:
         raise IkpipeError(f"{source}: sim.paths names {missing[0]!r}, which eval.trajectories.{robot.name} does "
                           f"not define; choose from {', '.join(specs)}")
     paths = [trajectories.build(robot, name, {**specs[name], "dt": servo.period}, source) for name in names]
-    link = {key: settings.get(key, value) for key, value in DEFAULT_LINK.items()}
-    given = {key: settings[key] for key in ("inertia", "gravity") if key in settings}
-    arm = build_arm(robot, urdf, link=link, timestep=servo.timestep_s, **given)
+    link = {"link_mass_kg": servo.link_mass_kg, "link_radius_m": servo.link_radius_m}
+    arm = build_arm(robot, urdf, link=link, timestep=servo.timestep_s, inertia=servo.inertia, gravity=servo.gravity)
     model = CModule(module_dir)
     with tempfile.TemporaryDirectory(prefix="ikpipe-sim-dls-") as tmp:
         dls_c.generate(robot, damping).write(Path(tmp))
@@ -78,7 +73,7 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
         model.close()
         reference.close()
     record = {"format": "ikpipe-sim", "robot": robot.name, "family": family, "length_unit": robot.length_unit,
-              "damping": damping, "servo": {key: getattr(servo, key) for key in SERVO_KEYS},
+              "damping": damping, "servo": servo.model_dump(include=set(ServoSettings.model_fields)),
               "gravity": bool(arm.model.opt.gravity.any()), "inertia": arm.inertia, "paths": results}
     with staged_outputs(out, whole=True, mark="simulation") as staging:
         (staging / "curves").mkdir()
