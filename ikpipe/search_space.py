@@ -89,7 +89,7 @@ def parse_space(doc, family: str, source: str = "space file") -> dict:
     if not isinstance(doc, dict) or not doc:
         raise IkpipeError(f"{source} must be a YAML mapping of {family} hyper-parameters to dimensions, "
                           "e.g. spread: {kind: loguniform, low: 0.05, high: 0.5}")
-    known = get_family(family)().hyper
+    known = get_family(family).Hyper.model_fields
     unknown = sorted(str(name) for name in doc if name not in known)
     if unknown:
         raise IkpipeError(f"{source}: {family} has no hyper-parameter {', '.join(unknown)}; "

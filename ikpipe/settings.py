@@ -56,14 +56,14 @@ def error_text(exc: ValidationError, cls: type[Section], where: str, source: str
     # a number field reports its integer and its float member: say what the float one says
     error = next((e for e in errors if e["loc"][-1:] != ("int",)), errors[0])
     loc = tuple(part for part in error["loc"] if part not in NUMBER_MEMBERS)
-    key = ".".join([where, *(str(part) for part in loc)])
+    key = ".".join([*([where] if where else []), *(str(part) for part in loc)])
     what = error["msg"].removeprefix("Value error, ")
     if error["type"] == "extra_forbidden":
         what = f"unknown key; the keys are {', '.join(_section_at(cls, loc[:-1]).model_fields)}"
     elif error["type"] == "model_type":
         what = "must be a mapping"
     shown = error["type"] != "missing" and not isinstance(error["input"], dict)
-    return f"{source}: {key}: {what}" + (f", got {error['input']!r}" if shown else "")
+    return f"{source}: {key + ': ' if key else ''}{what}" + (f", got {error['input']!r}" if shown else "")
 
 
 def _section_at(cls: type[Section], loc: tuple) -> type[Section]:

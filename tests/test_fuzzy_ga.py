@@ -66,7 +66,7 @@ def test_mf_bits_widen_the_mf_count_gene_and_round_trip(tmp_path):
         get_family("fuzzy_ga")(mf_bits=4).fit(np.zeros((10, 6)), np.zeros((10, 6)))
     with pytest.raises(IkpipeError, match="least-squares consequents for 6 inputs with up to 9 MFs need up to 234 GiB"):
         get_family("fuzzy_ga")(consequents="least_squares").fit(np.zeros((10, 6)), np.zeros((10, 6)))
-    with pytest.raises(IkpipeError, match="mf_bits must be an integer 1..6"):
+    with pytest.raises(IkpipeError, match=r"fuzzy_ga: mf_bits: must be an integer 1\.\.6 .* or auto, got"):
         get_family("fuzzy_ga")(mf_bits=0).check_hyper()
 
 
@@ -333,12 +333,12 @@ def test_shared_partition_is_one_partition_with_per_element_least_squares_tables
 
 
 @pytest.mark.parametrize("hyper,message", [
-    ({"smoothing": -1.0}, "smoothing must be a finite number >= 0"),
-    ({"smoothing": float("nan")}, "smoothing must be a finite number >= 0"),
-    ({"smoothing": True}, "smoothing must be a finite number >= 0"),
-    ({"smoothing": "1e-3"}, "write 1.0e-3"),
+    ({"smoothing": -1.0}, r"fuzzy_ga: smoothing: Input should be greater than or equal to 0, got -1\.0"),
+    ({"smoothing": float("nan")}, r"fuzzy_ga: smoothing: Input should be .*, got nan"),
+    ({"smoothing": True}, r"fuzzy_ga: smoothing: Input should be a valid number, got True"),
+    ({"smoothing": "1e-3"}, r"fuzzy_ga: smoothing: Input should be a valid number, got '1e-3'"),
     ({"smoothing": 1e-3, "consequents": "characteristic"}, "smoothing applies to least-squares"),
-    ({"shared_partition": "yes"}, "shared_partition must be true or false"),
+    ({"shared_partition": "yes"}, r"fuzzy_ga: shared_partition: Input should be a valid boolean, got 'yes'"),
     ({"shared_partition": True, "consequents": "characteristic"}, "shared_partition needs consequents: least_squares"),
 ])
 def test_bad_smoothing_and_shared_partition_are_refused(hyper, message):
@@ -370,7 +370,7 @@ def test_auto_mf_bits_are_stored_resolved_in_the_model():
     model = get_family("fuzzy_ga")(mf_bits="auto", consequents="least_squares", population=4, parents=2,
                                    generations=2, workers=1).fit(q, y)
     assert [int(sub["mf_bits"]) for sub in model.submodels_] == [4]
-    with pytest.raises(IkpipeError, match="mf_bits must be an integer 1..6 .* or auto"):
+    with pytest.raises(IkpipeError, match=r"fuzzy_ga: mf_bits: must be an integer 1\.\.6 .* or auto, got 'many'"):
         get_family("fuzzy_ga")(mf_bits="many").check_hyper()
 
 

@@ -30,7 +30,7 @@ def ikpipe(*args):
 
 
 def quick(family: str) -> list[str]:
-    declared = FAMILIES[family].hyper_defaults
+    declared = FAMILIES[family].Hyper.model_fields
     return [a for key, value in QUICK.items() if key in declared for a in ("--set", f"{key}={value}")]
 
 

@@ -241,3 +241,21 @@ def test_each_run_has_a_one_line_description_and_the_experiment_opens_on_model_t
     assert "test MSE" in mlp and " us per step" in mlp
     assert dls.startswith("titan2 exact DLS reference (the yardstick") and "x the DLS" not in dls
     assert re.search(r"damping \d[\d.e-]* inch", dls)
+
+
+def test_trial_runs_left_running_end_with_their_reason_as_the_note_unless_they_left_one(uri):
+    client = MlflowClient(uri)
+    experiment = client.create_experiment("close-trials")
+    parent = client.create_run(experiment).info.run_id
+    described, silent, lost = (client.create_run(experiment, tags={"mlflow.parentRunId": parent}).info.run_id
+                               for _ in range(3))
+    client.set_tag(described, "mlflow.note.content", "stopped early by Tune's scheduler (ASHA) after 3 epoch(s)")
+    outcomes = {described: ("FINISHED", "stopped early by ASHA after 3 epoch(s)"),
+                silent: ("FINISHED", "stopped early by ASHA after 5 epoch(s)")}
+    ended = mlflow_runs.close_trial_runs(uri, parent, outcomes)
+    assert sorted(ended) == sorted([described, silent, lost])
+    runs = {run_id: client.get_run(run_id) for run_id in ended}
+    assert runs[described].data.tags["mlflow.note.content"].startswith("stopped early by Tune's scheduler")
+    assert runs[silent].data.tags["mlflow.note.content"] == "stopped early by ASHA after 5 epoch(s)"
+    assert runs[lost].data.tags["mlflow.note.content"] == "its trial ended without a result (worker lost)"
+    assert [runs[r].info.status for r in (described, silent, lost)] == ["FINISHED", "FINISHED", "FAILED"]

@@ -293,19 +293,19 @@ def test_titan_appendix_e_architecture_has_10260_weights_and_450_biases():
     assert sum(b.size for net in model.networks_ for b in net["biases"]) == 450
 
 
-HIDDEN = r"mlp: hidden must be a non-empty list of positive layer sizes \(or one such list per output group\)"
+HIDDEN = r"mlp: hidden: must be a non-empty list of positive layer sizes \(or one such list per output group\)"
 
 
 @pytest.mark.parametrize("hyper, message", [
     ({"hidden": []}, HIDDEN + r", got \[\]"), ({"hidden": [10, 0]}, HIDDEN + r", got \[10, 0\]"),
-    ({"hidden": "30"}, HIDDEN + ", got '30'"), ({"epochs": 0}, "mlp: epochs must be an integer >= 1, got 0"),
+    ({"hidden": "30"}, HIDDEN + ", got '30'"), ({"epochs": 0}, "mlp: epochs: Input should be greater than or equal to 1, got 0"),
     ({"hidden": [[3], [3]]}, "mlp: hidden gives 2 layer lists but there are 1 output groups"),
     ({"hidden": [[3], []]}, HIDDEN + r", got \[\[3\], \[\]\]"),
-    ({"trainer": "sgd"}, "mlp: trainer must be one of lm, br, adam, got 'sgd'"),
-    ({"mu": -1.0}, r"mlp: mu must be a positive number, got -1\.0"), ({"mu_inc": 0.5}, "mlp: need mu_dec < 1 < mu_inc"),
-    ({"loss": "mae"}, "mlp: loss must be one of mse, dls_cost, got 'mae'"),
+    ({"trainer": "sgd"}, "mlp: trainer: Input should be 'lm', 'br' or 'adam', got 'sgd'"),
+    ({"mu": -1.0}, r"mlp: mu: Input should be greater than 0, got -1\.0"), ({"mu_inc": 0.5}, "mlp: need mu_dec < 1 < mu_inc"),
+    ({"loss": "mae"}, "mlp: loss: Input should be 'mse' or 'dls_cost', got 'mae'"),
     ({"loss": "dls_cost", "trainer": "adam"}, "mlp: loss dls_cost needs trainer lm or br"),
-    ({"workers": 0}, "mlp: workers must be an integer >= 1, got 0")])
+    ({"workers": 0}, "mlp: workers: Input should be greater than or equal to 1, got 0")])
 def test_invalid_hyper_parameters_raise(planar_data, hyper, message):
     robot, q, y = planar_data
     with pytest.raises(IkpipeError, match=message):

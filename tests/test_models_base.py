@@ -10,6 +10,7 @@ from ikpipe.errors import IkpipeError
 from ikpipe.kinematics import Robot, load_robot
 from ikpipe.models import FAMILIES, get_family, load_model
 from ikpipe.models.base import Model
+from ikpipe.models.hyper import Hyper
 from ikpipe.models.preprocessing import (check_base_rotation, check_groups, dls_cost_metric, group_output_map,
                                          groups_from_columns, mapminmax, mapminmax_reverse, minmax_range,
                                          output_groups, self_motion_penalty, task_rotation)
@@ -19,7 +20,9 @@ class Affine(Model):
     """Least-squares affine map on normalised arrays: a minimal family (not registered)."""
 
     family = "affine_test"
-    hyper_defaults = {"ridge": 0.0}
+
+    class Hyper(Hyper):
+        ridge: float = 0.0
 
     def _fit_core(self, x, y, *, val, callback, seed, group):
         xa = np.c_[x, np.ones(len(x))]
@@ -101,7 +104,7 @@ def test_fit_rejects_bad_groups_and_unknown_hyper_parameters():
     q, y = labels(robot, 30)
     with pytest.raises(IkpipeError, match="exactly once"):
         Affine(groups=[[0, 1, 2], [2, 3, 4, 5]]).fit(q, y, robot=robot)
-    with pytest.raises(IkpipeError, match="unknown hyper-parameter"):
+    with pytest.raises(IkpipeError, match=r"^affine_test: hiden: unknown key; the keys are features, .*, ridge, got \[3\]$"):
         Affine(hiden=[3])
     with pytest.raises(IkpipeError, match="features"):
         Affine(features="quaternions").fit(q, y, robot=robot)

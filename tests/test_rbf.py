@@ -165,7 +165,7 @@ def test_median_spread_metric_ignores_a_few_huge_validation_labels(family):
     info = model.fit_info_[0]
     table = {row["spread"]: row["val_median_abs"] for row in info["spread_search"]}
     assert info["spread"] == 0.25 and table[0.25] < 1e-9 < min(v for s, v in table.items() if s != 0.25)
-    with pytest.raises(IkpipeError, match="spread_metric must be one of mse, median_abs"):
+    with pytest.raises(IkpipeError, match=r"spread_metric: Input should be 'mse' or 'median_abs', got 'max'"):
         get_family(family)(spread_metric="max").check_hyper()
 
 
@@ -253,5 +253,5 @@ def test_spread_unit_spacing_counts_spreads_in_the_inputs_nearest_neighbour_dist
     assert [row["spread"] for row in searched.fit_info_[0]["spread_search"]] == pytest.approx([0.1, 0.15])
     with pytest.raises(IkpipeError, match="most training inputs repeat"):
         get_family(family)(spread_unit="spacing").fit(np.repeat(q[:3], 4, axis=0), np.repeat(y[:3], 4, axis=0))
-    with pytest.raises(IkpipeError, match="spread_unit must be one of input, spacing"):
+    with pytest.raises(IkpipeError, match=r"spread_unit: Input should be 'input' or 'spacing', got 'metres'"):
         get_family(family)(spread_unit="metres").check_hyper()

@@ -240,7 +240,7 @@ def train_only(tmp_path_factory, store):
 
 @pytest.mark.parametrize("family", sorted(FAMILIES))
 def test_every_family_trains_on_a_dataset_without_val_and_test(family, train_only, tmp_path):
-    declared = FAMILIES[family].hyper_defaults
+    declared = FAMILIES[family].Hyper.model_fields
     extra = [a for key, value in QUICK.items() if key in declared for a in ("--set", f"{key}={value}")]
     if "spread_search" in declared:
         extra += ["--set", "spread_search=true"]
@@ -683,23 +683,25 @@ def test_a_dataset_of_a_newer_format_version_is_refused_with_upgrade_ikpipe(comm
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new.h5"] and run_statuses(store) == before
 
 
-@pytest.mark.parametrize("family, setting", [("anfis", "step_increase=.inf"), ("anfis", "ridge=.nan")])
+@pytest.mark.parametrize("family, setting", [("anfis", "step_increase=.inf"), ("anfis", "ridge=.nan"),
+                                             ("mlp", "goal=.inf"), ("rbf", "regularization=.nan")])
 def test_a_non_finite_hyper_parameter_is_refused_naming_it(family, setting, made, tmp_path, store):
     before = run_statuses(store)
     result = ikpipe("train", "planar3r", family, "--data", made / "planar.h5", "--out", tmp_path / "out",
                     "--set", setting)
     key = setting.split("=")[0]
-    assert_refused(result, 2, f"{family}: hyper-parameter {key} is", "give a finite number")
+    assert_refused(result, 2, f"{family}: {key}: Input should be", f"got {setting.split('=')[1].lstrip('.')}")
     assert not (tmp_path / "out").exists() and run_statuses(store) == before
 
 
 @pytest.mark.parametrize("setting, needle", [
-    ("step_size=.inf", "step_size must be in (0, 2] (a step in the normalised input range [-1, 1]), got inf"),
-    ("step_size=1e308", "step_size must be in (0, 2] (a step in the normalised input range [-1, 1]), got 1e+308"),
-    ("step_size=true", "step_size must be a number, got True"),
-    ("fcm_exponent=true", "fcm_exponent must be a number, got True"),
-    ("step_decrease=1.5", "step_decrease must be in (0, 1] and step_increase >= 1, got 1.5 and 1.1"),
-    ("step_increase=0.5", "step_decrease must be in (0, 1] and step_increase >= 1, got 0.9 and 0.5"),
+    ("step_size=.inf", "step_size: Input should be less than or equal to 2, got inf"),
+    ("step_size=1e308", "step_size: Input should be less than or equal to 2, got 1e+308"),
+    ("step_size=true", "step_size: Input should be a valid number, got True"),
+    ("fcm_exponent=true", "fcm_exponent: Input should be a valid number, got True"),
+    ("fcm_exponent=1", "fcm_exponent: Input should be greater than 1, got 1"),
+    ("step_decrease=1.5", "step_decrease: Input should be less than or equal to 1, got 1.5"),
+    ("step_increase=0.5", "step_increase: Input should be greater than or equal to 1, got 0.5"),
 ])
 def test_anfis_step_settings_outside_their_range_are_refused_before_any_run(setting, needle, made, tmp_path, store):
     # a step of 1e308 moved the premise out of every input (a 100 s fit of NaN warnings); true was taken as 1
@@ -731,7 +733,7 @@ def test_every_familys_arrays_are_checked_on_load_naming_the_damaged_one(family,
     from ikpipe.fitting import split_arrays
 
     robot = load_robot("planar3r")
-    declared = FAMILIES[family].hyper_defaults
+    declared = FAMILIES[family].Hyper.model_fields
     hyper = {key: json.loads(value) for key, value in QUICK.items() if key in declared}
     model = FAMILIES[family](**hyper).fit(*split_arrays(made / "planar.h5", robot)["train"], robot=robot)
     model.save(tmp_path / "model")

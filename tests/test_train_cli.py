@@ -124,13 +124,13 @@ def test_titan_groups_train_one_network_per_column_group(datasets, tmp_path, mon
 def test_every_registered_family_trains_and_receives_its_hyper_parameters(family, datasets, tmp_path, monkeypatch,
                                                                          shared_store):
     monkeypatch.setenv("MLFLOW_TRACKING_URI", shared_store)
-    declared = FAMILIES[family].hyper_defaults
+    declared = FAMILIES[family].Hyper.model_fields
     extra = [a for key, value in QUICK.items() if key in declared for a in ("--set", f"{key}={value}")]
     result = ikpipe("train", "planar3r", family, "--data", datasets / "planar3r.h5", "--out", tmp_path / "o",
                     "--set", "seed=7", *extra)
     assert result.exit_code == 0, result.output
     model = load_model(tmp_path / "o" / "model")
-    assert model.family == family and model.hyper["seed"] == 7
+    assert model.family == family and model.hyper.seed == 7
     assert np.isfinite(json.loads((tmp_path / "o" / "train_metrics.json").read_text())["test_mse"])
 
 

@@ -77,7 +77,8 @@ def close_trial_runs(uri: str, parent_id: str, outcomes: dict[str, tuple[str, st
     """End the child runs of sweep run ``parent_id`` left RUNNING: a trial stopped early by the
     scheduler (its worker stopped inside the fit), lost with its worker, or stopped by an interrupt of
     the sweep. ``outcomes`` maps a run id to (status, reason) as the sweep saw the trial; a run not in
-    it ends with ``lost`` (status, reason). Returns the run ids ended here."""
+    it ends with ``lost`` (status, reason); the reason is also the run's description (its
+``mlflow.note.content``) where the trial left none. Returns the run ids ended here."""
     client = store_client(uri)
     run = client.get_run(parent_id)
     found = client.search_runs([run.info.experiment_id], max_results=10_000, filter_string=(
@@ -85,5 +86,8 @@ def close_trial_runs(uri: str, parent_id: str, outcomes: dict[str, tuple[str, st
     for child in found:
         status, reason = outcomes.get(child.info.run_id, lost)
         client.set_tag(child.info.run_id, "ikpipe.ended", reason or status.lower())
+        if reason and "mlflow.note.content" not in child.data.tags:
+            # a trial its worker did not live to describe (stopped by Tune before its own note) says why here
+            client.set_tag(child.info.run_id, "mlflow.note.content", reason)
         client.set_terminated(child.info.run_id, status=status)
     return [child.info.run_id for child in found]

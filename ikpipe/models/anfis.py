@@ -37,15 +37,19 @@ Systems are independent, so with ``workers > 1`` they train in parallel processe
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 
+from pydantic import BeforeValidator, Field, field_validator
+
 from ..errors import IkpipeError
+from ..settings import NonNegative
 from .base import Model, register_family
 from .anfis_system import (ClusterPremise, GridPremise, cluster_log_weights, cluster_premise, genfis1_trimf,
                            lse_consequents, rule_outputs, softmax_rows, system_predict)
 from .fuzzy_numerics import ordered_sum
+from .hyper import Hyper, PositiveInt, frozen
 from .parallel import run_jobs
 
 
@@ -141,6 +145,31 @@ def train_systems(jobs: list[dict], workers: int, callback: Callable[[int, dict]
 
 # -- the model family ----------------------------------------------------------------------------------
 
+class AnfisHyper(Hyper):
+    """ANFIS' hyper-parameters (:class:`Anfis`): ``step_size`` is a step in the normalised input range
+    [−1, 1] (a first step longer than 2 leaves it); ``fcm_exponent`` is fuzzy c-means' m."""
+
+    partition: Literal["grid", "cluster"] = "grid"
+    n_mfs: Annotated[Any, BeforeValidator(frozen)] = 9
+    n_rules: PositiveInt = 30
+    fcm_exponent: Annotated[int | float, Field(gt=1, allow_inf_nan=False)] = 2.0
+    epochs: PositiveInt = 30
+    step_size: Annotated[int | float, Field(gt=0, le=2)] = 0.01
+    step_decrease: Annotated[int | float, Field(gt=0, le=1)] = 0.9
+    step_increase: Annotated[int | float, Field(ge=1, allow_inf_nan=False)] = 1.1
+    ridge: NonNegative = 1e-12
+    workers: PositiveInt = 2
+    max_rules: PositiveInt = 20000
+
+    @field_validator("n_mfs")
+    @classmethod
+    def _mf_counts(cls, n_mfs):
+        counts = n_mfs if isinstance(n_mfs, tuple) else (n_mfs,)
+        if not counts or any(isinstance(m, bool) or not isinstance(m, int) or m < 2 for m in counts):
+            raise ValueError("must be an integer >= 2 or a list of them")
+        return n_mfs
+
+
 @register_family
 class Anfis(Model):
     """ANFIS family: one first-order Sugeno system per J† element (thesis §5.2.1, Table 6-1).
@@ -152,47 +181,10 @@ class Anfis(Model):
     """
 
     family = "anfis"
-    hyper_defaults = {
-        "partition": "grid",
-        "n_mfs": 9,
-        "n_rules": 30,
-        "fcm_exponent": 2.0,
-        "epochs": 30,
-        "step_size": 0.01,
-        "step_decrease": 0.9,
-        "step_increase": 1.1,
-        "ridge": 1e-12,
-        "workers": 2,
-        "max_rules": 20000,
-    }
-
-    def _check_family_hyper(self) -> None:
-        h = self.hyper
-        if h["partition"] not in ("grid", "cluster"):
-            raise IkpipeError(f"anfis: partition must be grid or cluster, got {h['partition']!r}")
-        for key in ("epochs", "n_rules", "workers", "max_rules"):
-            if isinstance(h[key], bool) or not isinstance(h[key], int) or h[key] < 1:
-                raise IkpipeError(f"anfis: {key} must be a positive integer, got {h[key]!r}")
-        n_mfs = h["n_mfs"] if isinstance(h["n_mfs"], list) else [h["n_mfs"]]
-        if not n_mfs or any(isinstance(m, bool) or not isinstance(m, int) or m < 2 for m in n_mfs):
-            raise IkpipeError(f"anfis: n_mfs must be an integer >= 2 or a list of them, got {h['n_mfs']!r}")
-        for key in ("step_size", "step_decrease", "step_increase", "fcm_exponent", "ridge"):
-            if isinstance(h[key], bool) or not isinstance(h[key], (int, float)):
-                raise IkpipeError(f"anfis: {key} must be a number, got {h[key]!r}")
-        # the premise lives in the normalised input range [-1, 1]: a longer first step leaves it
-        if not 0 < h["step_size"] <= 2:
-            raise IkpipeError(f"anfis: step_size must be in (0, 2] (a step in the normalised input range "
-                              f"[-1, 1]), got {h['step_size']!r}")
-        if not 0 < h["step_decrease"] <= 1 or not h["step_increase"] >= 1:
-            raise IkpipeError(f"anfis: step_decrease must be in (0, 1] and step_increase >= 1, got "
-                              f"{h['step_decrease']!r} and {h['step_increase']!r}")
-        if not h["fcm_exponent"] > 1:
-            raise IkpipeError("anfis: fcm_exponent must be > 1 (fuzzy c-means exponent m)")
-        if h["ridge"] < 0:
-            raise IkpipeError(f"anfis: ridge must be a non-negative number, got {h['ridge']!r}")
+    Hyper = AnfisHyper
 
     def _n_mfs(self, n_in: int) -> list[int]:
-        m = self.hyper["n_mfs"]
+        m = self.hyper.n_mfs
         if isinstance(m, int):
             return [m] * n_in
         if len(m) != n_in:
@@ -204,23 +196,23 @@ class Anfis(Model):
         h = self.hyper
         n_in = x.shape[1]
         n_mfs = self._n_mfs(n_in)
-        if h["partition"] == "grid" and math.prod(n_mfs) > h["max_rules"]:
+        if h.partition == "grid" and math.prod(n_mfs) > h.max_rules:
             raise IkpipeError(f"anfis: a grid of {'x'.join(map(str, n_mfs))} = {math.prod(n_mfs)} rules exceeds "
-                              f"max_rules {h['max_rules']}; use partition: cluster with n_rules, or fewer n_mfs")
+                              f"max_rules {h.max_rules}; use partition: cluster with n_rules, or fewer n_mfs")
         jobs = [{"x": x, "y": y[:, k], "val": None if val is None else (val[0], val[1][:, k]),
-                 "partition": h["partition"], "n_mfs": n_mfs, "n_rules": h["n_rules"],
-                 "fcm_exponent": float(h["fcm_exponent"]), "seed": seed, "epochs": h["epochs"],
-                 "step_size": float(h["step_size"]), "step_decrease": float(h["step_decrease"]),
-                 "step_increase": float(h["step_increase"]), "ridge": float(h["ridge"])}
+                 "partition": h.partition, "n_mfs": n_mfs, "n_rules": h.n_rules,
+                 "fcm_exponent": float(h.fcm_exponent), "seed": seed, "epochs": h.epochs,
+                 "step_size": float(h.step_size), "step_decrease": float(h.step_decrease),
+                 "step_increase": float(h.step_increase), "ridge": float(h.ridge)}
                 for k in range(y.shape[1])]
-        results = train_systems(jobs, h["workers"], callback)
-        state = {"partition": h["partition"], "consequents": np.stack([r[1] for r in results])}
-        if h["partition"] == "grid":
+        results = train_systems(jobs, h.workers, callback)
+        state = {"partition": h.partition, "consequents": np.stack([r[1] for r in results])}
+        if h.partition == "grid":
             state.update(premise=np.stack([r[0].params for r in results]), n_mfs=n_mfs)
         else:
             state.update(centres=np.stack([r[0].centres for r in results]),
                          sigmas=np.stack([r[0].sigmas for r in results]))
-        return state, {"epochs": h["epochs"], "systems": [r[2] for r in results]}
+        return state, {"epochs": h.epochs, "systems": [r[2] for r in results]}
 
     @staticmethod
     def premises(state: dict) -> list:
@@ -236,7 +228,7 @@ class Anfis(Model):
             return {**shapes, "premise": (n_out, n_in, max(n_mfs, default=0), 3),
                     "consequents": (n_out, math.prod(n_mfs), n_in + 1)}
         centres = np.shape(state["centres"])
-        rules = centres[1] if len(centres) == 3 else int(self.hyper["n_rules"])
+        rules = centres[1] if len(centres) == 3 else int(self.hyper.n_rules)
         return {**shapes, "centres": (n_out, rules, n_in), "sigmas": (n_out, rules, n_in),
                 "consequents": (n_out, rules, n_in + 1)}
 

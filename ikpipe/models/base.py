@@ -16,10 +16,10 @@ family's own regression, composing
   dataset hash.
 
 A family subclasses :class:`Model`, decorates itself with :func:`register_family`,
-declares ``family`` and ``hyper_defaults``, and implements three hooks on
-normalised arrays (a fourth is optional)::
+declares ``family`` and its ``Hyper`` (a :class:`.hyper.Hyper` subclass: the family's
+hyper-parameters, typed and validated when the model is made), and implements two hooks on
+normalised arrays (a third is optional)::
 
-    _check_family_hyper(self) -> None                       # raise IkpipeError on bad values
     _fit_core(self, x, y, *, val, callback, seed, group) -> (state: dict, info: dict)
     _predict_core(self, prepared, x) -> y
     _prepare_group(self, state) -> prepared                  # default: the state itself
@@ -36,7 +36,7 @@ from __future__ import annotations
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Callable, ClassVar
+from typing import Callable, ClassVar
 
 import numpy as np
 
@@ -45,20 +45,12 @@ from ..errors import IkpipeError
 from ..fileio import ensure_writable_dir
 from ..kinematics import Robot, joint_batch
 from ..region import Region, full_region
+from .hyper import Hyper, make_hyper
 from .parallel import run_jobs
 from .persistence import jsonable, join_groups, read_arrays, read_model_json, split_groups, write_model_folder
-from .preprocessing import (FEATURES, apply_base_rotation, check_base_rotation, dls_cost_metric,
+from .preprocessing import (apply_base_rotation, check_base_rotation, dls_cost_metric,
                             group_output_map, input_features, mapminmax, mapminmax_reverse, output_groups,
                             regressor_joints, remove_base_rotation, scaling_range, self_motion_penalty)
-
-COMMON_DEFAULTS: dict[str, Any] = {
-    "features": "angles",      # "angles" (thesis §6.2.1), "sincos", or "jacobian" (Figure 5-4)
-    "base_rotation": False,    # learn on q2..qn and apply the exact base-joint rotation
-    "groups": None,            # list of lists of flattened J† element indices (0-based)
-    "group_columns": None,     # or: list of lists of 1-based J† column numbers (Figure 6-17)
-    "drop_invariant_inputs": True,   # leave out joints J† does not depend on (kinematics.invariant_joints)
-    "seed": 0,
-}
 
 INPUT_PROBES = 16
 """Configurations :meth:`Model.input_count` tests the joints' invariance at."""
@@ -81,8 +73,9 @@ class Model:
     """Base of every family: ``fit``, ``predict`` (q ``(N, dof)`` → flattened J† ``(N, dof*task)``),
     ``region_status``, ``save``/``load``; a family supplies only its regressor.
 
-    ``__init__(**hyper)`` only stores; :meth:`check_hyper` validates (``fit`` calls
-    it, and the CLI calls it before creating an MLflow run). Fitted attributes end
+    ``__init__(**hyper)`` validates the hyper-parameters into ``self.hyper`` (the family's
+    :attr:`Hyper`, frozen); :meth:`check_hyper` checks them against a robot (``fit`` calls it, and
+    the CLI calls it before creating an MLflow run). Fitted attributes end
     in ``_``: ``robot_name_ dof_ task_dim_ task_ revolute_ features_ base_rotation_
     base_rotation_sign_`` (s = ±1: joint 1 turns about (0, 0, s) of the base frame; 1 without
     base_rotation) ``invariant_joints_ input_joints_ groups_ dataset_hash_ submodels_ fit_info_ robot_``
@@ -93,7 +86,7 @@ class Model:
     """
 
     family: ClassVar[str] = ""
-    hyper_defaults: ClassVar[dict[str, Any]] = {}
+    Hyper: ClassVar[type[Hyper]] = Hyper
     normalise_inputs: ClassVar[bool] = True    # False: stored range (−1, 1) makes mapminmax the identity
     normalise_outputs: ClassVar[bool] = True
     # one sample has no input range to normalise and cannot show which joints J† depends on (the
@@ -102,15 +95,10 @@ class Model:
     memory_advice: ClassVar[str] = ""
     """What to change when a fit would not fit in memory (families whose :meth:`fit_memory_bytes` is > 0)."""
     parallel_groups: ClassVar[bool] = False
-    """Whether the output groups are fitted side by side in ``hyper["workers"]`` processes (:meth:`_fit_groups`)."""
+    """Whether the output groups are fitted side by side in ``hyper.workers`` processes (:meth:`_fit_groups`)."""
 
     def __init__(self, **hyper):
-        known = {**COMMON_DEFAULTS, **self.hyper_defaults}
-        unknown = sorted(set(hyper) - set(known))
-        if unknown:
-            raise IkpipeError(f"{self.family}: unknown hyper-parameter(s) {', '.join(unknown)}; "
-                              f"known: {', '.join(sorted(known))}")
-        self.hyper = {**known, **hyper}
+        self.hyper = make_hyper(self.Hyper, self.family, hyper)
 
     def fit_memory_bytes(self, robot, n_train: int) -> int:
         """A lower bound of the bytes fitting on ``n_train`` samples for ``robot`` allocates at once, for
@@ -121,10 +109,10 @@ class Model:
         """How many regressor inputs a fit for ``robot`` gets, before any data are read: the features of the
         input joints, invariant joints found at :data:`INPUT_PROBES` configurations drawn within the limits."""
         h = self.hyper
-        q = np.random.default_rng(int(h["seed"])).uniform(robot.lower, robot.upper, (INPUT_PROBES, robot.dof))
-        _, joints = regressor_joints(robot, q, features=h["features"], base_rotation=h["base_rotation"],
-                                     drop_invariant=h["drop_invariant_inputs"], seed=int(h["seed"]))
-        return input_features(q[:1], h["features"], joints, [j.revolute for j in robot.joints], robot).shape[1]
+        q = np.random.default_rng(h.seed).uniform(robot.lower, robot.upper, (INPUT_PROBES, robot.dof))
+        _, joints = regressor_joints(robot, q, features=h.features, base_rotation=h.base_rotation,
+                                     drop_invariant=h.drop_invariant_inputs, seed=h.seed)
+        return input_features(q[:1], h.features, joints, [j.revolute for j in robot.joints], robot).shape[1]
 
     def without_validation(self) -> str | None:
         """Prepare a fit without a validation split (no early stopping); returns what else that turns
@@ -133,36 +121,14 @@ class Model:
 
     # -- validation ------------------------------------------------------------------------------
     def check_hyper(self, dof: int | None = None, task_dim: int | None = None, robot=None) -> None:
-        """Raise IkpipeError on invalid hyper-parameters (groups checked when sizes are given;
-        with ``robot`` also whether base_rotation applies to it)."""
-        h = self.hyper
+        """Raise IkpipeError where the hyper-parameters (valid in themselves: :attr:`Hyper`) do not fit the
+        J† of ``dof`` joints and ``task_dim`` rows, or ``robot`` (its sizes; whether base_rotation applies)."""
         if robot is not None:
             dof, task_dim = robot.dof, robot.task_dim
-            if h["base_rotation"] is True:
+            if self.hyper.base_rotation:
                 check_base_rotation(tuple(robot.task), robot.joints[0].revolute, robot.base[:3, 2])
-        if h["features"] not in FEATURES:
-            raise IkpipeError(f"features must be one of {', '.join(FEATURES)}, got {h['features']!r}")
-        if h["features"] == "jacobian" and h["base_rotation"] is True:
-            raise IkpipeError("base_rotation applies to joint-value features; with features: jacobian "
-                              "set base_rotation: false")
-        if not isinstance(h["base_rotation"], bool):
-            raise IkpipeError(f"base_rotation must be true or false, got {h['base_rotation']!r}")
-        if isinstance(h["seed"], bool) or not isinstance(h["seed"], (int, np.integer)) or h["seed"] < 0:
-            raise IkpipeError(f"seed must be a non-negative integer, got {h['seed']!r}")
-        if h["groups"] is not None and h["group_columns"] is not None:
-            raise IkpipeError("give either groups (element indices) or group_columns (J† columns), not both")
         if dof is not None and task_dim is not None:
             self.resolve_groups(dof, task_dim)
-        self._check_family_hyper()
-        # after the family's own checks (their messages say the allowed range): any number they do
-        # not bound, inf or nan would reach the numerics as warnings and a NaN model, never a message
-        infinite = [key for key in sorted(h) if not _finite(h[key])]
-        if infinite:
-            raise IkpipeError(f"{self.family}: hyper-parameter {infinite[0]} is {h[infinite[0]]!r}; "
-                              "give a finite number")
-
-    def _check_family_hyper(self) -> None:
-        """Family hook: raise IkpipeError on invalid family hyper-parameters."""
 
     def learns_dls_cost(self) -> bool:
         """Family hook: whether the fit weighs errors by the DLS cost
@@ -172,7 +138,7 @@ class Model:
 
     def resolve_groups(self, dof: int, task_dim: int) -> list[list[int]]:
         """Element groups from ``groups`` / ``group_columns`` (default: one group of all elements)."""
-        return output_groups(self.hyper["groups"], self.hyper["group_columns"], dof, task_dim)
+        return output_groups(self.hyper.groups, self.hyper.group_columns, dof, task_dim)
 
     # -- features ---------------------------------------------------------------------------------
     def input_features(self, q: np.ndarray) -> np.ndarray:
@@ -209,18 +175,18 @@ class Model:
         """
         q, y, task, revolute, name = self._checked_fit_data(q, y, robot, damping)
         dof = q.shape[1]
-        self.feature_robot_ = robot if self.hyper["features"] == "jacobian" else None
+        self.feature_robot_ = robot if self.hyper.features == "jacobian" else None
         self.robot_ = robot
         self.kinematics_hash_ = None if robot is None else robot.kinematics_hash
         self.region_ = None if robot is None else (region if region is not None else full_region(robot))
         self.robot_name_, self.dof_, self.task_dim_, self.task_ = name, dof, len(task), list(task)
         self.revolute_ = revolute
-        self.features_, self.base_rotation_ = self.hyper["features"], self.hyper["base_rotation"]
+        self.features_, self.base_rotation_ = self.hyper.features, self.hyper.base_rotation
         self.base_rotation_sign_ = (check_base_rotation(tuple(robot.task), robot.joints[0].revolute, robot.base[:3, 2])
                                     if self.base_rotation_ else 1)
         self.invariant_joints_, self.input_joints_ = regressor_joints(
             robot, q, features=self.features_, base_rotation=self.base_rotation_,
-            drop_invariant=self.hyper["drop_invariant_inputs"], seed=int(self.hyper["seed"]))
+            drop_invariant=self.hyper.drop_invariant_inputs, seed=self.hyper.seed)
         self.groups_ = self.resolve_groups(dof, len(task))
         self.dataset_hash_ = dataset_hash
         x, y = self.input_features(q), self._to_regressor_labels(q, y)
@@ -243,8 +209,8 @@ class Model:
                 scale = (y_max - y_min) / 2.0
                 extra["output_map"] = (group_output_map(metric, outputs, len(task), scale),
                                        None if val is None else group_output_map(metric_val, outputs, len(task), scale))
-            jobs.append({"family": self.family, "hyper": self.hyper, "x": xn, "y": mapminmax(yg, y_min, y_max),
-                         "val": vg, "seed": int(self.hyper["seed"]) + g, "group": g, "extra": extra})
+            jobs.append({"family": self.family, "hyper": self.hyper.as_dict(), "x": xn, "y": mapminmax(yg, y_min, y_max),
+                         "val": vg, "seed": self.hyper.seed + g, "group": g, "extra": extra})
             scaling.append({"x_min": x_min, "x_max": x_max, "y_min": y_min, "y_max": y_max, "outputs": list(outputs)})
         results = self._fit_groups(jobs, callback)
         self._set_groups([{**state, **scaled} for (state, _), scaled in zip(results, scaling)])
@@ -253,7 +219,7 @@ class Model:
 
     def _fit_groups(self, jobs: list[dict], callback: Callback | None) -> list[tuple[dict, dict]]:
         """``(state, info)`` of every group's job, in group order. A family with :attr:`parallel_groups`
-        fits several groups as :func:`.parallel.run_jobs` jobs in ``hyper["workers"]`` processes, each
+        fits several groups as :func:`.parallel.run_jobs` jobs in ``hyper.workers`` processes, each
         on one BLAS thread (its LM gains nothing from a second one), in the parent too when there is
         one worker, so that the model is the same for any number of workers."""
         def forward(k, step, metrics):
@@ -261,7 +227,7 @@ class Model:
                 _group_callback(callback, k)(step, metrics)
 
         if self.parallel_groups and len(jobs) > 1:
-            return run_jobs(fit_group_job, jobs, self.hyper["workers"], forward)
+            return run_jobs(fit_group_job, jobs, self.hyper.workers, forward)
         return [_fit_job(self, job, None if callback is None else _group_callback(callback, job["group"]))
                 for job in jobs]
 
@@ -290,11 +256,9 @@ class Model:
         if self.learns_dls_cost() and (robot is None or damping is None):
             raise IkpipeError(f"{self.family}: loss dls_cost needs the robot and the labels' damping λ; "
                               "pass robot= and damping=")
-        if self.hyper["base_rotation"] and robot is None:
+        if self.hyper.base_rotation and robot is None:
             raise IkpipeError("base_rotation needs the robot (its task rows); pass robot=")
-        if not isinstance(self.hyper["drop_invariant_inputs"], bool):
-            raise IkpipeError(f"drop_invariant_inputs must be true or false, got {self.hyper['drop_invariant_inputs']!r}")
-        if self.hyper["features"] == "jacobian" and robot is None:
+        if self.hyper.features == "jacobian" and robot is None:
             raise IkpipeError("features: jacobian needs the robot (its kinematics); pass robot=")
         return q, y, task, revolute, name
 
@@ -399,7 +363,7 @@ class Model:
         folder = ensure_writable_dir(Path(path))
         subs, arrays = split_groups(self.submodels_)
         doc = {
-            "hyper": jsonable(self.hyper), "robot": self.robot_name_, "dof": self.dof_,
+            "hyper": self.hyper.as_dict(), "robot": self.robot_name_, "dof": self.dof_,
             "task_dim": self.task_dim_, "task": self.task_, "revolute": self.revolute_,
             "features": self.features_, "base_rotation": self.base_rotation_,
             # only for joint 1 about −z: models of +z robots keep their bytes
@@ -465,17 +429,6 @@ def loss_metric(robot: Robot, q: np.ndarray, damping: float) -> np.ndarray:
     the self-motion penalty (:func:`~.preprocessing.self_motion_penalty`; none for dof ≤ task rows)."""
     jac = robot.jacobian(q)
     return dls_cost_metric(jac, damping) + self_motion_penalty(jac)
-
-
-def _finite(value) -> bool:
-    """Whether every number in ``value`` (a number, or lists and mappings of them) is finite."""
-    if isinstance(value, float):
-        return np.isfinite(value)
-    if isinstance(value, (list, tuple)):
-        return all(map(_finite, value))
-    if isinstance(value, dict):
-        return all(map(_finite, value.values()))
-    return True
 
 
 def fit_group_job(job: dict, report: Callable[[int, dict], None]) -> tuple[dict, dict]:

@@ -80,13 +80,17 @@ from __future__ import annotations
 import logging
 import math
 import time
-from typing import Callable
+from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 
+from pydantic import BeforeValidator, Field, field_validator, model_validator
+
 from ..errors import IkpipeError
+from ..settings import NonNegative
 from .base import Model, register_family
 from .fuzzy_system import build_system, fitness, infer, output_universe
+from .hyper import Hyper, PositiveInt, frozen
 from .parallel import run_jobs
 
 MF_BITS = 2                        # thesis: two bits per variable for the number of MFs
@@ -256,6 +260,42 @@ def resolve_mf_bits(mf_bits: int | str, n_in: int) -> int:
     return max(fitting, default=1)
 
 
+class FuzzyGAHyper(Hyper):
+    """The GA-tuned fuzzy family's hyper-parameters (:class:`FuzzyGA`): ``mf_bits`` 1..6 (3 to 2^(b+1) + 1
+    MFs per input) or ``auto``; ``smoothing`` and ``shared_partition`` apply to least-squares rule tables."""
+
+    generations: PositiveInt = 100
+    population: Annotated[int, Field(ge=2)] = 40
+    parents: PositiveInt = 20
+    mutation_probability: Annotated[int | float, Field(ge=0, le=1)] = 0.02
+    elitism: PositiveInt = 2
+    consequents: Literal["characteristic", "least_squares"] = "characteristic"
+    mf_bits: Annotated[Any, BeforeValidator(frozen)] = MF_BITS
+    smoothing: NonNegative = 0.0
+    shared_partition: bool = False
+    workers: PositiveInt = 2
+
+    @field_validator("mf_bits")
+    @classmethod
+    def _bits(cls, mf_bits):
+        if mf_bits != "auto" and (isinstance(mf_bits, bool) or not isinstance(mf_bits, int) or not 1 <= mf_bits <= 6):
+            raise ValueError("must be an integer 1..6 (3 to 2^(b+1) + 1 MFs) or auto")
+        return mf_bits
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.parents > self.population or self.elitism > self.population:
+            raise ValueError(f"need parents, elitism <= population (got population {self.population}, parents "
+                             f"{self.parents}, elitism {self.elitism})")
+        if self.smoothing > 0 and self.consequents != "least_squares":
+            raise ValueError("smoothing applies to least-squares rule tables; with consequents: characteristic "
+                             "set smoothing: 0")
+        if self.shared_partition and self.consequents != "least_squares":
+            raise ValueError("shared_partition needs consequents: least_squares (a characteristic rule base is "
+                             "designed for one J† element)")
+        return self
+
+
 @register_family
 class FuzzyGA(Model):
     """GA-designed fuzzy systems, one per J† element (thesis §5.2.2, §6.2.2, Table 6-2).
@@ -278,82 +318,40 @@ class FuzzyGA(Model):
 
     family = "fuzzy_ga"
     normalise_outputs = False      # eq. 5.5 is in J† units; the output universe is the element's range
-    hyper_defaults = {
-        "generations": 100,
-        "population": 40,
-        "parents": 20,
-        "mutation_probability": 0.02,
-        "elitism": 2,
-        "consequents": "characteristic",
-        "mf_bits": MF_BITS,
-        "smoothing": 0.0,
-        "shared_partition": False,
-        "workers": 2,
-    }
+    Hyper = FuzzyGAHyper
 
     memory_advice = "use a smaller population"
 
     def fit_memory_bytes(self, robot, n_train: int) -> int:
         """pygad's population and its copy of the initial one, int64 genes, for a system of the fit's inputs."""
         n_in = self.input_count(robot)
-        return 2 * 8 * int(self.hyper["population"]) * n_bits(n_in, resolve_mf_bits(self.hyper["mf_bits"], n_in))
-
-    def _check_family_hyper(self) -> None:
-        h = self.hyper
-        for key in ("generations", "population", "parents", "elitism", "workers"):
-            if isinstance(h[key], bool) or not isinstance(h[key], int) or h[key] < 1:
-                raise IkpipeError(f"fuzzy_ga: {key} must be a positive integer, got {h[key]!r}")
-        if h["population"] < 2 or not h["parents"] <= h["population"] or not h["elitism"] <= h["population"]:
-            raise IkpipeError(f"fuzzy_ga: need population >= 2 and parents, elitism <= population "
-                              f"(got population {h['population']}, parents {h['parents']}, elitism {h['elitism']})")
-        p = h["mutation_probability"]
-        if isinstance(p, bool) or not isinstance(p, (int, float)) or not 0 <= p <= 1:
-            raise IkpipeError(f"fuzzy_ga: mutation_probability must be in [0, 1], got {p!r}")
-        m = h["mf_bits"]
-        if m != "auto" and (isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= 6):
-            raise IkpipeError(f"fuzzy_ga: mf_bits must be an integer 1..6 (3 to 2^(b+1) + 1 MFs) or auto, "
-                              f"got {m!r}")
-        if h["consequents"] not in ("characteristic", "least_squares"):
-            raise IkpipeError(f"fuzzy_ga: consequents must be characteristic or least_squares, "
-                              f"got {h['consequents']!r}")
-        w = h["smoothing"]
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
-            hint = " (YAML reads 1e-3 as text: write 1.0e-3)" if isinstance(w, str) else ""
-            raise IkpipeError(f"fuzzy_ga: smoothing must be a finite number >= 0, got {w!r}{hint}")
-        if w > 0 and h["consequents"] != "least_squares":
-            raise IkpipeError("fuzzy_ga: smoothing applies to least-squares rule tables; with consequents: "
-                              "characteristic set smoothing: 0")
-        if not isinstance(h["shared_partition"], bool):
-            raise IkpipeError(f"fuzzy_ga: shared_partition must be true or false, got {h['shared_partition']!r}")
-        if h["shared_partition"] and h["consequents"] != "least_squares":
-            raise IkpipeError("fuzzy_ga: shared_partition needs consequents: least_squares (a characteristic "
-                              "rule base is designed for one J† element)")
+        return 2 * 8 * int(self.hyper.population) * n_bits(n_in, resolve_mf_bits(self.hyper.mf_bits, n_in))
 
     def _fit_core(self, x, y, *, val, callback, seed, group):
         from threadpoolctl import threadpool_limits
 
         h = self.hyper
-        mf_bits = resolve_mf_bits(h["mf_bits"], x.shape[1])
+        mf_bits = resolve_mf_bits(h.mf_bits, x.shape[1])
         most, d = mf_counts(mf_bits)[-1], x.shape[1]
         if most ** d > MAX_RULES:
             raise IkpipeError(f"fuzzy_ga: {d} inputs with up to {most} MFs each would need up to "
                               f"{most}^{d} rules (limit {MAX_RULES:,}); lower mf_bits, or use "
                               "base_rotation or fewer inputs")
         # band = stride of the first input, twice that with the second-difference penalty
-        banded = ((1 + (h["smoothing"] > 0)) * most ** (d - 1) + 1) * most ** d * 8
-        if h["consequents"] == "least_squares" and banded > LEAST_SQUARES_MAX_BYTES:
+        banded = ((1 + (h.smoothing > 0)) * most ** (d - 1) + 1) * most ** d * 8
+        if h.consequents == "least_squares" and banded > LEAST_SQUARES_MAX_BYTES:
             raise IkpipeError(f"fuzzy_ga: least-squares consequents for {d} inputs with up to {most} MFs "
                               f"need up to {banded / 2**30:,.0f} GiB; use consequents: characteristic, "
                               "lower mf_bits, or fewer inputs")
-        shared = h["shared_partition"]
+        shared = h.shared_partition
         # one design (GA run) per element, or one for the whole group sharing a partition
         designs = [list(range(y.shape[1]))] if shared else [[k] for k in range(y.shape[1])]
         # y[:, pick]: (N, m) for a shared partition, else (N,)
         picks = [cols if shared else cols[0] for cols in designs]
-        jobs = [{"x": x, "y": y[:, pick], "generations": h["generations"], "population": h["population"],
-                 "parents": h["parents"], "mutation_probability": float(h["mutation_probability"]),
-                 "elitism": h["elitism"], "consequents": h["consequents"], "seed": seed * 1000 + cols[0],
-                 "mf_bits": mf_bits, "smoothing": float(h["smoothing"])} for cols, pick in zip(designs, picks)]
+        jobs = [{"x": x, "y": y[:, pick], "generations": h.generations, "population": h.population,
+                 "parents": h.parents, "mutation_probability": float(h.mutation_probability),
+                 "elitism": h.elitism, "consequents": h.consequents, "seed": seed * 1000 + cols[0],
+                 "mf_bits": mf_bits, "smoothing": float(h.smoothing)} for cols, pick in zip(designs, picks)]
 
         def forward(k, generation, metrics):
             # keys s<k>.best_fitness etc.: one curve per system in MLflow (one per group if shared)
@@ -369,12 +367,12 @@ class FuzzyGA(Model):
         # unknowns, and on a 2-core machine shared with other work OpenBLAS' threads made the
         # titan2 GA 8x slower (935 s against 113 s); the GA runs are the parallelism
         with threadpool_limits(1):
-            runs = run_jobs(_evolve_job, jobs, h["workers"], forward)
+            runs = run_jobs(_evolve_job, jobs, h.workers, forward)
             for cols, pick, (bits, history, per_gen) in zip(designs, picks, runs):
                 target = y[:, pick]
                 universe = None if shared else output_universe(target)
                 c, table = build_system(decode(bits, x.shape[1], mf_bits), x, target, universe,
-                                        h["consequents"], float(h["smoothing"]))
+                                        h.consequents, float(h.smoothing))
                 fit, clock = {"best_fitness": history}, {"seconds_per_generation": per_gen}
                 if shared:
                     group_info, group_timing = {"shared_partition": True, **fit}, clock
@@ -395,7 +393,7 @@ class FuzzyGA(Model):
         state = {"chromosomes": np.stack(chromosomes), "universes": np.array(universes),
                  "centres": centres, "tables": tables, "mf_bits": mf_bits}
         self.fit_timing_.append({**group_timing, "systems": timing})
-        return state, {"epochs": h["generations"], **group_info, "systems": info}
+        return state, {"epochs": h.generations, **group_info, "systems": info}
 
     @staticmethod
     def systems(state: dict, n_in: int) -> list[tuple[list[np.ndarray], np.ndarray]]:

@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..settings import Positive
 from .base import register_family
-from .kernels import KernelModel, kernel_b, mse, row_blocks, sq_distances
+from .kernels import KernelHyper, KernelModel, kernel_b, mse, row_blocks, sq_distances
 
 TINY = np.finfo(np.float64).tiny
 
@@ -52,6 +53,12 @@ def grnn_predict(x: np.ndarray, centres: np.ndarray, targets: np.ndarray, b: flo
     return out, fallbacks
 
 
+class GRNNHyper(KernelHyper):
+    """The GRNN's hyper-parameters: the kernel families' (:class:`~.kernels.KernelHyper`), spread 0.2."""
+
+    spread: Positive = 0.2
+
+
 @register_family
 class GRNN(KernelModel):
     """Generalized regression network q ↦ J† (thesis §4.2.4, §6.3.2).
@@ -65,7 +72,7 @@ class GRNN(KernelModel):
     """
 
     family = "grnn"
-    hyper_defaults = {**KernelModel.kernel_defaults, "spread": 0.2}
+    Hyper = GRNNHyper
 
     def _fit_core(self, x, y, *, val, callback, seed, group):
         def fit(spread: float) -> dict:

@@ -31,8 +31,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
+from typing import Annotated, Literal
+
+from pydantic import Field
+
 from ..errors import IkpipeError
+from ..settings import Positive
 from .base import Model
+from .hyper import Hyper
 
 B_FACTOR = math.sqrt(math.log(2.0))
 """b·spread: radbas(b·spread) = 0.5 (MATLAB writes 0.8326)."""
@@ -137,68 +143,52 @@ SPREAD_METRICS = {"mse": mse, "median_abs": median_abs}
 
 # -- the shared base class ---------------------------------------------------------------------------
 
+class KernelHyper(Hyper):
+    """The Gaussian-kernel families' shared hyper-parameters: the ``spread`` (or, with ``spread_search``,
+    the ``spread_grid`` scored on the validation split by ``spread_metric``), in units of ``spread_unit``
+    (``input``, or ``spacing``: the inputs' median nearest-neighbour distance), and ``input_scaling``."""
+
+    spread: Positive = 1.0
+    spread_search: bool = False
+    spread_grid: Annotated[tuple[Positive, ...], Field(strict=False, min_length=1)] = DEFAULT_SPREAD_GRID
+    spread_metric: Literal[tuple(SPREAD_METRICS)] = "mse"
+    spread_unit: Literal[SPREAD_UNITS] = "input"
+    input_scaling: Literal[INPUT_SCALINGS] = "none"
+
+
 class KernelModel(Model):
     """Hyper-parameters and input scaling shared by the Gaussian-kernel families (rbf, grnn)."""
 
     normalise_outputs = False    # affine output maps commute with both output layers
-    kernel_defaults = {"spread": 1.0, "spread_search": False, "spread_grid": list(DEFAULT_SPREAD_GRID),
-                       "spread_metric": "mse", "spread_unit": "input", "input_scaling": "none"}
+    Hyper = KernelHyper
 
     @property
     def normalise_inputs(self) -> bool:
-        return self.hyper["input_scaling"] == "minmax"
-
-    def _check_family_hyper(self) -> None:
-        h = self.hyper
-        if h["input_scaling"] not in INPUT_SCALINGS:
-            raise IkpipeError(f"{self.family}: input_scaling must be one of {', '.join(INPUT_SCALINGS)}, "
-                              f"got {h['input_scaling']!r}")
-        check_positive(self.family, "spread", h["spread"])
-        if not isinstance(h["spread_search"], bool):
-            raise IkpipeError(f"{self.family}: spread_search must be true or false, got {h['spread_search']!r}")
-        if h["spread_unit"] not in SPREAD_UNITS:
-            raise IkpipeError(f"{self.family}: spread_unit must be one of {', '.join(SPREAD_UNITS)}, "
-                              f"got {h['spread_unit']!r}")
-        if h["spread_metric"] not in SPREAD_METRICS:
-            raise IkpipeError(f"{self.family}: spread_metric must be one of {', '.join(SPREAD_METRICS)}, "
-                              f"got {h['spread_metric']!r}")
-        grid = h["spread_grid"]
-        if not isinstance(grid, (list, tuple)) or not grid:
-            raise IkpipeError(f"{self.family}: spread_grid must be a non-empty list of positive spreads")
-        for s in grid:
-            check_positive(self.family, "spread_grid entry", s)
+        return self.hyper.input_scaling == "minmax"
 
     def without_validation(self) -> str | None:
         """A spread search scores its spreads on the val split: without one the given spread is used."""
-        if not self.hyper["spread_search"]:
+        if not self.hyper.spread_search:
             return None
-        self.hyper["spread_search"] = False
-        return f"no spread search (spread {self.hyper['spread']})"
+        self.hyper = self.hyper.model_copy(update={"spread_search": False})
+        return f"no spread search (spread {self.hyper.spread})"
 
     def _spreads(self, x: np.ndarray, val, info: dict) -> list[float]:
         """The spreads to try, in input units, for training inputs ``x (N, n_in)``: the grid when
         searching (needs a validation split), else the one spread; with ``spread_unit: spacing``
         both are multiples of :func:`median_spacing` (recorded as ``info["input_spacing"]``)."""
         unit = 1.0
-        if self.hyper["spread_unit"] == "spacing":
+        if self.hyper.spread_unit == "spacing":
             unit = info["input_spacing"] = median_spacing(x)
-        if not self.hyper["spread_search"]:
-            return [unit * float(self.hyper["spread"])]
+        if not self.hyper.spread_search:
+            return [unit * float(self.hyper.spread)]
         if val is None:
             raise IkpipeError(f"{self.family}: spread_search needs a validation split; sample the dataset "
                               "with a non-zero val fraction or set spread_search: false")
-        return [unit * float(s) for s in self.hyper["spread_grid"]]
+        return [unit * float(s) for s in self.hyper.spread_grid]
 
     def _search(self, spreads, fit, predict, val):
         """search_spread scoring ``predict(state, x_val)`` against ``val = (x_val, y_val)`` by ``spread_metric``."""
-        metric = self.hyper["spread_metric"]
+        metric = self.hyper.spread_metric
         error = SPREAD_METRICS[metric]
         return search_spread(spreads, fit, lambda s: error(predict(s, val[0]), val[1]), f"val_{metric}")
-
-
-def check_positive(family: str, key: str, value, allow_zero: bool = False) -> None:
-    """IkpipeError unless ``value`` is a finite number > 0 (≥ 0 with ``allow_zero``)."""
-    if (isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer))
-            or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero)):
-        kind = "a number >= 0" if allow_zero else "a positive number"
-        raise IkpipeError(f"{family}: {key} must be {kind}, got {value!r}")

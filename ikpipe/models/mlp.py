@@ -14,13 +14,58 @@ import math
 
 import numpy as np
 
+from typing import Annotated, Any, Literal
+
+from pydantic import BeforeValidator, field_validator, model_validator
+
 from ..errors import IkpipeError
+from ..settings import NonNegative, Positive
 from . import train_adam, train_lm
 from .base import Model, register_family
+from .hyper import Hyper, PositiveInt, frozen
 
 TRAINERS = ("lm", "br", "adam")
 LOSSES = ("mse", "dls_cost")
 TRAINER_MU = {"lm": 1e-3, "br": 5e-3}   # MATLAB trainlm / trainbr defaults
+
+
+class MLPHyper(Hyper):
+    """The MLP's hyper-parameters (:class:`MLP`)."""
+
+    hidden: Annotated[Any, BeforeValidator(frozen)] = (30, 30, 30, 30)
+    trainer: Literal[TRAINERS] = "lm"
+    epochs: PositiveInt = 1000
+    goal: NonNegative = 0.0
+    min_grad: NonNegative = 1e-7
+    mu: Positive | None = None
+    mu_dec: Positive = 0.1
+    mu_inc: Positive = 10.0
+    mu_max: Positive = 1e10
+    max_fail: PositiveInt = 6
+    max_time: Positive | None = None
+    chunk_rows: PositiveInt | None = None
+    lr: Positive = 1e-3
+    batch_size: PositiveInt = 256
+    loss: Literal[LOSSES] = "mse"
+    workers: PositiveInt = 2
+
+    @field_validator("hidden")
+    @classmethod
+    def _layers(cls, hidden):
+        for layers in (hidden if _per_group(hidden) else [hidden]):
+            if (not isinstance(layers, tuple) or not layers
+                    or any(isinstance(s, bool) or not isinstance(s, int) or s < 1 for s in layers)):
+                raise ValueError("must be a non-empty list of positive layer sizes (or one such list per output "
+                                 "group)")
+        return hidden
+
+    @model_validator(mode="after")
+    def _trainer_settings(self):
+        if self.loss == "dls_cost" and self.trainer == "adam":
+            raise ValueError("loss dls_cost needs trainer lm or br (adam minimises the MSE)")
+        if not self.mu_dec < 1 < self.mu_inc:
+            raise ValueError("need mu_dec < 1 < mu_inc")
+        return self
 
 
 @register_family
@@ -45,11 +90,7 @@ class MLP(Model):
     """
 
     family = "mlp"
-    hyper_defaults = {
-        "hidden": [30, 30, 30, 30], "trainer": "lm", "epochs": 1000, "goal": 0.0, "min_grad": 1e-7,
-        "mu": None, "mu_dec": 0.1, "mu_inc": 10.0, "mu_max": 1e10, "max_fail": 6, "max_time": None,
-        "chunk_rows": None, "lr": 1e-3, "batch_size": 256, "loss": "mse", "workers": 2,
-    }
+    Hyper = MLPHyper
     parallel_groups = True
 
     @property
@@ -64,91 +105,61 @@ class MLP(Model):
         """The P x P Gauss-Newton matrix (lm, br; three copies while it is permuted and factored) or the
         parameters and batch activations (adam), P parameters of the largest network."""
         h = self.hyper
-        n_in = {"angles": robot.dof, "sincos": 2 * robot.dof}.get(h["features"], robot.task_dim * robot.dof)
+        n_in = {"angles": robot.dof, "sincos": 2 * robot.dof}.get(h.features, robot.task_dim * robot.dof)
         n_out = robot.dof * robot.task_dim
-        lists = h["hidden"] if isinstance(h["hidden"][0], (list, tuple)) else [h["hidden"]]
+        lists = h.hidden if isinstance(h.hidden[0], (list, tuple)) else [h.hidden]
         widest = max(lists, key=lambda layers: train_lm.n_params(train_lm.layer_sizes(n_in, list(layers), n_out)))
         p = train_lm.n_params(train_lm.layer_sizes(n_in, list(widest), n_out))
-        if h["trainer"] == "adam":
-            return 8 * (4 * p + 2 * int(h["batch_size"]) * max(widest))
+        if h.trainer == "adam":
+            return 8 * (4 * p + 2 * int(h.batch_size) * max(widest))
         return 3 * 8 * p * p
 
     def check_hyper(self, dof: int | None = None, task_dim: int | None = None, robot=None) -> None:
         super().check_hyper(dof, task_dim, robot)
         if robot is not None:
             dof, task_dim = robot.dof, robot.task_dim
-        hidden = self.hyper["hidden"]
+        hidden = self.hyper.hidden
         if _per_group(hidden) and dof is not None and task_dim is not None:
             n_groups = len(self.resolve_groups(dof, task_dim))
             if len(hidden) != n_groups:
                 raise IkpipeError(f"mlp: hidden gives {len(hidden)} layer lists but there are {n_groups} "
                                   "output groups; give one list per group or a single list for all")
 
-    def _check_family_hyper(self) -> None:
-        h = self.hyper
-        hidden = h["hidden"]
-        for layers in (hidden if _per_group(hidden) else [hidden]):
-            if (not isinstance(layers, (list, tuple)) or not layers
-                    or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 1 for s in layers)):
-                raise IkpipeError(f"mlp: hidden must be a non-empty list of positive layer sizes (or one such "
-                                  f"list per output group), got {hidden!r}")
-        if h["trainer"] not in TRAINERS:
-            raise IkpipeError(f"mlp: trainer must be one of {', '.join(TRAINERS)}, got {h['trainer']!r}")
-        if h["loss"] not in LOSSES:
-            raise IkpipeError(f"mlp: loss must be one of {', '.join(LOSSES)}, got {h['loss']!r}")
-        if h["loss"] == "dls_cost" and h["trainer"] == "adam":
-            raise IkpipeError("mlp: loss dls_cost needs trainer lm or br (adam minimises the MSE)")
-        _positive_int(h, "epochs")
-        _positive_int(h, "max_fail")
-        _positive_int(h, "batch_size")
-        _positive_int(h, "workers")
-        if h["chunk_rows"] is not None:
-            _positive_int(h, "chunk_rows")
-        for key in ("mu_dec", "mu_inc", "mu_max", "lr", "min_grad", "goal", "mu", "max_time"):
-            value = h[key]
-            if value is None and key in ("mu", "max_time"):
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-                    or value < 0 or (value == 0 and key not in ("min_grad", "goal")):
-                raise IkpipeError(f"mlp: {key} must be a positive number, got {value!r}")
-        if not h["mu_dec"] < 1 < h["mu_inc"]:
-            raise IkpipeError("mlp: need mu_dec < 1 < mu_inc")
-
     def learns_dls_cost(self) -> bool:
-        return self.hyper["loss"] == "dls_cost"
+        return self.hyper.loss == "dls_cost"
 
     def _fit_core(self, x, y, *, val, callback, seed, group, output_map=(None, None)):
         h = self.hyper
-        hidden = h["hidden"][group] if _per_group(h["hidden"]) else h["hidden"]
+        hidden = h.hidden[group] if _per_group(h.hidden) else h.hidden
         sizes = train_lm.layer_sizes(x.shape[1], list(hidden), y.shape[1])
         weights, biases = train_lm.nguyen_widrow(sizes, np.random.default_rng(seed))
-        max_time = math.inf if h["max_time"] is None else float(h["max_time"])
-        if h["trainer"] == "adam":
+        max_time = math.inf if h.max_time is None else float(h.max_time)
+        if h.trainer == "adam":
             res = train_adam.train_adam(weights, biases, x, y, train_adam.AdamOptions(
-                epochs=h["epochs"], lr=h["lr"], batch_size=h["batch_size"], max_fail=h["max_fail"],
-                max_time=max_time, goal=h["goal"]), val=val, seed=seed, callback=callback)
+                epochs=h.epochs, lr=h.lr, batch_size=h.batch_size, max_fail=h.max_fail,
+                max_time=max_time, goal=h.goal), val=val, seed=seed, callback=callback)
         else:
             opts = train_lm.LMOptions(
-                epochs=h["epochs"], goal=h["goal"], min_grad=h["min_grad"],
-                mu=TRAINER_MU[h["trainer"]] if h["mu"] is None else float(h["mu"]), mu_dec=h["mu_dec"],
-                mu_inc=h["mu_inc"], mu_max=h["mu_max"], max_fail=h["max_fail"], max_time=max_time,
-                bayes=h["trainer"] == "br")
+                epochs=h.epochs, goal=h.goal, min_grad=h.min_grad,
+                mu=TRAINER_MU[h.trainer] if h.mu is None else float(h.mu), mu_dec=h.mu_dec,
+                mu_inc=h.mu_inc, mu_max=h.mu_max, max_fail=h.max_fail, max_time=max_time,
+                bayes=h.trainer == "br")
             train_map, val_map = output_map
-            problem = train_lm.NetworkProblem(sizes, x, y, h["chunk_rows"], train_map)
+            problem = train_lm.NetworkProblem(sizes, x, y, h.chunk_rows, train_map)
             val_sse = None if val is None else (lambda th: train_lm.sse_of(th, sizes, *val, val_map))
             res = train_lm.levenberg_marquardt(train_lm.pack(weights, biases), problem, opts, val_sse=val_sse,
                                                n_val=0 if val is None else val[1].size, callback=callback)
         w, b = train_lm.unpack(res.theta, sizes)
         info = {"epochs": res.epochs, "stop_reason": res.stop_reason, "best_epoch": res.best_epoch,
                 "train_mse_normalised": res.train_mse, "val_mse_normalised": res.val_mse,
-                "n_params": train_lm.n_params(sizes), "trainer": h["trainer"],
-                "dtype": "float32" if h["trainer"] == "adam" else "float64"}
+                "n_params": train_lm.n_params(sizes), "trainer": h.trainer,
+                "dtype": "float32" if h.trainer == "adam" else "float64"}
         if res.gamma is not None:
             info["gamma"] = res.gamma
         return {"weights": [a.copy() for a in w], "biases": [a.copy() for a in b]}, info
 
     def _array_shapes(self, state, group, n_in, n_out):
-        hidden = self.hyper["hidden"][group] if _per_group(self.hyper["hidden"]) else self.hyper["hidden"]
+        hidden = self.hyper.hidden[group] if _per_group(self.hyper.hidden) else self.hyper.hidden
         sizes = train_lm.layer_sizes(n_in, list(hidden), n_out)
         shapes = super()._array_shapes(state, group, n_in, n_out)
         for i, (r, s) in enumerate(zip(sizes[:-1], sizes[1:])):
@@ -161,9 +172,3 @@ class MLP(Model):
 
 def _per_group(hidden) -> bool:
     return isinstance(hidden, (list, tuple)) and bool(hidden) and isinstance(hidden[0], (list, tuple))
-
-
-def _positive_int(h: dict, key: str) -> None:
-    value = h[key]
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise IkpipeError(f"mlp: {key} must be an integer >= 1, got {value!r}")

@@ -36,14 +36,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 from scipy.linalg import lapack, solve_triangular
 
-from ..errors import IkpipeError
+from ..settings import NonNegative, Positive
 from .base import register_family
-from .kernels import (B_FACTOR, IllConditionedError, KernelModel, check_positive, gaussian, kernel_b, mse,
-                      row_blocks)
+from .hyper import PositiveInt
+from .kernels import B_FACTOR, IllConditionedError, KernelHyper, KernelModel, gaussian, kernel_b, mse, row_blocks
 
 DESIGNS = ("exact", "incremental")
 
@@ -190,6 +191,16 @@ def ols_design(x: np.ndarray, y: np.ndarray, b: float, *, goal: float = 0.0, max
 
 # -- the model family ----------------------------------------------------------------------------------
 
+class RBFHyper(KernelHyper):
+    """The RBF's hyper-parameters (:class:`RBF`)."""
+
+    design: Literal[DESIGNS] = "exact"
+    regularization: NonNegative = 0.0
+    max_condition: Positive = 1e12
+    goal: NonNegative = 0.0
+    max_neurons: PositiveInt = 1000
+
+
 @register_family
 class RBF(KernelModel):
     """Gaussian RBF network q ↦ J† (thesis §4.2.3, §6.3.2; module docstring for the designs).
@@ -204,27 +215,14 @@ class RBF(KernelModel):
     """
 
     family = "rbf"
-    hyper_defaults = {**KernelModel.kernel_defaults, "design": "exact", "regularization": 0.0,
-                      "max_condition": 1e12, "goal": 0.0, "max_neurons": 1000}
+    Hyper = RBFHyper
 
     memory_advice = "sample fewer configurations (both rbf designs hold the n x n Gaussian matrix)"
 
     def fit_memory_bytes(self, robot, n_train: int) -> int:
         """The n_train x n_train Gaussian matrix (incremental: plus its basis of up to max_neurons)."""
-        s = min(int(self.hyper["max_neurons"]), n_train) + 1
-        return 8 * (n_train * n_train if self.hyper["design"] == "exact" else n_train * n_train + s * n_train + s * s)
-
-    def _check_family_hyper(self) -> None:
-        super()._check_family_hyper()
-        h = self.hyper
-        if h["design"] not in DESIGNS:
-            raise IkpipeError(f"rbf: design must be one of {', '.join(DESIGNS)}, got {h['design']!r}")
-        check_positive(self.family, "max_condition", h["max_condition"])
-        for key in ("regularization", "goal"):
-            check_positive(self.family, key, h[key], allow_zero=True)
-        m = h["max_neurons"]
-        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
-            raise IkpipeError(f"rbf: max_neurons must be a positive integer, got {m!r}")
+        s = min(int(self.hyper.max_neurons), n_train) + 1
+        return 8 * (n_train * n_train if self.hyper.design == "exact" else n_train * n_train + s * n_train + s * s)
 
     def _fit_core(self, x, y, *, val, callback, seed, group):
         h = self.hyper
@@ -232,17 +230,17 @@ class RBF(KernelModel):
 
         def fit(spread: float) -> dict:
             b = kernel_b(spread)
-            if h["design"] == "exact":
-                weights, bias, extra = exact_design(x, y, b, regularization=float(h["regularization"]),
-                                                    max_condition=float(h["max_condition"]))
+            if h.design == "exact":
+                weights, bias, extra = exact_design(x, y, b, regularization=float(h.regularization),
+                                                    max_condition=float(h.max_condition))
                 centres = x.copy()
                 info_s = {"condition": extra["condition"], "stop_reason": "exact"}
             else:
-                picks, weights, bias, history = ols_design(x, y, b, goal=float(h["goal"]),
-                                                           max_neurons=int(h["max_neurons"]), callback=callback)
+                picks, weights, bias, history = ols_design(x, y, b, goal=float(h.goal),
+                                                           max_neurons=int(h.max_neurons), callback=callback)
                 centres = x[picks]
-                reason = ("goal" if history[-1] <= h["goal"] else
-                          "max_neurons" if len(picks) == min(int(h["max_neurons"]), len(x)) else
+                reason = ("goal" if history[-1] <= h.goal else
+                          "max_neurons" if len(picks) == min(int(h.max_neurons), len(x)) else
                           "no independent candidate left")
                 info_s = {"sse_history": history, "epochs": len(picks), "stop_reason": reason}
             return {"centres": centres, "weights": weights, "bias": bias, "b": b, "spread": spread, "_info": info_s}

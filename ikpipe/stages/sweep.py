@@ -80,14 +80,14 @@ def _trial(config: dict, payload: dict) -> None:
     values = trial_values(payload["space"], config)
     family = get_family(payload["family"])
     # a family that fits in processes (workers) gets the trial's CPUs unless the params give its workers
-    processes = {"workers": payload["cpus"]} if "workers" in family.hyper_defaults else {}
+    processes = {"workers": payload["cpus"]} if "workers" in family.Hyper.model_fields else {}
     model = family(**{**processes, **payload["hyper"], **values})
     xy = payload["xy"]
     model.check_hyper(robot=robot)
     check_fit_memory(model, robot, len(xy["train"][0]))   # as train checks it: a trial too big fails alone
     name = f"{robot.name}-{payload['family']}-{tune.get_context().get_trial_id()}"
     with mlflow_runs.start_trial_run(payload["uri"], payload["parent"], name, {"family": payload["family"],
-                                     **model.hyper}) as run:
+                                     **model.hyper.as_dict()}) as run:
         seen = {"epochs": 0, "val": None}   # the MLP's epochs reported and its last validation error
 
         def on_step(step, metrics):

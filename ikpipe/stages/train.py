@@ -102,7 +102,7 @@ def train_and_save(robot: Robot, family: str, data: Path, out: Path, hyper: dict
     region = dataset_region(data, robot.dof)
     digest = file_sha256(data)
     with staged_outputs(out, marks=OUTPUT_MARKS) as staging, mlflow_runs.start_model_run(
-            robot.name, family, {"family": family, **model.hyper}, mlflow_runs.robot_tags(robot, region),
+            robot.name, family, {"family": family, **model.hyper.as_dict()}, mlflow_runs.robot_tags(robot, region),
             {"dataset": str(data), "dataset_hash": digest}) as run:
         # one network: its error curves in MLflow; several (groups, ANFIS/GA systems): their steps in
         # the fit history only, so that a run has a few metrics, not one set per sub-model
