@@ -37,8 +37,7 @@ stages:
     foreach: ${sample}
     do:
       cmd: >-
-        ikpipe sample ${key} --n ${item.n} --seed ${item.seed} --damping ${item.damping}
-        --sampler ${item.sampler} --split ${item.split} --params params.yaml --out data/${key}/dataset.h5
+        ikpipe sample ${key} --params params.yaml --out data/${key}/dataset.h5
       deps:
         - ikpipe/robots/${key}.yaml
         - ikpipe/robots/wam7.yaml   # the teleop master whose workspace declares titan2's region

@@ -28,14 +28,14 @@ from .interrupts import Interrupted, exit_within
 def sample(
     robot: RobotArgument,
     out: Annotated[Path, typer.Option("--out", help="Output HDF5 file.")],
-    n: Annotated[int, typer.Option("--n", help="Number of configurations (including the two corners).")] = 10_002,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    damping: Annotated[float, typer.Option(help="DLS damping λ (length unit of the robot).")] = DEFAULT_DAMPING,
-    sampler: Annotated[str, typer.Option(help="uniform or sobol.")] = "uniform",
-    split: Annotated[str, typer.Option(help="train,val,test fractions summing to 1.")] = "0.7,0.15,0.15",
+    n: Annotated[int | None, typer.Option("--n", help="Number of configurations (including the two corners; default: sample.<robot>.n of --params, else 10,002).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (default: sample.<robot>.seed of --params, else 0).")] = None,
+    damping: Annotated[float | None, typer.Option(help="DLS damping λ (length unit of the robot; default: sample.<robot>.damping of --params, else 0.01).")] = None,
+    sampler: Annotated[str | None, typer.Option(help="uniform or sobol (default: sample.<robot>.sampler of --params, else uniform).")] = None,
+    split: Annotated[str | None, typer.Option(help="train,val,test fractions summing to 1 (default: sample.<robot>.split of --params, else 0.7,0.15,0.15).")] = None,
     corners: Annotated[bool | None, typer.Option(help="Include the all-minimum and all-maximum configurations (thesis §5.2.1; default: yes without a region, never with one).")] = None,
     region: Annotated[str | None, typer.Option("--region", help="Working region as a YAML mapping (method: task or rejection, reference_deg, radius or box, cone_deg, joints_deg, min_sigma, self_motion_deg, jitter_deg); overrides --params.")] = None,
-    params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.region is the working region and whose sample.<robot>.chunk_rows and .compression set the storage (default: none, the whole joint box).")] = None,
+    params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot> gives every setting an option leaves out: n, seed, damping, sampler, split, the working region, chunk_rows and compression (default: none: the defaults, the whole joint box).")] = None,
     chunk_rows: Annotated[int | None, typer.Option("--chunk-rows", help="Configurations per HDF5 chunk, 1 to 65536 (default: contiguous storage, the fastest; 4096 when compressed); overrides --params.")] = None,
     compression: Annotated[str | None, typer.Option("--compression", help="none, gzip or lzf (default none, the fastest; lzf is readable with h5py only); overrides --params.")] = None,
     base: BaseOption = None,
@@ -47,19 +47,24 @@ def sample(
     """Sample joint space (or a working region) and label it with DLS pseudo-inverses (HDF5)."""
     import time
 
+    from .dataset import read_attrs
     from .stages import sample as stage
 
     arm = load_arm(robot, base, tip, task_rows, length_unit)
-    fractions = parse_fractions(split, "--split")
+    fractions = None if split is None else parse_fractions(split, "--split")
     start = time.perf_counter()
     with progress_bar(f"sampling {arm.name}") as bar:
         task = bar.add_task("sample", total=n)
+
+        def progress(done, total):
+            bar.update(task, completed=done, total=total)
         summary = stage.run(arm, out, n=n, seed=seed, damping=damping, sampler=sampler, split=fractions,
                             corners=corners, region_text=region, params_path=params, chunk_rows=chunk_rows,
-                            compression=compression, progress=lambda done, total: bar.update(task, completed=done))
+                            compression=compression, progress=progress)
     seconds = time.perf_counter() - start
+    count = read_attrs(out)["n"]
     err_console.print(f"wrote {out} ({summary})", highlight=False)
-    err_console.print(f"{n / seconds:,.0f} configurations/s: {n:,} in {seconds:.2f} s, "
+    err_console.print(f"{count / seconds:,.0f} configurations/s: {count:,} in {seconds:.2f} s, "
                       f"{out.stat().st_size / 1e6:,.1f} MB", highlight=False)
 
 
@@ -179,7 +184,7 @@ def eval_dls_command(
     robot: RobotArgument,
     out: OutFolderOption,
     params: ParamsOption = None,
-    data: Annotated[Path | None, typer.Option("--data", help="Dataset HDF5: the DLS damping and working region come from its attributes (default: params.yaml's eval.damping, no region).")] = None,
+    data: Annotated[Path | None, typer.Option("--data", help="Dataset HDF5: the DLS damping and working region come from its attributes (default: params.yaml's sample.<robot>.damping, no region).")] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG figures.")] = True,
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Log metrics and outputs to the robot's DLS run in MLflow.")] = True,
     base: BaseOption = None,

@@ -2,7 +2,7 @@
 ``by_robot`` entries, command-line overrides and defaults are merged.
 
 Every stage reads its parameters through one function here: :func:`sample_region` (sample),
-:func:`train_hyper` (train), :func:`eval_settings` and :func:`eval_damping` (eval),
+:func:`sample_settings` (sample; λ for every stage), :func:`train_hyper` (train), :func:`eval_settings` (eval),
 :func:`export_options` (export), :func:`sim_settings` (sim); :func:`preset_arguments` turns a preset file into `dvc exp run`
 arguments.
 """
@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 
 from .errors import IkpipeError
-from .settings import EvalSettings, SimSettings, validated
+from .settings import EvalSettings, SampleSettings, SimSettings, validated
 from .yamlio import load_yaml, load_yaml_file
 
 def read_params(path: Path | None) -> dict:
@@ -67,11 +67,13 @@ def parse_overrides(items: list[str]) -> dict:
     return out
 
 
-def sample_region(params_path: Path | None, robot: str, region_text: str | None) -> tuple[object, str]:
+def sample_region(params_path: Path | None, robot: str, region_text: str | None,
+                  entry: SampleSettings | None = None) -> tuple[object, str]:
     """The working-region spec of ``robot``'s dataset and where it came from (for error messages):
     ``region_text`` (the ``--region`` YAML) if given, else ``sample.<robot>.region`` of
-    ``params_path``; ``(None, ...)`` (the whole joint box) when neither is given. Unlike the other
-    stages, sampling never reads ./params.yaml implicitly."""
+    ``params_path`` (``entry``: that section, when the caller has read it already); ``(None, ...)``
+    (the whole joint box) when neither is given. Unlike the other stages, sampling never reads
+    ./params.yaml implicitly."""
     if region_text is not None:
         try:
             return load_yaml(region_text, "--region"), "--region"
@@ -79,23 +81,20 @@ def sample_region(params_path: Path | None, robot: str, region_text: str | None)
             raise IkpipeError(f"{exc}; e.g. --region '{{radius: 10, cone_deg: 20}}'") from None
     if params_path is None:
         return None, "--region"
-    return sample_entry(params_path, robot).get("region"), f"{params_path}: sample.{robot}.region"
+    if entry is None:
+        entry = sample_settings(read_params(params_path), robot, str(params_path))
+    return entry.region, f"{params_path}: sample.{robot}.region"
 
 
-def sample_entry(params_path: Path, robot: str) -> dict:
-    """``sample.<robot>`` of ``params_path`` ({} when absent); IkpipeError when it is not a mapping."""
-    return sample_section(read_params(params_path), robot, str(params_path))
-
-
-def sample_section(doc: dict, robot: str, source: str = "params.yaml") -> dict:
-    """``sample.<robot>`` of the params ``doc`` ({} when absent); IkpipeError naming ``source`` when it is not
-    a mapping."""
+def sample_settings(doc: dict, robot: str, source: str = "params.yaml") -> SampleSettings:
+    """``sample.<robot>`` of the params ``doc`` as :class:`~ikpipe.settings.SampleSettings` (every default when
+    absent); IkpipeError naming ``source`` and the key. Its ``damping`` is the study's one λ: the sample
+    stage labels the dataset with it, and the stages that have no dataset (region, sim, export-dls, an
+    evaluation without ``--data``) read it here."""
     section = doc.get("sample")
-    entry = section.get(robot) if isinstance(section, dict) else None
-    if entry is not None and not isinstance(entry, dict):
-        raise IkpipeError(f"{source}: sample.{robot} must be a mapping (n, seed, damping, region, ...), "
-                          f"got {entry!r}")
-    return entry or {}
+    if section is not None and not isinstance(section, dict):
+        raise IkpipeError(f"{source}: sample: must be a mapping of robot names to their datasets, got {section!r}")
+    return validated(SampleSettings, (section or {}).get(robot), f"sample.{robot}", source)
 
 
 def train_hyper(doc: dict, family: str, robot: str, overrides: dict) -> dict:
@@ -109,15 +108,6 @@ def eval_settings(doc: dict, source: str = "params.yaml") -> EvalSettings:
     filled in (IkpipeError naming ``source``, the params file, and the key); the trajectories' definitions
     are checked where they are built (:func:`ikpipe.evaluation.trajectories.build`)."""
     return validated(EvalSettings, doc.get("eval"), "eval", source)
-
-
-def eval_damping(settings: EvalSettings, source: str = "params.yaml") -> float:
-    """The DLS damping λ (robot length unit) of the reference when no dataset gives it (a dataset
-    carries the λ it was labelled with): ``eval.damping`` of the params file ``source``."""
-    if settings.damping is None:
-        raise IkpipeError("no DLS damping for the reference: give --data DATASET.h5 (its damping attribute) "
-                          f"or set eval.damping in {source}")
-    return float(settings.damping)
 
 
 def sim_settings(doc: dict, robot: str, source: str = "params.yaml") -> SimSettings:

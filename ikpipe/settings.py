@@ -1,4 +1,4 @@
-"""Typed, frozen settings of params.yaml's stage sections, each validated once, where it is read, with one
+"""Typed, frozen settings of params.yaml's stage sections (``sample.<robot>``, ``eval``, ``sim``), each validated once, where it is read, with one
 error format (:func:`validated`); the defaults are the fields' defaults (docs/pipeline.md: the default
 params.yaml).
 
@@ -13,9 +13,11 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from . import DEFAULT_DAMPING
 from .errors import IkpipeError
+from .kinematics import MAX_DAMPING
 
 Positive = Annotated[int | float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[int | float, Field(ge=0, allow_inf_nan=False)]
@@ -140,7 +142,7 @@ class EvalSettings(Section):
     """params.yaml's ``eval`` section (docs/evaluation.md): the tracking ``modes``, the closed-loop gain K
     (1/s), the DLS reference's joint-limit null-space gain k (rad²/s; 0: the minimum-norm DLS, as the
     thesis), the Table 6-4 timing (``timing_repeats`` medians of ``timing_steps`` calls spread along the
-    path), the DLS damping λ used when no dataset gives one (robot length unit), the generalisation suite
+    path), the generalisation suite
     (None: none) and the named trajectories (robot → name → definition, checked by
     :func:`ikpipe.evaluation.trajectories.build`; a null definition is dropped)."""
 
@@ -149,7 +151,6 @@ class EvalSettings(Section):
     dls_null_space_gain: NonNegative = 0.0
     timing_repeats: Annotated[int, Field(ge=1, le=MAX_TIMING_REPEATS)] = 5
     timing_steps: Annotated[int, Field(ge=1)] = 200
-    damping: NonNegative | None = None
     suite: SuiteSettings | None = SuiteSettings()
     trajectories: dict[str, dict | None] = {}
 
@@ -224,3 +225,32 @@ class SimSettings(ServoSettings):
     link_radius_m: Positive = 0.05
     paths: Annotated[tuple[str, ...], Field(strict=False, min_length=1)] | None = None
     families: Annotated[tuple[str, ...], Field(strict=False)] | None = None
+
+
+def fractions(text):
+    """``"0.7,0.15,0.15"`` → (0.7, 0.15, 0.15): the comma-separated fractions of a split (other values as given)."""
+    if not isinstance(text, str):
+        return text
+    try:
+        return tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise ValueError("must be comma-separated numbers such as 0.7,0.15,0.15") from None
+
+
+class SampleSettings(Section):
+    """params.yaml's ``sample.<robot>`` (docs/pipeline.md): the dataset's size ``n``, ``seed``, the DLS
+    damping λ of its labels (robot length unit: the study's one λ, which the dataset carries to every later
+    stage), the joint ``sampler``, the train/val/test ``split`` fractions (``"0.7,0.15,0.15"``), the working
+    ``region`` (its own language: :func:`ikpipe.region.region_from_spec`; None: the whole joint box) and
+    the HDF5 storage (``chunk_rows`` per chunk, None: contiguous; ``compression``). The sampler's and the
+    storage's values are the dataset writer's to check (:func:`ikpipe.dataset.sample`), which knows them."""
+
+    n: Annotated[int, Field(ge=1)] = 10_002
+    seed: Annotated[int, Field(ge=0)] = 0
+    damping: Annotated[int | float, Field(ge=0, le=MAX_DAMPING, allow_inf_nan=False)] = DEFAULT_DAMPING
+    sampler: str = "uniform"
+    split: Annotated[tuple[Annotated[int | float, Field(allow_inf_nan=False)], ...], BeforeValidator(fractions),
+                     Field(strict=False)] = (0.7, 0.15, 0.15)
+    region: dict | None = None
+    chunk_rows: Annotated[int, Field(ge=1)] | None = None
+    compression: str | None = None

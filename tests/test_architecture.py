@@ -388,7 +388,7 @@ def test_every_stage_runs_the_cli_and_names_its_stage_module():
 
 # -- 2. the import graph -------------------------------------------------------------------------
 
-LIBRARY = ["kinematics", "region.py", "sampling.py", "dataset.py", "models", "fitting.py", "evaluation", "export", "sim", "fileio",
+LIBRARY = ["kinematics", "region.py", "sampling.py", "dataset.py", "settings.py", "models", "fitting.py", "evaluation", "export", "sim", "fileio",
            "errors.py", "search_space.py", "params.py"]
 ABOVE_THE_LIBRARY = ("ikpipe.stages", "ikpipe.cli", "ikpipe.commandline", "ikpipe.mlflow_runs", "mlflow")
 ABOVE_THE_CORE = ("ikpipe.params",)

@@ -158,7 +158,8 @@ def test_bad_eval_settings_exit_2_naming_the_given_params_file_before_any_tracki
 
 
 def test_model_for_another_robot_and_misuse_exit_2(workdir):
-    damped = params_file(workdir, "damped.yaml", {**SHORT, "damping": 0.01})
+    damped = workdir / "damped.yaml"
+    damped.write_text(yaml.safe_dump({"eval": SHORT, "sample": {"titan2": {"damping": 0.01}}}))
     cases = [
         (["eval", "titan2", "mlp", "--model", workdir / "model", "--params", damped], "trained for robot 'planar3r'"),
         (["eval-dls", "titan2", "--data", workdir / "ds.h5"], "sampled for robot 'planar3r', not 'titan2'"),
@@ -166,7 +167,6 @@ def test_model_for_another_robot_and_misuse_exit_2(workdir):
         (["eval", "planar3r", "dls", "--data", workdir / "ds.h5"], "unknown model family 'dls'"),
         (["eval", "planar3r", "mlp", "--data", workdir / "ds.h5"], "give --model"),
         (["eval", "planar3r", "rbf", "--model", workdir / "model", "--data", workdir / "ds.h5"], "not 'rbf'"),
-        (["eval-dls", "planar3r"], "no DLS damping"),
     ]
     for args, message in cases:
         params = [] if "--params" in args else ["--params", workdir / "params.yaml"]
@@ -216,3 +216,13 @@ def test_eval_logs_to_the_run_kept_beside_the_model_and_needs_its_store(workdir,
     res = invoke(*args, "--out", tmp_path / "eval2")
     assert res.exit_code == 2 and "does not exist" in " ".join(res.output.split())
     assert not (tmp_path / "eval2").exists()           # checked before any tracking
+
+
+def test_without_a_dataset_the_reference_takes_the_one_damping_of_the_robots_sample_entry(workdir):
+    for entries, expected in (({"planar3r": {"damping": 0.05}}, 0.05), ({}, 0.01)):
+        params = workdir / "undamped.yaml"
+        params.write_text(yaml.safe_dump({"eval": {**SHORT, "suite": None}, "sample": entries}))
+        out = workdir / f"nodata_{expected}"
+        res = invoke("eval-dls", "planar3r", "--out", out, "--params", params, "--no-mlflow", "--no-plots")
+        assert res.exit_code == 0, res.output
+        assert json.loads((out / "eval.json").read_text())["damping"] == expected

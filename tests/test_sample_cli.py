@@ -98,3 +98,24 @@ def test_an_output_path_that_cannot_be_written(tmp_path):
     assert "cannot" in result.output and "writable path" in result.output
     result = run_sample("planar3r", "--n", 10, "--out", tmp_path)
     assert result.exit_code == 2 and "is a folder" in result.output
+
+
+def test_every_setting_an_option_leaves_out_comes_from_the_robots_params_entry(tmp_path):
+    import yaml
+
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"sample": {"planar3r": {"n": 50, "seed": 3, "damping": 0.05, "sampler": "sobol",
+                                                              "split": "0.6,0.2,0.2"}}}))
+    from_params, overridden = tmp_path / "a.h5", tmp_path / "b.h5"
+    for out, options in ((from_params, []), (overridden, ["--n", "40", "--damping", "0.02"])):
+        result = runner.invoke(app, ["sample", "planar3r", "--params", str(params), "--out", str(out), *options])
+        assert result.exit_code == 0, result.output
+    attrs, other = read_attrs(from_params), read_attrs(overridden)
+    assert (attrs["n"], attrs["seed"], attrs["damping"], attrs["sampler"]) == (50, 3, 0.05, "sobol")
+    assert len(read_split(from_params, "train")["q"]) == 30           # 0.6 of 50
+    assert (other["n"], other["seed"], other["damping"], other["sampler"]) == (40, 3, 0.02, "sobol")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"sample": {"planar3r": {"n": "many"}}}))
+    result = runner.invoke(app, ["sample", "planar3r", "--params", str(bad), "--out", str(tmp_path / "c.h5")])
+    assert result.exit_code == 2 and f"{bad}: sample.planar3r.n: Input should be a valid integer, got 'many'" in \
+        " ".join(result.output.split())

@@ -92,8 +92,9 @@ def test_params_yaml_sets_the_layout_and_the_options_override_it(tmp_path):
 
 
 @pytest.mark.parametrize("entry, needle", [
-    ("{chunk_rows: many}", "params.yaml: sample.planar3r.chunk_rows must be a whole number of configurations "
-                           "per HDF5 chunk from 1 to 65,536, got 'many'"),
+    ("{chunk_rows: many}", "params.yaml: sample.planar3r.chunk_rows: Input should be a valid integer, got 'many'"),
+    ("{chunk_rows: 100000}", "params.yaml: sample.planar3r.chunk_rows must be a whole number of configurations "
+                             "per HDF5 chunk from 1 to 65,536, got 100000"),
     ("{compression: bzip2}", "params.yaml: sample.planar3r.compression must be one of none, gzip, lzf, got 'bzip2'"),
 ])
 def test_a_bad_params_value_is_named_with_its_key_before_any_work(tmp_path, entry, needle):

@@ -5,7 +5,7 @@ import pytest
 from pydantic import ValidationError
 
 from ikpipe.errors import IkpipeError
-from ikpipe.params import eval_damping, eval_settings
+from ikpipe.params import eval_settings, sample_settings
 from ikpipe.yamlio import load_yaml
 
 
@@ -30,10 +30,9 @@ from ikpipe.yamlio import load_yaml
      r"eval\.suite\.by_robot\.titan2\.count: Input should be less than or equal to 10000, got 20000"),
     ({"suite": {"tries": 10**6}}, r"eval\.suite\.tries: Input should be less than or equal to 100"),
     ({"suite": "many"}, r"^p\.yaml: eval\.suite: must be a mapping, got 'many'$"),
-    ({"damping": -1}, r"^p\.yaml: eval\.damping: Input should be greater than or equal to 0, got -1$"),
     ({"trajectories": {"titan2": "circle"}}, r"^p\.yaml: eval\.trajectories\.titan2: Input should be a valid dictionary, got 'circle'$"),
     ({"timing_step": 3}, r"^p\.yaml: eval\.timing_step: unknown key; the keys are modes, closed_loop_gain, "
-                         r"dls_null_space_gain, timing_repeats, timing_steps, damping, suite, trajectories, got 3$"),
+                         r"dls_null_space_gain, timing_repeats, timing_steps, suite, trajectories, got 3$"),
     ("closed", r"^p\.yaml: eval: must be a mapping, got 'closed'$"),
 ])
 def test_bad_eval_settings_are_refused_naming_the_file_and_key(section, message):
@@ -53,10 +52,18 @@ def test_good_eval_settings_pass_keep_their_values_and_are_frozen():
         settings.timing_steps = 5
 
 
-def test_eval_damping_is_the_sections_and_its_absence_names_the_file():
-    assert eval_damping(eval_settings({"eval": {"damping": 0.02}}), "p.yaml") == 0.02
-    with pytest.raises(IkpipeError, match=r"set eval\.damping in p\.yaml$"):
-        eval_damping(eval_settings({}), "p.yaml")
+def test_the_one_damping_is_the_robots_sample_entry_with_its_default_and_is_checked():
+    doc = {"sample": {"titan2": {"damping": 0.02, "n": 100}}}
+    assert sample_settings(doc, "titan2", "p.yaml").damping == 0.02
+    assert sample_settings(doc, "wam7", "p.yaml").damping == 0.01 == sample_settings({}, "wam7").damping
+    for bad, what in ((-1, "greater than or equal to 0"), (2e6, "less than or equal to 1000000"), ("x", "a valid number")):
+        with pytest.raises(IkpipeError, match=rf"^p\.yaml: sample\.titan2\.damping: Input should be {what}"):
+            sample_settings({"sample": {"titan2": {"damping": bad}}}, "titan2", "p.yaml")
+    with pytest.raises(IkpipeError, match=r"^p\.yaml: sample\.titan2\.colour: unknown key; the keys are n, seed, "
+                                          r"damping, sampler, split, region, chunk_rows, compression, got 1$"):
+        sample_settings({"sample": {"titan2": {"colour": 1}}}, "titan2", "p.yaml")
+    with pytest.raises(IkpipeError, match=r"sample\.titan2\.n: Input should be a valid integer, got '100'"):
+        sample_settings({"sample": {"titan2": {"n": "100"}}}, "titan2", "p.yaml")
 
 
 @pytest.mark.parametrize("text, value", [

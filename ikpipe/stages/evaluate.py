@@ -18,7 +18,7 @@ from ..fileio import check_replaceable as check_replaceable_path
 from ..evaluation import DLSReference, EvalPlan, evaluate, plan, write_outputs
 from ..evaluation.reference import load as load_reference
 from ..kinematics import Robot
-from ..params import eval_damping, eval_settings, read_params
+from ..params import eval_settings, read_params, sample_settings
 from . import to_stderr
 from .inputs import check_made_for, check_output_apart, open_model
 
@@ -57,13 +57,13 @@ class EvalInputs:
 def read_inputs(robot: Robot, data: Path | None, params_path: Path | None) -> EvalInputs:
     """The :class:`EvalInputs` of an evaluation of ``robot``: params ``eval`` section (``params_path``,
     None: ./params.yaml) planned for ``robot``, and λ and the working region of the dataset ``data``
-    (checked as made for ``robot``), or without a dataset params ``eval.damping`` and no region."""
+    (checked as made for ``robot``), or without a dataset the params' ``sample.<robot>.damping`` and no region."""
     source = "params.yaml" if params_path is None else str(params_path)
     doc = read_params(params_path)
     settings = eval_settings(doc, source)
     eval_plan = plan(robot, settings, source)   # every trajectory and the suite checked before any tracking
     if data is None:
-        return EvalInputs(eval_plan, DLSReference(robot, eval_damping(settings, source)), False)
+        return EvalInputs(eval_plan, DLSReference(robot, sample_settings(doc, robot.name, source).damping), False)
     attrs = read_attrs(data)
     check_made_for(robot, "dataset", data, robot_name=attrs.get("robot"), kinematics_hash=attrs.get("kinematics_hash"))
     damping = attrs.get("damping")
@@ -100,7 +100,7 @@ def run(robot: Robot, family: str, out_dir: Path, *, model_dir: Path | None = No
     DLS reference, write ``out_dir`` and log to the model's MLflow run; returns the metrics.
 
     The reference's damping λ and the working region are the dataset's (``data``; without it params
-    ``eval.damping`` and the model's region). Every input (model family and robot, dataset robot,
+    ``sample.<robot>.damping`` and the model's region). Every input (model family and robot, dataset robot,
     params, the model's MLflow run) is checked before any tracking starts. Steps outside the working
     region are counted with ``model.region_status``; the suite's paths come from the reference's
     region, the same for every family. The reference's tracks are read from ``reference_path`` when

@@ -22,7 +22,7 @@ from .inputs import check_output_apart
 def evaluate(robot: Robot, out_dir: Path, *, data: Path | None = None, params_path: Path | None = None,
              plot: bool = True, mlflow: bool = True, progress: Callable[[str], None] = to_stderr) -> dict[str, float]:
     """Evaluate the exact DLS reference of ``robot`` (λ and region: the dataset ``data``'s; without it
-    params ``eval.damping`` and no region) on the eval trajectories and the suite; write ``out_dir``
+    params' ``sample.<robot>.damping`` and no region) on the eval trajectories and the suite; write ``out_dir``
     with its tracks (``reference.h5``) and log to the robot's reference run (creating the MLflow store
     if needed); returns the metrics, whose ``*_ratio`` are 1."""
     check_output_apart(out_dir, {"dataset": data, "params file": params_path})

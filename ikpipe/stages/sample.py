@@ -9,32 +9,37 @@ from pathlib import Path
 from ..dataset import check_storage, read_attrs, sample, split_sizes
 from ..errors import IkpipeError
 from ..kinematics import Robot
-from ..params import sample_entry, sample_region
+from ..params import read_params, sample_region, sample_settings
 from ..region import describe, region_from_spec
 from ..resources import check_disk
+from ..settings import SampleSettings
 from .inputs import check_output_apart
 
 HDF5_OVERHEAD = 1 << 20
 """Bytes a dataset file holds besides its arrays (attributes, robot file text, object headers), at most."""
 
 
-def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: str,
-        split: tuple[float, float, float], corners: bool | None, region_text: str | None = None,
-        params_path: Path | None = None, chunk_rows: int | None = None, compression: str | None = None,
-        progress: Callable[[int, int], None] | None = None) -> str:
+def run(robot: Robot, out: Path, *, n: int | None = None, seed: int | None = None, damping: float | None = None,
+        sampler: str | None = None, split: tuple[float, ...] | None = None, corners: bool | None = None,
+        region_text: str | None = None, params_path: Path | None = None, chunk_rows: int | None = None,
+        compression: str | None = None, progress: Callable[[int, int], None] | None = None) -> str:
     """Sample ``n`` configurations of ``robot`` (in its working region, if one is given) labelled with
     DLS at damping λ = ``damping`` (robot length unit) and write the dataset at ``out``.
 
+    ``n``, ``seed``, ``damping``, ``sampler``, ``split`` (train, val, test fractions), ``chunk_rows`` and
+    ``compression``: the value given (the command line), else ``sample.<robot>``'s in ``params_path``,
+    else the default (:class:`ikpipe.settings.SampleSettings`): one source for every setting.
+
     A dataset larger than the free space beside ``out`` (:func:`dataset_bytes`) is refused before
     any work. ``corners`` None: the two corner configurations without a region, none with one (they
-    lie outside any task region: True with a region is refused). ``chunk_rows`` and ``compression``
-    (HDF5 storage, :func:`ikpipe.dataset.sample`): these values if given, else ``sample.<robot>``'s
-    ``chunk_rows`` and ``compression`` in ``params_path``, else contiguous and uncompressed.
-    ``progress(done, n)`` follows the sampling. Returns a one-line summary: the count, and the
-    region with how many draws it kept.
+    lie outside any task region: True with a region is refused). ``progress(done, n)`` follows the
+    sampling. Returns a one-line summary: the count, and the region with how many draws it kept.
     """
-    chunk_rows, compression = storage_settings(params_path, robot.name, chunk_rows, compression)
-    spec, where = sample_region(params_path, robot.name, region_text)
+    entry = sample_settings(read_params(params_path) if params_path else {}, robot.name, str(params_path))
+    n, seed, damping, sampler, split = (entry_value if given is None else given for given, entry_value in (
+        (n, entry.n), (seed, entry.seed), (damping, entry.damping), (sampler, entry.sampler), (split, entry.split)))
+    chunk_rows, compression = storage_settings(params_path, robot.name, entry, chunk_rows, compression)
+    spec, where = sample_region(params_path, robot.name, region_text, entry)
     if corners and spec is not None:
         raise IkpipeError(f"--corners cannot be used with a working region ({where}): the corner "
                           "configurations lie outside it; leave out --corners")
@@ -56,18 +61,16 @@ def run(robot: Robot, out: Path, *, n: int, seed: int, damping: float, sampler: 
     return summary
 
 
-def storage_settings(params_path: Path | None, robot: str, chunk_rows: int | None,
+def storage_settings(params_path: Path | None, robot: str, entry: SampleSettings, chunk_rows: int | None,
                      compression: str | None) -> tuple[int | None, str]:
-    """HDF5 chunk rows and compression, checked: the options where given (not None), else
-    ``sample.<robot>.chunk_rows`` / ``.compression`` of ``params_path``, else None (contiguous) and
-    ``"none"``. IkpipeError naming the option or the params key that is wrong."""
+    """HDF5 chunk rows and compression, checked: the options where given (not None), else ``entry``'s
+    (``sample.<robot>`` of ``params_path``), else None (contiguous) and ``"none"``. IkpipeError naming the
+    option or the params key that is wrong."""
     names = ["--chunk-rows", "--compression"]
-    if params_path is not None and (chunk_rows is None or compression is None):
-        entry = sample_entry(params_path, robot)
-        if chunk_rows is None and "chunk_rows" in entry:
-            chunk_rows, names[0] = entry["chunk_rows"], f"{params_path}: sample.{robot}.chunk_rows"
-        if compression is None and "compression" in entry:
-            compression, names[1] = entry["compression"], f"{params_path}: sample.{robot}.compression"
+    if chunk_rows is None and entry.chunk_rows is not None:
+        chunk_rows, names[0] = entry.chunk_rows, f"{params_path}: sample.{robot}.chunk_rows"
+    if compression is None and entry.compression is not None:
+        compression, names[1] = entry.compression, f"{params_path}: sample.{robot}.compression"
     compression = "none" if compression is None else compression
     check_storage(chunk_rows, compression, tuple(names))
     return chunk_rows, compression

@@ -15,13 +15,12 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from pathlib import Path
 
-from .. import DEFAULT_DAMPING
 from ..errors import IkpipeError
 from ..evaluation import trajectories
 from ..export import dls_c
 from ..fileio import staged_outputs, write_json_atomic
 from ..kinematics import Robot
-from ..params import declared_urdf, eval_settings, read_params, sample_section, sim_settings
+from ..params import declared_urdf, eval_settings, read_params, sample_settings, sim_settings
 from ..settings import ServoSettings
 from ..sim import TIMING_KEYS, CModule, build_arm, simulate, summary
 from ..urdf import chain_ends
@@ -39,7 +38,7 @@ def run(robot: Robot, family: str, module_dir: Path, out: Path, *, params_path: 
     source = str(params_path or "params.yaml")
     servo = sim_settings(doc, robot.name, source)
     if damping is None:
-        damping = sample_section(doc, robot.name, source).get("damping", DEFAULT_DAMPING)
+        damping = sample_settings(doc, robot.name, source).damping
     declared = declared_urdf(doc, robot.name, source) if urdf is None else None
     if declared is not None:
         urdf = chain_ends(declared["urdf"], base=declared.get("base"), tip=declared.get("tip"))
