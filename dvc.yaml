@@ -293,7 +293,7 @@ stages:
   export-dls:
     foreach: ${sample}
     do:
-      cmd: ikpipe export-dls ${key} --damping ${item.damping} --out data/${key}/dls/export
+      cmd: ikpipe export-dls ${key} --params params.yaml --out data/${key}/dls/export
       deps:
         - ikpipe/robots/${key}.yaml
         - ikpipe/__init__.py

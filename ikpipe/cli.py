@@ -17,7 +17,6 @@ import typer
 from rich.markup import escape
 from rich.progress import Progress, TextColumn
 
-from . import DEFAULT_DAMPING
 from .commandline import (BaseOption, FamilyArgument, ForceOption, LengthUnitOption, ModelOption, OutFolderOption,
                           ParamsOption, RobotArgument, TaskOption, TipOption, app, command, err_console, load_arm,
                           one_line, parse_fractions, progress_bar, stage_lines)
@@ -274,7 +273,8 @@ def export_command(
 def export_dls_command(
     robot: RobotArgument,
     out: OutFolderOption,
-    damping: Annotated[float, typer.Option(help="DLS damping λ (length unit of the robot; the dataset's: params.yaml's sample.<robot>.damping).")] = DEFAULT_DAMPING,
+    damping: Annotated[float | None, typer.Option(help="DLS damping λ (length unit of the robot; default: sample.<robot>.damping of --params, the study's λ, else 0.01).")] = None,
+    params: Annotated[Path | None, typer.Option("--params", help="params.yaml whose sample.<robot>.damping is λ when --damping is not given.")] = None,
     n_verify: Annotated[int, typer.Option("--n-verify", help="Random in-limit configurations the export is verified on.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the verification configurations.")] = 0,
     base: BaseOption = None,
@@ -293,7 +293,7 @@ def export_dls_command(
 
     arm = load_arm(robot, base, tip, task_rows, length_unit)
     try:
-        reports = export_reference(arm, out, damping=damping, n_verify=n_verify, seed=seed)
+        reports = export_reference(arm, out, damping=damping, params_path=params, n_verify=n_verify, seed=seed)
     except VerificationError as exc:
         verification_failed(exc)
     report_exports(out, reports, n_verify)

@@ -70,3 +70,16 @@ def test_cli_dls_export_and_corruption(tmp_path, monkeypatch):
     assert bad.exit_code == 1
     assert "differs from Python at configuration #" in bad.output
     assert not (tmp_path / "bad" / "c").exists()
+
+
+def test_without_damping_the_dls_export_takes_the_robots_sample_damping_from_the_params(tmp_path):
+    import yaml
+
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"sample": {"planar3r": {"damping": 0.05}}}))
+    for args, expected in ((["--params", str(params)], 0.05), ([], 0.01), (["--params", str(params), "--damping", "0.02"], 0.02)):
+        out = tmp_path / f"dls_{expected}"
+        result = CliRunner().invoke(app, ["export-dls", "planar3r", "--out", str(out), *args])
+        assert result.exit_code == 0, result.output
+        assert json.loads((out / "c" / "verification.json").read_text())["damping"] == expected
+        assert f"lambda = {expected}" in (out / "c" / "ikpipe.h").read_text()

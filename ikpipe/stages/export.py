@@ -14,9 +14,8 @@ from ..errors import IkpipeError
 from ..export import FORMATS, export_dls, export_model, parse_formats
 from ..export.verify import MAX_VERIFY
 from ..fileio import staged_outputs
-from .. import DEFAULT_DAMPING
 from ..kinematics import Robot, check_damping
-from ..params import export_options, read_params
+from ..params import export_options, read_params, sample_settings
 from . import to_stderr
 from .inputs import check_output_apart, open_model
 
@@ -75,13 +74,14 @@ def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, 
     return reports
 
 
-def export_reference(robot: Robot, out: Path, *, damping: float | None = None, n_verify: int = MIN_VERIFY,
-                     seed: int = 0) -> dict[str, dict]:
-    """Export the exact DLS of ``robot`` at damping λ = ``damping`` (robot length unit; None: the
-    default) as C under ``out/c/``, verified on ``n_verify`` seeded configurations against
+def export_reference(robot: Robot, out: Path, *, damping: float | None = None, params_path: Path | None = None,
+                     n_verify: int = MIN_VERIFY, seed: int = 0) -> dict[str, dict]:
+    """Export the exact DLS of ``robot`` at damping λ = ``damping`` (robot length unit; None:
+    ``sample.<robot>.damping`` of ``params_path``, the study's λ, else its default) as C under ``out/c/``, verified on ``n_verify`` seeded configurations against
     :meth:`~ikpipe.kinematics.Robot.dls`; returns ``{"c": verification report}``. On any error
     nothing under ``out`` changes; every option is checked before any work."""
-    damping = DEFAULT_DAMPING if damping is None else damping
+    if damping is None:
+        damping = sample_settings(read_params(params_path) if params_path else {}, robot.name, str(params_path)).damping
     check_damping(damping)
     check_verify_count(n_verify)
     check_seed(seed, "--seed")
