@@ -46,20 +46,19 @@ def sample(
     """Sample joint space (or a working region) and label it with DLS pseudo-inverses (HDF5)."""
     import time
 
+    arm = load_arm(robot, base, tip, task_rows, length_unit)   # a bad robot is refused before the imports below
+    fractions = None if split is None else parse_fractions(split, "--split")
+
     from .dataset import read_attrs
     from .stages import sample as stage
 
-    arm = load_arm(robot, base, tip, task_rows, length_unit)
-    fractions = None if split is None else parse_fractions(split, "--split")
     start = time.perf_counter()
     with progress_bar(f"sampling {arm.name}") as bar:
         task = bar.add_task("sample", total=n)
-
-        def progress(done, total):
-            bar.update(task, completed=done, total=total)
         summary = stage.run(arm, out, n=n, seed=seed, damping=damping, sampler=sampler, split=fractions,
                             corners=corners, region_text=region, params_path=params, chunk_rows=chunk_rows,
-                            compression=compression, progress=progress)
+                            compression=compression,
+                            progress=lambda done, total: bar.update(task, completed=done, total=total))
     seconds = time.perf_counter() - start
     count = read_attrs(out)["n"]
     err_console.print(f"wrote {out} ({summary})", highlight=False)

@@ -3,7 +3,7 @@
 
 Every stage reads its parameters through one function here: :func:`sample_region` (sample),
 :func:`sample_settings` (sample; λ for every stage), :func:`train_hyper` (train), :func:`eval_settings` (eval),
-:func:`export_options` (export), :func:`sim_settings` (sim); :func:`preset_arguments` turns a preset file into `dvc exp run`
+:func:`export_settings` (export), :func:`sim_settings` (sim); :func:`preset_arguments` turns a preset file into `dvc exp run`
 arguments.
 """
 
@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 
 from .errors import IkpipeError
-from .settings import EvalSettings, SampleSettings, SimSettings, validated
+from .settings import EvalSettings, ExportSettings, SampleSettings, SimSettings, validated
 from .yamlio import load_yaml, load_yaml_file
 
 def read_params(path: Path | None) -> dict:
@@ -131,15 +131,10 @@ def declared_urdf(doc: dict, robot: str, source: str = "params.yaml") -> dict | 
     return entry
 
 
-def export_options(doc: dict, family: str, robot: str, formats: str | None, onnx_dtype: str | None) -> dict:
-    """``formats`` (comma-separated, or None for the family's default) and ``onnx_dtype`` of an
-    export: the command-line values, else ``export.<family>`` (with ``by_robot.<robot>``), else
-    float32 for ONNX."""
-    section = family_section(doc, "export", family, robot)
-    formats = formats or section.get("formats")
-    if isinstance(formats, list):
-        formats = ",".join(formats)
-    return {"formats": formats, "onnx_dtype": onnx_dtype or section.get("onnx_dtype", "float32")}
+def export_settings(doc: dict, family: str, robot: str, source: str = "params.yaml") -> ExportSettings:
+    """``export.<family>`` (with ``by_robot.<robot>``) of the params ``doc`` as
+    :class:`~ikpipe.settings.ExportSettings` (IkpipeError naming ``source`` and the key)."""
+    return validated(ExportSettings, family_section(doc, "export", family, robot), f"export.{family}", source)
 
 
 def preset_overrides(current: dict, preset: dict, prefix: str = "") -> list[str]:

@@ -254,3 +254,21 @@ class SampleSettings(Section):
     region: dict | None = None
     chunk_rows: Annotated[int, Field(ge=1)] | None = None
     compression: str | None = None
+
+
+ONNX_DTYPES = ("float32", "float64")
+"""Float types an ONNX graph is exported in (:mod:`ikpipe.export.onnx`)."""
+
+
+def joined(value):
+    """A list of names as one comma-separated text (other values as given)."""
+    return ",".join(value) if isinstance(value, list) and all(isinstance(v, str) for v in value) else value
+
+
+class ExportSettings(Section):
+    """params.yaml's ``export.<family>`` for one robot (docs/export.md): the ``formats`` to write
+    (comma-separated text or a list of names, checked by the exporters; None: every format) and the ONNX
+    graph's float type."""
+
+    formats: Annotated[str, BeforeValidator(joined)] | None = None
+    onnx_dtype: Literal[ONNX_DTYPES] = "float32"

@@ -5,7 +5,7 @@ import pytest
 from pydantic import ValidationError
 
 from ikpipe.errors import IkpipeError
-from ikpipe.params import eval_settings, sample_settings
+from ikpipe.params import eval_settings, export_settings, sample_settings
 from ikpipe.yamlio import load_yaml
 
 
@@ -82,3 +82,14 @@ def test_exponent_floats_with_or_without_fraction_or_sign_are_floats(text, value
 def test_integers_stay_integers_and_other_texts_keep_their_type(text, value):
     got = load_yaml(f"a: {text}", "test")["a"]
     assert type(got) is type(value) and got == value
+
+
+def test_export_settings_merge_by_robot_join_format_lists_and_refuse_bad_values():
+    doc = {"export": {"mlp": {"formats": ["text", "c"], "by_robot": {"titan2": {"onnx_dtype": "float64"}}}}}
+    assert export_settings(doc, "mlp", "titan2").model_dump() == {"formats": "text,c", "onnx_dtype": "float64"}
+    assert export_settings(doc, "mlp", "wam7").onnx_dtype == "float32" and export_settings({}, "rbf", "wam7").formats is None
+    with pytest.raises(IkpipeError, match=r"^p\.yaml: export\.mlp\.onnx_dtype: Input should be 'float32' or 'float64', "
+                                          r"got 'float16'$"):
+        export_settings({"export": {"mlp": {"onnx_dtype": "float16"}}}, "mlp", "titan2", "p.yaml")
+    with pytest.raises(IkpipeError, match=r"^p\.yaml: export\.mlp\.format: unknown key; the keys are formats, onnx_dtype"):
+        export_settings({"export": {"mlp": {"format": "c"}}}, "mlp", "titan2", "p.yaml")

@@ -15,16 +15,13 @@ from ..export import FORMATS, export_dls, export_model, parse_formats
 from ..export.verify import MAX_VERIFY
 from ..fileio import staged_outputs
 from ..kinematics import Robot, check_damping
-from ..params import export_options, read_params, sample_settings
+from ..params import export_settings, read_params, sample_settings
+from ..settings import ONNX_DTYPES
 from . import to_stderr
 from .inputs import check_output_apart, open_model
 
 MIN_VERIFY = 1000
 """Fewest verification configurations an export may be checked on."""
-
-
-ONNX_DTYPES = ("float32", "float64")
-"""Float types an ONNX graph is exported in (:mod:`ikpipe.export.onnx`)."""
 
 
 def check_verify_count(n_verify: int) -> None:
@@ -46,9 +43,10 @@ def run(robot: Robot, family: str, out: Path, *, model_dir: Path | None = None, 
     """
     if formats is not None and not formats.strip():
         raise IkpipeError("--format is empty; give text, c or onnx (comma-separated), or leave it out for all")
-    options = export_options(read_params(params_path), family, robot.name, formats, onnx_dtype)
-    if options["onnx_dtype"] not in ONNX_DTYPES:
-        raise IkpipeError(f"--onnx-dtype must be {' or '.join(ONNX_DTYPES)}, got {options['onnx_dtype']!r}")
+    settings = export_settings(read_params(params_path), family, robot.name, str(params_path or "params.yaml"))
+    if onnx_dtype is not None and onnx_dtype not in ONNX_DTYPES:
+        raise IkpipeError(f"--onnx-dtype must be {' or '.join(ONNX_DTYPES)}, got {onnx_dtype!r}")
+    options = {"formats": formats or settings.formats, "onnx_dtype": onnx_dtype or settings.onnx_dtype}
     check_verify_count(n_verify)
     check_seed(seed, "--seed")
     check_output_apart(out, {"model folder": model_dir, "params file": params_path})
