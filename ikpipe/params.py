@@ -2,7 +2,7 @@
 ``by_robot`` entries, command-line overrides and defaults are merged.
 
 Every stage reads its parameters through one function here: :func:`sample_region` (sample),
-:func:`sample_settings` (sample; λ for every stage), :func:`train_hyper` (train), :func:`eval_settings` (eval),
+:func:`sample_settings` / :func:`sample_entry` (sample; λ for every stage), :func:`train_hyper` (train), :func:`eval_settings` (eval),
 :func:`export_settings` (export), :func:`sim_settings` (sim); :func:`preset_arguments` turns a preset file into `dvc exp run`
 arguments.
 """
@@ -82,7 +82,7 @@ def sample_region(params_path: Path | None, robot: str, region_text: str | None,
     if params_path is None:
         return None, "--region"
     if entry is None:
-        entry = sample_settings(read_params(params_path), robot, str(params_path))
+        entry = sample_entry(params_path, robot)
     return entry.region, f"{params_path}: sample.{robot}.region"
 
 
@@ -95,6 +95,12 @@ def sample_settings(doc: dict, robot: str, source: str = "params.yaml") -> Sampl
     if section is not None and not isinstance(section, dict):
         raise IkpipeError(f"{source}: sample: must be a mapping of robot names to their datasets, got {section!r}")
     return validated(SampleSettings, (section or {}).get(robot), f"sample.{robot}", source)
+
+
+def sample_entry(params_path: Path | None, robot: str) -> SampleSettings:
+    """:func:`sample_settings` of the params file ``params_path``; every default when it is None (the
+    sample, region and export-dls stages never read ./params.yaml implicitly)."""
+    return sample_settings(read_params(params_path) if params_path else {}, robot, str(params_path))
 
 
 def train_hyper(doc: dict, family: str, robot: str, overrides: dict) -> dict:

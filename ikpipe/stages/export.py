@@ -15,7 +15,7 @@ from ..export import FORMATS, export_dls, export_model, parse_formats
 from ..export.verify import MAX_VERIFY
 from ..fileio import staged_outputs
 from ..kinematics import Robot, check_damping
-from ..params import export_settings, read_params, sample_settings
+from ..params import export_settings, read_params, sample_entry
 from ..settings import ONNX_DTYPES
 from . import to_stderr
 from .inputs import check_output_apart, open_model
@@ -79,7 +79,7 @@ def export_reference(robot: Robot, out: Path, *, damping: float | None = None, p
     :meth:`~ikpipe.kinematics.Robot.dls`; returns ``{"c": verification report}``. On any error
     nothing under ``out`` changes; every option is checked before any work."""
     if damping is None:
-        damping = sample_settings(read_params(params_path) if params_path else {}, robot.name, str(params_path)).damping
+        damping = sample_entry(params_path, robot.name).damping
     check_damping(damping)
     check_verify_count(n_verify)
     check_seed(seed, "--seed")

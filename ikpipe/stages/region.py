@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import IkpipeError
 from ..fileio import check_replaceable
 from ..kinematics import Robot
-from ..params import read_params, sample_region, sample_settings
+from ..params import sample_entry, sample_region
 from ..region import Region, describe, full_region, region_from_spec
 from ..region_report import DESCENT_STEPS, SINGULAR_SIGMA, RegionReport, region_report, write_figure
 
@@ -26,7 +26,7 @@ def run(robot: Robot, *, n: int, seed: int, damping: float | None = None, region
     """Report on ``robot``'s working region from ``n`` draws seeded ``seed``; returns the report and
     its lines of text, and writes the PNG ``figure`` when given. ``damping`` λ (robot length unit):
     this value, else ``sample.<robot>.damping`` of ``params_path``, else the default 0.01."""
-    entry = sample_settings(read_params(params_path) if params_path else {}, robot.name, str(params_path))
+    entry = sample_entry(params_path, robot.name)
     spec, where = sample_region(params_path, robot.name, region_text, entry)
     region = full_region(robot) if spec is None else region_from_spec(robot, spec, where)
     damping = entry.damping if damping is None else damping

@@ -9,7 +9,7 @@ from pathlib import Path
 from ..dataset import check_storage, read_attrs, sample, split_sizes
 from ..errors import IkpipeError
 from ..kinematics import Robot
-from ..params import read_params, sample_region, sample_settings
+from ..params import sample_entry, sample_region
 from ..region import describe, region_from_spec
 from ..resources import check_disk
 from ..settings import SampleSettings
@@ -35,7 +35,7 @@ def run(robot: Robot, out: Path, *, n: int | None = None, seed: int | None = Non
     lie outside any task region: True with a region is refused). ``progress(done, n)`` follows the
     sampling. Returns a one-line summary: the count, and the region with how many draws it kept.
     """
-    entry = sample_settings(read_params(params_path) if params_path else {}, robot.name, str(params_path))
+    entry = sample_entry(params_path, robot.name)
     n, seed, damping, sampler, split = (entry_value if given is None else given for given, entry_value in (
         (n, entry.n), (seed, entry.seed), (damping, entry.damping), (sampler, entry.sampler), (split, entry.split)))
     chunk_rows, compression = storage_settings(params_path, robot.name, entry, chunk_rows, compression)
