@@ -1,6 +1,7 @@
-"""Typed, frozen settings of params.yaml's stage sections (``sample.<robot>``, ``eval``, ``sim``), each validated once, where it is read, with one
-error format (:func:`validated`); the defaults are the fields' defaults (docs/pipeline.md: the default
-params.yaml).
+"""Typed, frozen settings of params.yaml's stage sections (``sample.<robot>``, ``eval``, ``sim``,
+``export.<family>``; each family's ``train`` settings are :mod:`ikpipe.models.hyper`'s, built on
+:class:`Section`), each validated once, where it is read, with one error format (:func:`validated`); the
+defaults are the fields' defaults (docs/pipeline.md: the default params.yaml).
 
 pydantic (v2, already installed with MLflow) rather than dataclasses with hand-written checks: the
 types, ranges and unknown keys are declared beside each field, and every failure comes back with its key
@@ -13,18 +14,25 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, PlainValidator, ValidationError, create_model,
+                      field_validator, model_validator)
 
 from . import DEFAULT_DAMPING
 from .errors import IkpipeError
 from .kinematics import MAX_DAMPING
 
-Positive = Annotated[int | float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[int | float, Field(ge=0, allow_inf_nan=False)]
-"""Numbers as given (an integer stays one: the records and fingerprints written from them keep their bytes)."""
+def _number(value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError("Input should be a valid number")
+    return value
 
-NUMBER_MEMBERS = ("int", "float")
-"""The member labels pydantic adds to an error's key path inside a number field."""
+
+Number = Annotated[int | float, PlainValidator(_number, json_schema_input_type=int | float)]
+"""A number as given: an integer stays one, so the records and fingerprints written from it keep their
+bytes (one validator, where an ``int | float`` union would report each member's failure)."""
+
+Positive = Annotated[Number, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[Number, Field(ge=0, allow_inf_nan=False)]
 
 MAX_TIMING_REPEATS = 100
 """Most ``eval.timing_repeats`` (each times ``timing_steps`` calls of every IK method)."""
@@ -54,10 +62,8 @@ def validated(cls: type[Section], data, where: str, source: str = "params.yaml")
 
 def error_text(exc: ValidationError, cls: type[Section], where: str, source: str) -> str:
     """The one-line message of ``exc``'s first failure in validating ``cls`` (:func:`validated`)."""
-    errors = exc.errors(include_url=False)
-    # a number field reports its integer and its float member: say what the float one says
-    error = next((e for e in errors if e["loc"][-1:] != ("int",)), errors[0])
-    loc = tuple(part for part in error["loc"] if part not in NUMBER_MEMBERS)
+    error = exc.errors(include_url=False)[0]
+    loc = error["loc"]
     key = ".".join([*([where] if where else []), *(str(part) for part in loc)])
     what = error["msg"].removeprefix("Value error, ")
     if error["type"] == "extra_forbidden":
@@ -88,20 +94,6 @@ def _section_type(annotation) -> type[Section] | None:
     return None
 
 
-class SuitePart(Section):
-    """A robot's overrides of the generalisation suite (``eval.suite.by_robot.<robot>``); None: the suite's."""
-
-    count: Annotated[int, Field(ge=0, le=MAX_SUITE_PATHS)] | None = None
-    seed: Annotated[int, Field(ge=0)] | None = None
-    duration: Positive | None = None
-    harmonics: Annotated[int, Field(ge=1)] | None = None
-    min_sigma: NonNegative | None = None
-    tries: Annotated[int, Field(ge=1, le=MAX_SUITE_TRIES)] | None = None
-    dt: Positive | None = None
-    amplitude: Positive | None = None
-    speed: Positive | None = None
-
-
 class SuiteSpec(Section):
     """The generalisation suite of one robot (:mod:`ikpipe.evaluation.suite`): ``count`` paths of ``duration``
     s at steps of ``dt`` s, each a sum of ``harmonics`` harmonics with its largest offset ``amplitude`` and
@@ -123,6 +115,18 @@ class SuiteSpec(Section):
         if self.count and int(round(self.duration / self.dt)) < 2:
             raise ValueError(f"duration {self.duration} s holds fewer than 2 steps of dt = {self.dt} s")
         return self
+
+
+def _overrides_of(model: type[Section], name: str, doc: str) -> type[Section]:
+    """A section with ``model``'s fields, types and ranges, each optional with None for its default: a
+    partial override of ``model`` (its model validators run on the merged result, not here)."""
+    fields = {key: (Annotated[(field.annotation, *field.metadata)] | None, None)
+              for key, field in model.model_fields.items()}
+    return create_model(name, __base__=Section, __doc__=doc, __module__=__name__, **fields)
+
+
+SuitePart = _overrides_of(SuiteSpec, "SuitePart", "A robot's overrides of the generalisation suite "
+                          "(``eval.suite.by_robot.<robot>``); None: the suite's.")
 
 
 class SuiteSettings(SuiteSpec):
@@ -247,9 +251,9 @@ class SampleSettings(Section):
 
     n: Annotated[int, Field(ge=1)] = 10_002
     seed: Annotated[int, Field(ge=0)] = 0
-    damping: Annotated[int | float, Field(ge=0, le=MAX_DAMPING, allow_inf_nan=False)] = DEFAULT_DAMPING
+    damping: Annotated[Number, Field(ge=0, le=MAX_DAMPING, allow_inf_nan=False)] = DEFAULT_DAMPING
     sampler: str = "uniform"
-    split: Annotated[tuple[Annotated[int | float, Field(allow_inf_nan=False)], ...], BeforeValidator(fractions),
+    split: Annotated[tuple[Annotated[Number, Field(allow_inf_nan=False)], ...], BeforeValidator(fractions),
                      Field(strict=False)] = (0.7, 0.15, 0.15)
     region: dict | None = None
     chunk_rows: Annotated[int, Field(ge=1)] | None = None

@@ -44,7 +44,7 @@ import numpy as np
 from pydantic import BeforeValidator, Field, field_validator
 
 from ..errors import IkpipeError
-from ..settings import NonNegative
+from ..settings import NonNegative, Number
 from .base import Model, register_family
 from .anfis_system import (ClusterPremise, GridPremise, cluster_log_weights, cluster_premise, genfis1_trimf,
                            lse_consequents, rule_outputs, softmax_rows, system_predict)
@@ -152,11 +152,11 @@ class AnfisHyper(Hyper):
     partition: Literal["grid", "cluster"] = "grid"
     n_mfs: Annotated[Any, BeforeValidator(frozen)] = 9
     n_rules: PositiveInt = 30
-    fcm_exponent: Annotated[int | float, Field(gt=1, allow_inf_nan=False)] = 2.0
+    fcm_exponent: Annotated[Number, Field(gt=1, allow_inf_nan=False)] = 2.0
     epochs: PositiveInt = 30
-    step_size: Annotated[int | float, Field(gt=0, le=2)] = 0.01
-    step_decrease: Annotated[int | float, Field(gt=0, le=1)] = 0.9
-    step_increase: Annotated[int | float, Field(ge=1, allow_inf_nan=False)] = 1.1
+    step_size: Annotated[Number, Field(gt=0, le=2)] = 0.01
+    step_decrease: Annotated[Number, Field(gt=0, le=1)] = 0.9
+    step_increase: Annotated[Number, Field(ge=1, allow_inf_nan=False)] = 1.1
     ridge: NonNegative = 1e-12
     workers: PositiveInt = 2
     max_rules: PositiveInt = 20000

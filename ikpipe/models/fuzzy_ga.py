@@ -87,7 +87,7 @@ import numpy as np
 from pydantic import BeforeValidator, Field, field_validator, model_validator
 
 from ..errors import IkpipeError
-from ..settings import NonNegative
+from ..settings import NonNegative, Number
 from .base import Model, register_family
 from .fuzzy_system import build_system, fitness, infer, output_universe
 from .hyper import Hyper, PositiveInt, frozen
@@ -267,7 +267,7 @@ class FuzzyGAHyper(Hyper):
     generations: PositiveInt = 100
     population: Annotated[int, Field(ge=2)] = 40
     parents: PositiveInt = 20
-    mutation_probability: Annotated[int | float, Field(ge=0, le=1)] = 0.02
+    mutation_probability: Annotated[Number, Field(ge=0, le=1)] = 0.02
     elitism: PositiveInt = 2
     consequents: Literal["characteristic", "least_squares"] = "characteristic"
     mf_bits: Annotated[Any, BeforeValidator(frozen)] = MF_BITS
