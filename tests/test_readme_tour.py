@@ -22,6 +22,20 @@ def tour_block() -> str:
     return re.search(r"```bash\n(.*?)```", section, re.S)[1]
 
 
+COMMAND_EXTRAS = {"sim": "sim", "sweep": "sweep"}
+"""The ikpipe commands that need an optional extra of pyproject.toml (their third-party imports)."""
+
+
+def test_the_readmes_study_install_holds_every_extra_the_study_runs():
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    study = next(line for line in text.splitlines() if line.endswith("&& dvc repro"))
+    spec = re.search(r"pip install -q -e '?([^' ]+)'?", study)[1]
+    installed = set(re.fullmatch(r"\.(?:\[(.*)\])?", spec)[1].split(",")) if "[" in spec else set()
+    commands = set(re.findall(r"ikpipe ([a-z-]+)", (REPO / "dvc.yaml").read_text(encoding="utf-8")))
+    needed = {COMMAND_EXTRAS[c] for c in commands if c in COMMAND_EXTRAS}
+    assert needed and needed <= installed, f"the study runs {sorted(commands)}; README installs {spec}"
+
+
 def test_the_tour_block_runs_every_stage_on_one_arm():
     commands = [line.split()[1] for line in tour_block().splitlines() if line.startswith("ikpipe ")]
     assert commands == ["robot", "region", "sample", "train", "eval", "export", "export-dls"]
