@@ -382,10 +382,13 @@ stages:
           x: t
 
   report:
-    cmd: ikpipe report --data-root data --thesis-setup runs/thesis --out reports --docs docs/results --mlflow
+    cmd: >-
+      ikpipe report --data-root data --thesis-setup runs/thesis --stage-log runs/study/repro.log
+      --out reports --docs docs/results --mlflow
     deps:
       - data
       - runs/thesis   # the evaluations of a params/thesis.yaml run, committed (docs/discussion.md: the thesis at its own setup)
+      - runs/study/repro.log   # the timestamped log of the default study's last full dvc repro, committed
       - ikpipe/__init__.py
       - ikpipe/cli.py
       - ikpipe/commandline.py
@@ -412,6 +415,8 @@ stages:
       - ikpipe/stages/inputs.py
       - ikpipe/stages/report.py
       - ikpipe/stages/report_sim.py
+      - ikpipe/stages/report_thesis.py
+      - ikpipe/stages/report_times.py
       - ikpipe/evaluation
       - ikpipe/settings.py
     outs:

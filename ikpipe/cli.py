@@ -223,12 +223,13 @@ def report_command(
     mlflow: Annotated[bool, typer.Option("--mlflow/--no-mlflow", help="Also log the report to a run <robot>-report in each robot's MLflow experiment.")] = False,
     thesis_setup: Annotated[Path | None, typer.Option("--thesis-setup", help="Data root of a run of params/thesis.yaml: adds the thesis / its setup / ours tables.")] = None,
     docs: Annotated[Path | None, typer.Option("--docs", help="Also write the report and its figure as the docs site's results page: DOCS/index.md, DOCS/families.png.")] = None,
+    stage_log: Annotated[Path | None, typer.Option("--stage-log", help="A dvc repro log with a Unix timestamp on every line: adds the study's stage wall times.")] = None,
     force: ForceOption = False,
 ):
     """Collect every robot × family evaluation into Table 6-3 / 6-4 style Markdown and a comparison figure."""
     from .stages.report import write_report
 
-    paths = write_report(data_root, out, mlflow=mlflow, thesis_setup_root=thesis_setup, docs_dir=docs)
+    paths = write_report(data_root, out, mlflow=mlflow, thesis_setup_root=thesis_setup, docs_dir=docs, stage_log=stage_log)
     err_console.print(f"wrote {', '.join(str(p) for p in paths)}", highlight=False)
 
 

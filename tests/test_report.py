@@ -255,3 +255,54 @@ def test_a_report_without_simulations_has_no_physics_loop_section(tmp_path):
     paths = write_report(tmp_path / "data", tmp_path / "reports")
     assert "Physics loop" not in (tmp_path / "reports" / "report.md").read_text()
     assert not (tmp_path / "reports" / "sim.png").exists() and all(p.exists() for p in paths)
+
+
+def write_stage_log(path, stages):
+    """A dvc repro log, a Unix timestamp on every line: ``stages`` is (name, start second) pairs; the
+    log ends 7 s after the last start."""
+    lines = ["1000 Reproducing experiment 'x'"]
+    for name, start in stages:
+        lines += [f"{start} Running stage '{name}':", f"{start} > ikpipe {name}", "progress without a stamp"]
+    lines.append(f"{stages[-1][1] + 7} Updating lock file 'dvc.lock'")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_the_report_gives_each_stage_its_wall_time_from_a_timestamped_log(tmp_path):
+    make_data(tmp_path / "data")
+    log = tmp_path / "repro.log"
+    # a robot name with a hyphen, a family with an underscore, the DLS stages, a study-wide stage
+    write_stage_log(log, [("sample@my-arm", 1000), ("train@my-arm-fuzzy_ga", 1004), ("train@my-arm-mlp", 1064),
+                          ("eval-dls@my-arm", 1184), ("sample@titan2", 1190), ("export-dls@titan2", 1193),
+                          ("report", 1200)])
+    text = write_report(tmp_path / "data", tmp_path / "reports", stage_log=log)[0].read_text()
+    section = text[text.index("## Stage wall times"):text.index("## Targets")]
+    # 4 + 60 + 120 + 6 + 3 + 7 + 7 = 207 s = 3.45 min; train 3.0 min, report 0.1 min
+    assert f"From `{log.as_posix()}`: **3.5 min** for 7 stages; sample 0.1, train 3.0, eval 0.1, export 0.1, " \
+           "report 0.1 min." in section
+    rows = table_rows(section, "## Stage wall times")
+    assert rows["sample"] == {"stage (s)": "sample", "my-arm": "4", "titan2": "3"}
+    assert rows["train"] == {"stage (s)": "train", "my-arm": "fuzzy_ga 60, mlp 120", "titan2": ""}
+    assert rows["eval"]["my-arm"] == "dls 6" and rows["export"]["titan2"] == "dls 7"
+    assert rows["report"] == {"stage (s)": "report", "my-arm": "7", "titan2": ""}
+    assert "## Stage wall times" not in write_report(tmp_path / "data", tmp_path / "r2")[0].read_text()
+
+
+def test_the_thesis_setup_run_shows_its_stage_times_when_its_log_is_there(tmp_path):
+    make_data(tmp_path / "data")
+    setup = tmp_path / "runs" / "thesis"
+    write_eval(setup, "planar3r", "mlp", errors("circle", 0.0031, 2.5e-5, 5.1e-5, 0.0119, 0.0009, 1.02))
+    write_stage_log(setup / "repro.log", [("sample@planar3r", 2000), ("train@planar3r-mlp", 2005)])
+    text = write_report(tmp_path / "data", tmp_path / "reports", thesis_setup_root=setup)[0].read_text()
+    section = text[text.index("### Its stage wall times"):text.index("## Model size")]
+    assert f"`{setup.as_posix()}/repro.log`: **0.2 min** for 2 stages" in section
+    assert table_rows(section, "### Its stage wall times")["train"]["planar3r"] == "mlp 7"
+
+
+def test_a_stage_log_that_is_missing_or_has_no_stage_exits_2(tmp_path):
+    make_data(tmp_path / "data")
+    (tmp_path / "plain.log").write_text("Running stage 'sample@titan2':\n1000 no stage here\n")
+    for log in (tmp_path / "nowhere.log", tmp_path / "plain.log"):
+        res = CliRunner().invoke(app, ["report", "--data-root", str(tmp_path / "data"), "--out", str(tmp_path / "r"),
+                                       "--stage-log", str(log)])
+        assert res.exit_code == 2 and str(log) in res.output and "timestamp" in res.output, res.output
+        assert not (tmp_path / "r").exists()

@@ -16,35 +16,10 @@ from ..errors import IkpipeError
 from ..evaluation import plots
 from ..fileio import check_npz_members, load_json_bounded, staged_outputs, write_json_atomic, write_text_atomic
 from ..kinematics import NAME_PATTERN
-from . import report_sim
+from . import report_sim, report_times
+from .report_thesis import (COLUMN_NAMES, COLUMNS, FAMILIES, TABLE_6_4_COLUMNS, THESIS_ROBOTS, THESIS_TABLE_6_3,
+                            THESIS_TABLE_6_4, THESIS_TITAN)
 from .inputs import check_output_apart
-
-THESIS_TABLE_6_3 = {
-    "anfis": (0.04, 1.9e-4, 3.3e-4, 0.030),
-    "fuzzy_ga": (0.05, 2.8e-4, 5e-4, 0.035),
-    "mlp": (0.005, 2.7e-5, 0.7e-4, 0.013),
-    "rbf": (0.15, 6e-4, 8e-4, 0.070),
-    "grnn": (0.025, 1.2e-4, 1.8e-4, 0.020),
-}
-"""Table 6-3, planar3r circle, maximum errors: J†, joint velocity (rad/s), Cartesian velocity (m/s), position (m)."""
-
-THESIS_TITAN = {"mlp": (0.03, 2.9e-4, 0.01, 1.3)}
-"""§6.4.3, Titan II 3-D path, MLP: J†, joint velocity (rad/s), Cartesian velocity (in/s), position (in)."""
-
-THESIS_TABLE_6_4 = {"conventional": (64.0, 45.0, 37.0), "ann": (15.6, 11.0, 9.06)}
-"""Table 6-4, IK time (ms) over the Original (Titan 3-D path), Circle and Rectangular trajectories."""
-
-TABLE_6_4_COLUMNS = {"path3d": 0, "circle": 1, "rectangle": 2}
-"""Our trajectories standing for Table 6-4's columns Original (the Titan's 3-D path), Circle, Rectangular."""
-
-COLUMNS = ("pinv_err_max", "qdot_err_max", "vel_err_max", "pos_err_max")
-"""Table 6-3's columns; the thesis' J† figure is over every element of J† (all task columns)."""
-
-FAMILIES = tuple(THESIS_TABLE_6_3)
-"""The learned families of Table 6-3."""
-
-COLUMN_NAMES = (("J† error", ""), ("joint-velocity error", "rad/s"), ("Cartesian-velocity error", "m/s"),
-                ("position error", "m"))
 
 TARGETS = (
     ("titan2", "mlp", "path3d.open.pos_err_max_ratio", 1.1, "3-D path open-loop position error / DLS's own", ""),
@@ -90,9 +65,6 @@ the teleoperated pair, the task's region holding every named path (the exact DLS
 MLP and the RBF within 10 % of the DLS on the teleop path (and on every WAM path and the WAM's suite),
 and every family's suite p95 within 3× the DLS; on the redundant WAM (beyond the thesis) the MLP within
 1 mm in closed loop on each of its paths: robot, family, metric, upper bound, meaning, unit."""
-
-THESIS_ROBOTS = ("planar3r", "titan2")
-"""The robots of the thesis' result tables; every other robot evaluated gets a table of its own."""
 
 TALLIES = (("titan2", "path3d.open.pos_err_max_ratio", 1.5, "3-D path open-loop position error / DLS's own"),)
 """Shown below the targets: how many families of a robot have a metric within a bound (robot, metric,
@@ -214,10 +186,11 @@ def _timing_table(entries: list[dict], robot: str) -> list[str]:
     return lines
 
 
-def _setup_comparison(entries: list[dict], setup: list[dict], setup_root: str) -> list[str]:
+def _setup_comparison(entries: list[dict], setup: list[dict], setup_root: str, stages: list | None) -> list[str]:
     """Three columns per family and metric: the thesis' value, ikpipe run at the thesis' setup (the
     evaluations ``setup`` collected from ``setup_root``) and ikpipe's design (``entries``), for Table 6-3
-    (planar circle), §6.4.3 (Titan II 3-D path) and Table 6-4 (speed-up over the SVD DLS)."""
+    (planar circle), §6.4.3 (Titan II 3-D path) and Table 6-4 (speed-up over the SVD DLS); with
+    ``stages`` (:func:`.report_times.stage_seconds` of its ``repro.log``), that run's stage times."""
     def metrics(where: list[dict], robot: str, family: str) -> dict:
         return next((e["metrics"] for e in where if e["robot"] == robot and e["family"] == family), {})
 
@@ -265,6 +238,8 @@ def _setup_comparison(entries: list[dict], setup: list[dict], setup_root: str) -
                 cells += [_fmt(thesis), _fmt(theirs.get(key)), _fmt(ours.get(key))]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
+    if stages:
+        lines += ["### Its stage wall times", "", *report_times.stage_table(stages, f"{setup_root}/repro.log")]
     return lines
 
 
@@ -387,9 +362,12 @@ def _size_table(entries: list[dict]) -> list[str]:
     return [*lines, ""]
 
 
-def build_report(entries: list[dict], thesis_setup: tuple[str, list[dict]] | None = None, sims: list[dict] = ()) -> str:
-    """The Markdown report for collected evaluations; with ``thesis_setup`` (its data root and the evaluations
-    collected there), the comparison with the thesis' setup; with ``sims`` (:mod:`.report_sim`), the physics loop."""
+def build_report(entries: list[dict], thesis_setup: tuple | None = None, sims: list[dict] = (),
+                 stages: tuple[str, list] | None = None) -> str:
+    """The Markdown report for collected evaluations; with ``thesis_setup`` (its data root, the evaluations
+    collected there and its stage times or None), the comparison with the thesis' setup; with ``sims``
+    (:mod:`.report_sim`), the physics loop; with ``stages`` (a log's name and its
+    :func:`.report_times.stage_seconds`), the study's stage wall times."""
     lines = [
         "# ikpipe evaluation report", "",
         "All errors are maxima of |error| over every element and step along the path each predictor drives "
@@ -418,12 +396,13 @@ def build_report(entries: list[dict], thesis_setup: tuple[str, list[dict]] | Non
         "so compare ratios, not milliseconds.", "",
         "### Titan II", "", *_timing_table(entries, "titan2"),
         "### 3-DOF planar arm", "", *_timing_table(entries, "planar3r"),
-        *(_setup_comparison(entries, thesis_setup[1], thesis_setup[0]) if thesis_setup else []),
+        *(_setup_comparison(entries, thesis_setup[1], thesis_setup[0], thesis_setup[2]) if thesis_setup else []),
         *_other_robots(entries),
         "## Model size and per-call time", "",
         "The thesis rejected RBF and GRNN for their neuron counts (one per training sample) and memory.", "",
         *_size_table(entries),
         *report_sim.section(list(sims)),
+        *(["## Stage wall times", "", *report_times.stage_table(stages[1], stages[0])] if stages else []),
         "## Targets", "", *_targets_table(entries),
         "## Every trajectory", "",
         *_summary_table(entries),
@@ -437,10 +416,12 @@ PAGE_MARKS = {"index.md": "report", "families.png": "figure", report_sim.FIGURE:
 
 
 def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_setup_root: Path | None = None,
-                 docs_dir: Path | None = None) -> list[Path]:
+                 docs_dir: Path | None = None, stage_log: Path | None = None) -> list[Path]:
     """Write ``report.md``, ``summary.json`` (every collected metric), ``families.png`` (and ``sim.png``) into ``out_dir``;
     with ``thesis_setup_root`` (the evaluations of a run of ``params/thesis.yaml``, laid out as the data
-    root) the report compares the thesis, that run and ours; with ``docs_dir``, the same report and
+    root, with its ``repro.log`` when there is one) the report compares the thesis, that run and ours; with
+    ``stage_log`` (a timestamped ``dvc repro`` log, :mod:`.report_times`), it gives the study's stage wall
+    times; with ``docs_dir``, the same report and
     figure are also the docs site's results page (``index.md``, ``families.png``); with ``mlflow``, also
     log the files to a report run in each reported robot's MLflow experiment
     (:func:`ikpipe.mlflow_runs.log_report`)."""
@@ -454,14 +435,17 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
         if not Path(thesis_setup_root).is_dir():
             raise IkpipeError(f"--thesis-setup {thesis_setup_root} is not a folder; give the data root of a run of "
                               "params/thesis.yaml (docs/discussion.md: the thesis at its own setup), or leave the option out")
-        setup = (Path(thesis_setup_root).as_posix(), collect(thesis_setup_root))
+        setup_log = Path(thesis_setup_root) / "repro.log"
+        setup = (Path(thesis_setup_root).as_posix(), collect(thesis_setup_root),
+                 report_times.read_stage_log(setup_log) if setup_log.exists() else None)
+    stages = None if stage_log is None else (Path(stage_log).as_posix(), report_times.read_stage_log(stage_log))
     out_dir = Path(out_dir)
     if docs_dir is not None:
         check_output_apart(docs_dir, {"--out folder": out_dir, "--data-root folder": data_root}, "--docs")
     sims = report_sim.collect(data_root)
     marks = {"report.md": "report", "summary.json": "report summary", "families.png": "figure", report_sim.FIGURE: "figure"}
     with staged_outputs(out_dir, marks=marks) as staging:   # all the files or none
-        written = _write_report_files(entries, staging, setup, sims)
+        written = _write_report_files(entries, staging, setup, sims, stages)
     paths = [out_dir / name for name in written]
     if docs_dir is not None:
         pages = {"index.md": "report.md", **{name: name for name in written if name.endswith(".png")}}
@@ -484,9 +468,10 @@ def _check_experiment_names(data_root: Path, robots: list[str]) -> None:
                               "most 64 characters); rename the folder after its robot, or leave out --mlflow")
 
 
-def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None, sims: list[dict] = ()) -> list[str]:
+def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None, sims: list[dict] = (),
+                        stages=None) -> list[str]:
     """Write the report's files into ``out_dir``; returns their names (``sim.png`` only with simulations)."""
-    write_text_atomic(out_dir / "report.md", build_report(entries, thesis_setup, sims))
+    write_text_atomic(out_dir / "report.md", build_report(entries, thesis_setup, sims, stages))
     figure = report_sim.write_figure(list(sims), out_dir / report_sim.FIGURE)
     write_json_atomic(out_dir / "summary.json", {f"{e['robot']}/{e['family']}": e["metrics"] for e in entries})
     rows = []
