@@ -158,20 +158,21 @@ class SerialExecutor(Executor):
         return future
 
 
-@pytest.mark.parametrize("robot_name, region, chunk", [
-    ("titan2", None, 65_536), ("titan2", None, 997), ("wam7", None, 1_500),
+@pytest.mark.parametrize("robot_name, region, chunk, n", [
+    ("titan2", None, 65_536, 30_000), ("titan2", None, 997, 30_000), ("wam7", None, 1_500, 30_000),
     ("planar3r", {"method": "rejection", "joints_deg": [None, [0, 130], [0, 130]], "radius": 0.8,
-                  "min_sigma": 0.7}, 1_000),
+                  "min_sigma": 0.7}, 1_000, 30_000),
+    # reached from the reference by Newton steps, far dearer per sample than a draw: still 6 chunks or more
     ("titan2", {"reference_deg": [0, 60, -110, 30, 0, 0], "radius": 12.0, "cone_deg": 25.0, "min_sigma": 0.45},
-     1_000),
+     1_000, 6_000),
 ])
-def test_labelling_ahead_on_threads_gives_the_serial_bytes(tmp_path, monkeypatch, robot_name, region, chunk):
+def test_labelling_ahead_on_threads_gives_the_serial_bytes(tmp_path, monkeypatch, robot_name, region, chunk, n):
     """The pool labels chunks while earlier ones are written; the draws, their order, the region's
     counts and so the file must be those of labelling each chunk in turn in one thread."""
     robot = load_robot(robot_name)
     working = None if region is None else region_from_spec(robot, region)
     set_write_chunk(monkeypatch, chunk)
-    args = {"n": 30_000, "seed": 5, "region": working}
+    args = {"n": n, "seed": 5, "region": working}
     pooled = ds.sample(robot, tmp_path / "pooled.h5", **args).read_bytes()
     monkeypatch.setattr(ds, "ThreadPoolExecutor", lambda *a, **k: SerialExecutor())
     serial = ds.sample(robot, tmp_path / "serial.h5", **args).read_bytes()

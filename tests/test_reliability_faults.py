@@ -538,18 +538,19 @@ def test_sigterm_as_a_library_pool_starts_a_worker_exits_143_without_waiting_for
 
 
 def test_a_ga_population_beyond_the_address_space_limit_is_one_line_and_no_run(work, monkeypatch):
-    # the 3-input systems' population needs 5 GB: refused before any run by the estimate, and, with the
-    # estimate skipped, where pygad allocates it (it printed 6 tracebacks of its own and exited 1)
+    # the 3-input systems' population needs 6.7 GB: refused before any run by the estimate, and, with the
+    # estimate skipped, where pygad allocates it (it printed 6 tracebacks of its own and exited 1). Its
+    # first array alone is beyond the 3 GiB limit, so the refusal comes before gigabytes are filled.
     folder, uri = work
     before = runs(uri)
     command = [sys.executable, "-m", "ikpipe", "train", "planar3r", "fuzzy_ga", "--data", folder / "d.h5",
-               "--out", folder / "limited", "--set", "population=3000000"]
+               "--out", folder / "limited", "--set", "population=4000000"]
     proc = subprocess.run(command, cwd=folder, capture_output=True, text=True, timeout=120,
                           preexec_fn=_address_space_limit, env={**ENV, "MLFLOW_TRACKING_URI": uri})
     assert proc.returncode == 2, proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert "Traceback" not in proc.stderr and re.fullmatch(
-        r"error: training fuzzy_ga on [0-9,]+ samples needs about 5\.04 GB of memory, but .* is available under "
+        r"error: training fuzzy_ga on [0-9,]+ samples needs about 6\.72 GB of memory, but .* is available under "
         r"this process's address-space limit .*; use a smaller population \(or set IKPIPE_IGNORE_RESOURCE_LIMITS=1 "
         r"to try anyway\)", line), line
     assert runs(uri) == before and not (folder / "limited").exists()
@@ -559,7 +560,7 @@ def test_a_ga_population_beyond_the_address_space_limit_is_one_line_and_no_run(w
     assert proc.returncode == 2, proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert "Traceback" not in proc.stderr and line.startswith(
-        "error: fuzzy_ga: a population of 3,000,000 chromosomes of 105 genes does not fit in memory ("), proc.stderr
+        "error: fuzzy_ga: a population of 4,000,000 chromosomes of 105 genes does not fit in memory ("), proc.stderr
     assert line.endswith("; lower population")
     assert not (folder / "limited").exists() and hidden_entries(folder, "limited") == []
     with sqlite3.connect(uri[len("sqlite:///"):]) as db:   # the run the fit had started: deleted, as for any user error
