@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import shutil
 from pathlib import Path
+from typing import NamedTuple
 
 from .. import REFERENCE, mlflow_runs
 from ..errors import IkpipeError
@@ -186,17 +187,25 @@ def _timing_table(entries: list[dict], robot: str) -> list[str]:
     return lines
 
 
-def _setup_comparison(entries: list[dict], setup: list[dict], setup_root: str, stages: list | None) -> list[str]:
-    """Three columns per family and metric: the thesis' value, ikpipe run at the thesis' setup (the
-    evaluations ``setup`` collected from ``setup_root``) and ikpipe's design (``entries``), for Table 6-3
-    (planar circle), §6.4.3 (Titan II 3-D path) and Table 6-4 (speed-up over the SVD DLS); with
-    ``stages`` (:func:`.report_times.stage_seconds` of its ``repro.log``), that run's stage times."""
+class SetupRun(NamedTuple):
+    """A run of ``params/thesis.yaml`` (``--thesis-setup``): its data root, the evaluations collected
+    there, and its ``repro.log`` when it has one."""
+
+    root: str
+    entries: list[dict]
+    stages: report_times.StageLog | None
+
+
+def _setup_comparison(entries: list[dict], run: SetupRun) -> list[str]:
+    """Three columns per family and metric: the thesis' value, ikpipe run at the thesis' setup (``run``)
+    and ikpipe's design (``entries``), for Table 6-3 (planar circle), §6.4.3 (Titan II 3-D path) and
+    Table 6-4 (speed-up over the SVD DLS); then the run's stage times, when its log is there."""
     def metrics(where: list[dict], robot: str, family: str) -> dict:
         return next((e["metrics"] for e in where if e["robot"] == robot and e["family"] == family), {})
 
     lines = ["## The thesis' setup beside ikpipe's design", "",
              f"`thesis`: the thesis' value; `at its setup`: ikpipe run with the thesis' sizes and sampling "
-             f"(`params/thesis.yaml`; every value from `{setup_root}/<robot>/<family>/eval/metrics.json`, "
+             f"(`params/thesis.yaml`; every value from `{run.root}/<robot>/<family>/eval/metrics.json`, "
              f"the run's params.yaml and dvc.lock beside them); `ikpipe`: this report's own runs.", ""]
     for title, robot, traj, thesis, units in (
             ("Table 6-3, planar circle", "planar3r", "circle", THESIS_TABLE_6_3, ("", "rad/s", "m/s", "m")),
@@ -209,7 +218,7 @@ def _setup_comparison(entries: list[dict], setup: list[dict], setup_root: str, s
         lines += [f"### {title} (open loop, maxima)", "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for family in FAMILIES:
-            ours, theirs = metrics(entries, robot, family), metrics(setup, robot, family)
+            ours, theirs = metrics(entries, robot, family), metrics(run.entries, robot, family)
             cells = [family]
             for column, value in zip(COLUMNS, thesis.get(family, (None,) * 4)):
                 key = f"{traj}.open.{column}"
@@ -223,13 +232,13 @@ def _setup_comparison(entries: list[dict], setup: list[dict], setup_root: str, s
               "`time.svd_over_model` of each run.", ""]
     for robot, title in (("titan2", "Titan II"), ("planar3r", "3-DOF planar arm")):
         trajs = [t for t in TABLE_6_4_COLUMNS if any(f"{t}.time.svd_over_model" in e["metrics"]
-                                                      for e in entries + setup if e["robot"] == robot)]
+                                                      for e in entries + run.entries if e["robot"] == robot)]
         if not trajs:
             continue
         head = ["Family"] + [f"{t} {column}" for t in trajs for column in ("thesis", "at its setup", "ikpipe")]
         lines += [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for family in FAMILIES:
-            ours, theirs = metrics(entries, robot, family), metrics(setup, robot, family)
+            ours, theirs = metrics(entries, robot, family), metrics(run.entries, robot, family)
             cells = [family]
             for t in trajs:
                 c = TABLE_6_4_COLUMNS[t]
@@ -238,8 +247,8 @@ def _setup_comparison(entries: list[dict], setup: list[dict], setup_root: str, s
                 cells += [_fmt(thesis), _fmt(theirs.get(key)), _fmt(ours.get(key))]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
-    if stages:
-        lines += ["### Its stage wall times", "", *report_times.stage_table(stages, f"{setup_root}/repro.log")]
+    if run.stages:
+        lines += ["### Its stage wall times", "", *report_times.stage_table(run.stages)]
     return lines
 
 
@@ -362,12 +371,11 @@ def _size_table(entries: list[dict]) -> list[str]:
     return [*lines, ""]
 
 
-def build_report(entries: list[dict], thesis_setup: tuple | None = None, sims: list[dict] = (),
-                 stages: tuple[str, list] | None = None) -> str:
-    """The Markdown report for collected evaluations; with ``thesis_setup`` (its data root, the evaluations
-    collected there and its stage times or None), the comparison with the thesis' setup; with ``sims``
-    (:mod:`.report_sim`), the physics loop; with ``stages`` (a log's name and its
-    :func:`.report_times.stage_seconds`), the study's stage wall times."""
+def build_report(entries: list[dict], thesis_setup: SetupRun | None = None, sims: list[dict] = (),
+                 stages: report_times.StageLog | None = None) -> str:
+    """The Markdown report for collected evaluations; with ``thesis_setup``, the comparison with the
+    thesis' setup; with ``sims`` (:mod:`.report_sim`), the physics loop; with ``stages``, the study's
+    stage wall times."""
     lines = [
         "# ikpipe evaluation report", "",
         "All errors are maxima of |error| over every element and step along the path each predictor drives "
@@ -396,13 +404,13 @@ def build_report(entries: list[dict], thesis_setup: tuple | None = None, sims: l
         "so compare ratios, not milliseconds.", "",
         "### Titan II", "", *_timing_table(entries, "titan2"),
         "### 3-DOF planar arm", "", *_timing_table(entries, "planar3r"),
-        *(_setup_comparison(entries, thesis_setup[1], thesis_setup[0], thesis_setup[2]) if thesis_setup else []),
+        *(_setup_comparison(entries, thesis_setup) if thesis_setup else []),
         *_other_robots(entries),
         "## Model size and per-call time", "",
         "The thesis rejected RBF and GRNN for their neuron counts (one per training sample) and memory.", "",
         *_size_table(entries),
         *report_sim.section(list(sims)),
-        *(["## Stage wall times", "", *report_times.stage_table(stages[1], stages[0])] if stages else []),
+        *(["## Stage wall times", "", *report_times.stage_table(stages)] if stages else []),
         "## Targets", "", *_targets_table(entries),
         "## Every trajectory", "",
         *_summary_table(entries),
@@ -436,9 +444,9 @@ def write_report(data_root: Path, out_dir: Path, mlflow: bool = False, thesis_se
             raise IkpipeError(f"--thesis-setup {thesis_setup_root} is not a folder; give the data root of a run of "
                               "params/thesis.yaml (docs/discussion.md: the thesis at its own setup), or leave the option out")
         setup_log = Path(thesis_setup_root) / "repro.log"
-        setup = (Path(thesis_setup_root).as_posix(), collect(thesis_setup_root),
-                 report_times.read_stage_log(setup_log) if setup_log.exists() else None)
-    stages = None if stage_log is None else (Path(stage_log).as_posix(), report_times.read_stage_log(stage_log))
+        setup = SetupRun(Path(thesis_setup_root).as_posix(), collect(thesis_setup_root),
+                         report_times.read_stage_log(setup_log) if setup_log.exists() else None)
+    stages = None if stage_log is None else report_times.read_stage_log(stage_log)
     out_dir = Path(out_dir)
     if docs_dir is not None:
         check_output_apart(docs_dir, {"--out folder": out_dir, "--data-root folder": data_root}, "--docs")
@@ -468,8 +476,8 @@ def _check_experiment_names(data_root: Path, robots: list[str]) -> None:
                               "most 64 characters); rename the folder after its robot, or leave out --mlflow")
 
 
-def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup=None, sims: list[dict] = (),
-                        stages=None) -> list[str]:
+def _write_report_files(entries: list[dict], out_dir: Path, thesis_setup: SetupRun | None = None,
+                        sims: list[dict] = (), stages: report_times.StageLog | None = None) -> list[str]:
     """Write the report's files into ``out_dir``; returns their names (``sim.png`` only with simulations)."""
     write_text_atomic(out_dir / "report.md", build_report(entries, thesis_setup, sims, stages))
     figure = report_sim.write_figure(list(sims), out_dir / report_sim.FIGURE)

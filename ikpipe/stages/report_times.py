@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import NamedTuple
 
+from .. import REFERENCE
 from ..errors import IkpipeError
 
 STAGE_LINE = re.compile(r"Running stage '([^']+)'")
@@ -44,8 +46,15 @@ def stage_seconds(lines) -> list[tuple[str, float]]:
     return rows
 
 
-def read_stage_log(path: Path) -> list[tuple[str, float]]:
-    """:func:`stage_seconds` of the log file ``path``; IkpipeError when it is missing or names no stage."""
+class StageLog(NamedTuple):
+    """A read stage log: its path as the report names it, and its :func:`stage_seconds`."""
+
+    source: str
+    rows: list[tuple[str, float]]
+
+
+def read_stage_log(path: Path) -> StageLog:
+    """The :class:`StageLog` of the log file ``path``; IkpipeError when it is missing or names no stage."""
     try:
         with open(path, encoding="utf-8", errors="replace") as log:
             rows = stage_seconds(log)
@@ -53,7 +62,7 @@ def read_stage_log(path: Path) -> list[tuple[str, float]]:
         raise IkpipeError(f"stage log {path}: {exc.strerror or exc}; {LOG_ADVICE}") from None
     if not rows:
         raise IkpipeError(f"stage log {path} has no timestamped \"Running stage\" line; {LOG_ADVICE}")
-    return rows
+    return StageLog(Path(path).as_posix(), rows)
 
 
 def _split(stage: str) -> tuple[str, str | None, str | None]:
@@ -61,18 +70,18 @@ def _split(stage: str) -> tuple[str, str | None, str | None]:
     ``'report'`` → ``('report', None, None)``. Robot names may hold ``-``, family names do not."""
     kind, _, key = stage.partition("@")
     family = None
-    if kind.endswith("-dls"):
-        kind, family = kind[:-4], "dls"
+    if kind.endswith(f"-{REFERENCE}"):
+        kind, family = kind.removesuffix(f"-{REFERENCE}"), REFERENCE
     elif kind in ("train", "eval", "export", "sim") and "-" in key:
         key, _, family = key.rpartition("-")
     return kind, key or None, family
 
 
-def stage_table(rows: list[tuple[str, float]], source: str) -> list[str]:
-    """Markdown lines: the total, the minutes per stage kind, and a table of seconds with a row per
-    stage kind and a column per robot (a cell lists each family's stage)."""
+def stage_table(log: StageLog) -> list[str]:
+    """Markdown lines of ``log``: the total, the minutes per stage kind, and a table of seconds with a row
+    per stage kind and a column per robot (a cell lists each family's stage)."""
     robots, cells, minutes = [], {}, {}
-    for stage, seconds in rows:
+    for stage, seconds in log.rows:
         kind, robot, family = _split(stage)
         minutes[kind] = minutes.get(kind, 0.0) + seconds / 60
         if robot is not None and robot not in robots:
@@ -81,8 +90,8 @@ def stage_table(rows: list[tuple[str, float]], source: str) -> list[str]:
         cells.setdefault((kind, robot), []).append(text)
     robots = robots or ["study"]
     kinds = [k for k in KINDS if k in minutes] + sorted(k for k in minutes if k not in KINDS)
-    total = sum(seconds for _, seconds in rows) / 60
-    lines = [f"From `{source}`: **{total:.1f} min** for {len(rows)} stages; "
+    total = sum(seconds for _, seconds in log.rows) / 60
+    lines = [f"From `{log.source}`: **{total:.1f} min** for {len(log.rows)} stages; "
              + ", ".join(f"{kind} {minutes[kind]:.1f}" for kind in kinds) + " min.", "",
              "| stage (s) | " + " | ".join(robots) + " |", "|---|" + "---|" * len(robots)]
     for kind in kinds:
